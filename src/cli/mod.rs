@@ -1,0 +1,15 @@
+//! One module per subcommand. Each holds its clap `Args` and a `run` that calls the library.
+
+pub mod convert;
+pub mod demo;
+pub mod info;
+pub mod preprocess;
+pub mod synth;
+
+/// True when the error is a closed stdout (`pomona info x | head`), which is not a failure.
+pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}

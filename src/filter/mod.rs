@@ -1,0 +1,1 @@
+//! Pre-processing filters (stub; see issue 2 item 6).

@@ -1,0 +1,49 @@
+//! The `pomona` command: parse arguments, call the library, print. Nothing else lives here.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Coloured fruit-tree point clouds → apple / branch / leaf, fruit locations, turntable meshes.
+#[derive(Parser)]
+#[command(name = "pomona", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the main job on the embedded default data and print a summary.
+    Demo(cli::demo::Args),
+    /// Describe a cloud file: format, point count, fields, bounds, colour statistics.
+    Info(cli::info::Args),
+    /// Convert a cloud between PLY, PCD and XYZ/TXT (format chosen by extension).
+    Convert(cli::convert::Args),
+    /// Depth pass-through, outlier removal, voxel grid and normals.
+    Preprocess(cli::preprocess::Args),
+    /// Generate synthetic orchard scenes, datasets and turntable scans with ground truth.
+    Synth(cli::synth::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(a) => cli::demo::run(a),
+        Command::Info(a) => cli::info::run(a),
+        Command::Convert(a) => cli::convert::run(a),
+        Command::Preprocess(a) => cli::preprocess::run(a),
+        Command::Synth(a) => cli::synth::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if cli::is_broken_pipe(&e) {
+                return ExitCode::SUCCESS;
+            }
+            eprintln!("pomona: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! PCA normals (stub; see issue 2 item 6).

@@ -1,0 +1,1 @@
+//! Neighbour search on kiddo (stub; see issue 2 item 5).

@@ -1,0 +1,1 @@
+//! Synthetic orchard and turntable scans (stub; see issue 3).
