@@ -1,1 +1,0 @@
-//! PCA normals (stub; see issue 2 item 6).
