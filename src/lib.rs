@@ -19,6 +19,7 @@ pub mod error;
 pub mod filter;
 pub mod io;
 pub mod mesh;
+pub mod metrics;
 pub mod normals;
 pub mod search;
 pub mod synth;
