@@ -1,0 +1,1348 @@
+//! Stanford PLY: ascii, binary little endian and binary big endian, clouds and meshes.
+//!
+//! The header is parsed with `ply-rs-bw` (every scalar type and alias, comments, `obj_info`,
+//! list properties). Its per-element hash-map payload decoding is far too slow for million-point
+//! clouds, so the body is decoded here from a precomputed layout: for elements without list
+//! properties every property sits at a fixed offset in a fixed-size row, and each property is
+//! decoded as one column (in parallel); elements with lists are walked row by row. Declared
+//! counts are never trusted for allocation: the body size is checked against the layout first,
+//! so a header promising two billion vertices on a 1 KB file is reported as truncated at once.
+//!
+//! Vertex properties map onto [`PointCloud`] attributes by name:
+//! `x y z`; `nx ny nz` (or `normal_x …`); colours `red green blue`, `r g b` or
+//! `diffuse_red …` as uchar (÷255) or float/double in [0, 1] (`float_colors`); `curvature`;
+//! labels from `label`, `class`, `classification`, `scalar_Classification`, `scalar_label`;
+//! instances from `instance`, `instance_id`, `scalar_instance`, `scalar_Instance`, `segment`.
+//! Labels and instances must hold integers (floats are accepted when integral); otherwise the
+//! property is kept as a plain field. Every other property, `alpha` included, is kept in
+//! [`PointCloud::fields`] with its storage type, so converting a file never drops data.
+//!
+//! The writer stores labels as `int label` and instances as `int instance`, positions in
+//! `position_kind` (default float), normals, curvature and float colours as float when every
+//! value is exactly representable in f32 and as double otherwise, fields in their own type.
+
+use crate::cloud::{PointCloud, ScalarField, ScalarKind, color_from_u8, color_to_u8};
+use crate::error::{Error, Result};
+use crate::io::{ReadOptions, apply_nan_policy, wio};
+use crate::mesh::TriangleMesh;
+use rayon::prelude::*;
+use std::io::Write;
+use std::path::Path;
+
+const FMT: &str = "PLY";
+
+/// How a PLY body is stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PlyEncoding {
+    /// Text, one element row per line.
+    Ascii,
+    /// Packed little-endian rows (the common choice; the default for writing).
+    #[default]
+    BinaryLittleEndian,
+    /// Packed big-endian rows.
+    BinaryBigEndian,
+}
+
+impl PlyEncoding {
+    /// The keyword used in the `format` header line.
+    pub fn keyword(self) -> &'static str {
+        match self {
+            PlyEncoding::Ascii => "ascii",
+            PlyEncoding::BinaryLittleEndian => "binary_little_endian",
+            PlyEncoding::BinaryBigEndian => "binary_big_endian",
+        }
+    }
+}
+
+/// Type of one PLY property.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PropType {
+    /// A single value.
+    Scalar(ScalarKind),
+    /// A count followed by that many items.
+    List {
+        /// Type of the leading count.
+        count: ScalarKind,
+        /// Type of each item.
+        item: ScalarKind,
+    },
+}
+
+/// One property of an element, in header order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Property {
+    /// Name as written in the header.
+    pub name: String,
+    /// Its storage type.
+    pub ty: PropType,
+}
+
+/// One element (`vertex`, `face`, …) as declared by the header.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Element {
+    /// Element name.
+    pub name: String,
+    /// Declared number of rows (untrusted until checked against the body).
+    pub count: usize,
+    /// Properties in header order.
+    pub properties: Vec<Property>,
+}
+
+impl Element {
+    /// Row size in bytes when the element has no list property.
+    pub fn fixed_stride(&self) -> Option<usize> {
+        self.properties
+            .iter()
+            .map(|p| match p.ty {
+                PropType::Scalar(k) => Some(kind_size(k)),
+                PropType::List { .. } => None,
+            })
+            .sum()
+    }
+
+    /// Smallest possible binary row (every list empty).
+    fn min_stride(&self) -> usize {
+        self.properties
+            .iter()
+            .map(|p| match p.ty {
+                PropType::Scalar(k) | PropType::List { count: k, .. } => kind_size(k),
+            })
+            .sum()
+    }
+}
+
+/// A parsed PLY header with the byte offset at which the body starts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Header {
+    /// Body encoding.
+    pub encoding: PlyEncoding,
+    /// Elements in file order.
+    pub elements: Vec<Element>,
+    /// Offset of the first body byte (just after `end_header\n`).
+    pub body_offset: usize,
+    /// Number of header lines, so ascii body errors can give file line numbers.
+    pub header_lines: usize,
+}
+
+impl Header {
+    /// (name, declared count) of every element, in order.
+    pub fn element_counts(&self) -> Vec<(String, usize)> {
+        self.elements
+            .iter()
+            .map(|e| (e.name.clone(), e.count))
+            .collect()
+    }
+
+    /// Declared number of faces, when there is a `face` element.
+    pub fn face_count(&self) -> Option<usize> {
+        self.elements
+            .iter()
+            .find(|e| e.name == "face")
+            .map(|e| e.count)
+    }
+
+    /// Index of the vertex element: the one named `vertex`, else the first with x, y and z.
+    pub fn vertex_element(&self) -> Option<usize> {
+        self.elements
+            .iter()
+            .position(|e| e.name == "vertex")
+            .or_else(|| {
+                self.elements.iter().position(|e| {
+                    ["x", "y", "z"]
+                        .iter()
+                        .all(|n| e.properties.iter().any(|p| p.name == *n))
+                })
+            })
+    }
+}
+
+/// Bytes per value of a scalar type.
+pub fn kind_size(k: ScalarKind) -> usize {
+    match k {
+        ScalarKind::I8 | ScalarKind::U8 => 1,
+        ScalarKind::I16 | ScalarKind::U16 => 2,
+        ScalarKind::I32 | ScalarKind::U32 | ScalarKind::F32 => 4,
+        ScalarKind::F64 => 8,
+    }
+}
+
+/// The canonical PLY type name of a scalar type.
+pub fn kind_name(k: ScalarKind) -> &'static str {
+    match k {
+        ScalarKind::I8 => "char",
+        ScalarKind::U8 => "uchar",
+        ScalarKind::I16 => "short",
+        ScalarKind::U16 => "ushort",
+        ScalarKind::I32 => "int",
+        ScalarKind::U32 => "uint",
+        ScalarKind::F32 => "float",
+        ScalarKind::F64 => "double",
+    }
+}
+
+fn from_ply_type(t: &ply_rs_bw::ply::ScalarType) -> ScalarKind {
+    use ply_rs_bw::ply::ScalarType as S;
+    match t {
+        S::Char => ScalarKind::I8,
+        S::UChar => ScalarKind::U8,
+        S::Short => ScalarKind::I16,
+        S::UShort => ScalarKind::U16,
+        S::Int => ScalarKind::I32,
+        S::UInt => ScalarKind::U32,
+        S::Float => ScalarKind::F32,
+        S::Double => ScalarKind::F64,
+    }
+}
+
+fn malformed(path: &Path, detail: impl Into<String>) -> Error {
+    Error::Malformed {
+        path: path.to_path_buf(),
+        format: FMT,
+        detail: detail.into(),
+    }
+}
+
+fn truncated(path: &Path, detail: impl Into<String>) -> Error {
+    Error::Truncated {
+        path: path.to_path_buf(),
+        format: FMT,
+        detail: detail.into(),
+    }
+}
+
+/// Parses the header of a PLY file held in memory.
+pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
+    if !bytes.starts_with(b"ply") {
+        return Err(malformed(
+            path,
+            "line 1: the file does not start with the `ply` magic line",
+        ));
+    }
+    let parser = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new();
+    let mut reader = ply_rs_bw::parser::Reader::new(std::io::Cursor::new(bytes));
+    let header = parser.read_header(&mut reader).map_err(|e| {
+        let line = e.line().map(|l| format!("line {l}: ")).unwrap_or_default();
+        let msg = e.to_string();
+        let msg = msg
+            .split_once(": ")
+            .filter(|_| e.line().is_some())
+            .map_or(msg.as_str(), |m| m.1);
+        malformed(
+            path,
+            format!("{line}bad header: {}", msg.replace(['\n', '\t'], " ")),
+        )
+    })?;
+    let body_offset = usize::try_from(reader.get_ref().position()).unwrap_or(bytes.len());
+    let head = bytes.get(..body_offset).unwrap_or(bytes);
+    let header_text = String::from_utf8_lossy(head);
+    let header_lines = header_text.lines().count();
+    // ply-rs-bw keys elements and properties by name; a repeated name would silently collapse
+    // two columns into one and shift every later offset, so count the declarations ourselves.
+    let declared = |kw: &str| {
+        header_text
+            .lines()
+            .filter(|l| l.split_whitespace().next() == Some(kw))
+            .count()
+    };
+    let n_props: usize = header.elements.values().map(|e| e.properties.len()).sum();
+    if declared("element") != header.elements.len() || declared("property") != n_props {
+        return Err(malformed(
+            path,
+            "bad header: an element or property name is declared twice",
+        ));
+    }
+    let encoding = match header.encoding {
+        ply_rs_bw::ply::Encoding::Ascii => PlyEncoding::Ascii,
+        ply_rs_bw::ply::Encoding::BinaryLittleEndian => PlyEncoding::BinaryLittleEndian,
+        ply_rs_bw::ply::Encoding::BinaryBigEndian => PlyEncoding::BinaryBigEndian,
+    };
+    let elements = header
+        .elements
+        .values()
+        .map(|e| Element {
+            name: e.name.clone(),
+            count: e.count,
+            properties: e
+                .properties
+                .values()
+                .map(|p| Property {
+                    name: p.name.clone(),
+                    ty: match &p.data_type {
+                        ply_rs_bw::ply::PropertyType::Scalar(s) => {
+                            PropType::Scalar(from_ply_type(s))
+                        }
+                        ply_rs_bw::ply::PropertyType::List(c, i) => PropType::List {
+                            count: from_ply_type(c),
+                            item: from_ply_type(i),
+                        },
+                    },
+                })
+                .collect(),
+        })
+        .collect();
+    Ok(Header {
+        encoding,
+        elements,
+        body_offset,
+        header_lines,
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Body decoding
+// ---------------------------------------------------------------------------------------------
+
+/// Decoded scalar columns of one element (lists are kept only when asked for).
+struct Decoded {
+    /// One column per scalar property (empty vector for list properties).
+    columns: Vec<Vec<f64>>,
+    /// For the requested list property: flattened items and per-row (start, len).
+    list: Option<(Vec<f64>, Vec<(usize, usize)>)>,
+}
+
+/// Reads one binary scalar at `pos`; `None` when the body ends first.
+#[inline]
+fn read_bin(body: &[u8], pos: usize, kind: ScalarKind, big: bool) -> Option<f64> {
+    macro_rules! rd {
+        ($t:ty, $n:expr) => {{
+            let b: [u8; $n] = body.get(pos..pos + $n)?.try_into().ok()?;
+            if big {
+                <$t>::from_be_bytes(b) as f64
+            } else {
+                <$t>::from_le_bytes(b) as f64
+            }
+        }};
+    }
+    Some(match kind {
+        ScalarKind::I8 => rd!(i8, 1),
+        ScalarKind::U8 => rd!(u8, 1),
+        ScalarKind::I16 => rd!(i16, 2),
+        ScalarKind::U16 => rd!(u16, 2),
+        ScalarKind::I32 => rd!(i32, 4),
+        ScalarKind::U32 => rd!(u32, 4),
+        ScalarKind::F32 => rd!(f32, 4),
+        ScalarKind::F64 => rd!(f64, 8),
+    })
+}
+
+/// Decodes one fixed-offset column from `n` fixed-size rows (`rows.len() >= n * stride`).
+fn decode_column(
+    rows: &[u8],
+    n: usize,
+    stride: usize,
+    off: usize,
+    kind: ScalarKind,
+    big: bool,
+) -> Vec<f64> {
+    macro_rules! col {
+        ($t:ty, $n:expr) => {{
+            rows.chunks_exact(stride)
+                .take(n)
+                .map(|r| {
+                    let mut b = [0u8; $n];
+                    b.copy_from_slice(&r[off..off + $n]);
+                    if big {
+                        <$t>::from_be_bytes(b) as f64
+                    } else {
+                        <$t>::from_le_bytes(b) as f64
+                    }
+                })
+                .collect()
+        }};
+    }
+    match kind {
+        ScalarKind::I8 => col!(i8, 1),
+        ScalarKind::U8 => col!(u8, 1),
+        ScalarKind::I16 => col!(i16, 2),
+        ScalarKind::U16 => col!(u16, 2),
+        ScalarKind::I32 => col!(i32, 4),
+        ScalarKind::U32 => col!(u32, 4),
+        ScalarKind::F32 => col!(f32, 4),
+        ScalarKind::F64 => col!(f64, 8),
+    }
+}
+
+/// Binary body cursor.
+struct BinBody<'a> {
+    path: &'a Path,
+    body: &'a [u8],
+    pos: usize,
+    big: bool,
+    /// File offset of `body[0]`, for messages.
+    base: usize,
+}
+
+impl BinBody<'_> {
+    /// Checks that `elem` can fit at all before anything is allocated for it.
+    fn check_room(&self, elem: &Element) -> Result<()> {
+        let left = self.body.len().saturating_sub(self.pos);
+        let min = elem.min_stride();
+        let need = elem.count.checked_mul(min);
+        if need.is_none_or(|need| need > left) {
+            let rows_fit = left.checked_div(min).unwrap_or(0);
+            return Err(truncated(
+                self.path,
+                format!(
+                    "element {} declares {} rows of at least {min} bytes but only {left} bytes \
+                     remain after byte {} (room for {rows_fit} rows)",
+                    elem.name,
+                    elem.count,
+                    self.base + self.pos
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn end_err(&self, elem: &Element, row: usize, at: usize) -> Error {
+        truncated(
+            self.path,
+            format!(
+                "element {} row {row} of {} runs past the end of the file at byte {}",
+                elem.name,
+                elem.count,
+                self.base + at
+            ),
+        )
+    }
+
+    /// Decodes (or with `keep == false` just skips) one element.
+    fn element(&mut self, elem: &Element, keep: bool, list_prop: Option<usize>) -> Result<Decoded> {
+        self.check_room(elem)?;
+        let nprops = elem.properties.len();
+        if let Some(stride) = elem.fixed_stride() {
+            let n = elem.count;
+            let len = n * stride; // checked by check_room
+            let rows = &self.body[self.pos..self.pos + len];
+            self.pos += len;
+            if !keep {
+                return Ok(Decoded {
+                    columns: vec![Vec::new(); nprops],
+                    list: None,
+                });
+            }
+            let mut offs = Vec::with_capacity(nprops);
+            let mut o = 0;
+            for p in &elem.properties {
+                offs.push(o);
+                if let PropType::Scalar(k) = p.ty {
+                    o += kind_size(k);
+                }
+            }
+            let big = self.big;
+            let columns = elem
+                .properties
+                .par_iter()
+                .zip(offs.par_iter())
+                .map(|(p, &off)| match p.ty {
+                    PropType::Scalar(k) => decode_column(rows, n, stride, off, k, big),
+                    PropType::List { .. } => Vec::new(),
+                })
+                .collect();
+            return Ok(Decoded {
+                columns,
+                list: None,
+            });
+        }
+        // Rows with lists: walk them. Capacity is bounded by the room check above.
+        let cap = if keep { elem.count } else { 0 };
+        let mut columns: Vec<Vec<f64>> = elem
+            .properties
+            .iter()
+            .map(|p| match p.ty {
+                PropType::Scalar(_) => Vec::with_capacity(cap),
+                PropType::List { .. } => Vec::new(),
+            })
+            .collect();
+        let mut list = list_prop.map(|_| (Vec::with_capacity(cap * 3), Vec::with_capacity(cap)));
+        for row in 0..elem.count {
+            for (j, p) in elem.properties.iter().enumerate() {
+                match p.ty {
+                    PropType::Scalar(k) => {
+                        let v = read_bin(self.body, self.pos, k, self.big)
+                            .ok_or_else(|| self.end_err(elem, row, self.pos))?;
+                        self.pos += kind_size(k);
+                        if keep {
+                            columns[j].push(v);
+                        }
+                    }
+                    PropType::List { count, item } => {
+                        let c = read_bin(self.body, self.pos, count, self.big)
+                            .ok_or_else(|| self.end_err(elem, row, self.pos))?;
+                        if !(c >= 0.0 && c.fract() == 0.0) {
+                            return Err(malformed(
+                                self.path,
+                                format!(
+                                    "element {} row {row}: list `{}` has count {c} at byte {}",
+                                    elem.name,
+                                    p.name,
+                                    self.base + self.pos
+                                ),
+                            ));
+                        }
+                        self.pos += kind_size(count);
+                        let c = c as usize;
+                        let isz = kind_size(item);
+                        let end = c
+                            .checked_mul(isz)
+                            .and_then(|b| self.pos.checked_add(b))
+                            .filter(|&e| e <= self.body.len())
+                            .ok_or_else(|| self.end_err(elem, row, self.body.len()))?;
+                        if keep
+                            && list_prop == Some(j)
+                            && let Some((items, spans)) = list.as_mut()
+                        {
+                            spans.push((items.len(), c));
+                            for t in 0..c {
+                                let v = read_bin(self.body, self.pos + t * isz, item, self.big)
+                                    .ok_or_else(|| self.end_err(elem, row, end))?;
+                                items.push(v);
+                            }
+                        }
+                        self.pos = end;
+                    }
+                }
+            }
+        }
+        Ok(Decoded { columns, list })
+    }
+}
+
+/// Ascii body cursor: whitespace-separated tokens.
+struct AsciiBody<'a> {
+    path: &'a Path,
+    body: &'a [u8],
+    pos: usize,
+    /// File line of `body[0]`.
+    first_line: usize,
+}
+
+impl<'a> AsciiBody<'a> {
+    fn line_of(&self, at: usize) -> usize {
+        let at = at.min(self.body.len());
+        self.first_line + self.body[..at].iter().filter(|&&b| b == b'\n').count()
+    }
+
+    fn next_token(&mut self) -> Option<(usize, &'a [u8])> {
+        let b = self.body;
+        let mut i = self.pos;
+        while i < b.len() && b[i].is_ascii_whitespace() {
+            i += 1;
+        }
+        if i >= b.len() {
+            self.pos = i;
+            return None;
+        }
+        let start = i;
+        while i < b.len() && !b[i].is_ascii_whitespace() {
+            i += 1;
+        }
+        self.pos = i;
+        Some((start, &b[start..i]))
+    }
+
+    fn value(&mut self, elem: &Element, row: usize, prop: &str, kind: ScalarKind) -> Result<f64> {
+        let Some((at, tok)) = self.next_token() else {
+            return Err(truncated(
+                self.path,
+                format!(
+                    "element {} row {row} of {}: the file ends before property `{prop}` \
+                     (line {})",
+                    elem.name,
+                    elem.count,
+                    self.line_of(self.body.len())
+                ),
+            ));
+        };
+        let text = std::str::from_utf8(tok).unwrap_or("");
+        let bad = |why: &str| {
+            malformed(
+                self.path,
+                format!(
+                    "line {}: element {} row {row} property `{prop}`: `{}` {why}",
+                    self.line_of(at),
+                    elem.name,
+                    String::from_utf8_lossy(tok)
+                ),
+            )
+        };
+        match kind {
+            ScalarKind::F32 => text
+                .parse::<f32>()
+                .map(f64::from)
+                .map_err(|_| bad("is not a number")),
+            ScalarKind::F64 => text.parse::<f64>().map_err(|_| bad("is not a number")),
+            _ => {
+                let v = match text.parse::<i64>() {
+                    Ok(i) => i as f64,
+                    Err(_) => text
+                        .parse::<f64>()
+                        .ok()
+                        .filter(|v| v.fract() == 0.0)
+                        .ok_or_else(|| bad("is not an integer"))?,
+                };
+                let (lo, hi) = int_range(kind);
+                if v < lo || v > hi {
+                    return Err(bad(&format!("is out of range for {}", kind_name(kind))));
+                }
+                Ok(v)
+            }
+        }
+    }
+
+    fn element(&mut self, elem: &Element, keep: bool, list_prop: Option<usize>) -> Result<Decoded> {
+        // Each value takes at least two bytes (a digit and a separator): cap reservations.
+        let room = self.body.len().saturating_sub(self.pos) / 2 / elem.properties.len().max(1) + 1;
+        let cap = if keep { elem.count.min(room) } else { 0 };
+        let mut columns: Vec<Vec<f64>> = elem
+            .properties
+            .iter()
+            .map(|p| match p.ty {
+                PropType::Scalar(_) => Vec::with_capacity(cap),
+                PropType::List { .. } => Vec::new(),
+            })
+            .collect();
+        let mut list = list_prop.map(|_| (Vec::with_capacity(cap * 3), Vec::with_capacity(cap)));
+        for row in 0..elem.count {
+            for (j, p) in elem.properties.iter().enumerate() {
+                match p.ty {
+                    PropType::Scalar(k) => {
+                        let v = self.value(elem, row, &p.name, k)?;
+                        if keep {
+                            columns[j].push(v);
+                        }
+                    }
+                    PropType::List { count, item } => {
+                        let c = self.value(elem, row, &p.name, count)?;
+                        if c < 0.0 {
+                            return Err(malformed(
+                                self.path,
+                                format!(
+                                    "line {}: element {} row {row}: negative list count",
+                                    self.line_of(self.pos),
+                                    elem.name
+                                ),
+                            ));
+                        }
+                        let c = c as usize;
+                        let store = keep && list_prop == Some(j);
+                        if let Some((items, spans)) = list.as_mut().filter(|_| store) {
+                            spans.push((items.len(), c));
+                        }
+                        for _ in 0..c {
+                            let v = self.value(elem, row, &p.name, item)?;
+                            if let Some((items, _)) = list.as_mut().filter(|_| store) {
+                                items.push(v);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok(Decoded { columns, list })
+    }
+}
+
+fn int_range(kind: ScalarKind) -> (f64, f64) {
+    match kind {
+        ScalarKind::I8 => (i8::MIN as f64, i8::MAX as f64),
+        ScalarKind::U8 => (0.0, u8::MAX as f64),
+        ScalarKind::I16 => (i16::MIN as f64, i16::MAX as f64),
+        ScalarKind::U16 => (0.0, u16::MAX as f64),
+        ScalarKind::I32 => (i32::MIN as f64, i32::MAX as f64),
+        ScalarKind::U32 => (0.0, u32::MAX as f64),
+        ScalarKind::F32 | ScalarKind::F64 => (f64::NEG_INFINITY, f64::INFINITY),
+    }
+}
+
+/// Decodes every element in order; keeps the ones for which `want(i)` gives `Some(list)`.
+///
+/// All elements are walked so that a body that is shorter or longer than the header
+/// promises is reported, whatever element it concerns.
+fn decode_body(
+    path: &Path,
+    bytes: &[u8],
+    header: &Header,
+    want: impl Fn(usize) -> Option<Option<usize>>,
+) -> Result<Vec<Option<Decoded>>> {
+    let body = bytes.get(header.body_offset..).unwrap_or(&[]);
+    let mut out = Vec::with_capacity(header.elements.len());
+    match header.encoding {
+        PlyEncoding::Ascii => {
+            let mut c = AsciiBody {
+                path,
+                body,
+                pos: 0,
+                first_line: header.header_lines + 1,
+            };
+            for (i, e) in header.elements.iter().enumerate() {
+                let w = want(i);
+                let d = c.element(e, w.is_some(), w.flatten())?;
+                out.push(w.map(|_| d));
+            }
+            if let Some((at, tok)) = c.next_token() {
+                return Err(malformed(
+                    path,
+                    format!(
+                        "line {}: unexpected `{}` after the last declared element: the header's \
+                         element counts ({}) are smaller than the data",
+                        c.line_of(at),
+                        String::from_utf8_lossy(tok),
+                        counts_text(header)
+                    ),
+                ));
+            }
+        }
+        PlyEncoding::BinaryLittleEndian | PlyEncoding::BinaryBigEndian => {
+            let mut c = BinBody {
+                path,
+                body,
+                pos: 0,
+                big: header.encoding == PlyEncoding::BinaryBigEndian,
+                base: header.body_offset,
+            };
+            for (i, e) in header.elements.iter().enumerate() {
+                let w = want(i);
+                let d = c.element(e, w.is_some(), w.flatten())?;
+                out.push(w.map(|_| d));
+            }
+            let extra = body.len() - c.pos;
+            // A trailing line break or padding is common; a whole row more is a lying header.
+            let slack = header
+                .elements
+                .last()
+                .and_then(Element::fixed_stride)
+                .unwrap_or(usize::MAX)
+                .max(4);
+            if extra >= slack
+                && !body[c.pos..]
+                    .iter()
+                    .all(|b| b.is_ascii_whitespace() || *b == 0)
+            {
+                return Err(malformed(
+                    path,
+                    format!(
+                        "{extra} bytes follow the last declared element at byte {}: the header's \
+                         element counts ({}) are smaller than the data",
+                        header.body_offset + c.pos,
+                        counts_text(header)
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn counts_text(header: &Header) -> String {
+    header
+        .elements
+        .iter()
+        .map(|e| format!("{} {}", e.name, e.count))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+// ---------------------------------------------------------------------------------------------
+// Vertex properties → cloud attributes
+// ---------------------------------------------------------------------------------------------
+
+const LABEL_NAMES: [&str; 5] = [
+    "label",
+    "class",
+    "classification",
+    "scalar_classification",
+    "scalar_label",
+];
+const INSTANCE_NAMES: [&str; 6] = [
+    "instance",
+    "instance_id",
+    "scalar_instance",
+    "scalar_instance_id",
+    "segment",
+    "segment_id",
+];
+
+/// Finds a property by (exact) name among the scalar ones.
+fn find(elem: &Element, name: &str) -> Option<usize> {
+    elem.properties
+        .iter()
+        .position(|p| p.name == name && matches!(p.ty, PropType::Scalar(_)))
+}
+
+fn scalar_kind(elem: &Element, i: usize) -> ScalarKind {
+    match elem.properties[i].ty {
+        PropType::Scalar(k) => k,
+        PropType::List { item, .. } => item,
+    }
+}
+
+fn find_triple(elem: &Element, sets: &[[&str; 3]]) -> Option<[usize; 3]> {
+    sets.iter()
+        .find_map(|s| Some([find(elem, s[0])?, find(elem, s[1])?, find(elem, s[2])?]))
+}
+
+fn integral_i32(v: &[f64]) -> bool {
+    v.iter()
+        .all(|&x| x.fract() == 0.0 && x >= i32::MIN as f64 && x <= i32::MAX as f64)
+}
+
+/// Builds a cloud from the decoded vertex columns.
+fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> Result<PointCloud> {
+    let n = elem.count;
+    let Some([ix, iy, iz]) = find_triple(elem, &[["x", "y", "z"]]) else {
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            format: FMT,
+            detail: format!("element {} has no scalar x, y and z properties", elem.name),
+        });
+    };
+    let mut used = vec![false; elem.properties.len()];
+    fn take_col(i: usize, cols: &mut [Vec<f64>], used: &mut [bool]) -> Vec<f64> {
+        used[i] = true;
+        std::mem::take(&mut cols[i])
+    }
+    let zip3 = |a: Vec<f64>, b: Vec<f64>, c: Vec<f64>| -> Vec<[f64; 3]> {
+        a.into_iter()
+            .zip(b)
+            .zip(c)
+            .map(|((a, b), c)| [a, b, c])
+            .collect()
+    };
+    let mut cloud = PointCloud {
+        position_kind: Some(scalar_kind(elem, ix)),
+        ..Default::default()
+    };
+    let (x, y, z) = (
+        take_col(ix, &mut cols, &mut used),
+        take_col(iy, &mut cols, &mut used),
+        take_col(iz, &mut cols, &mut used),
+    );
+    cloud.positions = zip3(x, y, z);
+
+    if let Some([a, b, c]) = find_triple(
+        elem,
+        &[["nx", "ny", "nz"], ["normal_x", "normal_y", "normal_z"]],
+    ) {
+        let (x, y, z) = (take_col(a, &mut cols, &mut used), take_col(b, &mut cols, &mut used), take_col(c, &mut cols, &mut used));
+        cloud.normals = Some(zip3(x, y, z));
+    }
+
+    if let Some(rgb) = find_triple(
+        elem,
+        &[
+            ["red", "green", "blue"],
+            ["r", "g", "b"],
+            ["diffuse_red", "diffuse_green", "diffuse_blue"],
+        ],
+    ) {
+        let kinds = rgb.map(|i| scalar_kind(elem, i));
+        let same = kinds[1] == kinds[0] && kinds[2] == kinds[0];
+        let float_ok = |c: &Vec<f64>| c.iter().all(|v| (0.0..=1.0).contains(v));
+        match kinds[0] {
+            ScalarKind::U8 if same => {
+                let [a, b, c] = rgb;
+                let (r, g, bl) = (take_col(a, &mut cols, &mut used), take_col(b, &mut cols, &mut used), take_col(c, &mut cols, &mut used));
+                let s = 1.0 / 255.0;
+                cloud.colors = Some(
+                    r.into_iter()
+                        .zip(g)
+                        .zip(bl)
+                        .map(|((r, g), b)| [r * s, g * s, b * s])
+                        .collect(),
+                );
+                // Exact u8/255 values, the same as color_from_u8.
+                if let Some(cs) = cloud.colors.as_mut() {
+                    for c in cs.iter_mut() {
+                        *c = c.map(|v| color_from_u8((v * 255.0).round() as u8));
+                    }
+                }
+            }
+            ScalarKind::F32 | ScalarKind::F64
+                if same && rgb.iter().all(|&i| float_ok(&cols[i])) =>
+            {
+                let [a, b, c] = rgb;
+                let (r, g, bl) = (take_col(a, &mut cols, &mut used), take_col(b, &mut cols, &mut used), take_col(c, &mut cols, &mut used));
+                cloud.colors = Some(zip3(r, g, bl));
+                cloud.float_colors = true;
+            }
+            _ => {} // other colour encodings stay as plain fields, unchanged
+        }
+    }
+
+    if let Some(i) = find(elem, "curvature") {
+        cloud.curvature = Some(take_col(i, &mut cols, &mut used));
+    }
+    let pick = |names: &[&str], used: &[bool], cols: &[Vec<f64>]| {
+        elem.properties.iter().enumerate().position(|(i, p)| {
+            !used[i]
+                && matches!(p.ty, PropType::Scalar(_))
+                && names.contains(&p.name.to_ascii_lowercase().as_str())
+                && integral_i32(&cols[i])
+        })
+    };
+    if let Some(i) = pick(&LABEL_NAMES, &used, &cols) {
+        cloud.labels = Some(take_col(i, &mut cols, &mut used).into_iter().map(|v| v as i32).collect());
+    }
+    if let Some(i) = pick(&INSTANCE_NAMES, &used, &cols) {
+        cloud.instances = Some(take_col(i, &mut cols, &mut used).into_iter().map(|v| v as i32).collect());
+    }
+    for (i, p) in elem.properties.iter().enumerate() {
+        if let PropType::Scalar(kind) = p.ty
+            && !used[i]
+        {
+            cloud.fields.push(ScalarField {
+                name: p.name.clone(),
+                kind,
+                values: std::mem::take(&mut cols[i]),
+            });
+        }
+    }
+    debug_assert_eq!(cloud.positions.len(), n);
+    Ok(cloud)
+}
+
+/// Parses a PLY point cloud held in memory: the vertex element; other elements are skipped.
+pub fn read_cloud(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<PointCloud> {
+    let header = parse_header(path, bytes)?;
+    let Some(vi) = header.vertex_element() else {
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            format: FMT,
+            detail: "no vertex element (and no element with x, y, z)".into(),
+        });
+    };
+    if header.elements[vi].count == 0 {
+        return Err(Error::Empty {
+            path: path.to_path_buf(),
+            detail: format!("element {} declares 0 rows", header.elements[vi].name),
+        });
+    }
+    let mut decoded = decode_body(path, bytes, &header, |i| (i == vi).then_some(None))?;
+    let cols = decoded
+        .get_mut(vi)
+        .and_then(Option::take)
+        .map(|d| d.columns)
+        .unwrap_or_default();
+    let cloud = cloud_from_columns(path, &header.elements[vi], cols)?;
+    apply_nan_policy(path, cloud, opts.nan)
+}
+
+/// Parses a PLY triangle mesh held in memory (polygons are fan-triangulated).
+pub fn read_mesh(path: &Path, bytes: &[u8]) -> Result<TriangleMesh> {
+    let header = parse_header(path, bytes)?;
+    let Some(vi) = header.vertex_element() else {
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            format: FMT,
+            detail: "no vertex element".into(),
+        });
+    };
+    let fi = header.elements.iter().position(|e| e.name == "face");
+    let face_list = fi.and_then(|fi| {
+        let props = &header.elements[fi].properties;
+        props
+            .iter()
+            .position(|p| {
+                matches!(p.ty, PropType::List { .. })
+                    && (p.name == "vertex_indices" || p.name == "vertex_index")
+            })
+            .or_else(|| {
+                props
+                    .iter()
+                    .position(|p| matches!(p.ty, PropType::List { .. }))
+            })
+    });
+    let mut decoded = decode_body(path, bytes, &header, |i| {
+        if i == vi {
+            Some(None)
+        } else if Some(i) == fi {
+            Some(face_list)
+        } else {
+            None
+        }
+    })?;
+    let vcols = decoded
+        .get_mut(vi)
+        .and_then(Option::take)
+        .map(|d| d.columns)
+        .unwrap_or_default();
+    let cloud = cloud_from_columns(path, &header.elements[vi], vcols)?;
+    let nv = cloud.positions.len();
+    let mut faces = Vec::new();
+    if let Some(fi) = fi
+        && let Some(Decoded {
+            list: Some((items, spans)),
+            ..
+        }) = decoded.get_mut(fi).and_then(Option::take)
+    {
+        faces.reserve(spans.len());
+        for (row, &(start, len)) in spans.iter().enumerate() {
+            let idx = &items[start..start + len];
+            let mut ids = Vec::with_capacity(len);
+            for &v in idx {
+                if !(v >= 0.0 && v.fract() == 0.0 && (v as usize) < nv) {
+                    return Err(malformed(
+                        path,
+                        format!("face {row} refers to vertex {v}, but there are {nv} vertices"),
+                    ));
+                }
+                ids.push(v as u32);
+            }
+            for k in 1..ids.len().saturating_sub(1) {
+                faces.push([ids[0], ids[k], ids[k + 1]]);
+            }
+        }
+    }
+    let colors = cloud.colors;
+    Ok(TriangleMesh {
+        vertices: cloud.positions,
+        faces,
+        vertex_normals: cloud.normals,
+        vertex_colors: colors,
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Writing
+// ---------------------------------------------------------------------------------------------
+
+/// Where an output property takes its values from.
+enum Src<'a> {
+    Pos(usize),
+    Normal(usize),
+    Color(usize),
+    Curvature,
+    Label,
+    Instance,
+    Field(&'a ScalarField),
+    MeshPos(usize),
+    MeshNormal(usize),
+    MeshColor(usize),
+}
+
+struct OutProp<'a> {
+    name: String,
+    kind: ScalarKind,
+    src: Src<'a>,
+}
+
+/// F32 when every value survives a round trip through f32 (NaN included), else F64.
+fn float_kind<'a>(mut values: impl Iterator<Item = &'a f64>) -> ScalarKind {
+    if values.all(|&v| v.is_nan() || f64::from(v as f32) == v) {
+        ScalarKind::F32
+    } else {
+        ScalarKind::F64
+    }
+}
+
+fn cloud_props(cloud: &PointCloud) -> Vec<OutProp<'_>> {
+    let mut props = Vec::new();
+    let pk = cloud.position_kind.unwrap_or(ScalarKind::F32);
+    for (a, n) in ["x", "y", "z"].iter().enumerate() {
+        props.push(OutProp {
+            name: (*n).into(),
+            kind: pk,
+            src: Src::Pos(a),
+        });
+    }
+    if let Some(nr) = &cloud.normals {
+        let k = float_kind(nr.iter().flatten());
+        for (a, n) in ["nx", "ny", "nz"].iter().enumerate() {
+            props.push(OutProp {
+                name: (*n).into(),
+                kind: k,
+                src: Src::Normal(a),
+            });
+        }
+    }
+    if let Some(c) = &cloud.colors {
+        let k = if cloud.float_colors {
+            float_kind(c.iter().flatten())
+        } else {
+            ScalarKind::U8
+        };
+        for (a, n) in ["red", "green", "blue"].iter().enumerate() {
+            props.push(OutProp {
+                name: (*n).into(),
+                kind: k,
+                src: Src::Color(a),
+            });
+        }
+    }
+    if let Some(c) = &cloud.curvature {
+        props.push(OutProp {
+            name: "curvature".into(),
+            kind: float_kind(c.iter()),
+            src: Src::Curvature,
+        });
+    }
+    if cloud.labels.is_some() {
+        props.push(OutProp {
+            name: "label".into(),
+            kind: ScalarKind::I32,
+            src: Src::Label,
+        });
+    }
+    if cloud.instances.is_some() {
+        props.push(OutProp {
+            name: "instance".into(),
+            kind: ScalarKind::I32,
+            src: Src::Instance,
+        });
+    }
+    for f in &cloud.fields {
+        props.push(OutProp {
+            name: sanitize_name(&f.name),
+            kind: f.kind,
+            src: Src::Field(f),
+        });
+    }
+    props
+}
+
+/// PLY names are single tokens: replace anything else by `_`.
+fn sanitize_name(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.chars()
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+    {
+        s
+    } else {
+        format!("_{s}")
+    }
+}
+
+fn value_cloud(cloud: &PointCloud, src: &Src<'_>, i: usize) -> f64 {
+    match *src {
+        Src::Pos(a) => cloud.positions[i][a],
+        Src::Normal(a) => cloud.normals.as_ref().map_or(0.0, |v| v[i][a]),
+        Src::Color(a) => cloud.colors.as_ref().map_or(0.0, |v| {
+            if cloud.float_colors {
+                v[i][a]
+            } else {
+                f64::from(color_to_u8(v[i][a]))
+            }
+        }),
+        Src::Curvature => cloud.curvature.as_ref().map_or(0.0, |v| v[i]),
+        Src::Label => cloud.labels.as_ref().map_or(0.0, |v| f64::from(v[i])),
+        Src::Instance => cloud.instances.as_ref().map_or(0.0, |v| f64::from(v[i])),
+        Src::Field(f) => f.values[i],
+        _ => 0.0,
+    }
+}
+
+fn value_mesh(mesh: &TriangleMesh, src: &Src<'_>, i: usize) -> f64 {
+    match *src {
+        Src::MeshPos(a) => mesh.vertices[i][a],
+        Src::MeshNormal(a) => mesh.vertex_normals.as_ref().map_or(0.0, |v| v[i][a]),
+        Src::MeshColor(a) => mesh
+            .vertex_colors
+            .as_ref()
+            .map_or(0.0, |v| f64::from(color_to_u8(v[i][a]))),
+        _ => 0.0,
+    }
+}
+
+/// Appends `v` stored as `kind` (integers saturate; NaN becomes 0 for integer kinds).
+#[inline]
+fn put_bin(buf: &mut Vec<u8>, kind: ScalarKind, v: f64, big: bool) {
+    macro_rules! put {
+        ($x:expr) => {{
+            let x = $x;
+            if big {
+                buf.extend_from_slice(&x.to_be_bytes())
+            } else {
+                buf.extend_from_slice(&x.to_le_bytes())
+            }
+        }};
+    }
+    match kind {
+        ScalarKind::I8 => put!(v as i8),
+        ScalarKind::U8 => put!(v as u8),
+        ScalarKind::I16 => put!(v as i16),
+        ScalarKind::U16 => put!(v as u16),
+        ScalarKind::I32 => put!(v as i32),
+        ScalarKind::U32 => put!(v as u32),
+        ScalarKind::F32 => put!(v as f32),
+        ScalarKind::F64 => put!(v),
+    }
+}
+
+fn put_ascii(buf: &mut Vec<u8>, kind: ScalarKind, v: f64) {
+    use std::io::Write as _;
+    let _ = match kind {
+        ScalarKind::I8 => write!(buf, "{}", v as i8),
+        ScalarKind::U8 => write!(buf, "{}", v as u8),
+        ScalarKind::I16 => write!(buf, "{}", v as i16),
+        ScalarKind::U16 => write!(buf, "{}", v as u16),
+        ScalarKind::I32 => write!(buf, "{}", v as i32),
+        ScalarKind::U32 => write!(buf, "{}", v as u32),
+        ScalarKind::F32 => write!(buf, "{}", v as f32),
+        ScalarKind::F64 => write!(buf, "{v}"),
+    };
+}
+
+fn write_header(
+    out: &mut Vec<u8>,
+    encoding: PlyEncoding,
+    n: usize,
+    props: &[OutProp<'_>],
+    faces: Option<usize>,
+) {
+    use std::io::Write as _;
+    let _ = writeln!(
+        out,
+        "ply\nformat {} 1.0\ncomment written by pomona",
+        encoding.keyword()
+    );
+    let _ = writeln!(out, "element vertex {n}");
+    for p in props {
+        let _ = writeln!(out, "property {} {}", kind_name(p.kind), p.name);
+    }
+    if let Some(f) = faces {
+        let _ = writeln!(
+            out,
+            "element face {f}\nproperty list uchar int vertex_indices"
+        );
+    }
+    let _ = writeln!(out, "end_header");
+}
+
+/// Streams the vertex rows (and faces) in `encoding`, flushing in chunks.
+fn write_rows(
+    path: &Path,
+    w: &mut dyn Write,
+    encoding: PlyEncoding,
+    n: usize,
+    props: &[OutProp<'_>],
+    value: impl Fn(&Src<'_>, usize) -> f64,
+    faces: &[[u32; 3]],
+) -> Result<()> {
+    let big = encoding == PlyEncoding::BinaryBigEndian;
+    let mut buf: Vec<u8> = Vec::with_capacity(1 << 20);
+    for i in 0..n {
+        for (j, p) in props.iter().enumerate() {
+            let v = value(&p.src, i);
+            if encoding == PlyEncoding::Ascii {
+                if j > 0 {
+                    buf.push(b' ');
+                }
+                put_ascii(&mut buf, p.kind, v);
+            } else {
+                put_bin(&mut buf, p.kind, v, big);
+            }
+        }
+        if encoding == PlyEncoding::Ascii {
+            buf.push(b'\n');
+        }
+        if buf.len() > (1 << 20) - 4096 {
+            w.write_all(&buf).map_err(wio(path))?;
+            buf.clear();
+        }
+    }
+    for f in faces {
+        if encoding == PlyEncoding::Ascii {
+            use std::io::Write as _;
+            let _ = writeln!(buf, "3 {} {} {}", f[0], f[1], f[2]);
+        } else {
+            buf.push(3);
+            for &v in f {
+                put_bin(&mut buf, ScalarKind::I32, f64::from(v), big);
+            }
+        }
+        if buf.len() > (1 << 20) - 4096 {
+            w.write_all(&buf).map_err(wio(path))?;
+            buf.clear();
+        }
+    }
+    w.write_all(&buf).map_err(wio(path))
+}
+
+/// Writes a cloud as PLY, keeping every attribute and field (see the module notes for types).
+pub fn write_cloud(
+    path: &Path,
+    w: &mut dyn Write,
+    cloud: &PointCloud,
+    encoding: PlyEncoding,
+) -> Result<()> {
+    let props = cloud_props(cloud);
+    let mut head = Vec::new();
+    write_header(&mut head, encoding, cloud.len(), &props, None);
+    w.write_all(&head).map_err(wio(path))?;
+    write_rows(
+        path,
+        w,
+        encoding,
+        cloud.len(),
+        &props,
+        |s, i| value_cloud(cloud, s, i),
+        &[],
+    )
+}
+
+/// Writes a triangle mesh as PLY: vertex x y z [nx ny nz] [red green blue], then
+/// `list uchar int vertex_indices` faces. Coordinates are float when exact in f32, else double.
+pub fn write_mesh(
+    path: &Path,
+    w: &mut dyn Write,
+    mesh: &TriangleMesh,
+    encoding: PlyEncoding,
+) -> Result<()> {
+    let mut props = Vec::new();
+    let pk = float_kind(mesh.vertices.iter().flatten());
+    for (a, n) in ["x", "y", "z"].iter().enumerate() {
+        props.push(OutProp {
+            name: (*n).into(),
+            kind: pk,
+            src: Src::MeshPos(a),
+        });
+    }
+    if let Some(nr) = &mesh.vertex_normals {
+        let k = float_kind(nr.iter().flatten());
+        for (a, n) in ["nx", "ny", "nz"].iter().enumerate() {
+            props.push(OutProp {
+                name: (*n).into(),
+                kind: k,
+                src: Src::MeshNormal(a),
+            });
+        }
+    }
+    if mesh.vertex_colors.is_some() {
+        for (a, n) in ["red", "green", "blue"].iter().enumerate() {
+            props.push(OutProp {
+                name: (*n).into(),
+                kind: ScalarKind::U8,
+                src: Src::MeshColor(a),
+            });
+        }
+    }
+    let mut head = Vec::new();
+    write_header(
+        &mut head,
+        encoding,
+        mesh.vertices.len(),
+        &props,
+        Some(mesh.faces.len()),
+    );
+    w.write_all(&head).map_err(wio(path))?;
+    write_rows(
+        path,
+        w,
+        encoding,
+        mesh.vertices.len(),
+        &props,
+        |s, i| value_mesh(mesh, s, i),
+        &mesh.faces,
+    )
+}
