@@ -21,6 +21,7 @@ const ENCODINGS: [PcdEncoding; 3] = [
 fn keep() -> ReadOptions {
     ReadOptions {
         nan: NanPolicy::Keep,
+        ..Default::default()
     }
 }
 
@@ -322,7 +323,14 @@ fn organised_kinect_cloud_keep_and_drop_with_index_map_match_oracle() {
     assert!(nan_rows > 0, "the Kinect cloud has no-return pixels");
 
     for policy in [NanPolicy::Auto, NanPolicy::Drop] {
-        let auto = read(&path, &ReadOptions { nan: policy }).expect("Auto");
+        let auto = read(
+            &path,
+            &ReadOptions {
+                nan: policy,
+                ..Default::default()
+            },
+        )
+        .expect("Auto");
         assert_eq!(
             auto.len() as u64,
             meta["organized"]["n_finite"].as_u64().expect("n_finite")
@@ -363,6 +371,7 @@ fn organised_kinect_cloud_keep_and_drop_with_index_map_match_oracle() {
         &path,
         &ReadOptions {
             nan: NanPolicy::Error,
+            ..Default::default()
         },
     )
     .expect_err("Error policy");
@@ -375,7 +384,7 @@ fn organised_kinect_cloud_keep_and_drop_with_index_map_match_oracle() {
 
 /// A small unorganised cloud with every attribute and every extra kind.
 fn rich_cloud() -> PointCloud {
-    let n = 50;
+    let n: usize = 50;
     let kinds = [
         ScalarKind::I8,
         ScalarKind::U8,
@@ -522,7 +531,15 @@ fn lenient_header_count_n_fields_and_nan_rows_in_ascii() {
     assert_eq!(c.fields[0].kind, ScalarKind::U16);
     // Unorganised + NaN: Auto and Error fail naming the row; Drop keeps row 0 with its index.
     for nan in [NanPolicy::Auto, NanPolicy::Error] {
-        let e = parse("lenient.pcd", text.as_bytes(), &ReadOptions { nan }).expect_err("NaN");
+        let e = parse(
+            "lenient.pcd",
+            text.as_bytes(),
+            &ReadOptions {
+                nan,
+                ..Default::default()
+            },
+        )
+        .expect_err("NaN");
         assert!(matches!(e, Error::NonFinite { index: 1, .. }), "{e}");
         assert!(e.to_string().starts_with("lenient.pcd: point 1"), "{e}");
     }
@@ -531,6 +548,7 @@ fn lenient_header_count_n_fields_and_nan_rows_in_ascii() {
         text.as_bytes(),
         &ReadOptions {
             nan: NanPolicy::Drop,
+            ..Default::default()
         },
     )
     .expect("drop");
@@ -598,6 +616,16 @@ fn malformed_truncated_lying_and_empty_files_give_typed_errors_naming_the_file()
         "points_vs_width.pcd",
         &lie("POINTS 100", "POINTS 99", &bin),
         |e| matches!(e, Error::Malformed { detail, .. } if detail.contains("POINTS 99") && detail.contains("100")),
+    );
+    let fewer = lie(
+        "WIDTH 100\n",
+        "WIDTH 90\n",
+        &lie("POINTS 100", "POINTS 90", &bin),
+    );
+    expect_err(
+        "understated.pcd",
+        &fewer,
+        |e| matches!(e, Error::Malformed { detail, .. } if detail.contains("10 more records")),
     );
     let huge = lie(
         "WIDTH 100\n",

@@ -544,6 +544,17 @@ pub fn read_cloud(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Point
                     ),
                 ));
             }
+            let extra = body_bytes.len() - need;
+            if extra >= header.record_size.max(1) {
+                return Err(malformed(
+                    path,
+                    format!(
+                        "binary body holds {} bytes, {} more records than POINTS {n} declares",
+                        body_bytes.len(),
+                        extra / header.record_size.max(1)
+                    ),
+                ));
+            }
             body_bytes
         }
         PcdEncoding::BinaryCompressed => {
@@ -783,10 +794,10 @@ fn field_list(header: &PcdHeader) -> String {
 fn compact<T: Copy>(v: &mut Vec<T>, keep: &[usize]) {
     for (j, &i) in keep.iter().enumerate() {
         // `keep` is ascending and built from valid rows, so i ≥ j and both are in range.
-        if let Some(&x) = v.get(i) {
-            if let Some(slot) = v.get_mut(j) {
-                *slot = x;
-            }
+        if let Some(&x) = v.get(i)
+            && let Some(slot) = v.get_mut(j)
+        {
+            *slot = x;
         }
     }
     v.truncate(keep.len());
