@@ -501,3 +501,119 @@ fn check_mesh(path: &Path, mesh: &TriangleMesh) -> Result<()> {
 pub(crate) fn wio(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |e| Error::io(path, e)
 }
+
+/// Per-channel statistics of colours in [0, 1].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChannelStats {
+    /// Mean value.
+    pub mean: f64,
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+/// What `pomona info` reports about a cloud: counts, attribute list, bounds, colour statistics
+/// and the label histogram. Computed by [`summarize`], printed by the CLI.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CloudSummary {
+    /// Number of points.
+    pub points: usize,
+    /// Points with a NaN or infinite coordinate.
+    pub non_finite: usize,
+    /// Attributes present, as (name, storage type) pairs in writer order.
+    pub attributes: Vec<(String, String)>,
+    /// Axis-aligned bounds over finite points.
+    pub bounds: Option<([f64; 3], [f64; 3])>,
+    /// Red, green and blue statistics, when there are colours.
+    pub colors: Option<[ChannelStats; 3]>,
+    /// Number of points per label (sorted by label), when there are labels.
+    pub labels: Option<Vec<(i32, usize)>>,
+    /// Number of distinct instance ids, when there are instances.
+    pub instances: Option<usize>,
+    /// Normals whose length differs from 1 by more than [`NORMAL_TOLERANCE`] (zero/NaN excluded).
+    pub non_unit_normals: Option<usize>,
+}
+
+fn kind_label(k: crate::cloud::ScalarKind) -> String {
+    ply::kind_name(k).to_string()
+}
+
+/// Summarises a cloud for display.
+pub fn summarize(cloud: &PointCloud) -> CloudSummary {
+    use crate::cloud::ScalarKind;
+    let pk = cloud.position_kind.unwrap_or(ScalarKind::F32);
+    let mut attributes = vec![("x y z".to_string(), kind_label(pk))];
+    if cloud.normals.is_some() {
+        attributes.push(("nx ny nz".into(), "float".into()));
+    }
+    if cloud.colors.is_some() {
+        let t = if cloud.float_colors { "float" } else { "uchar" };
+        attributes.push(("red green blue".into(), t.into()));
+    }
+    if cloud.curvature.is_some() {
+        attributes.push(("curvature".into(), "float".into()));
+    }
+    if cloud.labels.is_some() {
+        attributes.push(("label".into(), "int".into()));
+    }
+    if cloud.instances.is_some() {
+        attributes.push(("instance".into(), "int".into()));
+    }
+    for f in &cloud.fields {
+        attributes.push((f.name.clone(), kind_label(f.kind)));
+    }
+    let colors = cloud.colors.as_ref().filter(|c| !c.is_empty()).map(|c| {
+        let mut out = [ChannelStats {
+            mean: 0.0,
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+        }; 3];
+        for p in c {
+            for (s, &v) in out.iter_mut().zip(p) {
+                s.mean += v;
+                s.min = s.min.min(v);
+                s.max = s.max.max(v);
+            }
+        }
+        for s in &mut out {
+            s.mean /= c.len() as f64;
+        }
+        out
+    });
+    let labels = cloud.labels.as_ref().map(|l| {
+        let mut h = std::collections::BTreeMap::<i32, usize>::new();
+        for &v in l {
+            *h.entry(v).or_default() += 1;
+        }
+        h.into_iter().collect()
+    });
+    let instances = cloud.instances.as_ref().map(|l| {
+        let mut v = l.clone();
+        v.sort_unstable();
+        v.dedup();
+        v.len()
+    });
+    let non_unit_normals = cloud.normals.as_ref().map(|n| {
+        n.iter()
+            .filter(|n| {
+                let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                len.is_finite() && len > 0.0 && (len - 1.0).abs() > NORMAL_TOLERANCE
+            })
+            .count()
+    });
+    CloudSummary {
+        points: cloud.len(),
+        non_finite: cloud
+            .positions
+            .iter()
+            .filter(|p| !p.iter().all(|v| v.is_finite()))
+            .count(),
+        attributes,
+        bounds: cloud.bounds(),
+        colors,
+        labels,
+        instances,
+        non_unit_normals,
+    }
+}
