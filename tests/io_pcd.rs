@@ -830,3 +830,32 @@ fn million_point_binary_and_compressed_reads_are_fast() {
         assert!(best < 1.0, "{enc:?} read took {best} s");
     }
 }
+
+#[test]
+fn dispatch_reads_real_pcds_and_writes_each_pcd_encoding_atomically() {
+    let Some(shared) = common::shared_dir("dispatch_reads_real_pcds") else {
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let t = shared.join("data/real");
+    for rel in [
+        "pcl/test/office1.pcd",
+        "Open3D/examples/test_data/fragment.pcd",
+        "pcl-data/tutorials/template_alignment/object_template_0.pcd",
+    ] {
+        let src = t.join(rel);
+        let direct = read(&src, &keep()).expect("direct");
+        let via = pomona::io::read_cloud_with(&src, &keep()).unwrap_or_else(|e| panic!("{e}"));
+        assert_same_cloud(&direct, &via, &format!("{rel}: dispatch vs direct"));
+        for enc in ENCODINGS {
+            let out = dir.path().join(format!("out_{enc:?}.pcd"));
+            let opts = pomona::io::WriteOptions {
+                pcd: enc,
+                ..Default::default()
+            };
+            pomona::io::write_cloud_with(&out, &via, &opts).unwrap_or_else(|e| panic!("{e}"));
+            let back = pomona::io::read_cloud_with(&out, &keep()).expect("read back");
+            assert_same_cloud(&via, &back, &format!("{rel} via dispatch {enc:?}"));
+        }
+    }
+}
