@@ -14,6 +14,7 @@
 
 pub mod atomic;
 pub mod class;
+pub mod classify;
 pub mod cloud;
 pub mod error;
 pub mod filter;

@@ -1,0 +1,159 @@
+//! The RBF C-SVC and svm-scale against the LIBSVM 3.24 oracle `oracles/e_svm_corn`
+//! (ALGORITHMS.md §8.1–8.2; oracles README rows e2/e3): 2100 training and 900 test Color-FPFH
+//! rows of a labelled corn scan, `svm-train -s 0 -t 2 -c 8 -g 0.05` at the default tolerance and
+//! at `-e 1e-7`.
+
+mod common;
+
+use std::path::Path;
+
+use pomona::classify::{ScaleMethod, Scaler, SvmModel, SvmParams};
+
+struct Oracle {
+    train_raw: Vec<Vec<f64>>,
+    train: Vec<Vec<f64>>,
+    train_labels: Vec<i32>,
+    test: Vec<Vec<f64>>,
+}
+
+fn rows(path: &Path) -> Vec<Vec<f64>> {
+    let (v, s) = common::npy_f64(path);
+    assert_eq!(s.len(), 2, "{path:?}: expected 2-D");
+    v.chunks_exact(s[1]).map(|c| c.to_vec()).collect()
+}
+
+fn load(dir: &Path) -> Oracle {
+    let features = rows(&dir.join("features.npy"));
+    let (labels, _) = common::npy_i64(&dir.join("labels.npy"));
+    let (train_idx, _) = common::npy_i64(&dir.join("train_idx.npy"));
+    Oracle {
+        train_raw: train_idx
+            .iter()
+            .map(|&i| features[i as usize].clone())
+            .collect(),
+        train: rows(&dir.join("train_scaled.npy")),
+        train_labels: train_idx
+            .iter()
+            .map(|&i| labels[i as usize] as i32)
+            .collect(),
+        test: rows(&dir.join("test_scaled.npy")),
+    }
+}
+
+fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+/// Trains C = 8, γ = 0.05 at tolerance `eps` and returns (model, binary decision values, labels).
+fn train(o: &Oracle, eps: f64) -> (SvmModel, Vec<f64>, Vec<i32>) {
+    let params = SvmParams {
+        c: 8.0,
+        gamma: Some(0.05),
+        eps,
+        ..SvmParams::default()
+    };
+    let model = SvmModel::train(&o.train, &o.train_labels, &params).unwrap();
+    let pred = model.predict_many(&o.test).unwrap();
+    let dec = pred.iter().map(|p| p.decision[0]).collect();
+    let labels = pred.iter().map(|p| p.label).collect();
+    (model, dec, labels)
+}
+
+#[test]
+fn decision_values_match_libsvm_tight_tolerance_to_1e_3_with_identical_predictions() {
+    let Some(shared) = common::shared_dir("svm_oracle tight") else {
+        return;
+    };
+    let dir = shared.join("oracles/e_svm_corn");
+    let o = load(&dir);
+    let (model, dec, labels) = train(&o, 1e-7);
+    let (want, _) = common::npy_f64(&dir.join("dec_libsvm_eps1e-7.npy"));
+    let (pred, _) = common::npy_i64(&dir.join("pred_libsvm.npy"));
+    let diff = max_abs_diff(&dec, &want);
+    let mismatches = labels
+        .iter()
+        .zip(&pred)
+        .filter(|(a, b)| **a as i64 != **b)
+        .count();
+    eprintln!(
+        "tight (-e 1e-7): max |dec - libsvm| = {diff:.3e}, nSV = {} {:?}, rho = {:.9}, \
+         prediction mismatches = {mismatches}",
+        model.n_support(),
+        model.n_support_per_class(),
+        model.binary[0].rho
+    );
+    // LIBSVM's label order is [1, 2] (first seen in training), dec > 0 means label 1.
+    assert_eq!(model.classes, vec![1, 2]);
+    // Issue gate 1e-3; README e2 expects 5e-5 at this tolerance (LIBSVM keeps Q in float32).
+    assert!(diff <= 5e-5, "max |Δdec| = {diff}");
+    assert_eq!(mismatches, 0);
+    // svm.json → tight_tolerance: total_sv 324, rho −6.643932789807149.
+    assert_eq!(model.n_support(), 324);
+    assert!((model.binary[0].rho - -6.643932789807149).abs() <= 1e-3);
+}
+
+#[test]
+fn default_tolerance_matches_libsvm_within_the_oracles_bounds() {
+    let Some(shared) = common::shared_dir("svm_oracle default") else {
+        return;
+    };
+    let dir = shared.join("oracles/e_svm_corn");
+    let o = load(&dir);
+    let (model, dec, labels) = train(&o, 1e-3);
+    let (want, _) = common::npy_f64(&dir.join("dec_libsvm.npy"));
+    let (want_tight, _) = common::npy_f64(&dir.join("dec_libsvm_eps1e-7.npy"));
+    let (pred, _) = common::npy_i64(&dir.join("pred_libsvm.npy"));
+    let diff = max_abs_diff(&dec, &want);
+    let diff_tight = max_abs_diff(&dec, &want_tight);
+    let mismatches = labels
+        .iter()
+        .zip(&pred)
+        .filter(|(a, b)| **a as i64 != **b)
+        .count();
+    eprintln!(
+        "default (-e 1e-3): max |dec - libsvm| = {diff:.3e}, vs tight libsvm = {diff_tight:.3e}, \
+         nSV = {} {:?}, mismatches = {mismatches}",
+        model.n_support(),
+        model.n_support_per_class()
+    );
+    // README e2: |Δdec| ≤ 2e-3 at ε = 1e-3, identical predictions, SV count 324 ± 1 %.
+    assert!(diff <= 2e-3, "max |Δdec| = {diff}");
+    assert_eq!(mismatches, 0);
+    assert!((model.n_support() as f64 - 324.0).abs() <= 3.24);
+}
+
+#[test]
+fn scaler_reproduces_svm_scale_on_the_oracle() {
+    let Some(shared) = common::shared_dir("svm_oracle scaling") else {
+        return;
+    };
+    let dir = shared.join("oracles/e_svm_corn");
+    let o = load(&dir);
+    let scaler = Scaler::fit(&o.train_raw, ScaleMethod::default()).unwrap();
+    let text = std::fs::read_to_string(dir.join("scaling.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let vec_of = |k: &str| -> Vec<f64> {
+        json[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
+    assert_eq!(scaler.offset, vec_of("feature_min"), "per-feature minima");
+    assert_eq!(scaler.spread, vec_of("feature_max"), "per-feature maxima");
+    let scaled = scaler.transform(&o.train_raw).unwrap();
+    let flat: Vec<f64> = scaled.concat();
+    let want: Vec<f64> = o.train.concat();
+    let diff = max_abs_diff(&flat, &want);
+    let lo = flat.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = flat.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    eprintln!("scaling: max |ours - svm-scale %g output| = {diff:.3e}, range [{lo}, {hi}]");
+    // svm-scale prints %g (6 significant digits): README e2 bound 1e-5.
+    assert!(diff <= 1e-5, "max |Δ| = {diff}");
+    assert_eq!((lo, hi), (-1.0, 1.0));
+}
