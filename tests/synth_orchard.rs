@@ -1,0 +1,223 @@
+//! Synthetic orchard scenes and datasets (issue 3 items 1–4, 6, 7).
+//!
+//! Oracles: byte comparison of two runs (determinism); the generator's own exact apple shapes
+//! (points on their apple); the definition of `blocked`; the split rule (no tree on both sides).
+
+use pomona::Class;
+use pomona::synth::dataset::{DatasetParams, Manifest, Split};
+use pomona::synth::kinect::{KinectParams, Lighting};
+use pomona::synth::orchard::{self, OrchardParams, OrchardScene, SceneTruth};
+use pomona::synth::vecmath::{add, scale};
+use std::collections::BTreeSet;
+use std::path::Path;
+
+fn scene(seed: u64, distance: f64, lighting: Lighting) -> OrchardScene {
+    let mut p = OrchardParams::from_seed(seed);
+    p.view.distance = Some(distance);
+    p.view.lighting = Some(lighting);
+    orchard::generate(&p).expect("generate")
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// Same seed → byte-identical scene.ply, scene.json, camera.png, classes.png; another seed →
+/// different files.
+#[test]
+fn same_seed_gives_identical_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gen_into = |seed: u64, name: &str| {
+        let dir = tmp.path().join(name);
+        let s = orchard::generate(&OrchardParams::from_seed(seed)).unwrap();
+        pomona::synth::write_scene(&dir, &s).unwrap();
+        files(&dir)
+    };
+    let a = gen_into(11, "a");
+    let b = gen_into(11, "b");
+    let names: Vec<&str> = a.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(
+        names,
+        ["camera.png", "classes.png", "scene.json", "scene.ply"]
+    );
+    for ((na, ba), (nb, bb)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        assert!(ba == bb, "{na} differs between two runs with the same seed");
+        assert!(ba.len() > 1000, "{na} is suspiciously small");
+    }
+    let c = gen_into(12, "c");
+    for ((na, ba), (_, bc)) in a.iter().zip(&c) {
+        assert!(ba != bc, "{na} is identical for seeds 11 and 12");
+    }
+    // The sidecar parses back to the in-memory truth, and the PLY has the promised properties.
+    let json = std::fs::read_to_string(tmp.path().join("a/scene.json")).unwrap();
+    let truth: SceneTruth = serde_json::from_str(&json).unwrap();
+    assert_eq!(
+        truth.generator.tree_seed,
+        OrchardParams::from_seed(11).tree_seed
+    );
+    let ply = &a.iter().find(|(n, _)| n == "scene.ply").unwrap().1;
+    let header_end = ply.windows(10).position(|w| w == b"end_header").unwrap();
+    let header = String::from_utf8_lossy(&ply[..header_end]);
+    assert!(header.contains("format binary_little_endian"), "{header}");
+    for prop in ["label", "instance", "pixel", "red"] {
+        assert!(
+            header.contains(prop),
+            "PLY header lacks `{prop}`:\n{header}"
+        );
+    }
+}
+
+/// All four classes appear with plausible shares; apples are present, some blocked and some
+/// free; `blocked` is exactly `visible_fraction < 0.5`; points ≤ visible pixels ≤ silhouette.
+#[test]
+fn class_counts_and_visibility_are_sensible() {
+    let mut blocked = 0;
+    let mut free = 0;
+    for (seed, d, l) in [(3, 1.2, Lighting::FrontLit), (4, 1.8, Lighting::BackLit)] {
+        let s = scene(seed, d, l);
+        let c = &s.truth.counts;
+        let n = c.total();
+        assert_eq!(n, s.cloud.len());
+        assert!(n > 100_000, "only {n} points");
+        assert!(
+            c.apple > 1000 && c.branch > 500 && c.leaf > 20_000 && c.other > 100,
+            "{c:?}"
+        );
+        assert!(c.leaf > c.apple, "leaves should dominate: {c:?}");
+        let labels = s.cloud.labels.as_ref().unwrap();
+        let inst = s.cloud.instances.as_ref().unwrap();
+        for (l, i) in labels.iter().zip(inst) {
+            assert!(Class::from_id(*l).is_some());
+            if *l == Class::Apple.id() {
+                assert!((*i as usize) < s.truth.apples.len());
+            }
+            if *l == Class::Leaf.id() || *l == Class::Branch.id() {
+                assert!(
+                    *i >= s.truth.apples.len() as i32,
+                    "leaf/branch ids follow apple ids"
+                );
+            }
+        }
+        for a in &s.truth.apples {
+            assert_eq!(a.blocked, a.visible_fraction < 0.5);
+            assert!(a.visible_pixels <= a.silhouette_pixels);
+            assert!(a.points <= a.visible_pixels);
+            if a.silhouette_pixels > 0 {
+                if a.blocked {
+                    blocked += 1;
+                } else {
+                    free += 1;
+                }
+            }
+        }
+    }
+    assert!(blocked > 0 && free > 0, "blocked {blocked}, free {free}");
+}
+
+/// Every apple point lies on its apple's exact surface within 5 σ of the depth noise + 1.5 mm
+/// (tessellation), and the recorded radius is the generator's (half the diameter).
+#[test]
+fn apple_points_lie_on_their_true_surface() {
+    let s = scene(5, 1.0, Lighting::FrontLit);
+    let pose = &s.truth.sensor.pose;
+    let kp = &s.truth.sensor.params;
+    let labels = s.cloud.labels.as_ref().unwrap();
+    let inst = s.cloud.instances.as_ref().unwrap();
+    let mut checked = 0;
+    let mut worst: f64 = 0.0;
+    for ((p, &l), &i) in s.cloud.positions.iter().zip(labels).zip(inst) {
+        if l != Class::Apple.id() {
+            continue;
+        }
+        let apple = &s.apples[i as usize];
+        let r = &pose.rotation;
+        let w = add(
+            pose.position,
+            add(add(scale(r[0], p[0]), scale(r[1], p[1])), scale(r[2], p[2])),
+        );
+        let off = apple.radial_offset(w).abs();
+        let tol = 5.0 * kp.sigma(p[2]) + 0.0015;
+        assert!(
+            off <= tol,
+            "apple {i} point {p:?} is {off} m off its surface (tol {tol})"
+        );
+        worst = worst.max(off / tol);
+        checked += 1;
+    }
+    assert!(checked > 2000, "only {checked} apple points");
+    assert!(worst > 0.05, "no noise at all?");
+    for (t, a) in s.truth.apples.iter().zip(&s.apples) {
+        assert_eq!(t.radius, a.radius);
+        assert_eq!(t.diameter, 2.0 * a.radius);
+        assert!(
+            (0.0765..=0.0935).contains(&t.diameter),
+            "diameter {}",
+            t.diameter
+        );
+        let c = pose.to_sensor(a.centre);
+        assert!(c.iter().zip(&t.centre).all(|(x, y)| (x - y).abs() < 1e-12));
+    }
+}
+
+/// A dataset's manifest puts each tree wholly in train or test, the test trees being the last
+/// ~30 %, and lists every scene directory, which exists.
+#[test]
+fn dataset_split_is_by_tree() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = DatasetParams {
+        seed: 9,
+        trees: 4,
+        views: 2,
+        keep_fraction: 0.5,
+        kinect: KinectParams {
+            width: 128,
+            height: 106,
+            ..KinectParams::default()
+        },
+        ..DatasetParams::default()
+    };
+    let m = pomona::synth::write_dataset(tmp.path(), &p, |_| {}).unwrap();
+    let text = std::fs::read_to_string(tmp.path().join("manifest.json")).unwrap();
+    let back: Manifest = serde_json::from_str(&text).unwrap();
+    assert_eq!(back, m);
+    assert_eq!(m.scenes.len(), 8);
+    let train: BTreeSet<usize> = m
+        .scenes
+        .iter()
+        .filter(|s| s.split == Split::Train)
+        .map(|s| s.tree)
+        .collect();
+    let test: BTreeSet<usize> = m
+        .scenes
+        .iter()
+        .filter(|s| s.split == Split::Test)
+        .map(|s| s.tree)
+        .collect();
+    assert!(train.is_disjoint(&test), "train {train:?} test {test:?}");
+    assert_eq!(test.iter().copied().collect::<Vec<_>>(), m.test_trees);
+    assert_eq!(m.test_trees, vec![3]);
+    let lightings: BTreeSet<&str> = m.scenes.iter().map(|s| s.lighting.name()).collect();
+    assert_eq!(lightings.len(), 2, "both lighting conditions appear");
+    for s in &m.scenes {
+        let dir = tmp.path().join(&s.path);
+        for f in ["scene.ply", "scene.json", "camera.png", "classes.png"] {
+            assert!(dir.join(f).is_file(), "{} missing", dir.join(f).display());
+        }
+        assert!((0.8..=2.0).contains(&s.distance));
+    }
+    // Views of one tree share the tree seed; different trees do not.
+    assert_eq!(m.scenes[0].tree_seed, m.scenes[1].tree_seed);
+    assert_ne!(m.scenes[0].tree_seed, m.scenes[2].tree_seed);
+}
