@@ -18,6 +18,7 @@ pub mod classify;
 pub mod cloud;
 pub mod error;
 pub mod filter;
+pub mod fruit;
 pub mod io;
 pub mod mesh;
 pub mod metrics;

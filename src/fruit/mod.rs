@@ -1,0 +1,20 @@
+//! Fruit location: spheres fitted to the apple-coloured points (ALGORITHMS.md §10).
+//!
+//! - [`sphere`]: the sphere model, its 4-point minimal solve, the residual |‖p − c‖ − r|, the
+//!   algebraic (Kåsa) and geometric (Levenberg–Marquardt) least-squares fits.
+//! - [`ransac`]: the RANSAC loop (PCL `RandomSampleConsensus` semantics, our own seeded
+//!   ChaCha8 stream), adaptive iteration count from the confidence, radius bounds, refinement.
+//! - [`multi`]: several fruits per cluster (touching apples) by iterative extraction, and
+//!   merging of fruits split across clusters.
+//!
+//! Units are metres; the inlier threshold is a distance, never squared.
+
+pub mod multi;
+pub mod ransac;
+pub mod sphere;
+
+pub use multi::{FruitSphere, MultiSphereParams, MultiSphereResult, extract_spheres};
+pub use ransac::{
+    RansacParams, SphereFit, inliers_of, iterations_for, ransac_sphere, ransac_sphere_subset,
+};
+pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};

@@ -1,0 +1,332 @@
+//! RANSAC sphere detection (ALGORITHMS.md §10.2, the loop of PCL's `RandomSampleConsensus` with
+//! `SampleConsensusModelSphere`), followed by our two-stage least-squares refinement (§10.3).
+//!
+//! Each iteration draws 4 distinct points (ChaCha8Rng seeded from [`RansacParams::seed`], so a
+//! run is reproducible), solves the minimal sphere, and counts the points with
+//! |‖p − c‖ − r| < τ (strict). A sample whose points are degenerate (coplanar, coincident) is
+//! skipped without counting as an iteration (at most 10 × `max_iterations` skips); a model outside
+//! the radius bounds counts as an iteration with 0 inliers, as in PCL. The most inliers win; the
+//! first one wins ties. The number of iterations adapts to the inlier ratio w:
+//! k = log(1 − p)/log(1 − w⁴), and the loop stops when `iterations ≥ k` or `max_iterations`.
+//! The best model is then refined: Kåsa fit over its inliers, Levenberg–Marquardt from there,
+//! inliers recomputed; with `refine_rounds > 1` the refit repeats on the new inlier set until it
+//! stops changing (a fixed point of "fit the points within τ of the fit").
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::sphere::{LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
+use crate::error::{Error, Result};
+
+/// Settings of one RANSAC sphere search. Defaults are the project's (Appendix A): τ = 5 mm,
+/// r ∈ [25, 60] mm, p = 0.99, 1000 iterations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RansacParams {
+    /// Inlier threshold τ on |‖p − c‖ − r|, metres (not squared). Default 0.005.
+    pub threshold: f64,
+    /// Smallest acceptable radius, metres. Default 0.025.
+    pub radius_min: f64,
+    /// Largest acceptable radius, metres. Default 0.060.
+    pub radius_max: f64,
+    /// Probability p of drawing at least one all-inlier sample; sets the adaptive iteration
+    /// count. Default 0.99.
+    pub confidence: f64,
+    /// Hard cap on iterations (PCL's SACSegmentation uses 50 unless set). Default 1000.
+    pub max_iterations: usize,
+    /// Refine the best sample (Kåsa then LM over its inliers). Default true.
+    pub refine: bool,
+    /// How many refit rounds at most: 1 = refit once on the sample's inliers (PCL's
+    /// `optimizeModelCoefficients`); more = refit on the refined inliers until the set stops
+    /// changing. Default 5.
+    pub refine_rounds: usize,
+    /// Levenberg–Marquardt settings.
+    pub lm: LmParams,
+    /// Seed of the ChaCha8 generator.
+    pub seed: u64,
+}
+
+impl Default for RansacParams {
+    fn default() -> Self {
+        RansacParams {
+            threshold: 0.005,
+            radius_min: 0.025,
+            radius_max: 0.060,
+            confidence: 0.99,
+            max_iterations: 1000,
+            refine: true,
+            refine_rounds: 5,
+            lm: LmParams::default(),
+            seed: 0,
+        }
+    }
+}
+
+impl RansacParams {
+    /// Checks every parameter's domain.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.threshold > 0.0 && self.threshold.is_finite()) {
+            return Err(Error::InvalidParameter(format!(
+                "RANSAC sphere threshold must be positive and finite, got {}",
+                self.threshold
+            )));
+        }
+        if !(self.radius_min >= 0.0 && self.radius_min <= self.radius_max)
+            || self.radius_max.is_nan()
+        {
+            return Err(Error::InvalidParameter(format!(
+                "RANSAC sphere radius bounds must satisfy 0 <= min <= max, got [{}, {}]",
+                self.radius_min, self.radius_max
+            )));
+        }
+        if !(self.confidence > 0.0 && self.confidence < 1.0) {
+            return Err(Error::InvalidParameter(format!(
+                "RANSAC confidence must lie in (0, 1), got {}",
+                self.confidence
+            )));
+        }
+        if self.max_iterations == 0 {
+            return Err(Error::InvalidParameter(
+                "RANSAC max_iterations must be at least 1".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// True when the radius lies within the bounds.
+    pub fn radius_ok(&self, r: f64) -> bool {
+        r >= self.radius_min && r <= self.radius_max
+    }
+}
+
+/// The result of one RANSAC sphere search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SphereFit {
+    /// The final sphere (refined when refinement succeeded).
+    pub sphere: Sphere,
+    /// Indices (into the input points) with |‖p − c‖ − r| < τ for the final sphere, ascending.
+    pub inliers: Vec<usize>,
+    /// Root mean square of ‖p − c‖ − r over the final inliers.
+    pub rms: f64,
+    /// RANSAC iterations done (non-degenerate samples).
+    pub iterations: usize,
+    /// Degenerate samples skipped.
+    pub skipped: usize,
+    /// The best minimal-sample sphere, before refinement.
+    pub sample_sphere: Sphere,
+    /// Its inlier count.
+    pub sample_inliers: usize,
+    /// True when the final sphere is the least-squares refinement (false: the sample sphere).
+    pub refined: bool,
+}
+
+/// Adaptive iteration count k = log(1 − p)/log(1 − w⁴), with 1 − w⁴ clamped to [ε, 1 − ε].
+pub fn iterations_for(confidence: f64, inlier_ratio: f64) -> f64 {
+    let w4 = inlier_ratio.clamp(0.0, 1.0).powi(4);
+    let q = (1.0 - w4).clamp(f64::EPSILON, 1.0 - f64::EPSILON);
+    (1.0 - confidence).ln() / q.ln()
+}
+
+/// Squared-distance shell test equivalent to |‖p − c‖ − r| < τ.
+#[derive(Clone, Copy)]
+struct Shell {
+    c: [f64; 3],
+    lo2: f64,
+    hi2: f64,
+}
+
+impl Shell {
+    fn new(s: &Sphere, tau: f64) -> Shell {
+        let lo = s.radius - tau;
+        Shell {
+            c: s.center,
+            lo2: if lo > 0.0 { lo * lo } else { -1.0 },
+            hi2: (s.radius + tau) * (s.radius + tau),
+        }
+    }
+
+    #[inline]
+    fn contains(&self, p: &[f64; 3]) -> bool {
+        let d2 =
+            (p[0] - self.c[0]).powi(2) + (p[1] - self.c[1]).powi(2) + (p[2] - self.c[2]).powi(2);
+        d2 > self.lo2 && d2 < self.hi2
+    }
+}
+
+fn count_inliers(points: &[[f64; 3]], subset: &[usize], shell: &Shell) -> usize {
+    subset
+        .iter()
+        .filter(|&&i| shell.contains(&points[i]))
+        .count()
+}
+
+/// Indices of `subset` whose residual to `sphere` is below `tau` (strict), in subset order.
+pub fn inliers_of(points: &[[f64; 3]], subset: &[usize], sphere: &Sphere, tau: f64) -> Vec<usize> {
+    let shell = Shell::new(sphere, tau);
+    subset
+        .iter()
+        .copied()
+        .filter(|&i| shell.contains(&points[i]))
+        .collect()
+}
+
+fn rms_of(points: &[[f64; 3]], idx: &[usize], s: &Sphere) -> f64 {
+    if idx.is_empty() {
+        return 0.0;
+    }
+    let ss: f64 = idx
+        .iter()
+        .map(|&i| s.signed_distance(&points[i]).powi(2))
+        .sum();
+    (ss / idx.len() as f64).sqrt()
+}
+
+/// RANSAC sphere over all `points`. See [`ransac_sphere_subset`].
+pub fn ransac_sphere(points: &[[f64; 3]], params: &RansacParams) -> Result<Option<SphereFit>> {
+    let all: Vec<usize> = (0..points.len()).collect();
+    ransac_sphere_subset(points, &all, params)
+}
+
+/// RANSAC sphere over `points[subset]`; inlier indices refer to `points`.
+///
+/// `Ok(None)` when no valid sphere was found (fewer than 4 points, only degenerate samples, or
+/// no model within the radius bounds with at least one inlier). Errors on invalid parameters, an
+/// index outside `points`, or a non-finite point in the subset.
+pub fn ransac_sphere_subset(
+    points: &[[f64; 3]],
+    subset: &[usize],
+    params: &RansacParams,
+) -> Result<Option<SphereFit>> {
+    params.validate()?;
+    if let Some(&i) = subset.iter().find(|&&i| i >= points.len()) {
+        return Err(Error::InvalidInput(format!(
+            "RANSAC subset index {i} is outside the {} points",
+            points.len()
+        )));
+    }
+    if let Some(&i) = subset
+        .iter()
+        .find(|&&i| !points[i].iter().all(|v| v.is_finite()))
+    {
+        return Err(Error::InvalidInput(format!(
+            "point {i} has a non-finite coordinate {:?}",
+            points[i]
+        )));
+    }
+    let n = subset.len();
+    if n < 4 {
+        return Ok(None);
+    }
+    let tau = params.threshold;
+    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
+    let max_skip = params.max_iterations.saturating_mul(10);
+    let mut best: Option<(Sphere, usize)> = None;
+    let mut k_est = f64::INFINITY;
+    let (mut iterations, mut skipped) = (0usize, 0usize);
+    while (iterations as f64) < k_est && iterations < params.max_iterations && skipped < max_skip {
+        let mut pick = [0usize; 4];
+        let mut filled = 0;
+        while filled < 4 {
+            let j = rng.random_range(0..n);
+            if !pick[..filled].contains(&j) {
+                pick[filled] = j;
+                filled += 1;
+            }
+        }
+        let sample = pick.map(|j| points[subset[j]]);
+        let Some(model) = sphere_from_four(&sample) else {
+            skipped += 1;
+            continue;
+        };
+        iterations += 1;
+        if !params.radius_ok(model.radius) {
+            continue;
+        }
+        let count = count_inliers(points, subset, &Shell::new(&model, tau));
+        if count > best.map_or(0, |b| b.1) {
+            best = Some((model, count));
+            k_est = iterations_for(params.confidence, count as f64 / n as f64);
+        }
+    }
+    let Some((sample_sphere, sample_inliers)) = best else {
+        return Ok(None);
+    };
+    let mut sphere = sample_sphere;
+    let mut inliers = inliers_of(points, subset, &sphere, tau);
+    let mut refined = false;
+    if params.refine {
+        for _ in 0..params.refine_rounds.max(1) {
+            if inliers.len() <= 4 {
+                break;
+            }
+            let start = fit_algebraic(points, &inliers)
+                .filter(|s| params.radius_ok(s.radius))
+                .unwrap_or(sphere);
+            let Some(fit) = fit_geometric(points, &inliers, &start, &params.lm) else {
+                break;
+            };
+            if !params.radius_ok(fit.sphere.radius) {
+                break;
+            }
+            let new_inliers = inliers_of(points, subset, &fit.sphere, tau);
+            if new_inliers.len() <= 4 {
+                break;
+            }
+            sphere = fit.sphere;
+            refined = true;
+            let stable = new_inliers == inliers;
+            inliers = new_inliers;
+            if stable {
+                break;
+            }
+        }
+    }
+    inliers.sort_unstable();
+    let rms = rms_of(points, &inliers, &sphere);
+    Ok(Some(SphereFit {
+        sphere,
+        inliers,
+        rms,
+        iterations,
+        skipped,
+        sample_sphere,
+        sample_inliers,
+        refined,
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iteration_count_from_confidence() {
+        // w = 0.5: log(0.01)/log(1 − 1/16) = 71.36.
+        let k = iterations_for(0.99, 0.5);
+        assert!((k - 71.36).abs() < 0.01, "{k}");
+        // All inliers: 1 − w⁴ is clamped, so k is tiny but finite.
+        assert!(iterations_for(0.99, 1.0) < 1.0);
+    }
+
+    #[test]
+    fn invalid_parameters_are_errors() {
+        let pts = vec![[0.0; 3]; 10];
+        for p in [
+            RansacParams {
+                threshold: 0.0,
+                ..Default::default()
+            },
+            RansacParams {
+                radius_min: 0.1,
+                radius_max: 0.05,
+                ..Default::default()
+            },
+            RansacParams {
+                confidence: 1.0,
+                ..Default::default()
+            },
+        ] {
+            assert!(ransac_sphere(&pts, &p).is_err());
+        }
+        assert!(ransac_sphere_subset(&pts, &[0, 1, 2, 99], &RansacParams::default()).is_err());
+    }
+}
