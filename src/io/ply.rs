@@ -210,6 +210,34 @@ fn truncated(path: &Path, detail: impl Into<String>) -> Error {
     }
 }
 
+/// Turns a ply-rs-bw header error into a one-line message with the file line number.
+fn header_error(path: &Path, bytes: &[u8], e: &ply_rs_bw::parser::ParseError) -> Error {
+    let msg = e.to_string();
+    let line = e.line().or_else(|| {
+        // "Line N: ..." when the crate knows it.
+        msg.strip_prefix("Line ")
+            .and_then(|r| r.split(':').next())
+            .and_then(|n| n.trim().parse().ok())
+    });
+    let text = line.and_then(|l| {
+        String::from_utf8_lossy(&bytes[..bytes.len().min(1 << 16)])
+            .lines()
+            .nth(l.saturating_sub(1))
+            .map(|t| t.trim().chars().take(80).collect::<String>())
+    });
+    let detail = match (line, text) {
+        (Some(l), Some(t)) if msg.contains("Couldn't parse") || msg.contains("Expected") => {
+            format!("line {l}: cannot parse header line `{t}`")
+        }
+        (Some(l), _) => {
+            let m = msg.split_once(": ").map_or(msg.as_str(), |m| m.1);
+            format!("line {l}: {}", m.lines().next().unwrap_or(m))
+        }
+        (None, _) => format!("bad header: {}", msg.lines().next().unwrap_or(&msg)),
+    };
+    malformed(path, detail)
+}
+
 /// Parses the header of a PLY file held in memory.
 pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
     if !bytes.starts_with(b"ply") {
@@ -220,18 +248,9 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
     }
     let parser = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new();
     let mut reader = ply_rs_bw::parser::Reader::new(std::io::Cursor::new(bytes));
-    let header = parser.read_header(&mut reader).map_err(|e| {
-        let line = e.line().map(|l| format!("line {l}: ")).unwrap_or_default();
-        let msg = e.to_string();
-        let msg = msg
-            .split_once(": ")
-            .filter(|_| e.line().is_some())
-            .map_or(msg.as_str(), |m| m.1);
-        malformed(
-            path,
-            format!("{line}bad header: {}", msg.replace(['\n', '\t'], " ")),
-        )
-    })?;
+    let header = parser
+        .read_header(&mut reader)
+        .map_err(|e| header_error(path, bytes, &e))?;
     let body_offset = usize::try_from(reader.get_ref().position()).unwrap_or(bytes.len());
     let head = bytes.get(..body_offset).unwrap_or(bytes);
     let header_text = String::from_utf8_lossy(head);
@@ -809,8 +828,15 @@ fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> R
             .map(|((a, b), c)| [a, b, c])
             .collect()
     };
+    // One storage type for all three axes: theirs when they agree, else double (lossless).
+    let kinds = [ix, iy, iz].map(|i| scalar_kind(elem, i));
+    let position_kind = if kinds.iter().all(|&k| k == kinds[0]) {
+        kinds[0]
+    } else {
+        ScalarKind::F64
+    };
     let mut cloud = PointCloud {
-        position_kind: Some(scalar_kind(elem, ix)),
+        position_kind: Some(position_kind),
         ..Default::default()
     };
     let (x, y, z) = (
@@ -824,7 +850,11 @@ fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> R
         elem,
         &[["nx", "ny", "nz"], ["normal_x", "normal_y", "normal_z"]],
     ) {
-        let (x, y, z) = (take_col(a, &mut cols, &mut used), take_col(b, &mut cols, &mut used), take_col(c, &mut cols, &mut used));
+        let (x, y, z) = (
+            take_col(a, &mut cols, &mut used),
+            take_col(b, &mut cols, &mut used),
+            take_col(c, &mut cols, &mut used),
+        );
         cloud.normals = Some(zip3(x, y, z));
     }
 
@@ -842,7 +872,11 @@ fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> R
         match kinds[0] {
             ScalarKind::U8 if same => {
                 let [a, b, c] = rgb;
-                let (r, g, bl) = (take_col(a, &mut cols, &mut used), take_col(b, &mut cols, &mut used), take_col(c, &mut cols, &mut used));
+                let (r, g, bl) = (
+                    take_col(a, &mut cols, &mut used),
+                    take_col(b, &mut cols, &mut used),
+                    take_col(c, &mut cols, &mut used),
+                );
                 let s = 1.0 / 255.0;
                 cloud.colors = Some(
                     r.into_iter()
@@ -862,7 +896,11 @@ fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> R
                 if same && rgb.iter().all(|&i| float_ok(&cols[i])) =>
             {
                 let [a, b, c] = rgb;
-                let (r, g, bl) = (take_col(a, &mut cols, &mut used), take_col(b, &mut cols, &mut used), take_col(c, &mut cols, &mut used));
+                let (r, g, bl) = (
+                    take_col(a, &mut cols, &mut used),
+                    take_col(b, &mut cols, &mut used),
+                    take_col(c, &mut cols, &mut used),
+                );
                 cloud.colors = Some(zip3(r, g, bl));
                 cloud.float_colors = true;
             }
@@ -882,10 +920,20 @@ fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> R
         })
     };
     if let Some(i) = pick(&LABEL_NAMES, &used, &cols) {
-        cloud.labels = Some(take_col(i, &mut cols, &mut used).into_iter().map(|v| v as i32).collect());
+        cloud.labels = Some(
+            take_col(i, &mut cols, &mut used)
+                .into_iter()
+                .map(|v| v as i32)
+                .collect(),
+        );
     }
     if let Some(i) = pick(&INSTANCE_NAMES, &used, &cols) {
-        cloud.instances = Some(take_col(i, &mut cols, &mut used).into_iter().map(|v| v as i32).collect());
+        cloud.instances = Some(
+            take_col(i, &mut cols, &mut used)
+                .into_iter()
+                .map(|v| v as i32)
+                .collect(),
+        );
     }
     for (i, p) in elem.properties.iter().enumerate() {
         if let PropType::Scalar(kind) = p.ty
@@ -1345,4 +1393,181 @@ pub fn write_mesh(
         |s, i| value_mesh(mesh, s, i),
         &mesh.faces,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    //! Every scalar type and alias in every encoding, colour/label/instance name variants, and
+    //! list properties, against hand-encoded bodies (independent of the writer).
+    use super::*;
+
+    const TYPES: [(&str, ScalarKind, f64, f64); 16] = [
+        ("char", ScalarKind::I8, -128.0, 127.0),
+        ("int8", ScalarKind::I8, -5.0, 7.0),
+        ("uchar", ScalarKind::U8, 0.0, 255.0),
+        ("uint8", ScalarKind::U8, 1.0, 200.0),
+        ("short", ScalarKind::I16, -32768.0, 32767.0),
+        ("int16", ScalarKind::I16, -3.0, 3.0),
+        ("ushort", ScalarKind::U16, 0.0, 65535.0),
+        ("uint16", ScalarKind::U16, 9.0, 10.0),
+        ("int", ScalarKind::I32, -2147483648.0, 2147483647.0),
+        ("int32", ScalarKind::I32, -1.0, 1.0),
+        ("uint", ScalarKind::U32, 0.0, 4294967295.0),
+        ("uint32", ScalarKind::U32, 5.0, 6.0),
+        ("float", ScalarKind::F32, -1.5, 0.1f32 as f64),
+        ("float32", ScalarKind::F32, 2.25, 1e-30f32 as f64),
+        ("double", ScalarKind::F64, 0.1, -1e300),
+        ("float64", ScalarKind::F64, std::f64::consts::PI, 2.5),
+    ];
+
+    fn encode(kind: ScalarKind, v: f64, big: bool, out: &mut Vec<u8>) {
+        put_bin(out, kind, v, big);
+    }
+
+    fn file(encoding: &str) -> Vec<u8> {
+        let mut h = format!("ply\nformat {encoding} 1.0\ncomment all types\nobj_info test\n");
+        h.push_str("element vertex 2\nproperty float x\nproperty float y\nproperty double z\n");
+        for (i, (t, ..)) in TYPES.iter().enumerate() {
+            h.push_str(&format!("property {t} p{i}\n"));
+        }
+        h.push_str("property float diffuse_red\nproperty float diffuse_green\n");
+        h.push_str("property float diffuse_blue\nproperty float class\n");
+        h.push_str("property ushort scalar_instance\nproperty float scalar_Classification\n");
+        h.push_str("element face 1\nproperty list uchar uint vertex_indices\n");
+        h.push_str("property float quality\nend_header\n");
+        let mut b = h.into_bytes();
+        let rows: [[f64; 3]; 2] = [[1.0, 2.0, 0.1], [-0.5, 1e-3f32 as f64, 7.0]];
+        let tail: [[f64; 6]; 2] = [
+            [0.0, 0.5, 1.0, 2.0, 9.0, 0.5],
+            [1.0, 0.25, 0.0, 0.0, 65535.0, 1.0],
+        ];
+        let big = encoding == "binary_big_endian";
+        for r in 0..2 {
+            let mut vals: Vec<(ScalarKind, f64)> = vec![
+                (ScalarKind::F32, rows[r][0]),
+                (ScalarKind::F32, rows[r][1]),
+                (ScalarKind::F64, rows[r][2]),
+            ];
+            for (_, k, lo, hi) in TYPES {
+                vals.push((k, if r == 0 { lo } else { hi }));
+            }
+            vals.push((ScalarKind::F32, tail[r][0]));
+            vals.push((ScalarKind::F32, tail[r][1]));
+            vals.push((ScalarKind::F32, tail[r][2]));
+            vals.push((ScalarKind::F32, tail[r][3]));
+            vals.push((ScalarKind::U16, tail[r][4]));
+            vals.push((ScalarKind::F32, tail[r][5]));
+            if encoding == "ascii" {
+                let t: Vec<String> = vals
+                    .iter()
+                    .map(|&(k, v)| match k {
+                        ScalarKind::F32 => format!("{}", v as f32),
+                        ScalarKind::F64 => format!("{v:e}"),
+                        _ => format!("{v}"),
+                    })
+                    .collect();
+                b.extend_from_slice(t.join(" ").as_bytes());
+                b.extend_from_slice(if r == 0 { b"\r\n" } else { b"\n" });
+            } else {
+                for (k, v) in vals {
+                    encode(k, v, big, &mut b);
+                }
+            }
+        }
+        if encoding == "ascii" {
+            b.extend_from_slice(b"4 0 1 1 0 0.5\n");
+        } else {
+            b.push(4);
+            for v in [0.0, 1.0, 1.0, 0.0] {
+                encode(ScalarKind::U32, v, big, &mut b);
+            }
+            encode(ScalarKind::F32, 0.5, big, &mut b);
+        }
+        b
+    }
+
+    #[test]
+    fn every_type_alias_and_encoding_decodes_exactly() {
+        let path = Path::new("types.ply");
+        for enc in ["ascii", "binary_little_endian", "binary_big_endian"] {
+            let bytes = file(enc);
+            let c = read_cloud(path, &bytes, &ReadOptions::default())
+                .unwrap_or_else(|e| panic!("{enc}: {e}"));
+            assert_eq!(c.len(), 2, "{enc}");
+            assert_eq!(c.position_kind, Some(ScalarKind::F64), "{enc}: float x, y with double z");
+            assert_eq!(c.positions[0], [1.0, 2.0, 0.1], "{enc}");
+            assert_eq!(c.positions[1], [-0.5, 1e-3f32 as f64, 7.0], "{enc}");
+            for (i, (t, k, lo, hi)) in TYPES.iter().enumerate() {
+                let f = c
+                    .field(&format!("p{i}"))
+                    .unwrap_or_else(|| panic!("{enc} {t}"));
+                assert_eq!(f.kind, *k, "{enc} {t}");
+                assert_eq!(f.values, vec![*lo, *hi], "{enc} {t}");
+            }
+            assert!(c.float_colors, "{enc}");
+            assert_eq!(
+                c.colors.as_deref(),
+                Some(&[[0.0, 0.5, 1.0], [1.0, 0.25, 0.0]][..]),
+                "{enc}"
+            );
+            assert_eq!(
+                c.labels.as_deref(),
+                Some(&[2, 0][..]),
+                "{enc}: class → labels"
+            );
+            assert_eq!(c.instances.as_deref(), Some(&[9, 65535][..]), "{enc}");
+            // Non-integral classification values stay a field, unchanged.
+            let sc = c.field("scalar_Classification").expect("kept as field");
+            assert_eq!(sc.values, vec![0.5, 1.0], "{enc}");
+            assert_eq!(
+                c.fields.len(),
+                17,
+                "{enc}: 16 typed fields + scalar_Classification"
+            );
+
+            let m = read_mesh(path, &bytes).unwrap();
+            assert_eq!(m.faces, vec![[0, 1, 1], [0, 1, 0]], "{enc}: quad fan");
+        }
+    }
+
+    #[test]
+    fn writer_round_trips_every_type_in_every_encoding() {
+        let path = Path::new("types.ply");
+        let src = read_cloud(path, &file("binary_little_endian"), &ReadOptions::default()).unwrap();
+        for enc in [
+            PlyEncoding::Ascii,
+            PlyEncoding::BinaryLittleEndian,
+            PlyEncoding::BinaryBigEndian,
+        ] {
+            let mut out = Vec::new();
+            write_cloud(path, &mut out, &src, enc).unwrap();
+            let back = read_cloud(path, &out, &ReadOptions::default()).unwrap();
+            assert_eq!(back, src, "{enc:?}");
+        }
+    }
+
+    #[test]
+    fn u8_colours_under_any_of_the_three_naming_schemes() {
+        for names in [
+            ["red", "green", "blue"],
+            ["r", "g", "b"],
+            ["diffuse_red", "diffuse_green", "diffuse_blue"],
+        ] {
+            let text = format!(
+                "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+                 property float z\nproperty uchar {}\nproperty uchar {}\nproperty uchar {}\n\
+                 property uchar alpha\nend_header\n0 0 0 255 128 0 77\n",
+                names[0], names[1], names[2]
+            );
+            let c =
+                read_cloud(Path::new("c.ply"), text.as_bytes(), &ReadOptions::default()).unwrap();
+            assert!(!c.float_colors);
+            assert_eq!(
+                c.colors.as_deref(),
+                Some(&[[1.0, 128.0 / 255.0, 0.0]][..]),
+                "{names:?}"
+            );
+            assert_eq!(c.field("alpha").map(|f| f.values.clone()), Some(vec![77.0]));
+        }
+    }
 }

@@ -461,6 +461,23 @@ pub fn write_cloud(path: &Path, w: &mut dyn Write, cloud: &PointCloud, sep: u8) 
         let _ = writeln!(buf, "//{}", names.join(&s.to_string()));
     }
     let f32_pos = cloud.position_kind == Some(ScalarKind::F32);
+    // Columns whose every value is exact in f32 are printed with f32 digits (shorter, and what
+    // the source stored); others with f64 digits.
+    fn exact32(mut v: impl Iterator<Item = f64>) -> bool {
+        v.all(|x| x.is_nan() || f64::from(x as f32) == x)
+    }
+    let f32_normals = cloud
+        .normals
+        .as_ref()
+        .is_some_and(|n| exact32(n.iter().flatten().copied()));
+    let f32_colors = cloud
+        .colors
+        .as_ref()
+        .is_some_and(|n| exact32(n.iter().flatten().copied()));
+    let f32_curv = cloud
+        .curvature
+        .as_ref()
+        .is_some_and(|n| exact32(n.iter().copied()));
     for i in 0..n {
         let p = cloud.positions[i];
         for (a, v) in p.iter().enumerate() {
@@ -473,7 +490,7 @@ pub fn write_cloud(path: &Path, w: &mut dyn Write, cloud: &PointCloud, sep: u8) 
             for v in c[i] {
                 buf.push(sep);
                 if cloud.float_colors {
-                    put_float(&mut buf, v, false);
+                    put_float(&mut buf, v, f32_colors);
                 } else {
                     put_int(&mut buf, f64::from(color_to_u8(v)));
                 }
@@ -482,12 +499,12 @@ pub fn write_cloud(path: &Path, w: &mut dyn Write, cloud: &PointCloud, sep: u8) 
         if let Some(nr) = &cloud.normals {
             for v in nr[i] {
                 buf.push(sep);
-                put_float(&mut buf, v, false);
+                put_float(&mut buf, v, f32_normals);
             }
         }
         if let Some(c) = &cloud.curvature {
             buf.push(sep);
-            put_float(&mut buf, c[i], false);
+            put_float(&mut buf, c[i], f32_curv);
         }
         if let Some(l) = &cloud.labels {
             buf.push(sep);
@@ -500,7 +517,8 @@ pub fn write_cloud(path: &Path, w: &mut dyn Write, cloud: &PointCloud, sep: u8) 
         for f in &cloud.fields {
             buf.push(sep);
             match f.kind {
-                ScalarKind::F32 | ScalarKind::F64 => put_float(&mut buf, f.values[i], false),
+                ScalarKind::F32 => put_float(&mut buf, f.values[i], true),
+                ScalarKind::F64 => put_float(&mut buf, f.values[i], false),
                 _ => put_int(&mut buf, f.values[i]),
             }
         }
