@@ -859,3 +859,36 @@ fn dispatch_reads_real_pcds_and_writes_each_pcd_encoding_atomically() {
         }
     }
 }
+
+#[test]
+fn compressed_padding_block_may_be_present_or_absent() {
+    // FIELDS x y z _ : PCL's column-major blocks, with and without the 4-byte padding block.
+    let xs = [1.0f32, 2.0];
+    let ys = [3.0f32, 4.0];
+    let zs = [5.0f32, 6.0];
+    let head =
+        "FIELDS x y z _\nSIZE 4 4 4 4\nTYPE F F F F\nWIDTH 2\nPOINTS 2\nDATA binary_compressed\n";
+    for with_padding in [true, false] {
+        let mut raw = Vec::new();
+        for col in [&xs, &ys, &zs] {
+            for v in col.iter() {
+                raw.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        if with_padding {
+            raw.extend_from_slice(&[0xAB; 8]);
+        }
+        let packed = lzf::compress(&raw);
+        let mut file = head.as_bytes().to_vec();
+        file.extend_from_slice(&(packed.len() as u32).to_le_bytes());
+        file.extend_from_slice(&(raw.len() as u32).to_le_bytes());
+        file.extend_from_slice(&packed);
+        let c = parse("pad.pcd", &file, &keep()).expect("padding layout");
+        assert_eq!(
+            c.positions,
+            vec![[1.0, 3.0, 5.0], [2.0, 4.0, 6.0]],
+            "padding {with_padding}"
+        );
+        assert!(c.fields.is_empty());
+    }
+}

@@ -36,6 +36,7 @@
 use crate::cloud::{Organization, PointCloud, ScalarField, ScalarKind, color_from_u8, color_to_u8};
 use crate::error::{Error, Result};
 use crate::io::{NanPolicy, ReadOptions};
+use rayon::prelude::*;
 use std::io::Write;
 use std::path::Path;
 
@@ -472,9 +473,15 @@ fn vec3_column(body: &Body, fields: &[PcdField], idx: [usize; 3]) -> Vec<[f64; 3
                 .and_then(|s| s.first_chunk::<4>())
                 .map_or(0.0, |a| f64::from(f32::from_le_bytes(*a)))
         };
-        for (p, rec) in out.iter_mut().zip(body.data.chunks(body.record)) {
-            *p = [get(rec, offs[0]), get(rec, offs[1]), get(rec, offs[2])];
-        }
+        // Blocks of 64k points in parallel: first-touch of the output pages dominates.
+        const BLOCK: usize = 1 << 16;
+        out.par_chunks_mut(BLOCK)
+            .zip(body.data.par_chunks(BLOCK * body.record))
+            .for_each(|(o, d)| {
+                for (p, rec) in o.iter_mut().zip(d.chunks(body.record)) {
+                    *p = [get(rec, offs[0]), get(rec, offs[1]), get(rec, offs[2])];
+                }
+            });
         return out;
     }
     for (a, &fi) in idx.iter().enumerate() {
@@ -690,7 +697,7 @@ fn build_cloud(path: &Path, header: &PcdHeader, body: &Body) -> Result<PointClou
         used[fi] = true;
         let bits = column_bits(body, fi, &fields[fi]);
         let colors = bits
-            .iter()
+            .par_iter()
             .map(|&v| {
                 [
                     color_from_u8((v >> 16) as u8),
