@@ -580,9 +580,11 @@ fn expect_err(name: &str, bytes: &[u8], check: impl Fn(&Error) -> bool) {
 #[test]
 fn malformed_truncated_lying_and_empty_files_give_typed_errors_naming_the_file() {
     let bin = binary_cloud_bytes(100, PcdEncoding::Binary);
-    expect_err("trunc_bin.pcd", &bin[..bin.len() - 5], |e| {
-        matches!(e, Error::Truncated { .. })
-    });
+    expect_err(
+        "trunc_bin.pcd",
+        &bin[..bin.len() - 5],
+        |e| matches!(e, Error::Truncated { detail, .. } if detail.contains("point 99 is the first incomplete")),
+    );
     let comp = binary_cloud_bytes(100, PcdEncoding::BinaryCompressed);
     expect_err("trunc_comp.pcd", &comp[..comp.len() - 3], |e| {
         matches!(e, Error::Truncated { .. })

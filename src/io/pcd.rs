@@ -25,7 +25,8 @@
 //!
 //! Organised clouds (`HEIGHT > 1`) follow [`NanPolicy`]: `Keep` keeps every pixel and sets
 //! `organization`; `Auto` and `Drop` drop non-finite points and record each kept point's row
-//! `v·width + u` in `source_index`; `Error` (and `Auto` on an unorganised cloud) fails with
+//! `v·width + u` in `source_index` (it stays `None` when nothing was dropped, and then an
+//! organised cloud keeps its `organization`); `Error` (and `Auto` on an unorganised cloud) fails with
 //! [`Error::NonFinite`]. The `VIEWPOINT` translation goes to `PointCloud::viewpoint`; its
 //! orientation quaternion has no home in `PointCloud`, so it is available from
 //! [`read_header`] and can be written back with [`write_cloud_with`].
@@ -545,9 +546,10 @@ pub fn read_cloud(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Point
                 return Err(truncated(
                     path,
                     format!(
-                        "binary body holds {} bytes, but POINTS {n} × {} bytes per point needs {need}",
+                        "binary body holds {} bytes, but POINTS {n} × {} bytes per point needs {need} (point {} is the first incomplete one)",
                         body_bytes.len(),
-                        header.record_size
+                        header.record_size,
+                        body_bytes.len() / header.record_size.max(1)
                     ),
                 ));
             }
