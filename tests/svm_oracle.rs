@@ -157,3 +157,61 @@ fn scaler_reproduces_svm_scale_on_the_oracle() {
     assert!(diff <= 1e-5, "max |Δ| = {diff}");
     assert_eq!((lo, hi), (-1.0, 1.0));
 }
+
+/// GA (§8.3b defaults) versus a grid search with the same number of CV evaluations, on a
+/// 600-row stratified subset of the oracle's training rows (about the 590 segments of the
+/// paper's training set), 5-fold stratified CV (the oracle's points are independent samples, so
+/// each is its own group). Slow (minutes): `cargo test --release --test svm_oracle -- --ignored`.
+#[test]
+#[ignore]
+fn ga_versus_grid_search_of_the_same_budget_on_the_oracle() {
+    use pomona::classify::ga::{GaParams, grid_for_budget};
+    use pomona::classify::{grid_search, grouped_stratified_folds, tune_svm};
+    let Some(shared) = common::shared_dir("svm_oracle ga vs grid") else {
+        return;
+    };
+    let o = load(&shared.join("oracles/e_svm_corn"));
+    let pick: Vec<usize> = (0..o.train.len()).filter(|i| i % 7 < 2).collect();
+    let x: Vec<Vec<f64>> = pick.iter().map(|&i| o.train[i].clone()).collect();
+    let y: Vec<i32> = pick.iter().map(|&i| o.train_labels[i]).collect();
+    let ga = GaParams {
+        seed: 1,
+        ..GaParams::default()
+    };
+    let t0 = std::time::Instant::now();
+    let res = tune_svm(&x, &y, None, &SvmParams::default(), &ga, None).unwrap();
+    let t_ga = t0.elapsed().as_secs_f64();
+    let (gu, gw) = grid_for_budget(&ga, res.evaluations);
+    let folds = grouped_stratified_folds(&y, None, ga.folds, ga.seed).unwrap();
+    let t1 = std::time::Instant::now();
+    let grid = grid_search(&x, &y, &folds, &SvmParams::default(), &gu, &gw).unwrap();
+    let t_grid = t1.elapsed().as_secs_f64();
+    let default = pomona::classify::cv_fitness(&x, &y, &folds, &SvmParams::default()).unwrap();
+    eprintln!(
+        "n = {}: GA best CV acc {:.4} (C = {:.4}, gamma = {:.5}) after {} generations, {} evaluations, \
+         stopped early {}, {t_ga:.1} s; grid {}x{} = {} evaluations best CV acc {:.4} (C = {:.4}, \
+         gamma = {:.5}), {t_grid:.1} s; default C = 1, gamma = 1/d CV acc {:.4}",
+        x.len(),
+        res.best.fitness.accuracy,
+        res.best.c(),
+        res.best.gamma(),
+        res.history.len() - 1,
+        res.evaluations,
+        res.stopped_early,
+        gu.len(),
+        gw.len(),
+        grid.points.len(),
+        grid.best.fitness.accuracy,
+        grid.best.c(),
+        grid.best.gamma(),
+        default.accuracy
+    );
+    for g in &res.history {
+        eprintln!(
+            "  gen {:2}: best {:.4} mean {:.4} evals {}",
+            g.generation, g.best.fitness.accuracy, g.mean_accuracy, g.evaluations
+        );
+    }
+    // §8.3 oracle: GA-CV accuracy ≥ grid-search CV accuracy − 1 pp.
+    assert!(res.best.fitness.accuracy >= grid.best.fitness.accuracy - 0.01);
+}

@@ -44,6 +44,7 @@ impl Folds {
 ///
 /// `groups` gives one id per sample; `None` makes every sample its own group (plain stratified
 /// k-fold). Fails when there are fewer groups than folds or fewer than 2 folds.
+#[allow(clippy::needless_range_loop)] // folds and classes are indexed in parallel arrays
 pub fn grouped_stratified_folds(
     labels: &[i32],
     groups: Option<&[i64]>,
