@@ -31,8 +31,13 @@
 //! orientation quaternion has no home in `PointCloud`, so it is available from
 //! [`read_header`] and can be written back with [`write_cloud_with`].
 //!
+//! In ascii bodies a float-packed `rgb`/`rgba` token made only of digits is read as the decimal
+//! of its 32 bits (what PCL writes); any other token is parsed as a float and its bits used.
+//!
 //! Sizes declared by the header are never trusted for allocation: the body length is checked
-//! first (a file declaring 2·10⁹ points with a short body fails at once).
+//! first (a file declaring 2·10⁹ points with a short body fails at once). A body shorter than
+//! `POINTS` records is [`Error::Truncated`]; one holding whole records (or ascii rows) beyond
+//! `POINTS` is [`Error::Malformed`], since they would be silently lost.
 
 use crate::cloud::{Organization, PointCloud, ScalarField, ScalarKind, color_from_u8, color_to_u8};
 use crate::error::{Error, Result};
