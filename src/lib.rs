@@ -17,6 +17,7 @@ pub mod class;
 pub mod classify;
 pub mod cloud;
 pub mod error;
+pub mod features;
 pub mod filter;
 pub mod fruit;
 pub mod io;

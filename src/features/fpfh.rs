@@ -1,0 +1,499 @@
+//! Fast Point Feature Histograms (Rusu, Blodow & Beetz 2009), ALGORITHMS.md §5.
+//!
+//! For every query point the descriptor is 33 bins: three 11-bin histograms of the Darboux-frame
+//! angles θ (bins 0..11), α (11..22) and φ (22..33) between the point and its neighbours, as
+//! PCL's `FPFHSignature33` and Open3D's `Feature.data` lay them out.
+//!
+//! Two conventions, chosen with [`FpfhConvention`]:
+//! - [`FpfhConvention::Open3d`] reproduces `open3d.pipelines.registration.compute_fpfh_feature`
+//!   (to ≤ 1e-9 per bin on the oracle cloud): the SPFH skips result position 0, the neighbour
+//!   sum is weighted by 1/d² (squared distance), renormalised to 100 per block, and the point's
+//!   own SPFH is added, so each block sums to 200.
+//! - [`FpfhConvention::Pcl`] follows PCL's `FPFHEstimation`: the SPFH skips the point by index,
+//!   the neighbour sum is weighted the same way and renormalised to 100, and no own-SPFH term is
+//!   added (blocks sum to 100). PCL computes in f32; this is the same formula in f64.
+//!
+//! The pair features are evaluated in exactly the floating-point order of the peers (§5.1):
+//! dot products as `(x·x' + y·y') + z·z'`, no fused multiply-add, textbook cross products and the
+//! swap test as `acos(|a1|) > acos(|a2|)`. The swap test is discontinuous and neighbouring
+//! normals are often nearly equal, so any other order flips bins on a few per cent of points.
+//!
+//! Only the SPFHs that the requested queries need are computed (the queries and their
+//! neighbours), in parallel; the neighbour index is built once by the caller and shared.
+
+use crate::error::{Error, Result};
+use crate::search::{NeighborIndex, Neighborhoods, Search};
+use rayon::prelude::*;
+use std::f64::consts::PI;
+
+/// Number of bins of an FPFH (and SPFH) descriptor: 3 features × 11 bins.
+pub const FPFH_DIM: usize = 33;
+
+/// Bins per angular feature.
+pub const FPFH_BINS: usize = 11;
+
+/// One 33-bin histogram.
+pub type Histogram = [f64; FPFH_DIM];
+
+/// Which peer's normalisation an FPFH follows (ALGORITHMS.md §5.3–5.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FpfhConvention {
+    /// Open3D `compute_fpfh_feature`: blocks sum to 200 (neighbour term renormalised to 100 plus
+    /// the point's own SPFH); a point with no neighbour but itself gets 33 zeros.
+    #[default]
+    Open3d,
+    /// PCL `FPFHEstimation`: blocks sum to 100 (no own-SPFH term); the SPFH skips the point by
+    /// index rather than by result position. Identity: Pcl = Open3d − SPFH on duplicate-free data.
+    Pcl,
+}
+
+/// Parameters of [`compute_fpfh`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FpfhParams {
+    /// Neighbourhood of both the SPFH and the FPFH stage (the peers use one search for both).
+    /// The radius must exceed the normal-estimation radius.
+    pub search: Search,
+    /// Normalisation convention.
+    pub convention: FpfhConvention,
+    /// Also return each query's own SPFH in [`FpfhResult::spfh`] (costs 264 bytes per query).
+    pub keep_spfh: bool,
+}
+
+impl Default for FpfhParams {
+    /// The project default (ALGORITHMS.md §5.5 item 11): Hybrid(0.025 m, 100), Open3D convention.
+    fn default() -> Self {
+        FpfhParams {
+            search: Search::Hybrid {
+                radius: 0.025,
+                max_nn: 100,
+            },
+            convention: FpfhConvention::Open3d,
+            keep_spfh: false,
+        }
+    }
+}
+
+/// Output of [`compute_fpfh`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FpfhResult {
+    /// Cloud row of each descriptor, in the caller's query order (0..N when all points were
+    /// queried). Unlike Open3D's `indices` argument, the order is not re-sorted.
+    pub indices: Vec<usize>,
+    /// One 33-bin descriptor per query, parallel to `indices`.
+    pub features: Vec<Histogram>,
+    /// Each query's own SPFH (under the chosen convention) when `keep_spfh` was set, else empty.
+    pub spfh: Vec<Histogram>,
+    /// Number of neighbours (the point itself included) of each query, parallel to `indices`.
+    pub neighbor_counts: Vec<usize>,
+    /// How many SPFHs had to be computed (the queries and their neighbours).
+    pub n_spfh: usize,
+}
+
+#[inline(always)]
+fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    // Left to right, no FMA: the peers' evaluation order (§5.1).
+    (a[0] * b[0] + a[1] * b[1]) + a[2] * b[2]
+}
+
+#[inline(always)]
+fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// Half-width of the band around |a1| = |a2| in which the swap test is evaluated literally with
+/// `acos`. Outside it the order of |a1| and |a2| decides (acos is decreasing with slope ≤ −1, so
+/// a gap of 1e-12 in the argument is thousands of ulps in the result).
+const SWAP_BAND: f64 = 1e-12;
+
+/// The Darboux-frame pair features `(θ, α, φ, distance)` of source (p1, n1) and target (p2, n2),
+/// in PCL/Open3D's code convention (ALGORITHMS.md §5.1).
+///
+/// The point whose normal is more parallel to the connecting line becomes the frame source.
+/// Coincident points, or a line parallel to the source normal, give `(0, 0, 0, L)` features
+/// (binned as 5/16/27 by [`pair_bins`]). Normals must be unit length.
+#[inline]
+pub fn pair_features(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) -> [f64; 4] {
+    let mut d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
+    let len = dot(&d, &d).sqrt();
+    if len == 0.0 {
+        return [0.0; 4];
+    }
+    let a1 = dot(n1, &d) / len;
+    let a2 = dot(n2, &d) / len;
+    let (b1, b2) = (a1.abs(), a2.abs());
+    let swap = if (b1 - b2).abs() <= SWAP_BAND {
+        b1.acos() > b2.acos()
+    } else {
+        b1 < b2
+    };
+    let (u, nt, f3) = if swap {
+        d = [-d[0], -d[1], -d[2]];
+        (n2, n1, -a2)
+    } else {
+        (n1, n2, a1)
+    };
+    let mut v = cross(&d, u);
+    let vn = dot(&v, &v).sqrt();
+    if vn == 0.0 {
+        return [0.0, 0.0, 0.0, len];
+    }
+    v = [v[0] / vn, v[1] / vn, v[2] / vn];
+    let w = cross(u, &v);
+    let f2 = dot(&v, nt);
+    let f1 = dot(&w, nt).atan2(dot(u, nt));
+    [f1, f2, f3, len]
+}
+
+/// The three histogram positions (0..11, 11..22, 22..33) of a pair's features (§5.2), in
+/// Open3D's exact arithmetic order; out-of-range values clamp to the end bins.
+#[inline]
+pub fn pair_bins(f: &[f64; 4]) -> [usize; 3] {
+    #[inline(always)]
+    fn clamp_bin(x: f64) -> usize {
+        // `as` saturates (and maps NaN to 0), so this cannot panic.
+        let b = x.floor() as i64;
+        b.clamp(0, FPFH_BINS as i64 - 1) as usize
+    }
+    let b1 = clamp_bin((11.0 * (f[0] + PI)) / (2.0 * PI));
+    let b2 = clamp_bin((11.0 * (f[1] + 1.0)) * 0.5);
+    let b3 = clamp_bin((11.0 * (f[2] + 1.0)) * 0.5);
+    [b1, FPFH_BINS + b2, 2 * FPFH_BINS + b3]
+}
+
+/// The SPFH of `row` from its sorted neighbourhood `nb` (the point itself included).
+fn spfh_of(
+    row: usize,
+    nb: &[u32],
+    positions: &[[f64; 3]],
+    normals: &[[f64; 3]],
+    convention: FpfhConvention,
+) -> Histogram {
+    let mut h = [0.0; FPFH_DIM];
+    let m = nb.len();
+    if m <= 1 {
+        return h;
+    }
+    let incr = 100.0 / (m - 1) as f64;
+    let (p, n) = (&positions[row], &normals[row]);
+    let mut add = |j: usize| {
+        let f = pair_features(p, n, &positions[j], &normals[j]);
+        for b in pair_bins(&f) {
+            h[b] += incr;
+        }
+    };
+    match convention {
+        // Open3D skips result position 0, assuming it is the point itself.
+        FpfhConvention::Open3d => nb[1..].iter().for_each(|&j| add(j as usize)),
+        // PCL skips the point by index wherever it sits.
+        FpfhConvention::Pcl => nb
+            .iter()
+            .filter(|&&j| j as usize != row)
+            .for_each(|&j| add(j as usize)),
+    }
+    h
+}
+
+/// The FPFH of one query from its neighbourhood, the SPFH table and the slot map.
+fn fpfh_of(
+    own: &Histogram,
+    nb: &[u32],
+    d2: &[f64],
+    spfh: &[Histogram],
+    slot: &[u32],
+    convention: FpfhConvention,
+) -> Histogram {
+    let mut h = [0.0; FPFH_DIM];
+    let m = nb.len();
+    let skip = match convention {
+        FpfhConvention::Open3d => {
+            if m <= 1 {
+                return h;
+            }
+            1
+        }
+        FpfhConvention::Pcl => 0,
+    };
+    let mut sum = [0.0f64; 3];
+    for (&j, &dist) in nb[skip..].iter().zip(&d2[skip..]) {
+        if dist == 0.0 {
+            continue;
+        }
+        let s = &spfh[slot[j as usize] as usize];
+        for (b, hb) in h.iter_mut().enumerate() {
+            let val = s[b] / dist;
+            sum[b / FPFH_BINS] += val;
+            *hb += val;
+        }
+    }
+    for (b, hb) in h.iter_mut().enumerate() {
+        let s = sum[b / FPFH_BINS];
+        if s != 0.0 {
+            *hb *= 100.0 / s;
+        }
+    }
+    if convention == FpfhConvention::Open3d {
+        for (hb, &o) in h.iter_mut().zip(own) {
+            *hb += o;
+        }
+    }
+    h
+}
+
+/// Computes SPFHs over the rows in `rows` from their neighbourhoods `nbs`, into `out`.
+fn fill_spfh(
+    out: &mut [Histogram],
+    rows: &[usize],
+    nbs: &Neighborhoods,
+    positions: &[[f64; 3]],
+    normals: &[[f64; 3]],
+    convention: FpfhConvention,
+) {
+    out.par_iter_mut()
+        .zip(rows.par_iter())
+        .enumerate()
+        .with_min_len(64)
+        .for_each(|(k, (h, &row))| {
+            *h = spfh_of(row, nbs.indices_of(k), positions, normals, convention);
+        });
+}
+
+fn check_normal(normals: &[[f64; 3]], row: usize) -> Result<()> {
+    let n = normals[row];
+    if n.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::InvalidInput(format!(
+            "FPFH needs finite normals, but point {row} has normal {n:?} (estimate or filter normals first)"
+        )))
+    }
+}
+
+/// Computes FPFH descriptors (ALGORITHMS.md §5) for `query` rows (all points when `None`).
+///
+/// `index` must be built over `positions`; `normals` are used as given (unit length expected,
+/// they are not re-normalised). SPFHs are computed only for the queries and their neighbours,
+/// in parallel; with the Open3D convention the values equal those of Open3D's full-cloud call.
+///
+/// Errors: mismatched lengths, an invalid search, a query row out of range or with a
+/// non-finite position, or a non-finite normal at any point the descriptors depend on.
+pub fn compute_fpfh(
+    positions: &[[f64; 3]],
+    normals: &[[f64; 3]],
+    index: &NeighborIndex,
+    params: &FpfhParams,
+    query: Option<&[usize]>,
+) -> Result<FpfhResult> {
+    let n = positions.len();
+    params.search.validate()?;
+    if normals.len() != n {
+        return Err(Error::InvalidInput(format!(
+            "FPFH: {} normals for {} points",
+            normals.len(),
+            n
+        )));
+    }
+    if index.len() != n {
+        return Err(Error::InvalidInput(format!(
+            "FPFH: the neighbour index covers {} points but the cloud has {}",
+            index.len(),
+            n
+        )));
+    }
+    // Unique sorted query rows; `order` maps the caller's list onto them.
+    let (rows_q, order): (Vec<usize>, Option<Vec<usize>>) = match query {
+        None => ((0..n).collect(), None),
+        Some(q) => {
+            if let Some(&bad) = q.iter().find(|&&r| r >= n) {
+                return Err(Error::InvalidInput(format!(
+                    "FPFH: query row {bad} is out of range for a cloud of {n} points"
+                )));
+            }
+            let mut u = q.to_vec();
+            u.sort_unstable();
+            u.dedup();
+            (u, Some(q.to_vec()))
+        }
+    };
+    for &r in &rows_q {
+        let p = positions[r];
+        if !p.iter().all(|v| v.is_finite()) {
+            return Err(Error::InvalidInput(format!(
+                "FPFH: query point {r} has a non-finite position {p:?}"
+            )));
+        }
+        check_normal(normals, r)?;
+    }
+    let convention = params.convention;
+    let q_pos: Vec<[f64; 3]> = rows_q.iter().map(|&r| positions[r]).collect();
+    let nb_q = index.neighborhoods(&q_pos, params.search)?;
+    drop(q_pos);
+
+    // Slot of every row whose SPFH is needed: queries first, then their other neighbours.
+    const NONE: u32 = u32::MAX;
+    let mut slot = vec![NONE; n];
+    for (k, &r) in rows_q.iter().enumerate() {
+        slot[r] = k as u32;
+    }
+    let mut rows_r: Vec<usize> = Vec::new();
+    if rows_q.len() < n {
+        let mut extra: Vec<u32> = nb_q
+            .indices
+            .iter()
+            .copied()
+            .filter(|&j| slot[j as usize] == NONE)
+            .collect();
+        extra.sort_unstable();
+        extra.dedup();
+        rows_r = extra.into_iter().map(|j| j as usize).collect();
+        for (k, &r) in rows_r.iter().enumerate() {
+            slot[r] = (rows_q.len() + k) as u32;
+        }
+    }
+    for &r in &rows_r {
+        check_normal(normals, r)?;
+    }
+    let mut spfh = vec![[0.0; FPFH_DIM]; rows_q.len() + rows_r.len()];
+    let (spfh_q, spfh_r) = spfh.split_at_mut(rows_q.len());
+    fill_spfh(spfh_q, &rows_q, &nb_q, positions, normals, convention);
+    if !rows_r.is_empty() {
+        let r_pos: Vec<[f64; 3]> = rows_r.iter().map(|&r| positions[r]).collect();
+        let nb_r = index.neighborhoods(&r_pos, params.search)?;
+        drop(r_pos);
+        fill_spfh(spfh_r, &rows_r, &nb_r, positions, normals, convention);
+    }
+
+    let feats: Vec<Histogram> = (0..rows_q.len())
+        .into_par_iter()
+        .with_min_len(64)
+        .map(|k| {
+            fpfh_of(
+                &spfh[k],
+                nb_q.indices_of(k),
+                nb_q.sq_dists_of(k),
+                &spfh,
+                &slot,
+                convention,
+            )
+        })
+        .collect();
+
+    let n_spfh = spfh.len();
+    let keep = params.keep_spfh;
+    Ok(match order {
+        None => FpfhResult {
+            neighbor_counts: (0..rows_q.len()).map(|k| nb_q.count(k)).collect(),
+            indices: rows_q,
+            features: feats,
+            spfh: if keep {
+                spfh.truncate(n);
+                spfh
+            } else {
+                Vec::new()
+            },
+            n_spfh,
+        },
+        Some(q) => {
+            // Every caller row has a slot < rows_q.len() (assigned above).
+            let ks: Vec<usize> = q.iter().map(|&r| slot[r] as usize).collect();
+            FpfhResult {
+                features: ks.iter().map(|&k| feats[k]).collect(),
+                spfh: if keep {
+                    ks.iter().map(|&k| spfh[k]).collect()
+                } else {
+                    Vec::new()
+                },
+                neighbor_counts: ks.iter().map(|&k| nb_q.count(k)).collect(),
+                indices: q,
+                n_spfh,
+            }
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn planar_patch_fills_the_middle_bins() {
+        // §5.5 oracle (c): all normals (0,0,1) on a plane -> features (0,0,0) -> bins 5/16/27.
+        let mut pts = Vec::new();
+        for i in 0..7 {
+            for j in 0..7 {
+                pts.push([i as f64 * 0.01 + 0.001 * j as f64, j as f64 * 0.01, 0.0]);
+            }
+        }
+        let nrm = vec![[0.0, 0.0, 1.0]; pts.len()];
+        let idx = NeighborIndex::new(&pts).unwrap();
+        for (conv, want) in [
+            (FpfhConvention::Open3d, 200.0),
+            (FpfhConvention::Pcl, 100.0),
+        ] {
+            let params = FpfhParams {
+                search: Search::Knn(8),
+                convention: conv,
+                keep_spfh: true,
+            };
+            let r = compute_fpfh(&pts, &nrm, &idx, &params, None).unwrap();
+            for (f, s) in r.features.iter().zip(&r.spfh) {
+                for b in 0..FPFH_DIM {
+                    let (wf, ws) = if [5, 16, 27].contains(&b) {
+                        (want, 100.0)
+                    } else {
+                        (0.0, 0.0)
+                    };
+                    assert!((f[b] - wf).abs() < 1e-9, "{conv:?} bin {b}: {}", f[b]);
+                    assert!((s[b] - ws).abs() < 1e-9, "{conv:?} spfh bin {b}: {}", s[b]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn two_point_hand_example() {
+        // §5.5 oracle (e). p1 = 0, n1 = z; p2 = (1,0,0), n2 = (0, sin t, cos t)... use
+        // n2 = (0.6, 0, 0.8): a1 = 0, a2 = 0.6 -> swap: u = n2, nt = n1, d = (-1,0,0), f3 = -0.6.
+        // v = d × u = (-1,0,0) × (0.6,0,0.8) = (0*0.8-0*0, 0*0.6-(-1)*0.8, -1*0-0*0.6)
+        //   = (0, 0.8, 0) -> v = (0,1,0); w = u × v = (0.6,0,0.8) × (0,1,0) = (-0.8, 0, 0.6).
+        // f2 = v·n1 = 0; f1 = atan2(w·n1, u·n1) = atan2(0.6, 0.8).
+        let f = pair_features(
+            &[0.0, 0.0, 0.0],
+            &[0.0, 0.0, 1.0],
+            &[1.0, 0.0, 0.0],
+            &[0.6, 0.0, 0.8],
+        );
+        assert!((f[0] - 0.6f64.atan2(0.8)).abs() < 1e-15);
+        assert!(f[1].abs() < 1e-15);
+        assert!((f[2] + 0.6).abs() < 1e-15);
+        assert_eq!(f[3], 1.0);
+        // Bins: f1 = 0.6435 -> floor(11*(0.6435+pi)/(2pi)) = floor(6.627) = 6; f2 = 0 -> 5;
+        // f3 = -0.6 -> floor(11*0.4*0.5) = floor(2.2) = 2.
+        assert_eq!(pair_bins(&f), [6, 16, 24]);
+    }
+
+    #[test]
+    fn coincident_points_give_zero_features_in_bins_5() {
+        let f = pair_features(&[1.0; 3], &[0.0, 0.0, 1.0], &[1.0; 3], &[1.0, 0.0, 0.0]);
+        assert_eq!(f, [0.0; 4]);
+        assert_eq!(pair_bins(&f), [5, 16, 27]);
+    }
+
+    #[test]
+    fn nan_normals_are_an_error() {
+        let pts = vec![[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]];
+        let mut nrm = vec![[0.0, 0.0, 1.0]; 3];
+        nrm[2] = [f64::NAN; 3];
+        let idx = NeighborIndex::new(&pts).unwrap();
+        let p = FpfhParams {
+            search: Search::Knn(3),
+            ..Default::default()
+        };
+        assert!(compute_fpfh(&pts, &nrm, &idx, &p, Some(&[0])).is_err());
+        assert!(compute_fpfh(&pts, &nrm[..2], &idx, &p, None).is_err());
+        assert!(compute_fpfh(&pts, &nrm, &idx, &p, Some(&[5])).is_err());
+    }
+}
