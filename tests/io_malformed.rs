@@ -323,11 +323,12 @@ fn no_prefix_or_corruption_of_a_valid_file_panics() {
     io::write_mesh_with(&p, &mesh, &io::WriteOptions::ascii()).unwrap();
     files.push(("m_ascii.stl", std::fs::read(&p).unwrap(), true));
 
-    let target = dir.path().join("probe");
+    // The parsers are driven from memory (no file system round trip per variant).
+    let opts = ReadOptions::default();
     let mut probes = 0;
     for (name, bytes, is_mesh) in &files {
         let ext = Path::new(name).extension().unwrap().to_str().unwrap();
-        let path = target.with_extension(ext);
+        let path = Path::new(name);
         let mut variants: Vec<Vec<u8>> = (0..bytes.len()).map(|k| bytes[..k].to_vec()).collect();
         for k in (0..bytes.len()).step_by(3) {
             for b in [0u8, b'9', b'\n', 0xff, b' '] {
@@ -337,12 +338,19 @@ fn no_prefix_or_corruption_of_a_valid_file_panics() {
             }
         }
         for v in variants {
-            std::fs::write(&path, &v).unwrap();
-            let r = std::panic::catch_unwind(|| {
-                if *is_mesh {
-                    let _ = io::read_mesh(&path);
+            let r = std::panic::catch_unwind(|| match ext {
+                "ply" => {
+                    if *is_mesh {
+                        let _ = io::ply::read_mesh(path, &v);
+                    }
+                    let _ = io::ply::read_cloud(path, &v, &opts);
                 }
-                let _ = io::read_cloud(&path);
+                "stl" => {
+                    let _ = io::stl::read_mesh(path, &v);
+                }
+                _ => {
+                    let _ = io::xyz::read_cloud(path, &v, &opts);
+                }
             });
             assert!(r.is_ok(), "{name}: panicked on a {}-byte variant", v.len());
             probes += 1;

@@ -683,9 +683,10 @@ fn decode_body(
     bytes: &[u8],
     header: &Header,
     want: impl Fn(usize) -> Option<Option<usize>>,
-) -> Result<Vec<Option<Decoded>>> {
+) -> Result<(Vec<Option<Decoded>>, Vec<usize>)> {
     let body = bytes.get(header.body_offset..).unwrap_or(&[]);
     let mut out = Vec::with_capacity(header.elements.len());
+    let mut starts = Vec::with_capacity(header.elements.len());
     match header.encoding {
         PlyEncoding::Ascii => {
             let mut c = AsciiBody {
@@ -722,6 +723,7 @@ fn decode_body(
             };
             for (i, e) in header.elements.iter().enumerate() {
                 let w = want(i);
+                starts.push(c.pos);
                 let d = c.element(e, w.is_some(), w.flatten())?;
                 out.push(w.map(|_| d));
             }
@@ -750,7 +752,7 @@ fn decode_body(
             }
         }
     }
-    Ok(out)
+    Ok((out, starts))
 }
 
 fn counts_text(header: &Header) -> String {
@@ -801,13 +803,130 @@ fn find_triple(elem: &Element, sets: &[[&str; 3]]) -> Option<[usize; 3]> {
         .find_map(|s| Some([find(elem, s[0])?, find(elem, s[1])?, find(elem, s[2])?]))
 }
 
-fn integral_i32(v: &[f64]) -> bool {
-    v.iter()
-        .all(|&x| x.fract() == 0.0 && x >= i32::MIN as f64 && x <= i32::MAX as f64)
+fn integral_i32(x: f64) -> bool {
+    x.fract() == 0.0 && x >= i32::MIN as f64 && x <= i32::MAX as f64
 }
 
-/// Builds a cloud from the decoded vertex columns.
-fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> Result<PointCloud> {
+/// Vertex values still to be turned into attributes: decoded columns (ascii, rows with
+/// lists), or raw fixed-size binary rows decoded on demand — each triple (positions, normals,
+/// colours) in one parallel pass straight into its final `[f64; 3]` form.
+enum VertexData<'a> {
+    Columns(Vec<Vec<f64>>),
+    Rows {
+        rows: &'a [u8],
+        n: usize,
+        stride: usize,
+        offs: Vec<usize>,
+        kinds: Vec<ScalarKind>,
+        big: bool,
+    },
+}
+
+/// Rows per parallel work unit when decoding binary rows.
+const ROW_CHUNK: usize = 1 << 15;
+
+impl VertexData<'_> {
+    fn rows_of<'b>(elem: &Element, rows: &'b [u8], big: bool) -> Option<VertexData<'b>> {
+        let stride = elem.fixed_stride()?;
+        let mut offs = Vec::with_capacity(elem.properties.len());
+        let mut kinds = Vec::with_capacity(elem.properties.len());
+        let mut o = 0;
+        for p in &elem.properties {
+            let PropType::Scalar(k) = p.ty else {
+                return None;
+            };
+            offs.push(o);
+            kinds.push(k);
+            o += kind_size(k);
+        }
+        let n = elem.count;
+        let rows = rows.get(..n.checked_mul(stride)?)?;
+        Some(VertexData::Rows {
+            rows,
+            n,
+            stride,
+            offs,
+            kinds,
+            big,
+        })
+    }
+
+    /// Takes column `i` out (a list property gives an empty column).
+    fn column(&mut self, i: usize) -> Vec<f64> {
+        match self {
+            VertexData::Columns(c) => std::mem::take(&mut c[i]),
+            VertexData::Rows {
+                rows,
+                n,
+                stride,
+                offs,
+                kinds,
+                big,
+            } => decode_column(rows, *n, *stride, offs[i], kinds[i], *big),
+        }
+    }
+
+    /// True when every value of column `i` satisfies `pred`.
+    fn all(&self, i: usize, pred: impl Fn(f64) -> bool + Sync) -> bool {
+        match self {
+            VertexData::Columns(c) => c[i].iter().all(|&v| pred(v)),
+            VertexData::Rows {
+                rows,
+                stride,
+                offs,
+                kinds,
+                big,
+                ..
+            } => rows.par_chunks(ROW_CHUNK * *stride).all(|ch| {
+                ch.chunks_exact(*stride)
+                    .all(|r| pred(read_bin(r, offs[i], kinds[i], *big).unwrap_or(f64::NAN)))
+            }),
+        }
+    }
+
+    /// Columns `idx` as rows of three, each value multiplied by `scale`.
+    fn triple(&mut self, idx: [usize; 3], scale: f64) -> Vec<[f64; 3]> {
+        match self {
+            VertexData::Columns(_) => {
+                let [a, b, c] = idx.map(|i| self.column(i));
+                a.into_iter()
+                    .zip(b)
+                    .zip(c)
+                    .map(|((a, b), c)| [a * scale, b * scale, c * scale])
+                    .collect()
+            }
+            VertexData::Rows {
+                rows,
+                n,
+                stride,
+                offs,
+                kinds,
+                big,
+            } => {
+                let (o, k, big, stride) =
+                    (idx.map(|i| offs[i]), idx.map(|i| kinds[i]), *big, *stride);
+                let mut out = vec![[0.0f64; 3]; *n];
+                out.par_chunks_mut(ROW_CHUNK)
+                    .zip(rows.par_chunks(ROW_CHUNK * stride))
+                    .for_each(|(dst, src)| {
+                        for (d, r) in dst.iter_mut().zip(src.chunks_exact(stride)) {
+                            for a in 0..3 {
+                                d[a] = read_bin(r, o[a], k[a], big).unwrap_or(f64::NAN) * scale;
+                            }
+                        }
+                    });
+                out
+            }
+        }
+    }
+}
+
+/// Builds a cloud from the vertex values.
+fn cloud_from_vertices(
+    path: &Path,
+    elem: &Element,
+    mut data: VertexData<'_>,
+) -> Result<PointCloud> {
     let n = elem.count;
     let Some([ix, iy, iz]) = find_triple(elem, &[["x", "y", "z"]]) else {
         return Err(Error::Unsupported {
@@ -817,17 +936,6 @@ fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> R
         });
     };
     let mut used = vec![false; elem.properties.len()];
-    fn take_col(i: usize, cols: &mut [Vec<f64>], used: &mut [bool]) -> Vec<f64> {
-        used[i] = true;
-        std::mem::take(&mut cols[i])
-    }
-    let zip3 = |a: Vec<f64>, b: Vec<f64>, c: Vec<f64>| -> Vec<[f64; 3]> {
-        a.into_iter()
-            .zip(b)
-            .zip(c)
-            .map(|((a, b), c)| [a, b, c])
-            .collect()
-    };
     // One storage type for all three axes: theirs when they agree, else double (lossless).
     let kinds = [ix, iy, iz].map(|i| scalar_kind(elem, i));
     let position_kind = if kinds.iter().all(|&k| k == kinds[0]) {
@@ -839,23 +947,19 @@ fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> R
         position_kind: Some(position_kind),
         ..Default::default()
     };
-    let (x, y, z) = (
-        take_col(ix, &mut cols, &mut used),
-        take_col(iy, &mut cols, &mut used),
-        take_col(iz, &mut cols, &mut used),
-    );
-    cloud.positions = zip3(x, y, z);
+    cloud.positions = data.triple([ix, iy, iz], 1.0);
+    used[ix] = true;
+    used[iy] = true;
+    used[iz] = true;
 
     if let Some([a, b, c]) = find_triple(
         elem,
         &[["nx", "ny", "nz"], ["normal_x", "normal_y", "normal_z"]],
     ) {
-        let (x, y, z) = (
-            take_col(a, &mut cols, &mut used),
-            take_col(b, &mut cols, &mut used),
-            take_col(c, &mut cols, &mut used),
-        );
-        cloud.normals = Some(zip3(x, y, z));
+        cloud.normals = Some(data.triple([a, b, c], 1.0));
+        for i in [a, b, c] {
+            used[i] = true;
+        }
     }
 
     if let Some(rgb) = find_triple(
@@ -868,72 +972,49 @@ fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> R
     ) {
         let kinds = rgb.map(|i| scalar_kind(elem, i));
         let same = kinds[1] == kinds[0] && kinds[2] == kinds[0];
-        let float_ok = |c: &Vec<f64>| c.iter().all(|v| (0.0..=1.0).contains(v));
-        match kinds[0] {
-            ScalarKind::U8 if same => {
-                let [a, b, c] = rgb;
-                let (r, g, bl) = (
-                    take_col(a, &mut cols, &mut used),
-                    take_col(b, &mut cols, &mut used),
-                    take_col(c, &mut cols, &mut used),
-                );
-                let s = 1.0 / 255.0;
-                cloud.colors = Some(
-                    r.into_iter()
-                        .zip(g)
-                        .zip(bl)
-                        .map(|((r, g), b)| [r * s, g * s, b * s])
-                        .collect(),
-                );
-                // Exact u8/255 values, the same as color_from_u8.
-                if let Some(cs) = cloud.colors.as_mut() {
-                    for c in cs.iter_mut() {
-                        *c = c.map(|v| color_from_u8((v * 255.0).round() as u8));
-                    }
-                }
+        let unit = |v: f64| (0.0..=1.0).contains(&v);
+        let take = match kinds[0] {
+            ScalarKind::U8 if same => Some(false),
+            ScalarKind::F32 | ScalarKind::F64 if same && rgb.iter().all(|&i| data.all(i, unit)) => {
+                Some(true)
             }
-            ScalarKind::F32 | ScalarKind::F64
-                if same && rgb.iter().all(|&i| float_ok(&cols[i])) =>
-            {
-                let [a, b, c] = rgb;
-                let (r, g, bl) = (
-                    take_col(a, &mut cols, &mut used),
-                    take_col(b, &mut cols, &mut used),
-                    take_col(c, &mut cols, &mut used),
-                );
-                cloud.colors = Some(zip3(r, g, bl));
-                cloud.float_colors = true;
+            _ => None, // other colour encodings stay as plain fields, unchanged
+        };
+        if let Some(float) = take {
+            // u8 values become exactly color_from_u8(v).
+            let c = data.triple(rgb, 1.0);
+            cloud.colors = Some(if float {
+                c
+            } else {
+                c.into_iter()
+                    .map(|p| p.map(|v| color_from_u8(v as u8)))
+                    .collect()
+            });
+            cloud.float_colors = float;
+            for i in rgb {
+                used[i] = true;
             }
-            _ => {} // other colour encodings stay as plain fields, unchanged
         }
     }
-
     if let Some(i) = find(elem, "curvature") {
-        cloud.curvature = Some(take_col(i, &mut cols, &mut used));
+        cloud.curvature = Some(data.column(i));
+        used[i] = true;
     }
-    let pick = |names: &[&str], used: &[bool], cols: &[Vec<f64>]| {
+    let pick = |names: &[&str], used: &[bool], data: &VertexData<'_>| {
         elem.properties.iter().enumerate().position(|(i, p)| {
             !used[i]
                 && matches!(p.ty, PropType::Scalar(_))
                 && names.contains(&p.name.to_ascii_lowercase().as_str())
-                && integral_i32(&cols[i])
+                && data.all(i, integral_i32)
         })
     };
-    if let Some(i) = pick(&LABEL_NAMES, &used, &cols) {
-        cloud.labels = Some(
-            take_col(i, &mut cols, &mut used)
-                .into_iter()
-                .map(|v| v as i32)
-                .collect(),
-        );
+    if let Some(i) = pick(&LABEL_NAMES, &used, &data) {
+        cloud.labels = Some(data.column(i).into_iter().map(|v| v as i32).collect());
+        used[i] = true;
     }
-    if let Some(i) = pick(&INSTANCE_NAMES, &used, &cols) {
-        cloud.instances = Some(
-            take_col(i, &mut cols, &mut used)
-                .into_iter()
-                .map(|v| v as i32)
-                .collect(),
-        );
+    if let Some(i) = pick(&INSTANCE_NAMES, &used, &data) {
+        cloud.instances = Some(data.column(i).into_iter().map(|v| v as i32).collect());
+        used[i] = true;
     }
     for (i, p) in elem.properties.iter().enumerate() {
         if let PropType::Scalar(kind) = p.ty
@@ -942,7 +1023,7 @@ fn cloud_from_columns(path: &Path, elem: &Element, mut cols: Vec<Vec<f64>>) -> R
             cloud.fields.push(ScalarField {
                 name: p.name.clone(),
                 kind,
-                values: std::mem::take(&mut cols[i]),
+                values: data.column(i),
             });
         }
     }
@@ -966,13 +1047,27 @@ pub fn read_cloud(path: &Path, bytes: &[u8], opts: &ReadOptions) -> Result<Point
             detail: format!("element {} declares 0 rows", header.elements[vi].name),
         });
     }
-    let mut decoded = decode_body(path, bytes, &header, |i| (i == vi).then_some(None))?;
-    let cols = decoded
-        .get_mut(vi)
-        .and_then(Option::take)
-        .map(|d| d.columns)
-        .unwrap_or_default();
-    let cloud = cloud_from_columns(path, &header.elements[vi], cols)?;
+    let elem = &header.elements[vi];
+    let binary = header.encoding != PlyEncoding::Ascii;
+    let fast = binary && elem.fixed_stride().is_some();
+    // Fixed-size binary rows are only walked here and decoded straight from the bytes below.
+    let (mut decoded, starts) =
+        decode_body(path, bytes, &header, |i| (i == vi && !fast).then_some(None))?;
+    let body = bytes.get(header.body_offset..).unwrap_or(&[]);
+    let rows = starts.get(vi).and_then(|&s| body.get(s..)).and_then(|r| {
+        VertexData::rows_of(elem, r, header.encoding == PlyEncoding::BinaryBigEndian)
+    });
+    let data = match rows {
+        Some(rows) if fast => rows,
+        _ => VertexData::Columns(
+            decoded
+                .get_mut(vi)
+                .and_then(Option::take)
+                .map(|d| d.columns)
+                .unwrap_or_default(),
+        ),
+    };
+    let cloud = cloud_from_vertices(path, elem, data)?;
     apply_nan_policy(path, cloud, opts.nan)
 }
 
@@ -1001,7 +1096,7 @@ pub fn read_mesh(path: &Path, bytes: &[u8]) -> Result<TriangleMesh> {
                     .position(|p| matches!(p.ty, PropType::List { .. }))
             })
     });
-    let mut decoded = decode_body(path, bytes, &header, |i| {
+    let (mut decoded, _) = decode_body(path, bytes, &header, |i| {
         if i == vi {
             Some(None)
         } else if Some(i) == fi {
@@ -1015,7 +1110,7 @@ pub fn read_mesh(path: &Path, bytes: &[u8]) -> Result<TriangleMesh> {
         .and_then(Option::take)
         .map(|d| d.columns)
         .unwrap_or_default();
-    let cloud = cloud_from_columns(path, &header.elements[vi], vcols)?;
+    let cloud = cloud_from_vertices(path, &header.elements[vi], VertexData::Columns(vcols))?;
     let nv = cloud.positions.len();
     let mut faces = Vec::new();
     if let Some(fi) = fi
@@ -1494,7 +1589,11 @@ mod tests {
             let c = read_cloud(path, &bytes, &ReadOptions::default())
                 .unwrap_or_else(|e| panic!("{enc}: {e}"));
             assert_eq!(c.len(), 2, "{enc}");
-            assert_eq!(c.position_kind, Some(ScalarKind::F64), "{enc}: float x, y with double z");
+            assert_eq!(
+                c.position_kind,
+                Some(ScalarKind::F64),
+                "{enc}: float x, y with double z"
+            );
             assert_eq!(c.positions[0], [1.0, 2.0, 0.1], "{enc}");
             assert_eq!(c.positions[1], [-0.5, 1e-3f32 as f64, 7.0], "{enc}");
             for (i, (t, k, lo, hi)) in TYPES.iter().enumerate() {
