@@ -530,3 +530,91 @@ pub fn write_cloud(path: &Path, w: &mut dyn Write, cloud: &PointCloud, sep: u8) 
     }
     w.write_all(&buf).map_err(wio(path))
 }
+
+#[cfg(test)]
+mod tests {
+    //! Column rules of the module table, header names, separators, and the writer round trip.
+    use super::*;
+
+    fn read(text: &str) -> Result<PointCloud> {
+        read_cloud(Path::new("t.xyz"), text.as_bytes(), &ReadOptions::default())
+    }
+
+    #[test]
+    fn column_counts_follow_the_documented_table() {
+        let c = read("1 2 3\n4 5 6\n").unwrap();
+        assert_eq!(c.positions, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+        assert_eq!(c.position_kind, Some(ScalarKind::F64));
+
+        let c = read("0 0 0 3\n1 1 1 -1\n").unwrap();
+        assert_eq!(c.labels, Some(vec![3, -1]), "4 integer columns: label");
+        let c = read("0 0 0 0.5\n1 1 1 2\n").unwrap();
+        assert!(c.labels.is_none(), "non-integral 4th column is not a label");
+        assert_eq!(
+            c.field("col_3").map(|f| f.values.clone()),
+            Some(vec![0.5, 2.0])
+        );
+
+        let c = read("0,0,0,255,0,10\n1,1,1,0,128,0\n").unwrap();
+        assert!(!c.float_colors);
+        assert_eq!(c.colors.as_ref().unwrap()[1], [0.0, 128.0 / 255.0, 0.0]);
+        let c = read("0 0 0 1.0 0 0.5\n").unwrap();
+        assert!(c.float_colors, "floats in [0, 1] are float colours");
+        let c = read("0 0 0 300 0 1\n").unwrap();
+        assert!(c.colors.is_none(), "out-of-range colours stay fields");
+        assert_eq!(c.fields.len(), 3);
+
+        let c = read("0 0 0 10 20 30 2\n").unwrap();
+        assert_eq!(c.labels, Some(vec![2]));
+        assert!(c.colors.is_some());
+
+        let c = read("0 0 0 1 2\n").unwrap();
+        assert_eq!(
+            c.fields.iter().map(|f| f.name.as_str()).collect::<Vec<_>>(),
+            ["col_3", "col_4"]
+        );
+    }
+
+    #[test]
+    fn header_names_map_columns_whatever_their_order() {
+        let c = read("//X,Y,Z,R,G,B,Intensity\n1,2,3,10,20,30,0.5\n").unwrap();
+        assert_eq!(c.positions, vec![[1.0, 2.0, 3.0]]);
+        assert_eq!(
+            c.colors.as_ref().unwrap()[0],
+            [10.0 / 255.0, 20.0 / 255.0, 30.0 / 255.0]
+        );
+        assert_eq!(
+            c.field("Intensity").map(|f| f.values.clone()),
+            Some(vec![0.5])
+        );
+        let c = read("label z y x\n7 3 2 1\n").unwrap();
+        assert_eq!(c.positions, vec![[1.0, 2.0, 3.0]]);
+        assert_eq!(c.labels, Some(vec![7]));
+        // PTS: a point count first.
+        let c = read("2\n1 2 3\n4 5 6\n").unwrap();
+        assert_eq!(c.len(), 2);
+    }
+
+    #[test]
+    fn writer_round_trips_every_attribute() {
+        let mut c = PointCloud::from_positions(vec![[0.1, -2.0, 1e-9], [3.0, 0.0, 7.25]]);
+        c.colors = Some(vec![[0.0, 1.0, 0.5], [1.0, 0.0, 0.25]]);
+        c.float_colors = true;
+        c.normals = Some(vec![[0.0, 0.0, 1.0], [0.6, 0.8, 0.0]]);
+        c.curvature = Some(vec![0.01, 0.3]);
+        c.labels = Some(vec![0, 2]);
+        c.instances = Some(vec![-1, 5]);
+        c.fields.push(ScalarField {
+            name: "intensity".into(),
+            kind: ScalarKind::F64,
+            values: vec![1.0, 2.5],
+        });
+        c.position_kind = Some(ScalarKind::F64);
+        for sep in [b' ', b','] {
+            let mut out = Vec::new();
+            write_cloud(Path::new("o.xyz"), &mut out, &c, sep).unwrap();
+            let back = read_cloud(Path::new("o.xyz"), &out, &ReadOptions::default()).unwrap();
+            assert_eq!(back, c, "separator {:?}", sep as char);
+        }
+    }
+}
