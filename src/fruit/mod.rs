@@ -15,6 +15,6 @@ pub mod sphere;
 
 pub use multi::{FruitSphere, MultiSphereParams, MultiSphereResult, extract_spheres};
 pub use ransac::{
-    RansacParams, SphereFit, inliers_of, iterations_for, ransac_sphere, ransac_sphere_subset,
+    RansacParams, Score, SphereFit, inliers_of, iterations_for, ransac_sphere, ransac_sphere_subset,
 };
 pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};

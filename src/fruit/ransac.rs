@@ -8,15 +8,32 @@
 //! the radius bounds counts as an iteration with 0 inliers, as in PCL. The most inliers win; the
 //! first one wins ties. The number of iterations adapts to the inlier ratio w:
 //! k = log(1 − p)/log(1 − w⁴), and the loop stops when `iterations ≥ k` or `max_iterations`.
-//! The best model is then refined: Kåsa fit over its inliers, Levenberg–Marquardt from there,
-//! inliers recomputed; with `refine_rounds > 1` the refit repeats on the new inlier set until it
-//! stops changing (a fixed point of "fit the points within τ of the fit").
+//! The best model is then refined in two stages, each a fixed-point iteration "least-squares fit
+//! (Kåsa start, then Levenberg–Marquardt) of the points within the shell of the current sphere,
+//! recompute the shell, repeat until the set stops changing": first with a wide shell (2τ by
+//! default), which forgets the particular winning sample, then with τ itself, so the final
+//! sphere is the converged fit of exactly its own inliers |‖p − c‖ − r| < τ. PCL instead runs
+//! one LM over the winning sample's inliers, which leaves its answer sample-dependent.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::sphere::{LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
 use crate::error::{Error, Result};
+
+/// How RANSAC ranks the candidate models.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Score {
+    /// Most inliers wins, the first one on ties: PCL's `RandomSampleConsensus`.
+    InlierCount,
+    /// Lowest Σ min(e², τ²) wins (MSAC, Torr & Zisserman 2000): among models with similar inlier
+    /// counts it prefers the one whose inliers fit tightly. On a partial cap a larger,
+    /// shifted sphere can collect more uniform outliers in its (larger) shell than the true one
+    /// and so win on the count; MSAC does not fall for it. The adaptive iteration count still
+    /// uses the winner's inlier ratio.
+    #[default]
+    Msac,
+}
 
 /// Settings of one RANSAC sphere search. Defaults are the project's (Appendix A): τ = 5 mm,
 /// r ∈ [25, 60] mm, p = 0.99, 1000 iterations.
@@ -33,12 +50,21 @@ pub struct RansacParams {
     pub confidence: f64,
     /// Hard cap on iterations (PCL's SACSegmentation uses 50 unless set). Default 1000.
     pub max_iterations: usize,
+    /// How candidate models are ranked. Default [`Score::Msac`].
+    pub score: Score,
     /// Refine the best sample (Kåsa then LM over its inliers). Default true.
     pub refine: bool,
-    /// How many refit rounds at most: 1 = refit once on the sample's inliers (PCL's
-    /// `optimizeModelCoefficients`); more = refit on the refined inliers until the set stops
-    /// changing. Default 5.
+    /// Refit rounds per refinement stage at most: each round fits the points within the stage's
+    /// shell of the current sphere, then recomputes that set; the stage ends when the set stops
+    /// changing. 1 with `wide_shell_factor` = 1 is PCL's `optimizeModelCoefficients` (one LM
+    /// over the best sample's inliers). Default 10.
     pub refine_rounds: usize,
+    /// The first refinement stage uses the points within `wide_shell_factor`·τ (a value ≤ 1
+    /// skips it); the second and last uses τ, PCL's inlier definition, so the final sphere is
+    /// the least-squares fit of exactly its own inliers. The wide stage makes the result
+    /// independent of which minimal sample won (measured on the YCB views: identical over 20
+    /// seeds). Default 2 (the §10.4 removal shell).
+    pub wide_shell_factor: f64,
     /// Levenberg–Marquardt settings.
     pub lm: LmParams,
     /// Seed of the ChaCha8 generator.
@@ -53,8 +79,10 @@ impl Default for RansacParams {
             radius_max: 0.060,
             confidence: 0.99,
             max_iterations: 1000,
+            score: Score::Msac,
             refine: true,
-            refine_rounds: 5,
+            refine_rounds: 10,
+            wide_shell_factor: 2.0,
             lm: LmParams::default(),
             seed: 0,
         }
@@ -82,6 +110,12 @@ impl RansacParams {
             return Err(Error::InvalidParameter(format!(
                 "RANSAC confidence must lie in (0, 1), got {}",
                 self.confidence
+            )));
+        }
+        if !(self.wide_shell_factor >= 0.0 && self.wide_shell_factor.is_finite()) {
+            return Err(Error::InvalidParameter(format!(
+                "RANSAC wide_shell_factor must be finite and non-negative, got {}",
+                self.wide_shell_factor
             )));
         }
         if self.max_iterations == 0 {
@@ -152,11 +186,22 @@ impl Shell {
     }
 }
 
-fn count_inliers(points: &[[f64; 3]], subset: &[usize], shell: &Shell) -> usize {
-    subset
-        .iter()
-        .filter(|&&i| shell.contains(&points[i]))
-        .count()
+/// Inlier count and MSAC cost Σ min(e², τ²) of a model over the subset.
+fn score_model(points: &[[f64; 3]], subset: &[usize], s: &Sphere, tau: f64) -> (usize, f64) {
+    let shell = Shell::new(s, tau);
+    let mut count = 0usize;
+    let mut inlier_cost = 0.0;
+    for &i in subset {
+        let p = &points[i];
+        if shell.contains(p) {
+            count += 1;
+            inlier_cost += s.signed_distance(p).powi(2);
+        }
+    }
+    (
+        count,
+        inlier_cost + (subset.len() - count) as f64 * tau * tau,
+    )
 }
 
 /// Indices of `subset` whose residual to `sphere` is below `tau` (strict), in subset order.
@@ -219,7 +264,8 @@ pub fn ransac_sphere_subset(
     let tau = params.threshold;
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     let max_skip = params.max_iterations.saturating_mul(10);
-    let mut best: Option<(Sphere, usize)> = None;
+    // (model, inlier count, MSAC cost)
+    let mut best: Option<(Sphere, usize, f64)> = None;
     let mut k_est = f64::INFINITY;
     let (mut iterations, mut skipped) = (0usize, 0usize);
     while (iterations as f64) < k_est && iterations < params.max_iterations && skipped < max_skip {
@@ -241,45 +287,68 @@ pub fn ransac_sphere_subset(
         if !params.radius_ok(model.radius) {
             continue;
         }
-        let count = count_inliers(points, subset, &Shell::new(&model, tau));
-        if count > best.map_or(0, |b| b.1) {
-            best = Some((model, count));
+        let (count, cost) = score_model(points, subset, &model, tau);
+        if count == 0 {
+            continue;
+        }
+        let better = match (params.score, best) {
+            (_, None) => true,
+            (Score::InlierCount, Some(b)) => count > b.1,
+            (Score::Msac, Some(b)) => cost < b.2,
+        };
+        if better {
+            best = Some((model, count, cost));
             k_est = iterations_for(params.confidence, count as f64 / n as f64);
         }
     }
-    let Some((sample_sphere, sample_inliers)) = best else {
+    let Some((sample_sphere, sample_inliers, _)) = best else {
         return Ok(None);
     };
     let mut sphere = sample_sphere;
-    let mut inliers = inliers_of(points, subset, &sphere, tau);
     let mut refined = false;
     if params.refine {
-        for _ in 0..params.refine_rounds.max(1) {
-            if inliers.len() <= 4 {
-                break;
-            }
-            let start = fit_algebraic(points, &inliers)
-                .filter(|s| params.radius_ok(s.radius))
-                .unwrap_or(sphere);
-            let Some(fit) = fit_geometric(points, &inliers, &start, &params.lm) else {
-                break;
-            };
-            if !params.radius_ok(fit.sphere.radius) {
-                break;
-            }
-            let new_inliers = inliers_of(points, subset, &fit.sphere, tau);
-            if new_inliers.len() <= 4 {
-                break;
-            }
-            sphere = fit.sphere;
-            refined = true;
-            let stable = new_inliers == inliers;
-            inliers = new_inliers;
-            if stable {
-                break;
+        let wide = params.wide_shell_factor * tau;
+        let shells: &[f64] = if params.wide_shell_factor > 1.0 {
+            &[wide, tau]
+        } else {
+            &[tau]
+        };
+        let mut first = true;
+        for &shell in shells {
+            let mut inl = inliers_of(points, subset, &sphere, shell);
+            for _ in 0..params.refine_rounds.max(1) {
+                if inl.len() <= 4 {
+                    break;
+                }
+                let start = if first {
+                    first = false;
+                    fit_algebraic(points, &inl)
+                        .filter(|s| params.radius_ok(s.radius))
+                        .unwrap_or(sphere)
+                } else {
+                    sphere
+                };
+                let Some(fit) = fit_geometric(points, &inl, &start, &params.lm) else {
+                    break;
+                };
+                if !params.radius_ok(fit.sphere.radius) {
+                    break;
+                }
+                let new_inl = inliers_of(points, subset, &fit.sphere, shell);
+                if new_inl.len() <= 4 {
+                    break;
+                }
+                sphere = fit.sphere;
+                refined = true;
+                let stable = new_inl == inl;
+                inl = new_inl;
+                if stable {
+                    break;
+                }
             }
         }
     }
+    let mut inliers = inliers_of(points, subset, &sphere, tau);
     inliers.sort_unstable();
     let rms = rms_of(points, &inliers, &sphere);
     Ok(Some(SphereFit {
