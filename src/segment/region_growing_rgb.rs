@@ -1,0 +1,511 @@
+//! PCL `RegionGrowingRGB` (colour only), reproduced exactly (ALGORITHMS.md §3.1).
+//!
+//! 1. kNN lists of `region_neighbour_number` entries per point (the point included).
+//! 2. Growth from seeds in index order: a neighbour among the first `neighbour_number` entries of
+//!    the **current** point joins when its integer RGB distance² ≤ point threshold².
+//! 3. Segment colour = truncated integer mean.
+//! 4. Segment neighbours: min point distance² over the kNN lists, the `region_neighbour_number`
+//!    nearest kept.
+//! 5. Greedy colour merge in segment order (distance² ≤ distance threshold², colour² < region
+//!    threshold²) into homogeneous regions.
+//! 6. Regions with fewer than `min_cluster_size` points merge into the region of their nearest
+//!    neighbouring segment, in region order.
+//! 7. Clusters outside `[min, max]` are dropped (label −1).
+//!
+//! Conventions PCL leaves to FLANN are fixed as the oracle's reference (`rgbgrow_ref.py`) fixes
+//! them: with [`RegionGrowingRgbParams::float32_distances`] (default on), squared distances are
+//! evaluated on float32 points as FLANN's L2 does, `((dx·dx + dy·dy) + dz·dz)` in f32, and kNN
+//! lists are sorted by (that d², index); the nearest region neighbour is the smallest
+//! (distance, segment index). Thresholds are taken **unsquared** (the PCL setters square them);
+//! [`RegionGrowingRgbParams::pcl_compat_defaults`] reproduces PCL's unsquared stored defaults.
+//!
+//! Speed: the kNN lists are computed in parallel and stored compactly (u32 index + f32 d²); the
+//! growth is one sequential BFS over a single visit-order array; segment neighbour lists are
+//! computed in parallel per segment; the small-region merge only ever looks for the nearest
+//! neighbour of a small region, so it never sorts neighbour lists.
+
+use super::{Segmentation, check_index, colors_u8, rgb_d2};
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+use crate::search::{NeighborBuf, NeighborIndex, Search};
+use rayon::prelude::*;
+
+/// Parameters of [`region_growing_rgb`]. Thresholds are unsquared, in u8 colour units and
+/// metres. `Default` is the PCL tutorial / project default (Appendix A): point colour 6, region
+/// colour 5, distance 10, 30 growth neighbours, 100 region neighbours, min cluster 600.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RegionGrowingRgbParams {
+    /// Point-to-point colour threshold (u8 units): a neighbour joins when RGB distance² ≤ this².
+    pub point_color_threshold: f64,
+    /// Region-to-region colour threshold (u8 units): segments merge when mean-colour distance²
+    /// < this².
+    pub region_color_threshold: f64,
+    /// Segments merge only when their nearest points are within this distance (metres; gates
+    /// the colour merge only, not the growth).
+    pub distance_threshold: f64,
+    /// How many of each point's kNN entries the growth visits (PCL `setNumberOfNeighbours`).
+    pub neighbour_number: usize,
+    /// k of the point kNN lists and the number of nearest segments kept per segment (PCL
+    /// `region_neighbour_number_`, fixed at 100 in PCL).
+    pub region_neighbour_number: usize,
+    /// Clusters with fewer points are merged into their nearest region, and dropped if still
+    /// smaller at the end.
+    pub min_cluster_size: usize,
+    /// Clusters with more points are dropped.
+    pub max_cluster_size: usize,
+    /// Order kNN lists by FLANN-style float32 squared distances (exact PCL reproduction on
+    /// float32 data). Off: the f64 distances of the neighbour index.
+    pub float32_distances: bool,
+}
+
+impl Default for RegionGrowingRgbParams {
+    fn default() -> Self {
+        RegionGrowingRgbParams {
+            point_color_threshold: 6.0,
+            region_color_threshold: 5.0,
+            distance_threshold: 10.0,
+            neighbour_number: 30,
+            region_neighbour_number: 100,
+            min_cluster_size: 600,
+            max_cluster_size: i32::MAX as usize,
+            float32_distances: true,
+        }
+    }
+}
+
+impl RegionGrowingRgbParams {
+    /// What a PCL `RegionGrowingRGB` does when no setter is called: stored (squared) values
+    /// 1225, 10 and 0.05, i.e. unsquared 35, √10 and √0.05 m; k 30; min cluster 10.
+    pub fn pcl_compat_defaults() -> Self {
+        RegionGrowingRgbParams {
+            point_color_threshold: 35.0,
+            region_color_threshold: 10f64.sqrt(),
+            distance_threshold: 0.05f64.sqrt(),
+            neighbour_number: 30,
+            region_neighbour_number: 100,
+            min_cluster_size: 10,
+            max_cluster_size: i32::MAX as usize,
+            float32_distances: true,
+        }
+    }
+
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::InvalidParameter(m));
+        for (name, v) in [
+            ("point colour threshold", self.point_color_threshold),
+            ("region colour threshold", self.region_color_threshold),
+            ("distance threshold", self.distance_threshold),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{name} must be finite and >= 0, got {v}"));
+            }
+        }
+        if self.neighbour_number == 0 || self.region_neighbour_number == 0 {
+            return bad("neighbour numbers must be >= 1".into());
+        }
+        if self.min_cluster_size > self.max_cluster_size {
+            return bad(format!(
+                "min cluster size {} exceeds max {}",
+                self.min_cluster_size, self.max_cluster_size
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Result of [`region_growing_rgb`]: the clusters plus the intermediate counts PCL logs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RegionGrowingRgbResult {
+    /// Final clusters; ids in ascending order of the homogeneous region they came from.
+    pub segmentation: Segmentation,
+    /// Segments after growth (step 2).
+    pub n_segments: usize,
+    /// Homogeneous regions after the colour merge (step 5).
+    pub n_regions: usize,
+}
+
+/// Compact kNN lists: `k` slots per point, `count[i]` of them used.
+struct Knn {
+    k: usize,
+    idx: Vec<u32>,
+    d2: Vec<f32>,
+    count: Vec<u32>,
+}
+
+impl Knn {
+    #[inline]
+    fn row(&self, i: usize) -> (&[u32], &[f32]) {
+        let c = self.count[i] as usize;
+        let o = i * self.k;
+        (&self.idx[o..o + c], &self.d2[o..o + c])
+    }
+}
+
+#[inline]
+fn d2_f32(a: &[f32; 3], b: &[f32; 3]) -> f32 {
+    let dx = a[0] - b[0];
+    let dy = a[1] - b[1];
+    let dz = a[2] - b[2];
+    (dx * dx + dy * dy) + dz * dz
+}
+
+/// The `k` nearest neighbours of every point, in parallel.
+fn knn_lists(cloud: &PointCloud, index: &NeighborIndex, k: usize, f32_mode: bool) -> Knn {
+    let n = cloud.len();
+    let k = k.min(index.indexed_len().max(1));
+    let mut idx = vec![0u32; n * k];
+    let mut d2 = vec![0f32; n * k];
+    let mut count = vec![0u32; n];
+    // In float32 mode, ask for a margin and re-rank by the f32 distances (as the reference does).
+    let ask = if f32_mode { k + 12 } else { k };
+    let p32: Vec<[f32; 3]> = if f32_mode {
+        cloud
+            .positions
+            .par_iter()
+            .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+            .collect()
+    } else {
+        Vec::new()
+    };
+    const CHUNK: usize = 512;
+    idx.par_chunks_mut(CHUNK * k)
+        .zip(d2.par_chunks_mut(CHUNK * k))
+        .zip(count.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each_init(
+            || (NeighborBuf::new(), Vec::<(f32, u32)>::new()),
+            |(buf, tmp), (c, ((ic, dc), cc))| {
+                for j in 0..cc.len() {
+                    let i = c * CHUNK + j;
+                    index.search_into(&cloud.positions[i], Search::Knn(ask), buf);
+                    tmp.clear();
+                    if f32_mode {
+                        let q = &p32[i];
+                        tmp.extend(buf.indices.iter().map(|&t| (d2_f32(q, &p32[t]), t as u32)));
+                        tmp.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                    } else {
+                        tmp.extend(
+                            buf.indices
+                                .iter()
+                                .zip(&buf.sq_dists)
+                                .map(|(&t, &d)| (d as f32, t as u32)),
+                        );
+                    }
+                    let m = tmp.len().min(k);
+                    for (s, &(d, t)) in tmp[..m].iter().enumerate() {
+                        ic[j * k + s] = t;
+                        dc[j * k + s] = d;
+                    }
+                    cc[j] = m as u32;
+                }
+            },
+        );
+    Knn { k, idx, d2, count }
+}
+
+/// Segments a coloured cloud with PCL `RegionGrowingRGB` semantics (ALGORITHMS.md §3.1).
+///
+/// `index` must be built over `cloud` (it is shared with other stages). Non-finite points are
+/// never seeds nor neighbours and end with label −1. Errors when the cloud has no colours or the
+/// index does not match.
+pub fn region_growing_rgb(
+    cloud: &PointCloud,
+    index: &NeighborIndex,
+    params: &RegionGrowingRgbParams,
+) -> Result<RegionGrowingRgbResult> {
+    params.validate()?;
+    check_index(cloud, index, "RegionGrowingRGB")?;
+    let rgb = colors_u8(cloud, "RegionGrowingRGB")?;
+    let n = cloud.len();
+    if n == 0 {
+        return Ok(RegionGrowingRgbResult {
+            segmentation: Segmentation::default(),
+            n_segments: 0,
+            n_regions: 0,
+        });
+    }
+    // PCL stores thresholds squared in float32.
+    let sq32 = |t: f64| {
+        let t = t as f32;
+        f64::from(t * t)
+    };
+    let p2p = sq32(params.point_color_threshold);
+    let r2r = sq32(params.region_color_threshold);
+    let dthr = (params.distance_threshold as f32) * (params.distance_threshold as f32);
+
+    let knn = knn_lists(
+        cloud,
+        index,
+        params.region_neighbour_number,
+        params.float32_distances,
+    );
+    let finite: Vec<bool> = cloud
+        .positions
+        .iter()
+        .map(|p| p.iter().all(|v| v.is_finite()))
+        .collect();
+
+    // ---- 2. growth: one visit-order array; segment s is order[seg_start[s]..seg_start[s+1]].
+    let grow_k = params.neighbour_number;
+    let mut label = vec![-1i32; n];
+    let mut order: Vec<u32> = Vec::with_capacity(n);
+    let mut seg_start: Vec<usize> = Vec::new();
+    for s in 0..n {
+        if label[s] != -1 || !finite[s] {
+            continue;
+        }
+        let seg = seg_start.len() as i32;
+        seg_start.push(order.len());
+        label[s] = seg;
+        order.push(s as u32);
+        let mut head = order.len() - 1;
+        while head < order.len() {
+            let c = order[head] as usize;
+            head += 1;
+            let cc = rgb[c];
+            let (nb, _) = knn.row(c);
+            for &q in &nb[..nb.len().min(grow_k)] {
+                let q = q as usize;
+                if label[q] != -1 {
+                    continue;
+                }
+                if f64::from(rgb_d2(cc, rgb[q])) > p2p {
+                    continue;
+                }
+                label[q] = seg;
+                order.push(q as u32);
+            }
+        }
+    }
+    let nseg = seg_start.len();
+    seg_start.push(order.len());
+    let seg_points = |s: usize| &order[seg_start[s]..seg_start[s + 1]];
+
+    // ---- 3. segment colours: truncated integer means.
+    let seg_color: Vec<[u32; 3]> = (0..nseg)
+        .into_par_iter()
+        .map(|s| {
+            let pts = seg_points(s);
+            let mut sum = [0u64; 3];
+            for &p in pts {
+                for a in 0..3 {
+                    sum[a] += u64::from(rgb[p as usize][a]);
+                }
+            }
+            let m = pts.len() as u64;
+            [
+                (sum[0] / m) as u32,
+                (sum[1] / m) as u32,
+                (sum[2] / m) as u32,
+            ]
+        })
+        .collect();
+
+    // ---- 4. segment neighbours: min d² per neighbouring segment, the nk nearest kept, sorted
+    // by (d², segment).
+    let nk = params.region_neighbour_number;
+    let seg_nb: Vec<Vec<(f32, u32)>> = (0..nseg)
+        .into_par_iter()
+        .with_min_len(64)
+        .map_init(
+            || (vec![f32::INFINITY; nseg], Vec::<u32>::new()),
+            |(best, touched), s| {
+                for &p in seg_points(s) {
+                    let (nb, d2) = knn.row(p as usize);
+                    for (&q, &d) in nb.iter().zip(d2) {
+                        let b = label[q as usize];
+                        if b == s as i32 || b < 0 {
+                            continue;
+                        }
+                        let slot = &mut best[b as usize];
+                        if *slot == f32::INFINITY {
+                            touched.push(b as u32);
+                            *slot = d;
+                        } else if d < *slot {
+                            *slot = d;
+                        }
+                    }
+                }
+                let mut out: Vec<(f32, u32)> =
+                    touched.iter().map(|&b| (best[b as usize], b)).collect();
+                for &b in touched.iter() {
+                    best[b as usize] = f32::INFINITY;
+                }
+                touched.clear();
+                out.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                out.truncate(nk);
+                out
+            },
+        )
+        .collect();
+
+    // ---- 5. greedy colour merge into homogeneous regions.
+    let mut seg_region = vec![-1i32; nseg];
+    let mut region_pts: Vec<usize> = Vec::new();
+    for i in 0..nseg {
+        if seg_region[i] == -1 {
+            seg_region[i] = region_pts.len() as i32;
+            region_pts.push(seg_points(i).len());
+        }
+        let cur = seg_region[i];
+        for &(d, j) in &seg_nb[i] {
+            let j = j as usize;
+            if d > dthr || seg_region[j] != -1 {
+                continue;
+            }
+            let diff = rgb_d2_u32(seg_color[i], seg_color[j]) as f64;
+            if diff < r2r {
+                seg_region[j] = cur;
+                region_pts[cur as usize] += seg_points(j).len();
+            }
+        }
+    }
+    let nreg = region_pts.len();
+
+    // ---- 6. small-region merge, regions in index order.
+    let mut region_segs: Vec<Vec<u32>> = vec![Vec::new(); nreg];
+    for (s, &r) in seg_region.iter().enumerate() {
+        region_segs[r as usize].push(s as u32);
+    }
+    let min_size = params.min_cluster_size;
+    for r in 0..nreg {
+        if region_pts[r] >= min_size || region_segs[r].is_empty() {
+            continue;
+        }
+        // The nearest segment outside r by (distance, segment index), over r's segments' lists.
+        let mut nearest: Option<(f32, u32)> = None;
+        for &s in &region_segs[r] {
+            for &(d, b) in &seg_nb[s as usize] {
+                if seg_region[b as usize] == r as i32 {
+                    continue;
+                }
+                if nearest.is_none_or(|(bd, bb)| (d, b) < (bd, bb)) {
+                    nearest = Some((d, b));
+                }
+                // Lists are sorted: the first outside entry is this segment's nearest.
+                break;
+            }
+        }
+        let Some((_, b)) = nearest else { continue };
+        let tgt = seg_region[b as usize] as usize;
+        let moved = std::mem::take(&mut region_segs[r]);
+        for &s in &moved {
+            seg_region[s as usize] = tgt as i32;
+        }
+        region_segs[tgt].extend_from_slice(&moved);
+        region_pts[tgt] += region_pts[r];
+        region_pts[r] = 0;
+    }
+
+    // ---- 7. assemble, filter by size; cluster ids in region order.
+    let mut region_cluster = vec![-1i32; nreg];
+    let mut n_clusters = 0i32;
+    for r in 0..nreg {
+        let sz = region_pts[r];
+        if !region_segs[r].is_empty() && sz >= min_size && sz <= params.max_cluster_size {
+            region_cluster[r] = n_clusters;
+            n_clusters += 1;
+        }
+    }
+    let labels: Vec<i32> = label
+        .par_iter()
+        .map(|&s| {
+            if s < 0 {
+                -1
+            } else {
+                region_cluster[seg_region[s as usize] as usize]
+            }
+        })
+        .collect();
+    let segmentation = Segmentation::from_labels(labels)?;
+    Ok(RegionGrowingRgbResult {
+        segmentation,
+        n_segments: nseg,
+        n_regions: nreg,
+    })
+}
+
+#[inline]
+fn rgb_d2_u32(a: [u32; 3], b: [u32; 3]) -> u64 {
+    let d = |x: u32, y: u32| {
+        let t = i64::from(x) - i64::from(y);
+        (t * t) as u64
+    };
+    d(a[0], b[0]) + d(a[1], b[1]) + d(a[2], b[2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cloud(pts: Vec<[f64; 3]>, cols: Vec<[u8; 3]>) -> PointCloud {
+        let mut c = PointCloud::from_positions(pts);
+        c.colors = Some(
+            cols.iter()
+                .map(|c| c.map(crate::cloud::color_from_u8))
+                .collect(),
+        );
+        c
+    }
+
+    #[test]
+    fn two_colours_on_a_line_give_two_clusters_without_merging() {
+        // 20 red then 20 blue points on a line: growth keeps them apart, and the region colour
+        // threshold keeps the segments apart.
+        let pts: Vec<[f64; 3]> = (0..40).map(|i| [i as f64 * 0.01, 0.0, 0.0]).collect();
+        let cols: Vec<[u8; 3]> = (0..40)
+            .map(|i| if i < 20 { [200, 0, 0] } else { [0, 0, 200] })
+            .collect();
+        let c = cloud(pts, cols);
+        let idx = NeighborIndex::from_cloud(&c).unwrap();
+        let p = RegionGrowingRgbParams {
+            min_cluster_size: 1,
+            ..Default::default()
+        };
+        let r = region_growing_rgb(&c, &idx, &p).unwrap();
+        assert_eq!(r.n_segments, 2);
+        assert_eq!(r.segmentation.clusters.len(), 2);
+        assert_eq!(r.segmentation.clusters[0], (0..20).collect::<Vec<_>>());
+        // With min 30, the region of 20 merges into its nearest neighbour: one cluster.
+        let p = RegionGrowingRgbParams {
+            min_cluster_size: 30,
+            ..Default::default()
+        };
+        let r = region_growing_rgb(&c, &idx, &p).unwrap();
+        assert_eq!(r.segmentation.clusters.len(), 1);
+        assert_eq!(r.segmentation.clusters[0].len(), 40);
+    }
+
+    #[test]
+    fn growth_compares_with_the_current_point_and_chains() {
+        // A ramp of colour steps 5 (≤ 6) chains into one segment although its ends differ by 95.
+        let pts: Vec<[f64; 3]> = (0..20).map(|i| [i as f64, 0.0, 0.0]).collect();
+        let cols: Vec<[u8; 3]> = (0..20).map(|i| [(i * 5) as u8, 0, 0]).collect();
+        let c = cloud(pts, cols);
+        let idx = NeighborIndex::from_cloud(&c).unwrap();
+        let p = RegionGrowingRgbParams {
+            min_cluster_size: 1,
+            neighbour_number: 3,
+            ..Default::default()
+        };
+        let r = region_growing_rgb(&c, &idx, &p).unwrap();
+        assert_eq!(r.n_segments, 1);
+        // Step 7 > 6 everywhere: every point is its own segment; the colour merge (mean colour
+        // distance² 49 ≥ 25) keeps them apart.
+        let cols: Vec<[u8; 3]> = (0..20).map(|i| [(i * 7) as u8, 0, 0]).collect();
+        let c = cloud((0..20).map(|i| [i as f64, 0.0, 0.0]).collect(), cols);
+        let r = region_growing_rgb(&c, &idx, &p).unwrap();
+        assert_eq!(r.n_segments, 20);
+        assert_eq!(r.n_regions, 20);
+    }
+
+    #[test]
+    fn missing_colours_and_wrong_index_are_errors() {
+        let c = PointCloud::from_positions(vec![[0.0; 3], [1.0, 0.0, 0.0]]);
+        let idx = NeighborIndex::from_cloud(&c).unwrap();
+        assert!(region_growing_rgb(&c, &idx, &Default::default()).is_err());
+        let c2 = cloud(vec![[0.0; 3]], vec![[1, 2, 3]]);
+        assert!(region_growing_rgb(&c2, &idx, &Default::default()).is_err());
+    }
+}
