@@ -221,3 +221,96 @@ fn dataset_split_is_by_tree() {
     assert_eq!(m.scenes[0].tree_seed, m.scenes[1].tree_seed);
     assert_ne!(m.scenes[0].tree_seed, m.scenes[2].tree_seed);
 }
+
+/// Realism figures for the notes (run with `--ignored --nocapture`): points per class, points per
+/// unoccluded apple near 1 m and 2 m, depth noise at 1 m measured two ways (against the exact
+/// depth per pixel, and as the residual of apple points from their true surface).
+#[test]
+#[ignore]
+fn realism_report() {
+    let mut near: Vec<usize> = Vec::new();
+    let mut far: Vec<usize> = Vec::new();
+    let mut dz_1m: Vec<f64> = Vec::new();
+    let mut surf_1m: Vec<f64> = Vec::new();
+    for (seed, d, l) in [
+        (21, 1.0, Lighting::FrontLit),
+        (22, 1.4, Lighting::BackLit),
+        (23, 2.0, Lighting::FrontLit),
+        (24, 2.0, Lighting::BackLit),
+        (25, 1.2, Lighting::FrontLit),
+        (26, 1.6, Lighting::BackLit),
+    ] {
+        let s = scene(seed, d, l);
+        let c = &s.truth.counts;
+        let f = &s.frame;
+        let fly = f
+            .labels
+            .iter()
+            .zip(&f.first_instance)
+            .filter(|(l, i)| **l == 3 && **i >= 0 && **i < s.truth.apples.len() as i32 + 1_000_000)
+            .count();
+        println!(
+            "seed {seed} d={d} {:?}: {} points: apple {} branch {} leaf {} other {} (pixels {}, returns {:.1} %, apples {}, blocked {}), flying+ground {fly}",
+            l,
+            c.total(),
+            c.apple,
+            c.branch,
+            c.leaf,
+            c.other,
+            f.width * f.height,
+            100.0 * c.total() as f64 / (f.width * f.height) as f64,
+            s.truth.apples.len(),
+            s.truth
+                .apples
+                .iter()
+                .filter(|a| a.blocked && a.silhouette_pixels > 0)
+                .count(),
+        );
+        for a in &s.truth.apples {
+            if a.visible_fraction > 0.95 {
+                let z = a.centre[2];
+                if (0.9..1.1).contains(&z) {
+                    near.push(a.points);
+                }
+                if (1.85..2.15).contains(&z) {
+                    far.push(a.points);
+                }
+            }
+        }
+        for (i, p) in f.points.iter().enumerate() {
+            let t = f.true_depth[i];
+            if p[2].is_finite() && f.labels[i] != 3 && (0.95..1.05).contains(&t) {
+                dz_1m.push(p[2] - t);
+            }
+        }
+        let pose = &s.truth.sensor.pose;
+        let labels = s.cloud.labels.as_ref().unwrap();
+        let inst = s.cloud.instances.as_ref().unwrap();
+        for ((p, &l), &i) in s.cloud.positions.iter().zip(labels).zip(inst) {
+            if l == 0 && (0.95..1.05).contains(&p[2]) {
+                let r = &pose.rotation;
+                let w = add(
+                    pose.position,
+                    add(add(scale(r[0], p[0]), scale(r[1], p[1])), scale(r[2], p[2])),
+                );
+                surf_1m.push(s.apples[i as usize].radial_offset(w));
+            }
+        }
+    }
+    let mean = |v: &[usize]| v.iter().sum::<usize>() as f64 / v.len().max(1) as f64;
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
+    println!(
+        "unoccluded apples (visible > 95 %): at 1.0±0.1 m {} apples, mean {:.0} points; at 2.0±0.15 m {} apples, mean {:.0} points",
+        near.len(),
+        mean(&near),
+        far.len(),
+        mean(&far)
+    );
+    println!(
+        "depth noise at 1 m: σ(z − z_true) = {:.2} mm over {} pixels; apple-surface residual RMS = {:.2} mm over {} points",
+        1000.0 * rms(&dz_1m),
+        dz_1m.len(),
+        1000.0 * rms(&surf_1m),
+        surf_1m.len()
+    );
+}

@@ -104,6 +104,9 @@ struct DatasetArgs {
     /// Output directory.
     #[arg(short = 'o', long = "output", value_name = "DIR")]
     output: PathBuf,
+    /// Shrink the pictures by this integer factor (1 = 512 × 424).
+    #[arg(long, default_value_t = 1)]
+    picture_scale: usize,
     #[command(flatten)]
     common: CommonArgs,
 }
@@ -254,6 +257,7 @@ fn run_orchard(a: OrchardArgs) -> anyhow::Result<()> {
     p.view.azimuth_deg = a.azimuth;
     p.view.lighting = a.lighting.map(Lighting::from);
     let scene = orchard::generate(&p)?;
+    let generated = start.elapsed().as_secs_f64();
     pomona::synth::write_scene(&a.output, &scene)?;
     let t = &scene.truth;
     let c = &t.counts_kept;
@@ -265,7 +269,7 @@ fn run_orchard(a: OrchardArgs) -> anyhow::Result<()> {
     let seen = t.apples.iter().filter(|x| x.points > 0).count();
     println!(
         "{}: {} points (apple {}, branch {}, leaf {}, other {}); {} apples ({} with points, {} blocked); \
-         {} light, camera {:.2} m; {:.2} s",
+         {} light, camera {:.2} m; generated in {:.2} s, written in {:.2} s",
         a.output.display(),
         scene.cloud.len(),
         c.apple,
@@ -277,7 +281,8 @@ fn run_orchard(a: OrchardArgs) -> anyhow::Result<()> {
         blocked,
         t.sensor.light.lighting.name(),
         t.sensor.distance,
-        start.elapsed().as_secs_f64()
+        generated,
+        start.elapsed().as_secs_f64() - generated
     );
     Ok(())
 }
@@ -290,6 +295,7 @@ fn run_dataset(a: DatasetArgs) -> anyhow::Result<()> {
         views: a.views,
         test_fraction: a.test_fraction,
         keep_fraction: a.common.keep,
+        picture_scale: a.picture_scale,
         ..DatasetParams::default()
     };
     apply_common(&a.common, &mut p.tree)?;

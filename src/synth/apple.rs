@@ -309,14 +309,20 @@ impl Apple {
         let along = dot(l, self.axis);
         let perp = sub(l, scale(self.axis, along));
         let q = add(scale(perp, 260.0), scale(self.axis, along * 18.0));
-        let st = value_noise(self.noise_seed, q) * 0.7 + 0.3 * value_noise(self.noise_seed ^ 9, scale(q, 2.3));
+        let st = value_noise(self.noise_seed, q) * 0.7
+            + 0.3 * value_noise(self.noise_seed ^ 9, scale(q, 2.3));
         let streak = smoothstep(0.35, 0.75, st);
         let mottle = fbm(self.noise_seed ^ 0xA5, p, 45.0);
         let light_red = [0.80, 0.30, 0.20];
         let dark_red = [0.55, 0.08, 0.09];
-        let red = lerp(light_red, dark_red, (0.6 * b + 0.3 * streak + 0.2 * mottle).clamp(0.0, 1.0));
+        let red = lerp(
+            light_red,
+            dark_red,
+            (0.6 * b + 0.3 * streak + 0.2 * mottle).clamp(0.0, 1.0),
+        );
         // Solid blush on the sun side, streaks reaching beyond it over the ground colour.
-        let amount = (b * (0.75 + 0.25 * streak) + (1.0 - b) * 0.8 * streak * (0.3 + 0.7 * self.blush))
+        let amount = (b * (0.75 + 0.25 * streak)
+            + (1.0 - b) * 0.8 * streak * (0.3 + 0.7 * self.blush))
             .clamp(0.0, 1.0);
         let mut c = lerp(ground, red, amount);
         // Russet green-brown in the stalk cavity, slightly darker calyx.

@@ -3,7 +3,7 @@
 
 use super::kinect::{KinectParams, Lighting};
 use super::orchard::{self, OrchardParams, ViewParams};
-use super::output::{write_json, write_scene};
+use super::output::{write_json, write_scene_with};
 use super::tree::TreeParams;
 use super::vecmath::sub_seed;
 use crate::error::{Error, Result};
@@ -34,6 +34,8 @@ pub struct DatasetParams {
     pub kinect: KinectParams,
     /// Range of camera distances (m).
     pub distance_range: [f64; 2],
+    /// Integer factor the pictures are shrunk by (1 = full resolution).
+    pub picture_scale: usize,
 }
 
 impl Default for DatasetParams {
@@ -47,6 +49,7 @@ impl Default for DatasetParams {
             tree: TreeParams::default(),
             kinect: KinectParams::default(),
             distance_range: [0.8, 2.0],
+            picture_scale: 1,
         }
     }
 }
@@ -187,7 +190,7 @@ pub fn write_dataset(
             let sp = params.scene(t, v);
             let scene = orchard::generate(&sp)?;
             let rel = format!("tree-{t:04}/view-{v}");
-            write_scene(&dir.join(&rel), &scene)?;
+            write_scene_with(&dir.join(&rel), &scene, params.picture_scale)?;
             let s = &scene.truth.sensor;
             let entry = ManifestEntry {
                 path: rel,

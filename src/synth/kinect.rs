@@ -254,8 +254,9 @@ impl Frame {
 
 /// Unit-depth ray direction (sensor frame) through pixel centre `(u, v)`; `u`, `v` may lie
 /// outside the image.
-pub fn pixel_dir(params: &KinectParams, u: f64, v: f64) -> V3 {
-    let (fx, fy, cx, cy) = params.intrinsics();
+/// `intr` is [`KinectParams::intrinsics`] (computed once per frame, not per pixel).
+pub fn pixel_dir(intr: (f64, f64, f64, f64), u: f64, v: f64) -> V3 {
+    let (fx, fy, cx, cy) = intr;
     [(u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1.0]
 }
 
@@ -274,13 +275,14 @@ pub fn render(
     seed: u64,
 ) -> Frame {
     let (w, h) = (params.width, params.height);
+    let intr = params.intrinsics();
     // Pass 1: exact first hits (depth edges need the neighbours' depths).
     let primary: Vec<Primary> = (0..h)
         .into_par_iter()
         .flat_map_iter(|v| {
             (0..w)
                 .map(move |u| {
-                    let d = pose.to_world_dir(pixel_dir(params, u as f64, v as f64));
+                    let d = pose.to_world_dir(pixel_dir(intr, u as f64, v as f64));
                     let ray = Ray::new(pose.position, d);
                     let hit = scene.bvh.closest_hit(&ray, 1e-4, 50.0);
                     let depth = hit.map_or(f64::NAN, |h| h.t);
@@ -296,7 +298,7 @@ pub fn render(
         .map(|v| {
             let mut rng = ChaCha8Rng::seed_from_u64(sub_seed(seed, 0x6b696e65, v as u64));
             (0..w)
-                .map(|u| shade_pixel(scene, pose, light, params, &primary, u, v, &mut rng))
+                .map(|u| shade_pixel(scene, pose, light, params, intr, &primary, u, v, &mut rng))
                 .collect()
         })
         .collect();
@@ -394,6 +396,7 @@ fn shade_pixel(
     pose: &CameraPose,
     light: &Light,
     params: &KinectParams,
+    intr: (f64, f64, f64, f64),
     primary: &[Primary],
     u: usize,
     v: usize,
@@ -401,7 +404,7 @@ fn shade_pixel(
 ) -> PixelOut {
     let (w, h) = (params.width, params.height);
     let idx = v * w + u;
-    let dir_s = pixel_dir(params, u as f64, v as f64);
+    let dir_s = pixel_dir(intr, u as f64, v as f64);
     let d = pose.to_world_dir(dir_s);
     let expose = |c: V3| -> V3 {
         let e = light.exposure;

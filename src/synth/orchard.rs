@@ -20,6 +20,7 @@ const TAG_TREE: u64 = 0x7472_6565;
 const TAG_VIEW: u64 = 0x7669_6577;
 const TAG_KEEP: u64 = 0x6b65_6570;
 const TAG_SENSOR: u64 = 0x7365_6e73;
+const TAG_NEIGHBOUR: u64 = 0x6e65_6967;
 
 /// The tree seed for tree number `index` under a master seed.
 pub fn tree_seed(master: u64, index: u64) -> u64 {
@@ -124,6 +125,8 @@ impl OrchardParams {
 pub struct AppleTruth {
     /// Instance id (the `instance` value of its points).
     pub instance: i32,
+    /// Which tree it hangs on: 0 the scanned tree, −1 / +1 its left / right neighbour in the row.
+    pub tree: i32,
     /// True centre in the sensor frame (m).
     pub centre: V3,
     /// True centre in the world frame (m; z up, trunk at the origin).
@@ -266,8 +269,23 @@ pub fn generate(params: &OrchardParams) -> Result<OrchardScene> {
     let mut trng = ChaCha8Rng::seed_from_u64(params.tree_seed);
     let tree = tree::grow(&params.tree, &mut trng);
     let side: f64 = if trng.random::<bool>() { 1.0 } else { -1.0 };
-    let post_x = side * trng.random_range(0.75..1.2);
-    let scene = Scene::build(&tree, post_x, mix64(params.tree_seed));
+    let mut trees = vec![tree];
+    let mut tree_of_apple = vec![0i32; trees[0].apples.len()];
+    let mut post_x = side * trng.random_range(0.75..1.2);
+    if params.tree.neighbours {
+        // In-row neighbours (tall spindle: about 1 m apart), grown from their own sub-seeds so
+        // that they belong to this tree's scenes only.
+        let spacing = trng.random_range(0.9..1.1);
+        post_x = side * spacing * trng.random_range(0.4..0.6);
+        for (k, dx) in [(1u64, -1.0f64), (2, 1.0)] {
+            let mut nrng = ChaCha8Rng::seed_from_u64(sub_seed(params.tree_seed, TAG_NEIGHBOUR, k));
+            let mut n = tree::grow(&params.tree, &mut nrng);
+            n.translate([dx * spacing, nrng.random_range(-0.08..0.08), 0.0]);
+            tree_of_apple.extend(std::iter::repeat_n(dx as i32, n.apples.len()));
+            trees.push(n);
+        }
+    }
+    let scene = Scene::build(&trees, post_x, mix64(params.tree_seed));
 
     let mut vrng = ChaCha8Rng::seed_from_u64(params.view_seed);
     let v = &params.view;
@@ -300,7 +318,10 @@ pub fn generate(params: &OrchardParams) -> Result<OrchardScene> {
         sub_seed(params.view_seed, TAG_SENSOR, 0),
     );
 
-    let apples = apple_truth(&scene, &pose, &params.kinect, &frame);
+    let mut apples = apple_truth(&scene, &pose, &params.kinect, &frame);
+    for (a, t) in apples.iter_mut().zip(&tree_of_apple) {
+        a.tree = *t;
+    }
     let (cloud, kept_labels) = to_cloud(&frame, params.keep_fraction, params.view_seed);
     let mut truth_apples = apples;
     if let Some(inst) = &cloud.instances {
@@ -402,7 +423,11 @@ fn apple_truth(
                 let bvh = &scene.apple_bvhs[i];
                 for v in (v0.floor() as i64 - 1)..=(v1.ceil() as i64) {
                     for u in (u0.floor() as i64 - 1)..=(u1.ceil() as i64) {
-                        let d = pose.to_world_dir(kinect::pixel_dir(kp, u as f64, v as f64));
+                        let d = pose.to_world_dir(kinect::pixel_dir(
+                            (fx, fy, cx, cy),
+                            u as f64,
+                            v as f64,
+                        ));
                         if bvh
                             .closest_hit(&Ray::new(pose.position, d), 1e-4, 50.0)
                             .is_none()
@@ -426,6 +451,7 @@ fn apple_truth(
             };
             AppleTruth {
                 instance: i as i32,
+                tree: 0,
                 centre: cs,
                 centre_world: a.centre,
                 radius: a.radius,

@@ -3,7 +3,7 @@
 //! is written atomically; this is the only place in `synth` that touches the file system, apart
 //! from the dataset writer that calls it.
 
-use super::image::{camera_rgb, classes_rgb, encode_png};
+use super::image::{camera_rgb, classes_rgb, downsample, encode_png};
 use super::orchard::OrchardScene;
 use crate::atomic::{write_atomic, write_bytes_atomic};
 use crate::error::{Error, Result};
@@ -19,20 +19,23 @@ pub const CAMERA_PNG: &str = "camera.png";
 /// Ground-truth class picture name.
 pub const CLASSES_PNG: &str = "classes.png";
 
-/// Writes `scene` into `dir` (created if needed).
+/// Writes `scene` into `dir` (created if needed), pictures at full resolution.
 pub fn write_scene(dir: &Path, scene: &OrchardScene) -> Result<()> {
+    write_scene_with(dir, scene, 1)
+}
+
+/// Writes `scene` into `dir`, with pictures shrunk by the integer factor `picture_scale`
+/// (1 = full sensor resolution; small shipped datasets use 2).
+pub fn write_scene_with(dir: &Path, scene: &OrchardScene, picture_scale: usize) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     crate::io::write_cloud(&dir.join(SCENE_PLY), &scene.cloud)?;
     write_json(&dir.join(SCENE_JSON), &scene.truth)?;
     let (w, h) = (scene.frame.width, scene.frame.height);
-    write_bytes_atomic(
-        &dir.join(CAMERA_PNG),
-        &encode_png(&camera_rgb(&scene.frame), w, h)?,
-    )?;
-    write_bytes_atomic(
-        &dir.join(CLASSES_PNG),
-        &encode_png(&classes_rgb(&scene.frame), w, h)?,
-    )?;
+    let k = picture_scale.max(1);
+    let (cam, cw, ch) = downsample(&camera_rgb(&scene.frame), w, h, k, true);
+    write_bytes_atomic(&dir.join(CAMERA_PNG), &encode_png(&cam, cw, ch)?)?;
+    let (cls, cw, ch) = downsample(&classes_rgb(&scene.frame), w, h, k, false);
+    write_bytes_atomic(&dir.join(CLASSES_PNG), &encode_png(&cls, cw, ch)?)?;
     Ok(())
 }
 

@@ -129,7 +129,8 @@ impl Aabb {
 #[derive(Debug, Clone, Copy)]
 struct Node {
     bounds: Aabb,
-    /// Leaf: first index into `order`; inner: index of the left child (right = left + 1).
+    /// Leaf: first index into `order`; inner: index of the right child (the left child
+    /// follows its parent: depth-first layout).
     start: u32,
     /// Leaf: number of triangles (> 0); inner: 0.
     count: u32,
@@ -147,7 +148,8 @@ const BINS: usize = 16;
 const LEAF_SIZE: usize = 4;
 
 impl Bvh {
-    /// Builds the hierarchy. Degenerate triangles are kept (they are never hit).
+    /// Builds the hierarchy. Degenerate triangles are kept (they are never hit). Large subtrees
+    /// are built in parallel; the result does not depend on the thread count.
     pub fn build(tris: Vec<Triangle>) -> Bvh {
         let n = tris.len();
         let mut boxes = Vec::with_capacity(n);
@@ -165,62 +167,19 @@ impl Bvh {
             ]);
         }
         let mut order: Vec<u32> = (0..n as u32).collect();
-        let mut nodes = Vec::with_capacity(2 * n / LEAF_SIZE + 1);
-        nodes.push(Node {
-            bounds: Aabb::EMPTY,
-            start: 0,
-            count: 0,
-        });
-        if n > 0 {
-            // Explicit work stack: (node index, start, end).
-            let mut stack = vec![(0usize, 0usize, n)];
-            while let Some((ni, s, e)) = stack.pop() {
-                let mut bounds = Aabb::EMPTY;
-                let mut cb = Aabb::EMPTY;
-                for &i in &order[s..e] {
-                    bounds.grow(&boxes[i as usize]);
-                    cb.grow_point(&centroids[i as usize]);
-                }
-                nodes[ni].bounds = bounds;
-                let count = e - s;
-                let split = if count <= LEAF_SIZE {
-                    None
-                } else {
-                    best_split(&order[s..e], &boxes, &centroids, &cb, bounds.area())
-                };
-                match split {
-                    None => {
-                        nodes[ni].start = s as u32;
-                        nodes[ni].count = count as u32;
-                    }
-                    Some((axis, pos)) => {
-                        let seg = &mut order[s..e];
-                        let mut m = 0;
-                        for k in 0..seg.len() {
-                            if centroids[seg[k] as usize][axis] < pos {
-                                seg.swap(k, m);
-                                m += 1;
-                            }
-                        }
-                        if m == 0 || m == seg.len() {
-                            m = seg.len() / 2;
-                        }
-                        let left = nodes.len();
-                        let empty = Node {
-                            bounds: Aabb::EMPTY,
-                            start: 0,
-                            count: 0,
-                        };
-                        nodes.push(empty);
-                        nodes.push(empty);
-                        nodes[ni].start = left as u32;
-                        nodes[ni].count = 0;
-                        stack.push((left + 1, s + m, e));
-                        stack.push((left, s, s + m));
-                    }
-                }
-            }
-        }
+        let nodes = if n == 0 {
+            vec![Node {
+                bounds: Aabb::EMPTY,
+                start: 0,
+                count: 0,
+            }]
+        } else {
+            let ctx = BuildCtx {
+                boxes: &boxes,
+                centroids: &centroids,
+            };
+            ctx.build_par(&mut order, 0)
+        };
         Bvh { tris, order, nodes }
     }
 
@@ -273,12 +232,13 @@ impl Bvh {
                     }
                 }
             } else {
-                let l = node.start as usize;
+                let l = ni + 1;
+                let r = node.start as usize;
                 let tl = self.nodes[l].bounds.hit(ray, t_min, t_best);
-                let tr = self.nodes[l + 1].bounds.hit(ray, t_min, t_best);
+                let tr = self.nodes[r].bounds.hit(ray, t_min, t_best);
                 match (tl, tr) {
                     (Some(a), Some(b)) => {
-                        let (near, far) = if a <= b { (l, l + 1) } else { (l + 1, l) };
+                        let (near, far) = if a <= b { (l, r) } else { (r, l) };
                         if sp < stack.len() {
                             stack[sp] = far as u32;
                             sp += 1;
@@ -291,7 +251,7 @@ impl Bvh {
                         continue;
                     }
                     (None, Some(_)) => {
-                        ni = l + 1;
+                        ni = r;
                         continue;
                     }
                     (None, None) => {}
@@ -322,7 +282,8 @@ impl Bvh {
         stack[0] = 0;
         while sp > 0 {
             sp -= 1;
-            let node = &self.nodes[stack[sp] as usize];
+            let ni = stack[sp] as usize;
+            let node = &self.nodes[ni];
             if node.bounds.hit(ray, t_min, t_max).is_none() {
                 continue;
             }
@@ -335,11 +296,106 @@ impl Bvh {
                 }
             } else if sp + 2 <= stack.len() {
                 stack[sp] = node.start;
-                stack[sp + 1] = node.start + 1;
+                stack[sp + 1] = ni as u32 + 1;
                 sp += 2;
             }
         }
         false
+    }
+}
+
+/// Shared read-only data of a build.
+struct BuildCtx<'a> {
+    boxes: &'a [Aabb],
+    centroids: &'a [[f64; 3]],
+}
+
+/// Subtrees larger than this are built on two threads.
+const PAR_THRESHOLD: usize = 8192;
+
+impl BuildCtx<'_> {
+    /// Bounds, and the split (or `None` for a leaf) of `idx`; partitions `idx` in place and
+    /// returns the size of the left part.
+    fn split(&self, idx: &mut [u32]) -> (Aabb, Option<usize>) {
+        let mut bounds = Aabb::EMPTY;
+        let mut cb = Aabb::EMPTY;
+        for &i in idx.iter() {
+            bounds.grow(&self.boxes[i as usize]);
+            cb.grow_point(&self.centroids[i as usize]);
+        }
+        if idx.len() <= LEAF_SIZE {
+            return (bounds, None);
+        }
+        let Some((axis, pos)) = best_split(idx, self.boxes, self.centroids, &cb, bounds.area())
+        else {
+            return (bounds, None);
+        };
+        let mut m = 0;
+        for k in 0..idx.len() {
+            if self.centroids[idx[k] as usize][axis] < pos {
+                idx.swap(k, m);
+                m += 1;
+            }
+        }
+        if m == 0 || m == idx.len() {
+            m = idx.len() / 2;
+        }
+        (bounds, Some(m))
+    }
+
+    /// Builds the subtree over `idx` (whose first element is `order[base]`) as a depth-first
+    /// node list with local indices.
+    fn build_par(&self, idx: &mut [u32], base: usize) -> Vec<Node> {
+        if idx.len() <= PAR_THRESHOLD {
+            let mut nodes = Vec::with_capacity(idx.len() / 2 + 1);
+            self.build_seq(idx, base, &mut nodes);
+            return nodes;
+        }
+        let (bounds, split) = self.split(idx);
+        let Some(m) = split else {
+            return vec![Node {
+                bounds,
+                start: base as u32,
+                count: idx.len() as u32,
+            }];
+        };
+        let (li, ri) = idx.split_at_mut(m);
+        let (left, right) =
+            rayon::join(|| self.build_par(li, base), || self.build_par(ri, base + m));
+        let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
+        nodes.push(Node {
+            bounds,
+            start: (1 + left.len()) as u32,
+            count: 0,
+        });
+        let right_off = 1 + left.len();
+        for (sub, off) in [(left, 1usize), (right, right_off)] {
+            nodes.extend(sub.into_iter().map(|mut n| {
+                if n.count == 0 {
+                    n.start += off as u32;
+                }
+                n
+            }));
+        }
+        nodes
+    }
+
+    /// Sequential depth-first build appending to `nodes` (indices relative to `nodes[0]`).
+    fn build_seq(&self, idx: &mut [u32], base: usize, nodes: &mut Vec<Node>) {
+        let me = nodes.len();
+        let (bounds, split) = self.split(idx);
+        nodes.push(Node {
+            bounds,
+            start: base as u32,
+            count: idx.len() as u32,
+        });
+        if let Some(m) = split {
+            nodes[me].count = 0;
+            let (li, ri) = idx.split_at_mut(m);
+            self.build_seq(li, base, nodes);
+            nodes[me].start = nodes.len() as u32;
+            self.build_seq(ri, base + m, nodes);
+        }
     }
 }
 
@@ -351,21 +407,33 @@ fn best_split(
     cb: &Aabb,
     parent_area: f64,
 ) -> Option<(usize, f64)> {
+    let mut lo = [0.0; 3];
+    let mut scale = [0.0; 3];
+    let mut usable = [false; 3];
+    for axis in 0..3 {
+        lo[axis] = cb.lo[axis];
+        let ext = cb.hi[axis] - lo[axis];
+        usable[axis] = ext > 0.0;
+        scale[axis] = if ext > 0.0 { BINS as f64 / ext } else { 0.0 };
+    }
+    // One pass over the triangles bins all three axes.
+    let mut bin_box = [[Aabb::EMPTY; BINS]; 3];
+    let mut bin_n = [[0usize; BINS]; 3];
+    for &i in idx {
+        let c = &centroids[i as usize];
+        let bx = &boxes[i as usize];
+        for axis in 0..3 {
+            let b = (((c[axis] - lo[axis]) * scale[axis]) as usize).min(BINS - 1);
+            bin_n[axis][b] += 1;
+            bin_box[axis][b].grow(bx);
+        }
+    }
     let mut best: Option<(f64, usize, f64)> = None;
     for axis in 0..3 {
-        let lo = cb.lo[axis];
-        let ext = cb.hi[axis] - lo;
-        if ext <= 0.0 {
+        if !usable[axis] {
             continue;
         }
-        let mut bin_box = [Aabb::EMPTY; BINS];
-        let mut bin_n = [0usize; BINS];
-        let scale = BINS as f64 / ext;
-        for &i in idx {
-            let b = (((centroids[i as usize][axis] - lo) * scale) as usize).min(BINS - 1);
-            bin_n[b] += 1;
-            bin_box[b].grow(&boxes[i as usize]);
-        }
+        let (bin_box, bin_n) = (&bin_box[axis], &bin_n[axis]);
         // Sweep from the right to get suffix areas and counts.
         let mut right_area = [0.0; BINS];
         let mut right_n = [0usize; BINS];
@@ -387,7 +455,7 @@ fn best_split(
             }
             let cost = acc.area() * cnt as f64 + right_area[b + 1] * right_n[b + 1] as f64;
             if best.is_none_or(|(c, _, _)| cost < c) {
-                best = Some((cost, axis, lo + (b + 1) as f64 / scale));
+                best = Some((cost, axis, lo[axis] + (b + 1) as f64 / scale[axis]));
             }
         }
     }

@@ -8,10 +8,10 @@ use super::tree::{BranchKind, Tree};
 use super::vecmath::*;
 use crate::class::Class;
 
-/// Latitude rings and segments of an apple mesh (chord error ≈ 0.3 mm at r = 43 mm).
-pub const APPLE_RINGS: usize = 14;
+/// Latitude rings and segments of an apple mesh (chord error ≈ 0.4 mm at r = 43 mm).
+pub const APPLE_RINGS: usize = 12;
 /// Segments around an apple mesh.
-pub const APPLE_SEGMENTS: usize = 28;
+pub const APPLE_SEGMENTS: usize = 24;
 
 /// How a surface is coloured.
 #[derive(Debug, Clone, PartialEq)]
@@ -155,8 +155,16 @@ fn tube(points: &[V3], radii: &[f64], sides: usize) -> (Vec<V3>, Vec<[u32; 3]>) 
 }
 
 impl Scene {
-    /// Triangulates a tree with a ground plane and a trellis post at `post_x` along the row.
-    pub fn build(tree: &Tree, post_x: f64, noise_seed: u64) -> Scene {
+    /// Triangulates trees (the first is the scanned tree, the others its neighbours in the row)
+    /// with a ground plane and a trellis post at `post_x` along the row. Apples of all trees are
+    /// numbered in order, tree by tree.
+    pub fn build(trees: &[Tree], post_x: f64, noise_seed: u64) -> Scene {
+        let apples: Vec<Apple> = trees
+            .iter()
+            .flat_map(|t| t.apples.iter().cloned())
+            .collect();
+        let branches: Vec<&super::tree::Branch> = trees.iter().flat_map(|t| &t.branches).collect();
+        let leaves: Vec<&Leaf> = trees.iter().flat_map(|t| &t.leaves).collect();
         let mut b = Builder {
             tris: Vec::new(),
             mat: Vec::new(),
@@ -164,10 +172,10 @@ impl Scene {
             uv: Vec::new(),
             materials: Vec::new(),
         };
-        let n_apples = tree.apples.len() as i32;
+        let n_apples = apples.len() as i32;
         let mut next_id = n_apples;
-        let mut apple_bvhs = Vec::with_capacity(tree.apples.len());
-        for (i, a) in tree.apples.iter().enumerate() {
+        let mut apple_bvhs = Vec::with_capacity(apples.len());
+        for (i, a) in apples.iter().enumerate() {
             let (v, f) = a.mesh(APPLE_RINGS, APPLE_SEGMENTS);
             let first = b.tris.len();
             b.add_mesh(
@@ -182,7 +190,7 @@ impl Scene {
             );
             apple_bvhs.push(Bvh::build(b.tris[first..].to_vec()));
         }
-        for br in &tree.branches {
+        for br in branches.iter().copied() {
             let (sides, tint, texture) = match br.kind {
                 BranchKind::Trunk => (14, [0.34, 0.28, 0.22], 0.9),
                 BranchKind::Scaffold => (10, [0.38, 0.29, 0.21], 0.6),
@@ -202,7 +210,7 @@ impl Scene {
             );
             next_id += 1;
         }
-        for leaf in &tree.leaves {
+        for leaf in leaves.iter().copied() {
             let (v, uv, f) = leaf.mesh();
             b.add_mesh(
                 &v,
@@ -266,16 +274,17 @@ impl Scene {
                 surface: Surface::Post,
             },
         );
+        let bvh = Bvh::build(b.tris);
         Scene {
-            bvh: Bvh::build(b.tris),
+            bvh,
             tri_material: b.mat,
             tri_normals: b.normals,
             tri_uv: b.uv,
             materials: b.materials,
-            apples: tree.apples.clone(),
+            leaf_count: leaves.len(),
+            branch_count: branches.len(),
+            apples,
             apple_bvhs,
-            leaf_count: tree.leaves.len(),
-            branch_count: tree.branches.len(),
             noise_seed,
         }
     }

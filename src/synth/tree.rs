@@ -34,6 +34,8 @@ pub struct TreeParams {
     pub leaf_light_bias: f64,
     /// Apple diameter distribution.
     pub sizes: SizeDistribution,
+    /// Also grow the two neighbours in the row (about 1 m to either side).
+    pub neighbours: bool,
 }
 
 impl Default for TreeParams {
@@ -49,6 +51,7 @@ impl Default for TreeParams {
             max_cluster: 4,
             leaf_light_bias: 1.0,
             sizes: SizeDistribution::default(),
+            neighbours: true,
         }
     }
 }
@@ -118,6 +121,23 @@ pub struct Tree {
     pub apples: Vec<Apple>,
     /// Direction the tree's leaves and blush face (towards the sunny sky), unit.
     pub light: V3,
+}
+
+impl Tree {
+    /// Moves the whole tree by `d` (used to place neighbours along the row).
+    pub fn translate(&mut self, d: V3) {
+        for b in &mut self.branches {
+            for p in &mut b.points {
+                *p = add(*p, d);
+            }
+        }
+        for l in &mut self.leaves {
+            l.base = add(l.base, d);
+        }
+        for a in &mut self.apples {
+            a.centre = add(a.centre, d);
+        }
+    }
 }
 
 /// Grows an axis from `base` along `dir`: `segments` steps of `length / segments`, bending by
