@@ -228,7 +228,7 @@ fn garbage_headers_and_values_are_malformed_with_a_line_number() {
         (
             "badprop.ply",
             "ply\nformat ascii 1.0\nelement vertex 1\nproperty flot x\nend_header\n1\n",
-            "line 4",
+            "line 4: unknown property type `flot`",
         ),
         (
             "noend.ply",
@@ -236,10 +236,9 @@ fn garbage_headers_and_values_are_malformed_with_a_line_number() {
             "end_header",
         ),
         (
-            "dup.ply",
-            "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float x\n\
-             property float y\nproperty float z\nend_header\n1 2 3 4\n",
-            "declared twice",
+            "badcount.ply",
+            "ply\nformat ascii 1.0\nelement vertex -3\nproperty float x\nend_header\n",
+            "line 3: element count `-3`",
         ),
         (
             "badvalue.ply",

@@ -210,35 +210,13 @@ fn truncated(path: &Path, detail: impl Into<String>) -> Error {
     }
 }
 
-/// Turns a ply-rs-bw header error into a one-line message with the file line number.
-fn header_error(path: &Path, bytes: &[u8], e: &ply_rs_bw::parser::ParseError) -> Error {
-    let msg = e.to_string();
-    let line = e.line().or_else(|| {
-        // "Line N: ..." when the crate knows it.
-        msg.strip_prefix("Line ")
-            .and_then(|r| r.split(':').next())
-            .and_then(|n| n.trim().parse().ok())
-    });
-    let text = line.and_then(|l| {
-        String::from_utf8_lossy(&bytes[..bytes.len().min(1 << 16)])
-            .lines()
-            .nth(l.saturating_sub(1))
-            .map(|t| t.trim().chars().take(80).collect::<String>())
-    });
-    let detail = match (line, text) {
-        (Some(l), Some(t)) if msg.contains("Couldn't parse") || msg.contains("Expected") => {
-            format!("line {l}: cannot parse header line `{t}`")
-        }
-        (Some(l), _) => {
-            let m = msg.split_once(": ").map_or(msg.as_str(), |m| m.1);
-            format!("line {l}: {}", m.lines().next().unwrap_or(m))
-        }
-        (None, _) => format!("bad header: {}", msg.lines().next().unwrap_or(&msg)),
-    };
-    malformed(path, detail)
-}
-
 /// Parses the header of a PLY file held in memory.
+///
+/// ply-rs-bw parses it first. It refuses some headers that other tools write and read
+/// (a non-UTF-8 comment, a blank or indented line, `format ascii 1`, property names with a
+/// dot or a leading digit, upper-case type names) and silently merges properties declared
+/// twice under one name; in those cases the header is parsed by [`parse_header_lenient`],
+/// whose error (with its line number) is the one reported when both refuse.
 pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
     if !bytes.starts_with(b"ply") {
         return Err(malformed(
@@ -246,11 +224,131 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
             "line 1: the file does not start with the `ply` magic line",
         ));
     }
+    match parse_header_ply_rs(bytes) {
+        Some(h) => Ok(h),
+        None => parse_header_lenient(path, bytes),
+    }
+}
+
+fn kind_from_name(t: &str) -> Option<ScalarKind> {
+    Some(match t.to_ascii_lowercase().as_str() {
+        "char" | "int8" => ScalarKind::I8,
+        "uchar" | "uint8" => ScalarKind::U8,
+        "short" | "int16" => ScalarKind::I16,
+        "ushort" | "uint16" => ScalarKind::U16,
+        "int" | "int32" => ScalarKind::I32,
+        "uint" | "uint32" => ScalarKind::U32,
+        "float" | "float32" => ScalarKind::F32,
+        "double" | "float64" => ScalarKind::F64,
+        _ => return None,
+    })
+}
+
+/// Pomona's own header parser: line by line, tolerant of blank and indented lines, non-UTF-8
+/// comments and any non-blank property name; keeps repeated names as separate properties.
+pub fn parse_header_lenient(path: &Path, bytes: &[u8]) -> Result<Header> {
+    let mut pos = 0;
+    let mut line_no = 0;
+    let mut encoding = None;
+    let mut elements: Vec<Element> = Vec::new();
+    while pos < bytes.len() {
+        let end = bytes[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |k| pos + k);
+        let raw = &bytes[pos..end];
+        pos = (end + 1).min(bytes.len());
+        line_no += 1;
+        let line = String::from_utf8_lossy(raw);
+        let mut t = line.split_whitespace();
+        let Some(kw) = t.next() else {
+            continue;
+        };
+        let bad = |what: String| malformed(path, format!("line {line_no}: {what}"));
+        match kw {
+            "ply" if line_no == 1 => {}
+            "comment" | "obj_info" => {}
+            "format" => {
+                encoding = Some(match t.next() {
+                    Some("ascii") => PlyEncoding::Ascii,
+                    Some("binary_little_endian") => PlyEncoding::BinaryLittleEndian,
+                    Some("binary_big_endian") => PlyEncoding::BinaryBigEndian,
+                    other => {
+                        return Err(bad(format!(
+                            "unknown format `{}` (ascii, binary_little_endian or \
+                             binary_big_endian)",
+                            other.unwrap_or("")
+                        )));
+                    }
+                });
+            }
+            "element" => {
+                let (Some(name), Some(count)) = (t.next(), t.next()) else {
+                    return Err(bad("`element` needs a name and a count".into()));
+                };
+                let count = count.parse::<usize>().map_err(|_| {
+                    bad(format!(
+                        "element count `{count}` is not a non-negative integer"
+                    ))
+                })?;
+                elements.push(Element {
+                    name: name.to_string(),
+                    count,
+                    properties: Vec::new(),
+                });
+            }
+            "property" => {
+                let words: Vec<&str> = t.collect();
+                let ty = match words.as_slice() {
+                    ["list", c, i, _] => {
+                        let (Some(count), Some(item)) = (kind_from_name(c), kind_from_name(i))
+                        else {
+                            return Err(bad(format!("unknown list types `{c} {i}`")));
+                        };
+                        PropType::List { count, item }
+                    }
+                    [k, _] => PropType::Scalar(
+                        kind_from_name(k)
+                            .ok_or_else(|| bad(format!("unknown property type `{k}`")))?,
+                    ),
+                    _ => return Err(bad(format!("cannot parse `{}`", line.trim()))),
+                };
+                let name = words.last().copied().unwrap_or_default().to_string();
+                let Some(e) = elements.last_mut() else {
+                    return Err(bad("`property` before any `element`".into()));
+                };
+                e.properties.push(Property { name, ty });
+            }
+            "end_header" => {
+                let Some(encoding) = encoding else {
+                    return Err(malformed(path, "bad header: no `format` line"));
+                };
+                return Ok(Header {
+                    encoding,
+                    elements,
+                    body_offset: pos,
+                    header_lines: line_no,
+                });
+            }
+            other => {
+                return Err(bad(format!(
+                    "unknown header keyword `{}`",
+                    other.chars().take(40).collect::<String>()
+                )));
+            }
+        }
+    }
+    Err(malformed(
+        path,
+        format!("bad header: no `end_header` line (file ends at line {line_no})"),
+    ))
+}
+
+/// The header as ply-rs-bw reads it; `None` when it refuses it or merged repeated names.
+fn parse_header_ply_rs(bytes: &[u8]) -> Option<Header> {
     let parser = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new();
     let mut reader = ply_rs_bw::parser::Reader::new(std::io::Cursor::new(bytes));
-    let header = parser
-        .read_header(&mut reader)
-        .map_err(|e| header_error(path, bytes, &e))?;
+    let header = parser.read_header(&mut reader).ok()?;
     let body_offset = usize::try_from(reader.get_ref().position()).unwrap_or(bytes.len());
     let head = bytes.get(..body_offset).unwrap_or(bytes);
     let header_text = String::from_utf8_lossy(head);
@@ -265,10 +363,7 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
     };
     let n_props: usize = header.elements.values().map(|e| e.properties.len()).sum();
     if declared("element") != header.elements.len() || declared("property") != n_props {
-        return Err(malformed(
-            path,
-            "bad header: an element or property name is declared twice",
-        ));
+        return None;
     }
     let encoding = match header.encoding {
         ply_rs_bw::ply::Encoding::Ascii => PlyEncoding::Ascii,
@@ -299,7 +394,7 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
                 .collect(),
         })
         .collect();
-    Ok(Header {
+    Some(Header {
         encoding,
         elements,
         body_offset,
@@ -1668,5 +1763,83 @@ mod tests {
             );
             assert_eq!(c.field("alpha").map(|f| f.values.clone()), Some(vec![77.0]));
         }
+    }
+}
+
+#[cfg(test)]
+mod header_tests {
+    //! Headers ply-rs-bw 4.0.1 refuses (each case was checked against it) are read by the
+    //! lenient parser; properties declared twice are kept apart instead of merged.
+    use super::*;
+
+    fn cloud(bytes: &[u8]) -> PointCloud {
+        read_cloud(Path::new("h.ply"), bytes, &ReadOptions::default())
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn headers_ply_rs_bw_refuses_are_read() {
+        let body = "end_header\n1 2 3\n";
+        let cases: [(&str, Vec<u8>); 5] = [
+            ("latin-1 comment", {
+                let mut v = b"ply\nformat ascii 1.0\ncomment caf\xe9\n".to_vec();
+                v.extend_from_slice(b"element vertex 1\nproperty float x\nproperty float y\n");
+                v.extend_from_slice(b"property float z\n");
+                v.extend_from_slice(body.as_bytes());
+                v
+            }),
+            (
+                "blank and indented lines",
+                format!(
+                    "ply\nformat ascii 1.0\n\n  element vertex 1\nproperty float x\n\
+                     property float y\n property float z\n{body}"
+                )
+                .into_bytes(),
+            ),
+            (
+                "version without minor",
+                format!(
+                    "ply\nformat ascii 1\nelement vertex 1\nproperty float x\nproperty float y\n\
+                     property float z\n{body}"
+                )
+                .into_bytes(),
+            ),
+            (
+                "upper-case types",
+                format!(
+                    "ply\nformat ascii 1.0\nelement vertex 1\nproperty FLOAT x\nproperty Float y\n\
+                     property float z\n{body}"
+                )
+                .into_bytes(),
+            ),
+            (
+                "dotted name",
+                "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+                 property float z\nproperty uchar my.value\nend_header\n1 2 3 9\n"
+                    .as_bytes()
+                    .to_vec(),
+            ),
+        ];
+        assert!(
+            parse_header_ply_rs(&cases[0].1).is_none(),
+            "ply-rs-bw refuses latin-1"
+        );
+        for (name, bytes) in cases {
+            let c = cloud(&bytes);
+            assert_eq!(c.positions, vec![[1.0, 2.0, 3.0]], "{name}");
+        }
+    }
+
+    #[test]
+    fn a_property_declared_twice_keeps_both_columns() {
+        let text = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+                    property float z\nproperty float q\nproperty float q\nend_header\n1 2 3 4 5\n";
+        assert!(
+            parse_header_ply_rs(text.as_bytes()).is_none(),
+            "ply-rs-bw merges them"
+        );
+        let c = cloud(text.as_bytes());
+        let q: Vec<f64> = c.fields.iter().map(|f| f.values[0]).collect();
+        assert_eq!(q, vec![4.0, 5.0]);
     }
 }
