@@ -314,3 +314,28 @@ fn realism_report() {
         surf_1m.len()
     );
 }
+
+/// The shipped small dataset is what the generator makes: regenerating its first scene from the
+/// manifest's own parameters gives byte-identical files.
+#[test]
+fn shipped_dataset_is_reproducible() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/orchard-small");
+    let text = std::fs::read_to_string(root.join("manifest.json")).expect("shipped manifest");
+    let m: Manifest = serde_json::from_str(&text).unwrap();
+    assert!(m.train_trees.len() >= 3 && !m.test_trees.is_empty());
+    let entry = &m.scenes[0];
+    let scene = orchard::generate(&m.params.scene(entry.tree, entry.view)).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    pomona::synth::output::write_scene_with(tmp.path(), &scene, m.params.picture_scale).unwrap();
+    let fresh = files(tmp.path());
+    let shipped = files(&root.join(&entry.path));
+    assert_eq!(fresh.len(), shipped.len());
+    for ((nf, bf), (ns, bs)) in fresh.iter().zip(&shipped) {
+        assert_eq!(nf, ns);
+        assert!(
+            bf == bs,
+            "{nf} of {} differs from a fresh run: regenerate with the command in datasets/README.md",
+            entry.path
+        );
+    }
+}
