@@ -56,7 +56,12 @@ fn train(o: &Oracle, eps: f64) -> (SvmModel, Vec<f64>, Vec<i32>) {
         eps,
         ..SvmParams::default()
     };
+    let t0 = std::time::Instant::now();
     let model = SvmModel::train(&o.train, &o.train_labels, &params).unwrap();
+    eprintln!(
+        "eps {eps:e}: linfa-svm training on 2100 x 39 took {:.3} s",
+        t0.elapsed().as_secs_f64()
+    );
     let pred = model.predict_many(&o.test).unwrap();
     let dec = pred.iter().map(|p| p.decision[0]).collect();
     let labels = pred.iter().map(|p| p.label).collect();
@@ -159,8 +164,8 @@ fn scaler_reproduces_svm_scale_on_the_oracle() {
 }
 
 /// GA (§8.3b defaults) versus a grid search with the same number of CV evaluations, on a
-/// 600-row stratified subset of the oracle's training rows (about the 590 segments of the
-/// paper's training set), 5-fold stratified CV (the oracle's points are independent samples, so
+/// 600-row subset (every 7th row and the next) of the oracle's training rows (about the 590
+/// segments of the paper's training set), 5-fold stratified CV (the oracle's points are independent samples, so
 /// each is its own group). Slow (minutes): `cargo test --release --test svm_oracle -- --ignored`.
 #[test]
 #[ignore]
@@ -171,7 +176,9 @@ fn ga_versus_grid_search_of_the_same_budget_on_the_oracle() {
         return;
     };
     let o = load(&shared.join("oracles/e_svm_corn"));
-    let pick: Vec<usize> = (0..o.train.len()).filter(|i| i % 7 < 2).collect();
+    // POMONA_GA_FULL=1 uses all 2100 rows instead (about 10 times slower).
+    let full = std::env::var("POMONA_GA_FULL").is_ok_and(|v| v == "1");
+    let pick: Vec<usize> = (0..o.train.len()).filter(|i| full || i % 7 < 2).collect();
     let x: Vec<Vec<f64>> = pick.iter().map(|&i| o.train[i].clone()).collect();
     let y: Vec<i32> = pick.iter().map(|&i| o.train_labels[i]).collect();
     let ga = GaParams {
