@@ -22,7 +22,7 @@
 //! neighbours), in parallel; the neighbour index is built once by the caller and shared.
 
 use crate::error::{Error, Result};
-use crate::search::{NeighborIndex, Neighborhoods, Search};
+use crate::search::{NeighborBuf, NeighborIndex, Search};
 use rayon::prelude::*;
 use std::f64::consts::PI;
 
@@ -164,10 +164,93 @@ pub fn pair_bins(f: &[f64; 4]) -> [usize; 3] {
     [b1, FPFH_BINS + b2, 2 * FPFH_BINS + b3]
 }
 
+/// atan(a) for a in [0, 1], odd minimax-fit polynomial of degree 11 (|error| < 1.7e-6 rad).
+#[inline(always)]
+fn approx_atan01(a: f64) -> f64 {
+    const C: [f64; 6] = [
+        0.999_977_250_766_194_4,
+        -0.332_623_593_413_677_4,
+        0.193_545_368_314_839_84,
+        -0.116_439_441_594_345_41,
+        0.052_661_806_637_480_63,
+        -0.011_724_919_520_395_224,
+    ];
+    let s = a * a;
+    a * (C[0] + s * (C[1] + s * (C[2] + s * (C[3] + s * (C[4] + s * C[5])))))
+}
+
+/// atan2(y, x) to within 1.7e-6 rad (callers guarantee (x, y) is not tiny).
+#[inline(always)]
+fn approx_atan2(y: f64, x: f64) -> f64 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let r = if ay > ax {
+        std::f64::consts::FRAC_PI_2 - approx_atan01(ax / ay)
+    } else {
+        approx_atan01(ay / ax)
+    };
+    let r = if x < 0.0 { PI - r } else { r };
+    if y < 0.0 { -r } else { r }
+}
+
+#[inline(always)]
+fn near_integer(t: f64, eps: f64) -> bool {
+    (t - t.round()).abs() < eps
+}
+
+/// Bins of a degenerate pair: zero features fall in the middle bins (§5.2).
+const ZERO_BINS: [usize; 3] = [5, FPFH_BINS + 5, 2 * FPFH_BINS + 5];
+
+/// The bins of [`pair_features`] → [`pair_bins`], computed faster: the frame vector is
+/// normalised with one reciprocal and θ's bin comes from a polynomial atan2. Whenever θ or α
+/// lies near a bin edge (within 1e-4 or 1e-9 of a bin in units of bins, far above the
+/// approximation error), or the pair is close to degenerate, the literal evaluation is used
+/// instead, so the bins are exactly those of the literal path. φ and the swap test are computed
+/// with the literal operations.
+#[inline]
+fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) -> [usize; 3] {
+    let mut d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
+    let len = dot(&d, &d).sqrt();
+    if len == 0.0 {
+        return ZERO_BINS;
+    }
+    let a1 = dot(n1, &d) / len;
+    let a2 = dot(n2, &d) / len;
+    let (b1, b2) = (a1.abs(), a2.abs());
+    let swap = if (b1 - b2).abs() <= SWAP_BAND {
+        b1.acos() > b2.acos()
+    } else {
+        b1 < b2
+    };
+    let (u, nt, f3) = if swap {
+        d = [-d[0], -d[1], -d[2]];
+        (n2, n1, -a2)
+    } else {
+        (n1, n2, a1)
+    };
+    let v = cross(&d, u);
+    let vn = dot(&v, &v).sqrt();
+    if vn == 0.0 {
+        return ZERO_BINS;
+    }
+    let inv = 1.0 / vn;
+    let v = [v[0] * inv, v[1] * inv, v[2] * inv];
+    let w = cross(u, &v);
+    let f2 = dot(&v, nt);
+    let (y, x) = (dot(&w, nt), dot(u, nt));
+    let t2 = (11.0 * (f2 + 1.0)) * 0.5;
+    let t3 = (11.0 * (f3 + 1.0)) * 0.5;
+    let t1 = (approx_atan2(y, x) + PI) * (11.0 / (2.0 * PI));
+    if x.abs().max(y.abs()) < 1e-6 || near_integer(t1, 1e-4) || near_integer(t2, 1e-9) {
+        return pair_bins(&pair_features(p1, n1, p2, n2));
+    }
+    let bin = |t: f64| (t.floor() as i64).clamp(0, FPFH_BINS as i64 - 1) as usize;
+    [bin(t1), FPFH_BINS + bin(t2), 2 * FPFH_BINS + bin(t3)]
+}
+
 /// The SPFH of `row` from its sorted neighbourhood `nb` (the point itself included).
 fn spfh_of(
     row: usize,
-    nb: &[u32],
+    nb: &[usize],
     positions: &[[f64; 3]],
     normals: &[[f64; 3]],
     convention: FpfhConvention,
@@ -180,28 +263,27 @@ fn spfh_of(
     let incr = 100.0 / (m - 1) as f64;
     let (p, n) = (&positions[row], &normals[row]);
     let mut add = |j: usize| {
-        let f = pair_features(p, n, &positions[j], &normals[j]);
-        for b in pair_bins(&f) {
+        for b in pair_bins_fast(p, n, &positions[j], &normals[j]) {
             h[b] += incr;
         }
     };
     match convention {
         // Open3D skips result position 0, assuming it is the point itself.
-        FpfhConvention::Open3d => nb[1..].iter().for_each(|&j| add(j as usize)),
+        FpfhConvention::Open3d => nb[1..].iter().for_each(|&j| add(j)),
         // PCL skips the point by index wherever it sits.
-        FpfhConvention::Pcl => nb
-            .iter()
-            .filter(|&&j| j as usize != row)
-            .for_each(|&j| add(j as usize)),
+        FpfhConvention::Pcl => nb.iter().filter(|&&j| j != row).for_each(|&j| add(j)),
     }
     h
 }
 
-/// The FPFH of one query from its neighbourhood, the SPFH table and the slot map.
+/// The FPFH of query `row` from its sorted neighbourhood, the SPFH table and the slot map.
+///
+/// The squared distances are recomputed as `(dx² + dy²) + dz²`, the same expression (and so the
+/// same value) as the neighbour search's.
 fn fpfh_of(
-    own: &Histogram,
+    row: usize,
     nb: &[u32],
-    d2: &[f64],
+    positions: &[[f64; 3]],
     spfh: &[Histogram],
     slot: &[u32],
     convention: FpfhConvention,
@@ -217,25 +299,29 @@ fn fpfh_of(
         }
         FpfhConvention::Pcl => 0,
     };
-    let mut sum = [0.0f64; 3];
-    for (&j, &dist) in nb[skip..].iter().zip(&d2[skip..]) {
+    let p = positions[row];
+    for &j in &nb[skip..] {
+        let q = positions[j as usize];
+        let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+        let dist = dot(&d, &d);
         if dist == 0.0 {
             continue;
         }
+        let inv = 1.0 / dist;
         let s = &spfh[slot[j as usize] as usize];
-        for (b, hb) in h.iter_mut().enumerate() {
-            let val = s[b] / dist;
-            sum[b / FPFH_BINS] += val;
-            *hb += val;
+        for (hb, sb) in h.iter_mut().zip(s) {
+            *hb += sb * inv;
         }
     }
-    for (b, hb) in h.iter_mut().enumerate() {
-        let s = sum[b / FPFH_BINS];
-        if s != 0.0 {
-            *hb *= 100.0 / s;
+    for block in h.chunks_exact_mut(FPFH_BINS) {
+        let sum: f64 = block.iter().sum();
+        if sum != 0.0 {
+            let scale = 100.0 / sum;
+            block.iter_mut().for_each(|v| *v *= scale);
         }
     }
     if convention == FpfhConvention::Open3d {
+        let own = &spfh[slot[row] as usize];
         for (hb, &o) in h.iter_mut().zip(own) {
             *hb += o;
         }
@@ -243,22 +329,19 @@ fn fpfh_of(
     h
 }
 
-/// Computes SPFHs over the rows in `rows` from their neighbourhoods `nbs`, into `out`.
-fn fill_spfh(
-    out: &mut [Histogram],
-    rows: &[usize],
-    nbs: &Neighborhoods,
-    positions: &[[f64; 3]],
-    normals: &[[f64; 3]],
-    convention: FpfhConvention,
-) {
-    out.par_iter_mut()
-        .zip(rows.par_iter())
-        .enumerate()
-        .with_min_len(64)
-        .for_each(|(k, (h, &row))| {
-            *h = spfh_of(row, nbs.indices_of(k), positions, normals, convention);
-        });
+/// Rows per parallel work item.
+const CHUNK: usize = 512;
+
+/// The neighbour lists of one chunk of queries, kept for the FPFH pass (one search per query).
+struct NbChunk {
+    offsets: Vec<usize>,
+    idx: Vec<u32>,
+}
+
+impl NbChunk {
+    fn of(&self, k: usize) -> &[u32] {
+        &self.idx[self.offsets[k]..self.offsets[k + 1]]
+    }
 }
 
 fn check_normal(normals: &[[f64; 3]], row: usize) -> Result<()> {
@@ -277,6 +360,8 @@ fn check_normal(normals: &[[f64; 3]], row: usize) -> Result<()> {
 /// `index` must be built over `positions`; `normals` are used as given (unit length expected,
 /// they are not re-normalised). SPFHs are computed only for the queries and their neighbours,
 /// in parallel; with the Open3D convention the values equal those of Open3D's full-cloud call.
+/// Each query is searched once (its neighbour list is kept for the FPFH pass); the other
+/// neighbours are searched once for their SPFH.
 ///
 /// Errors: mismatched lengths, an invalid search, a query row out of range or with a
 /// non-finite position, or a non-finite normal at any point the descriptors depend on.
@@ -288,7 +373,8 @@ pub fn compute_fpfh(
     query: Option<&[usize]>,
 ) -> Result<FpfhResult> {
     let n = positions.len();
-    params.search.validate()?;
+    let search = params.search;
+    search.validate()?;
     if normals.len() != n {
         return Err(Error::InvalidInput(format!(
             "FPFH: {} normals for {} points",
@@ -303,7 +389,7 @@ pub fn compute_fpfh(
             n
         )));
     }
-    // Unique sorted query rows; `order` maps the caller's list onto them.
+    // Unique sorted query rows; `order` keeps the caller's list.
     let (rows_q, order): (Vec<usize>, Option<Vec<usize>>) = match query {
         None => ((0..n).collect(), None),
         Some(q) => {
@@ -328,9 +414,7 @@ pub fn compute_fpfh(
         check_normal(normals, r)?;
     }
     let convention = params.convention;
-    let q_pos: Vec<[f64; 3]> = rows_q.iter().map(|&r| positions[r]).collect();
-    let nb_q = index.neighborhoods(&q_pos, params.search)?;
-    drop(q_pos);
+    let nq = rows_q.len();
 
     // Slot of every row whose SPFH is needed: queries first, then their other neighbours.
     const NONE: u32 = u32::MAX;
@@ -338,66 +422,85 @@ pub fn compute_fpfh(
     for (k, &r) in rows_q.iter().enumerate() {
         slot[r] = k as u32;
     }
-    let mut rows_r: Vec<usize> = Vec::new();
-    if rows_q.len() < n {
-        let mut extra: Vec<u32> = nb_q
-            .indices
-            .iter()
-            .copied()
-            .filter(|&j| slot[j as usize] == NONE)
-            .collect();
-        extra.sort_unstable();
-        extra.dedup();
-        rows_r = extra.into_iter().map(|j| j as usize).collect();
-        for (k, &r) in rows_r.iter().enumerate() {
-            slot[r] = (rows_q.len() + k) as u32;
-        }
-    }
-    for &r in &rows_r {
-        check_normal(normals, r)?;
-    }
-    let mut spfh = vec![[0.0; FPFH_DIM]; rows_q.len() + rows_r.len()];
-    let (spfh_q, spfh_r) = spfh.split_at_mut(rows_q.len());
-    fill_spfh(spfh_q, &rows_q, &nb_q, positions, normals, convention);
-    if !rows_r.is_empty() {
-        let r_pos: Vec<[f64; 3]> = rows_r.iter().map(|&r| positions[r]).collect();
-        let nb_r = index.neighborhoods(&r_pos, params.search)?;
-        drop(r_pos);
-        fill_spfh(spfh_r, &rows_r, &nb_r, positions, normals, convention);
-    }
 
-    let feats: Vec<Histogram> = (0..rows_q.len())
-        .into_par_iter()
-        .with_min_len(64)
-        .map(|k| {
-            fpfh_of(
-                &spfh[k],
-                nb_q.indices_of(k),
-                nb_q.sq_dists_of(k),
-                &spfh,
-                &slot,
-                convention,
-            )
+    // Pass 1: search each query once, compute its SPFH and keep its neighbour list.
+    let mut spfh = vec![[0.0; FPFH_DIM]; nq];
+    let chunks: Vec<NbChunk> = spfh
+        .par_chunks_mut(CHUNK)
+        .zip(rows_q.par_chunks(CHUNK))
+        .map_init(NeighborBuf::new, |buf, (hs, rows)| {
+            let mut ch = NbChunk {
+                offsets: Vec::with_capacity(rows.len() + 1),
+                idx: Vec::new(),
+            };
+            ch.offsets.push(0);
+            for (h, &r) in hs.iter_mut().zip(rows) {
+                index.search_into(&positions[r], search, buf);
+                *h = spfh_of(r, &buf.indices, positions, normals, convention);
+                ch.idx.extend(buf.indices.iter().map(|&j| j as u32));
+                ch.offsets.push(ch.idx.len());
+            }
+            ch
         })
         .collect();
+
+    // Pass 2: the SPFHs of the queries' other neighbours.
+    let mut rows_r: Vec<usize> = Vec::new();
+    if nq < n {
+        for ch in &chunks {
+            for &j in &ch.idx {
+                let j = j as usize;
+                if slot[j] == NONE {
+                    slot[j] = (nq + rows_r.len()) as u32;
+                    rows_r.push(j);
+                }
+            }
+        }
+        for &r in &rows_r {
+            check_normal(normals, r)?;
+        }
+        let mut extra = vec![[0.0; FPFH_DIM]; rows_r.len()];
+        extra
+            .par_chunks_mut(CHUNK)
+            .zip(rows_r.par_chunks(CHUNK))
+            .for_each_init(NeighborBuf::new, |buf, (hs, rows)| {
+                for (h, &r) in hs.iter_mut().zip(rows) {
+                    index.search_into(&positions[r], search, buf);
+                    *h = spfh_of(r, &buf.indices, positions, normals, convention);
+                }
+            });
+        spfh.extend_from_slice(&extra);
+    }
+
+    // Pass 3: FPFH of every query from the kept neighbour lists.
+    let mut feats = vec![[0.0; FPFH_DIM]; nq];
+    feats
+        .par_chunks_mut(CHUNK)
+        .zip(chunks.par_iter())
+        .zip(rows_q.par_chunks(CHUNK))
+        .for_each(|((out, ch), rows)| {
+            for (k, (o, &r)) in out.iter_mut().zip(rows).enumerate() {
+                *o = fpfh_of(r, ch.of(k), positions, &spfh, &slot, convention);
+            }
+        });
+    let counts: Vec<usize> = chunks
+        .iter()
+        .flat_map(|ch| ch.offsets.windows(2).map(|w| w[1] - w[0]))
+        .collect();
+    drop(chunks);
 
     let n_spfh = spfh.len();
     let keep = params.keep_spfh;
     Ok(match order {
         None => FpfhResult {
-            neighbor_counts: (0..rows_q.len()).map(|k| nb_q.count(k)).collect(),
             indices: rows_q,
             features: feats,
-            spfh: if keep {
-                spfh.truncate(n);
-                spfh
-            } else {
-                Vec::new()
-            },
+            spfh: if keep { spfh } else { Vec::new() },
+            neighbor_counts: counts,
             n_spfh,
         },
         Some(q) => {
-            // Every caller row has a slot < rows_q.len() (assigned above).
+            // Every caller row has a slot < nq (assigned above).
             let ks: Vec<usize> = q.iter().map(|&r| slot[r] as usize).collect();
             FpfhResult {
                 features: ks.iter().map(|&k| feats[k]).collect(),
@@ -406,7 +509,7 @@ pub fn compute_fpfh(
                 } else {
                     Vec::new()
                 },
-                neighbor_counts: ks.iter().map(|&k| nb_q.count(k)).collect(),
+                neighbor_counts: ks.iter().map(|&k| counts[k]).collect(),
                 indices: q,
                 n_spfh,
             }
@@ -495,5 +598,43 @@ mod tests {
         assert!(compute_fpfh(&pts, &nrm, &idx, &p, Some(&[0])).is_err());
         assert!(compute_fpfh(&pts, &nrm[..2], &idx, &p, None).is_err());
         assert!(compute_fpfh(&pts, &nrm, &idx, &p, Some(&[5])).is_err());
+    }
+
+    #[test]
+    fn fast_bins_equal_literal_bins() {
+        // Random unit normals, including near-equal pairs (swap-test ties) and pairs near
+        // bin edges; the fast path must give the literal bins every time.
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let unit = |rng: &mut rand_chacha::ChaCha8Rng| {
+            let v: [f64; 3] = [
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            ];
+            let l = dot(&v, &v).sqrt();
+            [v[0] / l, v[1] / l, v[2] / l]
+        };
+        for k in 0..400_000 {
+            let p1 = [0.0, 0.0, 0.0];
+            let p2 = unit(&mut rng);
+            let n1 = unit(&mut rng);
+            let n2 = match k % 4 {
+                0 => n1,
+                1 => {
+                    let e = unit(&mut rng);
+                    let m = [
+                        n1[0] + 1e-9 * e[0],
+                        n1[1] + 1e-9 * e[1],
+                        n1[2] + 1e-9 * e[2],
+                    ];
+                    let l = dot(&m, &m).sqrt();
+                    [m[0] / l, m[1] / l, m[2] / l]
+                }
+                _ => unit(&mut rng),
+            };
+            let lit = pair_bins(&pair_features(&p1, &n1, &p2, &n2));
+            assert_eq!(pair_bins_fast(&p1, &n1, &p2, &n2), lit, "pair {k}");
+        }
     }
 }
