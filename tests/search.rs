@@ -2,7 +2,9 @@
 //! distance ties (coordinates quantised to a coarse grid), for kNN, Radius and Hybrid, single
 //! queries and the parallel CSR batch.
 
-use pomona::search::{NeighborBuf, NeighborIndex, Neighborhoods, Search};
+use pomona::search::{Backend, NeighborBuf, NeighborIndex, Neighborhoods, Search};
+
+const BACKENDS: [Backend; 2] = [Backend::Bucket, Backend::Kiddo];
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -68,13 +70,14 @@ fn searches(step: f64) -> Vec<Search> {
 }
 
 /// Single queries equal brute force exactly — including the tie-break by index at the k-th
-/// boundary — for cloud points (which get themselves back first) and for off-cloud queries.
+/// boundary — for cloud points (which get themselves back first) and for off-cloud queries,
+/// with both backends.
 #[test]
 fn single_queries_equal_brute_force_with_ties() {
     let step = 0.01;
-    for seed in 0..3 {
+    for (seed, backend) in (0..3).flat_map(|s| BACKENDS.map(|b| (s, b))) {
         let pts = quantised_cloud(2000, 16, step, seed);
-        let index = NeighborIndex::new(&pts).unwrap();
+        let index = NeighborIndex::with_backend(&pts, backend).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
         let mut queries: Vec<[f64; 3]> = pts.iter().step_by(7).copied().collect();
         // Off-cloud queries at half-grid positions create further ties.
@@ -87,8 +90,8 @@ fn single_queries_equal_brute_force_with_ties() {
             for q in &queries {
                 index.search_into(q, s, &mut buf);
                 let (bi, bd) = brute(&pts, q, s);
-                assert_eq!(buf.indices, bi, "{s} at {q:?}");
-                assert_eq!(buf.sq_dists, bd, "{s} at {q:?}");
+                assert_eq!(buf.indices, bi, "{backend:?} {s} at {q:?}");
+                assert_eq!(buf.sq_dists, bd, "{backend:?} {s} at {q:?}");
                 if let Search::Knn(k) = s {
                     let all = brute_sorted(&pts, q);
                     if all.len() > k && all[k - 1].0 == all[k].0 {
@@ -106,12 +109,14 @@ fn single_queries_equal_brute_force_with_ties() {
 #[test]
 fn knn_larger_than_cloud_returns_all_points_self_first() {
     let pts = quantised_cloud(25, 5, 0.1, 9);
-    let index = NeighborIndex::new(&pts).unwrap();
-    for (i, p) in pts.iter().enumerate() {
-        let (idx, d) = index.search(p, Search::Knn(100));
-        assert_eq!(idx.len(), 25);
-        assert_eq!(idx[0], i);
-        assert_eq!(d[0], 0.0);
+    for backend in BACKENDS {
+        let index = NeighborIndex::with_backend(&pts, backend).unwrap();
+        for (i, p) in pts.iter().enumerate() {
+            let (idx, d) = index.search(p, Search::Knn(100));
+            assert_eq!(idx.len(), 25);
+            assert_eq!(idx[0], i);
+            assert_eq!(d[0], 0.0);
+        }
     }
 }
 
@@ -155,4 +160,34 @@ fn invalid_parameters_are_rejected() {
             )
             .is_err()
     );
+}
+
+/// Continuous random coordinates on a larger cloud (deeper tree, parallel build): both backends
+/// equal brute force for every search kind.
+#[test]
+fn large_random_cloud_equals_brute_force_both_backends() {
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let pts: Vec<[f64; 3]> = (0..60_000)
+        .map(|_| [0, 1, 2].map(|_| rng.random_range(0.0..1.0)))
+        .collect();
+    let queries: Vec<[f64; 3]> = pts.iter().step_by(601).copied().collect();
+    for backend in BACKENDS {
+        let index = NeighborIndex::with_backend(&pts, backend).unwrap();
+        for s in [
+            Search::Knn(30),
+            Search::Radius(0.03),
+            Search::Hybrid {
+                radius: 0.03,
+                max_nn: 20,
+            },
+        ] {
+            let nb = index.neighborhoods(&queries, s).unwrap();
+            for (i, q) in queries.iter().enumerate() {
+                let (bi, bd) = brute(&pts, q, s);
+                let got: Vec<usize> = nb.indices_of(i).iter().map(|&v| v as usize).collect();
+                assert_eq!(got, bi, "{backend:?} {s} query {i}");
+                assert_eq!(nb.sq_dists_of(i), &bd[..]);
+            }
+        }
+    }
 }

@@ -1,7 +1,11 @@
 //! Neighbour search: one k-d tree per cloud, shared by every stage that needs neighbours.
 //!
-//! [`NeighborIndex`] wraps a kiddo `ImmutableKdTree` built once over a cloud's positions. It
-//! answers the three query kinds of ALGORITHMS.md §0.3 ([`Search`]) exactly:
+//! [`NeighborIndex`] is a k-d tree built once over a cloud's positions. Two interchangeable
+//! backends give identical results ([`Backend`]): a kiddo 6.3 `ImmutableKdTree`, and the
+//! default, a compact bucket tree of our own ([`bucket_tree`]) chosen by measurement — kiddo's
+//! kNN(31) was about 2× slower than Open3D's nanoflann on fragment.pcd, which made SOR and
+//! normals slower than the peer. It answers the three query kinds of ALGORITHMS.md §0.3
+//! ([`Search`]) exactly:
 //!
 //! - [`Search::Knn`]`(k)`: the min(k, N) nearest points. A query that is a cloud point gets
 //!   itself back at distance 0.
@@ -25,8 +29,11 @@
 //! Non-finite points are left out of the tree (they are never anyone's neighbour), and a
 //! non-finite query returns no neighbours.
 
+mod bucket_tree;
+
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
+use bucket_tree::BucketTree;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 use std::num::NonZeroUsize;
@@ -158,9 +165,25 @@ impl Neighborhoods {
     }
 }
 
+/// Which k-d tree implementation a [`NeighborIndex`] uses. Results are identical; only speed
+/// differs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// Our bucket k-d tree (the default: fastest by measurement for kNN with k ≈ 20–100).
+    #[default]
+    Bucket,
+    /// kiddo 6.3 `ImmutableKdTree`, with the k-th-boundary tie fix-up.
+    Kiddo,
+}
+
+enum Tree {
+    Bucket(BucketTree),
+    Kiddo(ImmutableKdTree<f64, 3>),
+}
+
 /// A k-d tree over one cloud's positions, built once and queried by every stage.
 pub struct NeighborIndex {
-    tree: ImmutableKdTree<f64, 3>,
+    tree: Tree,
     /// Number of points of the indexed cloud (finite or not).
     n_points: usize,
     /// Number of finite (indexed) points.
@@ -191,6 +214,11 @@ impl NeighborIndex {
     /// Builds the tree over `positions`. Non-finite rows are skipped (never returned as
     /// neighbours). Errors when there are more than `u32::MAX` points.
     pub fn new(positions: &[[f64; 3]]) -> Result<Self> {
+        Self::with_backend(positions, Backend::default())
+    }
+
+    /// As [`Self::new`] with an explicit backend.
+    pub fn with_backend(positions: &[[f64; 3]], backend: Backend) -> Result<Self> {
         if positions.len() > u32::MAX as usize {
             return Err(Error::InvalidInput(format!(
                 "{} points exceed the neighbour index limit of {}",
@@ -200,7 +228,11 @@ impl NeighborIndex {
         }
         let all_finite = positions.iter().all(is_finite3);
         let (tree, map, n_indexed) = if all_finite {
-            (Self::build(positions)?, None, positions.len())
+            (
+                Self::build(positions, None, backend)?,
+                None,
+                positions.len(),
+            )
         } else {
             let mut pts = Vec::new();
             let mut map = Vec::new();
@@ -211,7 +243,7 @@ impl NeighborIndex {
                 }
             }
             let n = pts.len();
-            (Self::build(&pts)?, Some(map), n)
+            (Self::build(&pts, Some(&map), backend)?, Some(map), n)
         };
         Ok(NeighborIndex {
             tree,
@@ -221,9 +253,16 @@ impl NeighborIndex {
         })
     }
 
-    fn build(pts: &[[f64; 3]]) -> Result<ImmutableKdTree<f64, 3>> {
-        ImmutableKdTree::new_from_slice(pts)
-            .map_err(|e| Error::InvalidInput(format!("cannot build the k-d tree: {e:?}")))
+    fn build(pts: &[[f64; 3]], rows: Option<&[u32]>, backend: Backend) -> Result<Tree> {
+        Ok(match backend {
+            Backend::Bucket => Tree::Bucket(BucketTree::new(pts, rows)),
+            Backend::Kiddo if pts.is_empty() => Tree::Bucket(BucketTree::new(pts, rows)),
+            Backend::Kiddo => {
+                Tree::Kiddo(ImmutableKdTree::new_from_slice(pts).map_err(|e| {
+                    Error::InvalidInput(format!("cannot build the k-d tree: {e:?}"))
+                })?)
+            }
+        })
     }
 
     /// Builds the index over a cloud's positions.
@@ -263,13 +302,20 @@ impl NeighborIndex {
             return;
         }
         let kk = k.min(n);
+        let tree = match &self.tree {
+            Tree::Bucket(t) => {
+                // Rows are stored in the tree; ties are ordered during the search.
+                t.knn(q, kk, out);
+                return;
+            }
+            Tree::Kiddo(t) => t,
+        };
         // Ask for one extra so a tie at the k-th distance is visible.
         let ask = if kk < n { kk + 1 } else { kk };
         let Some(ask_nz) = NonZeroUsize::new(ask) else {
             return;
         };
-        let res = self
-            .tree
+        let res = tree
             .query(q)
             .nearest_n::<SquaredEuclidean<f64>>(ask_nz)
             .execute();
@@ -281,8 +327,7 @@ impl NeighborIndex {
                 // A tie group straddles the boundary: collect every point at distance ≤ dk and
                 // keep the first k by (distance, index).
                 out.clear();
-                self.tree
-                    .query(q)
+                tree.query(q)
                     .within::<SquaredEuclidean<f64>>(dk)
                     .unsorted()
                     .visit(|r| out.push((r.distance, self.row(r.item))));
@@ -298,8 +343,15 @@ impl NeighborIndex {
         if self.n_indexed == 0 || !is_finite3(q) {
             return;
         }
-        self.tree
-            .query(q)
+        let tree = match &self.tree {
+            Tree::Bucket(t) => {
+                t.within(q, r2, out);
+                out.sort_unstable_by(cmp_pair);
+                return;
+            }
+            Tree::Kiddo(t) => t,
+        };
+        tree.query(q)
             .within::<SquaredEuclidean<f64>>(r2)
             .unsorted()
             .exclusive_boundaries()
@@ -341,27 +393,32 @@ impl NeighborIndex {
         (buf.indices, buf.sq_dists)
     }
 
-    /// Calls `f(query_index, indices, sq_dists)` for every query, in parallel, with per-thread
-    /// reusable buffers (no per-query allocation once they have grown). This is the fastest
-    /// way to consume neighbourhoods once; use [`Self::neighborhoods`] to keep them.
+    /// Calls `f(query_index, neighbours)` for every query, in parallel, with per-thread reusable
+    /// buffers (no per-query allocation once they have grown). `neighbours` holds
+    /// `(sq_dist, index)` pairs sorted by (sq_dist, index). Queries are visited in a
+    /// space-filling-curve order for cache locality, so `f` sees them in no particular order.
+    /// This is the fastest way to consume neighbourhoods once; use [`Self::neighborhoods`] to
+    /// keep them.
     pub fn for_each_neighborhood<F>(&self, queries: &[[f64; 3]], search: Search, f: F) -> Result<()>
     where
         F: Fn(usize, &[(f64, u32)]) + Sync,
     {
         search.validate()?;
-        queries
+        let order = locality_order(queries);
+        order
             .par_iter()
-            .enumerate()
             .with_min_len(256)
-            .for_each_init(Vec::new, |buf, (i, q)| {
-                self.raw(q, search, buf);
+            .for_each_init(Vec::new, |buf, &i| {
+                let i = i as usize;
+                self.raw(&queries[i], search, buf);
                 f(i, buf);
             });
         Ok(())
     }
 
-    /// Maps every query's neighbourhood through `f(query_index, &[(sq_dist, index)])`, in
-    /// parallel, collecting the results in query order.
+    /// Maps every query's neighbourhood through `f(query_index, neighbours)` in parallel
+    /// (`neighbours` as in [`Self::for_each_neighborhood`]) and returns the results in query
+    /// order.
     pub fn map_neighborhoods<T, F>(
         &self,
         queries: &[[f64; 3]],
@@ -373,15 +430,22 @@ impl NeighborIndex {
         F: Fn(usize, &[(f64, u32)]) -> T + Sync,
     {
         search.validate()?;
-        Ok(queries
+        let order = locality_order(queries);
+        let permuted: Vec<T> = order
             .par_iter()
-            .enumerate()
             .with_min_len(256)
-            .map_init(Vec::new, |buf, (i, q)| {
-                self.raw(q, search, buf);
+            .map_init(Vec::new, |buf, &i| {
+                let i = i as usize;
+                self.raw(&queries[i], search, buf);
                 f(i, buf)
             })
-            .collect())
+            .collect();
+        let mut slots: Vec<Option<T>> = Vec::with_capacity(queries.len());
+        slots.resize_with(queries.len(), || None);
+        for (v, &i) in permuted.into_iter().zip(&order) {
+            slots[i as usize] = Some(v);
+        }
+        Ok(slots.into_iter().flatten().collect())
     }
 
     /// Every query's neighbourhood, computed in parallel, in CSR form (see [`Neighborhoods`]).
@@ -425,6 +489,54 @@ impl NeighborIndex {
         }
         Ok(out)
     }
+}
+
+/// Query indices sorted along a Morton (Z-order) curve over the queries' bounding box, so that
+/// consecutive queries are spatial neighbours and walk the same tree cells (cache locality).
+/// Non-finite queries go last.
+fn locality_order(queries: &[[f64; 3]]) -> Vec<u32> {
+    let n = queries.len();
+    if n < 2048 {
+        return (0..n as u32).collect();
+    }
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for q in queries.iter().filter(|q| is_finite3(q)) {
+        for a in 0..3 {
+            lo[a] = lo[a].min(q[a]);
+            hi[a] = hi[a].max(q[a]);
+        }
+    }
+    let ext = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f64, f64::max);
+    if !(ext.is_finite() && ext > 0.0) {
+        return (0..n as u32).collect();
+    }
+    let scale = f64::from((1u32 << 21) - 1) / ext;
+    // Spread the low 21 bits of v to every third bit.
+    fn spread(v: u64) -> u64 {
+        let mut x = v & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f00000000ffff;
+        x = (x | x << 16) & 0x1f0000ff0000ff;
+        x = (x | x << 8) & 0x100f00f00f00f00f;
+        x = (x | x << 4) & 0x10c30c30c30c30c3;
+        x = (x | x << 2) & 0x1249249249249249;
+        x
+    }
+    let mut keyed: Vec<(u64, u32)> = queries
+        .par_iter()
+        .enumerate()
+        .map(|(i, q)| {
+            let key = if is_finite3(q) {
+                let c = [0, 1, 2].map(|a| (((q[a] - lo[a]) * scale) as u64).min((1 << 21) - 1));
+                spread(c[0]) | spread(c[1]) << 1 | spread(c[2]) << 2
+            } else {
+                u64::MAX
+            };
+            (key, i as u32)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
 }
 
 #[cfg(test)]
