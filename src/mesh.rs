@@ -28,12 +28,22 @@ pub struct MeshTopology {
     pub non_manifold_edges: usize,
     /// Two-face edges whose faces traverse it in the same direction (inconsistent orientation).
     pub misoriented_edges: usize,
+    /// Edges traversed a different number of times in each direction: the surface has a
+    /// boundary there (as a chain), so the divergence-theorem volume is not meaningful.
+    pub unbalanced_edges: usize,
 }
 
 impl MeshTopology {
     /// Euler characteristic V − E + F (2 for a closed genus-0 surface).
     pub fn euler_characteristic(&self) -> i64 {
         self.vertices as i64 - self.edges as i64 + self.faces as i64
+    }
+
+    /// True when every edge is traversed as often in each direction (a closed, consistently
+    /// oriented surface, possibly with non-manifold edges): the condition for
+    /// [`TriangleMesh::volume`] to be translation-invariant.
+    pub fn is_closed(&self) -> bool {
+        self.unbalanced_edges == 0
     }
 
     /// True when every edge is shared by exactly two faces with opposite orientations.
@@ -158,8 +168,12 @@ impl TriangleMesh {
             boundary_edges: 0,
             non_manifold_edges: 0,
             misoriented_edges: 0,
+            unbalanced_edges: 0,
         };
         for &(f, b) in edges.values() {
+            if f != b {
+                t.unbalanced_edges += 1;
+            }
             match f + b {
                 1 => t.boundary_edges += 1,
                 2 if f != 1 => t.misoriented_edges += 1,

@@ -160,8 +160,9 @@ fn every_real_obj_round_trips_losslessly() {
         if let Some(tex) = model.diffuse_texture() {
             assert!(tex.exists(), "{f:?}: map_Kd {tex:?} does not exist");
         }
+        let topo = mesh.welded_by_position().0.topology();
         eprintln!(
-            "{}: {} v, {} vt, {} vn, {} triangles, texture {:?}",
+            "{}: {} v, {} vt, {} vn, {} triangles, texture {:?}, welded {topo:?}",
             f.display(),
             model.positions.len(),
             model.texcoords.len(),
@@ -265,7 +266,8 @@ fn welding_merges_seam_duplicates_and_volume_is_the_cube_oracle() {
     let (w, _) = seam.welded_by_position();
     assert_eq!(w.vertices.len(), 8);
     let t = w.topology();
-    assert!(t.is_watertight(), "{t:?}");
+    assert!(t.is_watertight() && t.is_closed(), "{t:?}");
+    assert!(!seam.topology().is_closed());
     assert_eq!(t.euler_characteristic(), 2);
     assert!((w.volume() - 1.0).abs() < 1e-15);
     assert!((w.area() - 6.0).abs() < 1e-15);

@@ -295,27 +295,39 @@ fn check_silhouettes(dir: &Path, min_iou: f64, frames: &[usize]) -> f64 {
 fn silhouette_in_every_image_matches_the_projection_of_the_turned_true_mesh() {
     let g = apple();
     let frames: Vec<usize> = (0..36).collect();
-    let worst = check_silhouettes(&g.path, 0.99, &frames);
-    eprintln!("apple: worst silhouette IoU over 36 views = {worst:.5}");
-    // The projection must actually depend on the angle: frame 9 (90°) projected with frame 0's
-    // pose differs from what image 9 shows (the apple is not a body of revolution).
+    // The brief asks for IoU ≥ 0.99; ray casting through pixel centres is exact, so the only
+    // losses are chroma-key errors, and we hold it to 0.999.
+    let worst = check_silhouettes(&g.path, 0.999, &frames);
+    eprintln!("apple: worst silhouette IoU over 36 views = {worst:.6}");
+    // The match must depend on the angle: image k against the projection at the wrong angle
+    // scores clearly lower than against the right one (the apple is not a body of revolution).
     let m = meta(&g.path);
     let mesh_path = g.path.join("mesh_gt.obj");
     let mesh = read_mesh(&mesh_path, &std::fs::read(&mesh_path).unwrap()).unwrap();
-    let img = image::open(g.path.join("images/rgb_090.png"))
-        .unwrap()
-        .to_rgb8();
-    let wrong = project_mask(
-        &mesh,
-        &mat4(&m["rgb"]["frames"][0]["object_to_camera"]),
-        &m["rgb"]["camera"],
-    );
-    let j_wrong = iou(&chroma_mask(&img), &wrong);
-    eprintln!("apple: IoU of image 90° vs the unrotated projection = {j_wrong:.5}");
-    assert!(
-        j_wrong < 0.995,
-        "rotation not visible in the silhouette ({j_wrong})"
-    );
+    let cam = &m["rgb"]["camera"];
+    for (shown, posed) in [(9usize, 0usize), (1, 0), (18, 0)] {
+        let f = &m["rgb"]["frames"][shown];
+        let img = image::open(g.path.join(f["files"][0].as_str().unwrap()))
+            .unwrap()
+            .to_rgb8();
+        let seen = chroma_mask(&img);
+        let right = iou(
+            &seen,
+            &project_mask(&mesh, &mat4(&f["object_to_camera"]), cam),
+        );
+        let wrong_pose = mat4(&m["rgb"]["frames"][posed]["object_to_camera"]);
+        let wrong = iou(&seen, &project_mask(&mesh, &wrong_pose, cam));
+        eprintln!(
+            "apple: image {}° vs projection at {}°: IoU {wrong:.6} (at the right angle {right:.6})",
+            10 * shown,
+            10 * posed
+        );
+        assert!(
+            wrong < right - 1e-3,
+            "rotation by {}° not visible in the silhouette",
+            10 * (shown - posed)
+        );
+    }
 }
 
 #[test]
@@ -476,7 +488,7 @@ fn ycb_textured_apple_renders_with_its_true_volume() {
         scan.volume
     );
     assert_eq!(scan.fruit.mesh.vertices.len(), 8194);
-    let worst = check_silhouettes(dir.path(), 0.99, &[0, 1, 2, 3, 4, 5]);
+    let worst = check_silhouettes(dir.path(), 0.999, &[0, 1, 2, 3, 4, 5]);
     eprintln!(
         "YCB apple: V = {:.6e} m³ (oracle {v_gt:.6e}), worst IoU {worst:.5}",
         scan.volume
@@ -496,7 +508,7 @@ fn orange_and_ellipsoid_silhouettes_match_too() {
         };
         let fruit = parametric_fruit(kind, 5, params.mesh_resolution);
         write_scan(dir.path(), &synthesize(&fruit, &params).unwrap()).unwrap();
-        let worst = check_silhouettes(dir.path(), 0.99, &[0, 1, 2, 3]);
-        eprintln!("{}: worst IoU {worst:.5}", kind.name());
+        let worst = check_silhouettes(dir.path(), 0.999, &[0, 1, 2, 3]);
+        eprintln!("{}: worst IoU {worst:.6}", kind.name());
     }
 }

@@ -81,6 +81,8 @@ struct Pattern {
     blush_phase: f64,
     streak_phase: f64,
     mottle_phase: f64,
+    /// Apple stalk: polar half-angle (rad) and the radius of the cavity floor it grows from.
+    stalk: Option<(f64, f64)>,
 }
 
 /// How the surface gets its colour.
@@ -207,12 +209,23 @@ fn vertex_normals(vertices: &[[f64; 3]], faces: &[[u32; 3]]) -> Vec<[f64; 3]> {
 }
 
 /// A closed latitude–longitude mesh of the star-shaped surface `r(direction)`.
-fn radial_mesh(res: MeshResolution, r: impl Fn([f64; 3], f64, f64) -> f64) -> TriangleMesh {
-    let (nr, ns) = (res.rings.max(3), res.segments.max(3));
+/// `extra_rings` are polar angles added to the uniform rings (for fine detail such as a stalk).
+fn radial_mesh(
+    res: MeshResolution,
+    extra_rings: &[f64],
+    r: impl Fn([f64; 3], f64, f64) -> f64,
+) -> TriangleMesh {
+    let ns = res.segments.max(3);
+    let mut thetas: Vec<f64> = (1..res.rings.max(3))
+        .map(|i| PI * i as f64 / res.rings.max(3) as f64)
+        .chain(extra_rings.iter().copied().filter(|t| *t > 0.0 && *t < PI))
+        .collect();
+    thetas.sort_by(f64::total_cmp);
+    thetas.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    let nr = thetas.len() + 1;
     let mut v = Vec::with_capacity((nr - 1) * ns + 2);
     v.push([0.0, 0.0, r([0.0, 0.0, 1.0], 0.0, 0.0)]);
-    for i in 1..nr {
-        let th = PI * i as f64 / nr as f64;
+    for &th in &thetas {
         for j in 0..ns {
             let ph = 2.0 * PI * j as f64 / ns as f64;
             let d = [th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()];
@@ -256,23 +269,28 @@ fn orient_outward(mesh: &mut TriangleMesh) {
     }
 }
 
+/// Polar half-angle of the apple stalk and the width of its flank (radians).
+const STALK_THETA: f64 = 0.05;
+const STALK_EDGE: f64 = 0.01;
+
 /// Builds a parametric fruit. The seed varies its size (±4 %) and the phases of its colouring.
 pub fn parametric_fruit(kind: FruitKind, seed: u64, res: MeshResolution) -> FruitModel {
     let mut rng = seeded(seed, 0xF2017);
     let mut jitter = |spread: f64| 1.0 + spread * (2.0 * rng.random::<f64>() - 1.0);
     let scale = jitter(0.04);
     let (a_j, c_j) = (jitter(0.02), jitter(0.02));
-    let pattern = Pattern {
-        kind,
-        blush_phase: 2.0 * PI * rng.random::<f64>(),
-        streak_phase: 2.0 * PI * rng.random::<f64>(),
-        mottle_phase: 2.0 * PI * rng.random::<f64>(),
-    };
+    let (blush_phase, streak_phase, mottle_phase) = (
+        2.0 * PI * rng.random::<f64>(),
+        2.0 * PI * rng.random::<f64>(),
+        2.0 * PI * rng.random::<f64>(),
+    );
     let lobe_phase = 2.0 * PI * rng.random::<f64>();
+    let stalk_len = 0.016 * (0.85 + 0.3 * rng.random::<f64>());
+    let mut stalk = None;
     let (mesh, analytic, shape, source, specular) = match kind {
         FruitKind::Ellipsoid => {
             let (a, b, c) = (0.040 * scale * a_j, 0.034 * scale, 0.030 * scale * c_j);
-            let m = radial_mesh(res, |d, _, _| {
+            let m = radial_mesh(res, &[], |d, _, _| {
                 1.0 / ((d[0] / a).powi(2) + (d[1] / b).powi(2) + (d[2] / c).powi(2)).sqrt()
             });
             (
@@ -285,7 +303,7 @@ pub fn parametric_fruit(kind: FruitKind, seed: u64, res: MeshResolution) -> Frui
         }
         FruitKind::Orange => {
             let (a, c) = (0.038 * scale * a_j, 0.0345 * scale * c_j);
-            let m = radial_mesh(res, |d, _, ph| {
+            let m = radial_mesh(res, &[], |d, _, ph| {
                 let e =
                     1.0 / ((d[0] * d[0] + d[1] * d[1]) / (a * a) + d[2] * d[2] / (c * c)).sqrt();
                 // A faint irregularity so the silhouette is not a perfect ellipse.
@@ -302,7 +320,7 @@ pub fn parametric_fruit(kind: FruitKind, seed: u64, res: MeshResolution) -> Frui
         FruitKind::Apple => {
             let r0 = 0.0375 * scale * a_j;
             let flat = 0.90 * c_j;
-            let m = radial_mesh(res, |d, th, ph| {
+            let body = move |d: [f64; 3], th: f64, ph: f64| {
                 let s2 = d[0] * d[0] + d[1] * d[1];
                 let base = r0 / (s2 + d[2] * d[2] / (flat * flat)).sqrt();
                 let shoulder = 1.0 + 0.06 * s2 * d[2].max(-0.2);
@@ -311,15 +329,37 @@ pub fn parametric_fruit(kind: FruitKind, seed: u64, res: MeshResolution) -> Frui
                 let lobes = 1.0
                     + 0.015 * (5.0 * ph + lobe_phase).cos() * (-((PI - th) / 0.8).powi(2)).exp();
                 base * shoulder * cavity * calyx * lobes
+            };
+            // The stalk: a slender cone from the cavity floor, ~16 mm long and ~2.3 mm thick where
+            // it leaves the fruit, meshed with fine rings near the pole.
+            let floor = body([0.0, 0.0, 1.0], 0.0, 0.0);
+            let tip = floor + stalk_len;
+            stalk = Some((STALK_THETA + STALK_EDGE, floor));
+            let fine: Vec<f64> = (1..=48).map(|i| 0.0025 * i as f64).collect();
+            let m = radial_mesh(res, &fine, |d, th, ph| {
+                let st = tip
+                    * (1.0 - smoothstep(STALK_THETA - STALK_EDGE, STALK_THETA + STALK_EDGE, th));
+                body(d, th, ph).max(st)
             });
             (
                 m,
                 None,
-                vec![("radius".into(), r0), ("height_ratio".into(), flat)],
-                "parametric apple (stalk cavity, calyx basin, Fuji-like streaks)",
+                vec![
+                    ("radius".into(), r0),
+                    ("height_ratio".into(), flat),
+                    ("stalk_length".into(), stalk_len),
+                ],
+                "parametric apple (stalk in a stalk cavity, calyx basin, five faint lobes, Fuji-like streaks)",
                 0.35,
             )
         }
+    };
+    let pattern = Pattern {
+        kind,
+        blush_phase,
+        streak_phase,
+        mottle_phase,
+        stalk,
     };
     FruitModel {
         name: kind.name().to_string(),
@@ -351,10 +391,10 @@ pub fn fruit_from_obj(
         )));
     }
     let topo = mesh.topology();
-    if !topo.is_watertight() {
+    if !topo.is_closed() {
         return Err(Error::InvalidInput(format!(
-            "{source}: the mesh is not closed after welding ({} boundary, {} non-manifold, {} misoriented edges); its volume would be meaningless",
-            topo.boundary_edges, topo.non_manifold_edges, topo.misoriented_edges
+            "{source}: the mesh is not closed after welding ({} boundary, {} misoriented, {} unbalanced edges); its volume would be meaningless",
+            topo.boundary_edges, topo.misoriented_edges, topo.unbalanced_edges
         )));
     }
     let mut lo = [f64::INFINITY; 3];
@@ -653,12 +693,14 @@ fn mat_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
 }
 
 fn homogeneous(r: &[[f64; 3]; 3], t: [f64; 3]) -> [[f64; 4]; 4] {
-    [
+    // `+ 0.0` turns −0.0 into 0.0 so the JSON shows no negative zeros.
+    let m = [
         [r[0][0], r[0][1], r[0][2], t[0]],
         [r[1][0], r[1][1], r[1][2], t[1]],
         [r[2][0], r[2][1], r[2][2], t[2]],
         [0.0, 0.0, 0.0, 1.0],
-    ]
+    ];
+    m.map(|row| row.map(|x| x + 0.0))
 }
 
 /// The 4×4 world-to-camera transform of a rig, row-major.
@@ -706,7 +748,7 @@ fn procedural_albedo(p: &Pattern, x: [f64; 3]) -> [f64; 3] {
             let base = [0.84, 0.74, 0.34];
             let red = [0.74, 0.12, 0.10];
             let dark = [0.50, 0.05, 0.08];
-            let blush = 0.55
+            let blush = 0.72
                 + 0.35 * (ph - p.blush_phase).cos()
                 + 0.12 * (2.0 * (ph - p.mottle_phase)).cos()
                 + 0.10 * th.cos();
@@ -727,13 +769,21 @@ fn procedural_albedo(p: &Pattern, x: [f64; 3]) -> [f64; 3] {
                     ^ (q[1] as i64 as u64).wrapping_mul(19_349_663)
                     ^ (q[2] as i64 as u64).wrapping_mul(83_492_791),
             );
-            if h % 7 == 0 {
+            if h.is_multiple_of(7) {
                 let centre = [0, 1, 2].map(|a| {
                     (q[a] + 0.25 + 0.5 * ((h >> (8 * a + 8)) & 0xff) as f64 / 255.0) * cell
                 });
                 let d2 = dot(sub(x, centre), sub(x, centre));
                 let w = (-d2 / (2.0 * (0.00025f64).powi(2))).exp();
                 c = mix(c, [0.90, 0.82, 0.55], 0.6 * w);
+            }
+            if let Some((st, floor)) = p.stalk
+                && th < st
+                && r > floor + 0.0008
+            {
+                // Woody stalk, greener near the fruit, darker towards the cut tip.
+                let along = ((r - floor) / 0.016).clamp(0.0, 1.0);
+                return mix([0.42, 0.36, 0.16], [0.30, 0.20, 0.11], along);
             }
             let cavity = smoothstep(0.45, 0.12, th);
             let calyx = smoothstep(PI - 0.35, PI - 0.08, th);
@@ -908,7 +958,7 @@ fn render_view(scene: &Scene, spec: &ViewSpec) -> ViewOut {
 pub fn synthesize(fruit: &FruitModel, params: &TurntableParams) -> Result<TurntableScan> {
     params.validate()?;
     let topo = fruit.mesh.topology();
-    if !topo.is_watertight() {
+    if !topo.is_closed() {
         return Err(Error::InvalidInput(format!(
             "turntable fruit `{}` is not a closed mesh ({topo:?})",
             fruit.name
