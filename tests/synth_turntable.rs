@@ -512,3 +512,54 @@ fn orange_and_ellipsoid_silhouettes_match_too() {
         eprintln!("{}: worst IoU {worst:.6}", kind.name());
     }
 }
+
+#[test]
+fn cli_runs_without_shared_data_and_is_deterministic() {
+    let exe = env!("CARGO_BIN_EXE_pomona");
+    let run = |dir: &Path| {
+        let out = std::process::Command::new(exe)
+            .args(["synth", "turntable", "--fruit", "orange", "--seed", "2"])
+            .args(["--views", "3", "--step", "120", "-o"])
+            .arg(dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let stdout = run(a.path());
+    run(b.path());
+    eprintln!("{stdout}");
+    assert!(stdout.contains("volume"), "{stdout}");
+    let (mut fa, mut fb) = (Vec::new(), Vec::new());
+    files_under(a.path(), &mut fa);
+    files_under(b.path(), &mut fb);
+    assert_eq!(fa.len(), 3 + 3 * 3 + 2);
+    for (x, y) in fa.iter().zip(&fb) {
+        assert_eq!(x.file_name(), y.file_name());
+        assert!(
+            std::fs::read(x).unwrap() == std::fs::read(y).unwrap(),
+            "{x:?}"
+        );
+    }
+    let m = meta(a.path());
+    assert_eq!(m["fruit"], "orange");
+    let names: Vec<&str> = m["rgb"]["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["files"][0].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "images/rgb_000.png",
+            "images/rgb_120.png",
+            "images/rgb_240.png"
+        ]
+    );
+}
