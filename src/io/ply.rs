@@ -406,12 +406,15 @@ fn parse_header_ply_rs(bytes: &[u8]) -> Option<Header> {
 // Body decoding
 // ---------------------------------------------------------------------------------------------
 
+/// One list property of every row: flattened items and each row's (start, length).
+type ListData = (Vec<f64>, Vec<(usize, usize)>);
+
 /// Decoded scalar columns of one element (lists are kept only when asked for).
 struct Decoded {
     /// One column per scalar property (empty vector for list properties).
     columns: Vec<Vec<f64>>,
     /// For the requested list property: flattened items and per-row (start, len).
-    list: Option<(Vec<f64>, Vec<(usize, usize)>)>,
+    list: Option<ListData>,
 }
 
 /// Reads one binary scalar at `pos`; `None` when the body ends first.
