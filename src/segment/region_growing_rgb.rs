@@ -125,9 +125,11 @@ pub struct RegionGrowingRgbResult {
     pub n_regions: usize,
 }
 
-/// Compact kNN lists: `k` slots per point, `count[i]` of them used.
+/// Compact kNN lists: `k` slots per row, `count[row]` of them used; point `i` is row `row[i]`
+/// (rows follow the grid's cell order, for locality).
 struct Knn {
     k: usize,
+    row: Vec<u32>,
     idx: Vec<u32>,
     d2: Vec<f32>,
     count: Vec<u32>,
@@ -136,8 +138,9 @@ struct Knn {
 impl Knn {
     #[inline]
     fn row(&self, i: usize) -> (&[u32], &[f32]) {
-        let c = self.count[i] as usize;
-        let o = i * self.k;
+        let r = self.row[i] as usize;
+        let c = self.count[r] as usize;
+        let o = r * self.k;
         (&self.idx[o..o + c], &self.d2[o..o + c])
     }
 }
@@ -150,58 +153,270 @@ fn d2_f32(a: &[f32; 3], b: &[f32; 3]) -> f32 {
     (dx * dx + dy * dy) + dz * dz
 }
 
-/// The `k` nearest neighbours of every point, in parallel.
+#[inline]
+fn d2_f64(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    let dx = a[0] - b[0];
+    let dy = a[1] - b[1];
+    let dz = a[2] - b[2];
+    (dx * dx + dy * dy) + dz * dz
+}
+
+/// A packed, totally ordered (squared distance, index) key: sorting keys sorts by (d², index).
+trait DistKey: Copy + Ord + Send {
+    /// Packs a non-negative squared distance and an index.
+    fn pack(d2: f64, i: u32) -> Self;
+    /// The squared distance.
+    fn d2(self) -> f64;
+    /// The index.
+    fn index(self) -> u32;
+}
+
+/// f32 distance bits (monotone for non-negative floats) above a u32 index.
+impl DistKey for u64 {
+    #[inline]
+    fn pack(d2: f64, i: u32) -> Self {
+        (u64::from((d2 as f32).to_bits()) << 32) | u64::from(i)
+    }
+    #[inline]
+    fn d2(self) -> f64 {
+        f64::from(f32::from_bits((self >> 32) as u32))
+    }
+    #[inline]
+    fn index(self) -> u32 {
+        self as u32
+    }
+}
+
+/// f64 distance bits above a u32 index.
+impl DistKey for u128 {
+    #[inline]
+    fn pack(d2: f64, i: u32) -> Self {
+        (u128::from(d2.to_bits()) << 32) | u128::from(i)
+    }
+    #[inline]
+    fn d2(self) -> f64 {
+        f64::from_bits((self >> 32) as u64)
+    }
+    #[inline]
+    fn index(self) -> u32 {
+        self as u32
+    }
+}
+
+/// Largest ring (in cells) the grid search tries before falling back to the k-d tree.
+const MAX_RING: i64 = 3;
+
+/// The `k` nearest neighbours of every point, sorted by (d², index), in parallel.
+///
+/// An exact uniform-grid search accelerates the all-points query (kiddo's `nearest_n` is slow
+/// for k ≈ 100): points are bucketed in cubic cells of side `h` (about the median kNN radius,
+/// estimated on a sample with the shared index); for a query in cell C the candidates are the
+/// cells within Chebyshev ring r of C, and the k best candidates are exact when the k-th
+/// distance is below the query's distance to the block's boundary (every point outside the
+/// block is farther), with a relative safety margin for rounding. Otherwise the ring grows, up
+/// to [`MAX_RING`], and then the shared [`NeighborIndex`] answers (kNN(k + 12), re-ranked, as
+/// the oracle's reference does).
+///
+/// In f32 mode distances are FLANN's float32 L2 on float32 points; otherwise the f64 d² the
+/// neighbour index computes (the same expression, so the same order).
 fn knn_lists(cloud: &PointCloud, index: &NeighborIndex, k: usize, f32_mode: bool) -> Knn {
+    if f32_mode {
+        knn_lists_keyed::<u64>(cloud, index, k, true)
+    } else {
+        knn_lists_keyed::<u128>(cloud, index, k, false)
+    }
+}
+
+fn knn_lists_keyed<K: DistKey>(
+    cloud: &PointCloud,
+    index: &NeighborIndex,
+    k: usize,
+    f32_mode: bool,
+) -> Knn {
     let n = cloud.len();
-    let k = k.min(index.indexed_len().max(1));
-    let mut idx = vec![0u32; n * k];
-    let mut d2 = vec![0f32; n * k];
-    let mut count = vec![0u32; n];
-    // In float32 mode, ask for a margin and re-rank by the f32 distances (as the reference does).
-    let ask = if f32_mode { k + 12 } else { k };
+    let k = k.min(index.indexed_len()).max(1);
+    let pos = &cloud.positions;
+    let is_fin = |p: &[f64; 3]| p.iter().all(|v| v.is_finite());
+    let finite: Vec<usize> = (0..n).filter(|&i| is_fin(&pos[i])).collect();
     let p32: Vec<[f32; 3]> = if f32_mode {
-        cloud
-            .positions
-            .par_iter()
+        pos.par_iter()
             .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
             .collect()
     } else {
         Vec::new()
     };
-    const CHUNK: usize = 512;
-    idx.par_chunks_mut(CHUNK * k)
-        .zip(d2.par_chunks_mut(CHUNK * k))
-        .zip(count.par_chunks_mut(CHUNK))
-        .enumerate()
-        .for_each_init(
-            || (NeighborBuf::new(), Vec::<(f32, u32)>::new()),
-            |(buf, tmp), (c, ((ic, dc), cc))| {
-                for j in 0..cc.len() {
-                    let i = c * CHUNK + j;
-                    index.search_into(&cloud.positions[i], Search::Knn(ask), buf);
-                    tmp.clear();
-                    if f32_mode {
-                        let q = &p32[i];
-                        tmp.extend(buf.indices.iter().map(|&t| (d2_f32(q, &p32[t]), t as u32)));
-                        tmp.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-                    } else {
-                        tmp.extend(
-                            buf.indices
-                                .iter()
-                                .zip(&buf.sq_dists)
-                                .map(|(&t, &d)| (d as f32, t as u32)),
-                        );
+    let dist = |q: usize, t: usize| -> f64 {
+        if f32_mode {
+            f64::from(d2_f32(&p32[q], &p32[t]))
+        } else {
+            d2_f64(&pos[q], &pos[t])
+        }
+    };
+
+    // Cell size: the median k-th neighbour distance over a sample of about 2000 points.
+    let step = (finite.len() / 2000).max(1);
+    let sample: Vec<[f64; 3]> = finite.iter().step_by(step).map(|&i| pos[i]).collect();
+    let mut radii: Vec<f64> = index
+        .map_neighborhoods(&sample, Search::Knn(k), |_, nb| {
+            nb.last().map_or(0.0, |&(d, _)| d.sqrt())
+        })
+        .unwrap_or_default();
+    radii.retain(|r| r.is_finite() && *r > 0.0);
+    radii.sort_unstable_by(f64::total_cmp);
+    let h = radii.get(radii.len() / 2).copied().unwrap_or(0.0);
+    let use_grid = h > 0.0 && h.is_finite();
+    let cell = |x: f64| (x / h).floor() as i64;
+
+    // Bucket the finite points by cell (sorted by key, then index).
+    let mut sorted: Vec<([i64; 3], u32)> = finite
+        .par_iter()
+        .map(|&i| {
+            let p = &pos[i];
+            let kk = if use_grid {
+                [cell(p[0]), cell(p[1]), cell(p[2])]
+            } else {
+                [0; 3]
+            };
+            (kk, i as u32)
+        })
+        .collect();
+    sorted.par_sort_unstable();
+    let mut cells: Vec<([i64; 3], usize, usize)> = Vec::new();
+    for (j, &(kk, _)) in sorted.iter().enumerate() {
+        match cells.last_mut() {
+            Some(c) if c.0 == kk => c.2 = j + 1,
+            _ => cells.push((kk, j, j + 1)),
+        }
+    }
+    let cell_of: std::collections::HashMap<[i64; 3], usize> =
+        cells.iter().enumerate().map(|(c, x)| (x.0, c)).collect();
+
+    // Rows follow `sorted`; non-finite points get the last rows, with no neighbours.
+    let mut row = vec![0u32; n];
+    for (j, &(_, i)) in sorted.iter().enumerate() {
+        row[i as usize] = j as u32;
+    }
+    let mut next = sorted.len();
+    for (i, p) in pos.iter().enumerate() {
+        if !is_fin(p) {
+            row[i] = next as u32;
+            next += 1;
+        }
+    }
+
+    // Batches of consecutive cells of about 2048 points.
+    let mut batches: Vec<(usize, usize)> = Vec::new();
+    let mut c0 = 0;
+    while c0 < cells.len() {
+        let mut c1 = c0 + 1;
+        while c1 < cells.len() && cells[c1].2 - cells[c0].1 < 2048 {
+            c1 += 1;
+        }
+        batches.push((c0, c1));
+        c0 = c1;
+    }
+    let gather = |c: usize, r: i64, out: &mut Vec<u32>| {
+        out.clear();
+        let kc = cells[c].0;
+        for dx in -r..=r {
+            for dy in -r..=r {
+                for dz in -r..=r {
+                    if let Some(&cc) = cell_of.get(&[kc[0] + dx, kc[1] + dy, kc[2] + dz]) {
+                        let (_, s, e) = cells[cc];
+                        out.extend(sorted[s..e].iter().map(|&(_, i)| i));
                     }
-                    let m = tmp.len().min(k);
-                    for (s, &(d, t)) in tmp[..m].iter().enumerate() {
-                        ic[j * k + s] = t;
-                        dc[j * k + s] = d;
-                    }
-                    cc[j] = m as u32;
                 }
+            }
+        }
+    };
+    let ask = if f32_mode { k + 12 } else { k };
+    let parts: Vec<(Vec<u32>, Vec<f32>, Vec<u32>)> = batches
+        .par_iter()
+        .map_init(
+            || (Vec::<u32>::new(), Vec::<K>::new(), NeighborBuf::new()),
+            |(cand, scratch, buf), &(c0, c1)| {
+                let base = cells[c0].1;
+                let npts = cells[c1 - 1].2 - base;
+                let mut idx = vec![0u32; npts * k];
+                let mut dst = vec![0f32; npts * k];
+                let mut cnt = vec![0u32; npts];
+                let mut put = |j: usize, keys: &[K]| {
+                    let o = (j - base) * k;
+                    for (t, &key) in keys.iter().enumerate() {
+                        idx[o + t] = key.index();
+                        dst[o + t] = key.d2() as f32;
+                    }
+                    cnt[j - base] = keys.len() as u32;
+                };
+                let mut pending: Vec<usize> = Vec::new();
+                for c in c0..c1 {
+                    let (kc, s, e) = cells[c];
+                    pending.clear();
+                    pending.extend(s..e);
+                    let mut r = 1;
+                    while !pending.is_empty() && use_grid && r <= MAX_RING {
+                        gather(c, r, cand);
+                        if cand.len() < k {
+                            r += 1;
+                            continue;
+                        }
+                        pending.retain(|&j| {
+                            let i = sorted[j].1 as usize;
+                            // Distance from the query to the block's boundary.
+                            let p = &pos[i];
+                            let mut slack = f64::INFINITY;
+                            for a in 0..3 {
+                                let lo = (kc[a] - r) as f64 * h;
+                                let hi = (kc[a] + r + 1) as f64 * h;
+                                slack = slack.min(p[a] - lo).min(hi - p[a]);
+                            }
+                            let bound = slack * slack * (1.0 - 1e-5);
+                            scratch.clear();
+                            scratch.extend(cand.iter().map(|&t| K::pack(dist(i, t as usize), t)));
+                            scratch.select_nth_unstable(k - 1);
+                            if scratch[k - 1].d2() >= bound {
+                                return true;
+                            }
+                            scratch.truncate(k);
+                            scratch.sort_unstable();
+                            put(j, scratch);
+                            false
+                        });
+                        r += 1;
+                    }
+                    // Fallback: the shared k-d tree.
+                    for &j in &pending {
+                        let i = sorted[j].1 as usize;
+                        index.search_into(&pos[i], Search::Knn(ask), buf);
+                        scratch.clear();
+                        scratch.extend(buf.indices.iter().map(|&t| K::pack(dist(i, t), t as u32)));
+                        scratch.sort_unstable();
+                        scratch.truncate(k);
+                        put(j, scratch);
+                    }
+                }
+                (idx, dst, cnt)
             },
-        );
-    Knn { k, idx, d2, count }
+        )
+        .collect();
+    let mut idx = Vec::with_capacity(n * k);
+    let mut d2 = Vec::with_capacity(n * k);
+    let mut count = Vec::with_capacity(n);
+    for (a, b, c) in parts {
+        idx.extend_from_slice(&a);
+        d2.extend_from_slice(&b);
+        count.extend_from_slice(&c);
+    }
+    count.resize(n, 0);
+    idx.resize(n * k, 0);
+    d2.resize(n * k, 0.0);
+    Knn {
+        k,
+        row,
+        idx,
+        d2,
+        count,
+    }
 }
 
 /// Segments a coloured cloud with PCL `RegionGrowingRGB` semantics (ALGORITHMS.md §3.1).
