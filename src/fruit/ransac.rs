@@ -59,6 +59,10 @@ pub struct RansacParams {
     /// changing. 1 with `wide_shell_factor` = 1 is PCL's `optimizeModelCoefficients` (one LM
     /// over the best sample's inliers). Default 10.
     pub refine_rounds: usize,
+    /// A refinement stage ends when at most this fraction of the points changed membership in
+    /// the last round (0 = only when the set is exactly stable). Default 5e-4: the last few
+    /// points to flip move an 8 000-point fit by well under a micrometre.
+    pub refine_set_tolerance: f64,
     /// The first refinement stage uses the points within `wide_shell_factor`·τ (a value ≤ 1
     /// skips it); the second and last uses τ, PCL's inlier definition, so the final sphere is
     /// the least-squares fit of exactly its own inliers. The wide stage makes the result
@@ -83,6 +87,7 @@ impl Default for RansacParams {
             refine: true,
             refine_rounds: 10,
             wide_shell_factor: 2.0,
+            refine_set_tolerance: 5e-4,
             lm: LmParams::default(),
             seed: 0,
         }
@@ -110,6 +115,12 @@ impl RansacParams {
             return Err(Error::InvalidParameter(format!(
                 "RANSAC confidence must lie in (0, 1), got {}",
                 self.confidence
+            )));
+        }
+        if !(0.0..1.0).contains(&self.refine_set_tolerance) {
+            return Err(Error::InvalidParameter(format!(
+                "RANSAC refine_set_tolerance must lie in [0, 1), got {}",
+                self.refine_set_tolerance
             )));
         }
         if !(self.wide_shell_factor >= 0.0 && self.wide_shell_factor.is_finite()) {
@@ -202,6 +213,21 @@ fn score_model(points: &[[f64; 3]], subset: &[usize], s: &Sphere, tau: f64) -> (
         count,
         inlier_cost + (subset.len() - count) as f64 * tau * tau,
     )
+}
+
+/// Membership of each subset position in the shell |‖p − c‖ − r| < shell.
+fn shell_flags(points: &[[f64; 3]], subset: &[usize], sphere: &Sphere, shell: f64) -> Vec<bool> {
+    let sh = Shell::new(sphere, shell);
+    subset.iter().map(|&i| sh.contains(&points[i])).collect()
+}
+
+/// The subset indices whose flag is set.
+fn flagged(subset: &[usize], flags: &[bool]) -> Vec<usize> {
+    subset
+        .iter()
+        .zip(flags)
+        .filter_map(|(&i, &f)| f.then_some(i))
+        .collect()
 }
 
 /// Indices of `subset` whose residual to `sphere` is below `tau` (strict), in subset order.
@@ -313,9 +339,18 @@ pub fn ransac_sphere_subset(
         } else {
             &[tau]
         };
+        // Intermediate rounds only need the sphere to well below the point spacing; the last fit
+        // uses the full LM tolerance.
+        let coarse = LmParams {
+            step_tol: params.lm.step_tol.max(1e-7),
+            ..params.lm
+        };
+        let set_tol = (params.refine_set_tolerance * n as f64).floor() as usize;
         let mut first = true;
+        let mut last_set: Vec<usize> = Vec::new();
         for &shell in shells {
-            let mut inl = inliers_of(points, subset, &sphere, shell);
+            let mut flags = shell_flags(points, subset, &sphere, shell);
+            let mut inl = flagged(subset, &flags);
             for _ in 0..params.refine_rounds.max(1) {
                 if inl.len() <= 4 {
                     break;
@@ -328,24 +363,34 @@ pub fn ransac_sphere_subset(
                 } else {
                     sphere
                 };
-                let Some(fit) = fit_geometric(points, &inl, &start, &params.lm) else {
+                let Some(fit) = fit_geometric(points, &inl, &start, &coarse) else {
                     break;
                 };
                 if !params.radius_ok(fit.sphere.radius) {
                     break;
                 }
-                let new_inl = inliers_of(points, subset, &fit.sphere, shell);
+                let new_flags = shell_flags(points, subset, &fit.sphere, shell);
+                let new_inl = flagged(subset, &new_flags);
                 if new_inl.len() <= 4 {
                     break;
                 }
                 sphere = fit.sphere;
                 refined = true;
-                let stable = new_inl == inl;
+                let changed = flags.iter().zip(&new_flags).filter(|(a, b)| a != b).count();
+                flags = new_flags;
                 inl = new_inl;
-                if stable {
+                if changed <= set_tol {
                     break;
                 }
             }
+            last_set = inl;
+        }
+        if refined
+            && last_set.len() > 4
+            && let Some(fit) = fit_geometric(points, &last_set, &sphere, &params.lm)
+            && params.radius_ok(fit.sphere.radius)
+        {
+            sphere = fit.sphere;
         }
     }
     let mut inliers = inliers_of(points, subset, &sphere, tau);

@@ -183,17 +183,53 @@ pub struct GeometricFit {
     pub converged: bool,
 }
 
-/// Sum of squares of the residuals (with the prior) around the centroid-shifted frame.
-fn cost(q: &[[f64; 3]], x: &Vector4<f64>, prior: Option<(f64, f64)>) -> f64 {
-    let mut s = 0.0;
+/// Cost Σ(‖q − c‖ − r)² (+ prior), JᵀJ and Jᵀe at x, in one pass over the centred points.
+fn evaluate(
+    q: &[[f64; 3]],
+    x: &Vector4<f64>,
+    prior: Option<(f64, f64)>,
+) -> (f64, Matrix4<f64>, Vector4<f64>) {
+    // Upper triangle of JᵀJ with J = [u, 1]·(−1), u = (q − c)/‖q − c‖: the sign cancels in JᵀJ.
+    let (mut sxx, mut sxy, mut sxz, mut syy, mut syz, mut szz) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut sx, mut sy, mut sz, mut n1) = (0.0, 0.0, 0.0, 0.0);
+    let (mut gx, mut gy, mut gz, mut ge) = (0.0, 0.0, 0.0, 0.0);
+    let mut f = 0.0;
     for p in q {
-        let d = ((p[0] - x[0]).powi(2) + (p[1] - x[1]).powi(2) + (p[2] - x[2]).powi(2)).sqrt();
-        s += (d - x[3]).powi(2);
+        let d = [p[0] - x[0], p[1] - x[1], p[2] - x[2]];
+        let dist = norm(&d);
+        let e = dist - x[3];
+        f += e * e;
+        if dist == 0.0 {
+            continue;
+        }
+        let u = [d[0] / dist, d[1] / dist, d[2] / dist];
+        sxx += u[0] * u[0];
+        sxy += u[0] * u[1];
+        sxz += u[0] * u[2];
+        syy += u[1] * u[1];
+        syz += u[1] * u[2];
+        szz += u[2] * u[2];
+        sx += u[0];
+        sy += u[1];
+        sz += u[2];
+        n1 += 1.0;
+        gx += u[0] * e;
+        gy += u[1] * e;
+        gz += u[2] * e;
+        ge += e;
     }
+    let mut jtj = Matrix4::new(
+        sxx, sxy, sxz, sx, sxy, syy, syz, sy, sxz, syz, szz, sz, sx, sy, sz, n1,
+    );
+    // Jᵀe with J_i = −[u_i, 1].
+    let mut jte = Vector4::new(-gx, -gy, -gz, -ge);
     if let Some((r0, w)) = prior {
-        s += w * (x[3] - r0).powi(2);
+        let pr = x[3] - r0;
+        f += w * pr * pr;
+        jtj[(3, 3)] += w;
+        jte[3] += w * pr;
     }
-    s
+    (f, jtj, jte)
 }
 
 /// Geometric least-squares sphere over `points[idx]` from `init`: minimises Σ(‖p − c‖ − r)² by
@@ -217,31 +253,13 @@ pub fn fit_geometric(
         init.radius,
     );
     let prior = params.radius_prior;
-    let mut f = cost(&q, &x, prior);
+    let (mut f, mut jtj, mut jte) = evaluate(&q, &x, prior);
     let mut lambda = params.lambda0;
     let mut iterations = 0;
     let mut converged = false;
     while iterations < params.max_iterations {
         iterations += 1;
-        let mut jtj = Matrix4::<f64>::zeros();
-        let mut jte = Vector4::<f64>::zeros();
-        for p in &q {
-            let d = [p[0] - x[0], p[1] - x[1], p[2] - x[2]];
-            let dist = norm(&d);
-            if dist == 0.0 {
-                continue;
-            }
-            let e = dist - x[3];
-            let j = Vector4::new(-d[0] / dist, -d[1] / dist, -d[2] / dist, -1.0);
-            jtj += j * j.transpose();
-            jte += j * e;
-        }
-        if let Some((r0, w)) = prior {
-            let j = Vector4::new(0.0, 0.0, 0.0, w.sqrt());
-            jtj += j * j.transpose();
-            jte += j * (w.sqrt() * (x[3] - r0));
-        }
-        // Inner loop: raise λ until a step lowers the cost.
+        // Inner loop: raise λ until a step does not raise the cost.
         let mut accepted = false;
         let mut small_step = false;
         for _ in 0..30 {
@@ -253,17 +271,18 @@ pub fn fit_geometric(
                 lambda *= 10.0;
                 continue;
             };
+            small_step = delta.norm() < params.step_tol * x[3].abs().max(1e-12);
             let x_new = x + delta;
-            let f_new = cost(&q, &x_new, prior);
+            let (f_new, jtj_new, jte_new) = evaluate(&q, &x_new, prior);
             if f_new.is_finite() && f_new <= f {
-                small_step = delta.norm() < params.step_tol * x[3].abs().max(1e-12);
                 x = x_new;
                 f = f_new;
+                jtj = jtj_new;
+                jte = jte_new;
                 lambda = (lambda / 10.0).max(1e-15);
                 accepted = true;
                 break;
             }
-            small_step = delta.norm() < params.step_tol * x[3].abs().max(1e-12);
             if small_step {
                 break;
             }
@@ -281,13 +300,11 @@ pub fn fit_geometric(
     if !sphere.is_finite() {
         return None;
     }
-    let ss: f64 = q
-        .iter()
-        .map(|p| {
-            let d = ((p[0] - x[0]).powi(2) + (p[1] - x[1]).powi(2) + (p[2] - x[2]).powi(2)).sqrt();
-            (d - x[3]).powi(2)
-        })
-        .sum();
+    let ss = match prior {
+        Some((r0, w)) => f - w * (x[3] - r0).powi(2),
+        None => f,
+    }
+    .max(0.0);
     Some(GeometricFit {
         sphere,
         rms: (ss / q.len() as f64).sqrt(),

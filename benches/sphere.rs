@@ -1,0 +1,120 @@
+//! Fruit sphere fitting on a realistic scan's worth of apples (issue 7 item 6: every apple of a
+//! 200k-point scan fitted in < 50 ms).
+//!
+//! Scene: 20 apples (r 30–45 mm), each seen from one side as a partial cap (half-angle 60–90°,
+//! radial noise σ = 1.5 mm, 2 000–5 000 points) plus 10 % outliers in its bounding box; 16 apples
+//! alone in their cluster and 2 pairs of touching apples sharing one cluster each (18 clusters).
+//! That is what reaches the sphere stage after colour segmentation and Euclidean clustering of a
+//! 200k-point tree scan. Benchmarked: `extract_spheres` with the project defaults (τ = 5 mm,
+//! r ∈ [25, 60] mm, p = 0.99), and a single 8 000-point cap with `ransac_sphere`.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use pomona::fruit::{MultiSphereParams, RansacParams, Sphere, extract_spheres, ransac_sphere};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// A cap facing −z (towards a camera at the origin looking along +z), with outliers.
+fn apple(rng: &mut ChaCha8Rng, s: &Sphere, n: usize, half_angle: f64, out: &mut Vec<[f64; 3]>) {
+    let normal = Normal::new(0.0, 0.0015).unwrap();
+    let zmin = half_angle.cos();
+    for _ in 0..n {
+        let z: f64 = rng.random_range(zmin..=1.0);
+        let phi: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+        let rho = (1.0 - z * z).max(0.0).sqrt();
+        let r = s.radius + normal.sample(rng);
+        out.push([
+            s.center[0] + r * rho * phi.cos(),
+            s.center[1] + r * rho * phi.sin(),
+            s.center[2] - r * z,
+        ]);
+    }
+    let h = s.radius * 1.2;
+    for _ in 0..n / 10 {
+        out.push([
+            s.center[0] + rng.random_range(-h..h),
+            s.center[1] + rng.random_range(-h..h),
+            s.center[2] + rng.random_range(-h..0.0),
+        ]);
+    }
+}
+
+fn scene() -> (Vec<[f64; 3]>, Vec<Vec<usize>>, usize) {
+    let mut rng = ChaCha8Rng::seed_from_u64(2026);
+    let mut pts = Vec::new();
+    let mut clusters = Vec::new();
+    let mut apples = 0;
+    for k in 0..18 {
+        let start = pts.len();
+        let c = [
+            (k % 6) as f64 * 0.3 - 0.75,
+            (k / 6) as f64 * 0.35 - 0.35,
+            1.2 + rng.random_range(0.0..0.6),
+        ];
+        let r = rng.random_range(0.030..0.045);
+        let n = rng.random_range(2000..5000);
+        let half = rng.random_range(1.05..1.57);
+        apple(
+            &mut rng,
+            &Sphere {
+                center: c,
+                radius: r,
+            },
+            n,
+            half,
+            &mut pts,
+        );
+        apples += 1;
+        if k < 2 {
+            // A touching neighbour in the same cluster.
+            let r2 = rng.random_range(0.030..0.045);
+            let c2 = [c[0] + r + r2, c[1], c[2]];
+            let n2 = rng.random_range(2000..5000);
+            apple(
+                &mut rng,
+                &Sphere {
+                    center: c2,
+                    radius: r2,
+                },
+                n2,
+                half,
+                &mut pts,
+            );
+            apples += 1;
+        }
+        clusters.push((start..pts.len()).collect());
+    }
+    (pts, clusters, apples)
+}
+
+fn bench_spheres(c: &mut Criterion) {
+    let (pts, clusters, apples) = scene();
+    let params = MultiSphereParams::default();
+    let found = extract_spheres(&pts, &clusters, &params).unwrap();
+    eprintln!(
+        "scene: {} points in {} clusters, {apples} apples; found {} spheres ({} merges)",
+        pts.len(),
+        clusters.len(),
+        found.fruits.len(),
+        found.merges
+    );
+    c.bench_function("extract_spheres_20_apples", |b| {
+        b.iter(|| extract_spheres(black_box(&pts), black_box(&clusters), &params).unwrap())
+    });
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut one = Vec::new();
+    let s = Sphere {
+        center: [0.0, 0.0, 1.0],
+        radius: 0.04,
+    };
+    apple(&mut rng, &s, 8000, 1.3, &mut one);
+    let p = RansacParams::default();
+    c.bench_function("ransac_sphere_8k_cap", |b| {
+        b.iter(|| ransac_sphere(black_box(&one), &p).unwrap())
+    });
+}
+
+criterion_group!(benches, bench_spheres);
+criterion_main!(benches);
