@@ -25,6 +25,8 @@ enum Command {
     Preprocess(cli::preprocess::Args),
     /// Generate synthetic orchard scenes, datasets and turntable scans with ground truth.
     Synth(cli::synth::Args),
+    /// Segment a coloured cloud (PCL RegionGrowingRGB, seed-002 RGB growing, R−G Otsu, Euclidean).
+    Segment(cli::segment::Args),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +37,7 @@ fn main() -> ExitCode {
         Command::Convert(a) => cli::convert::run(a),
         Command::Preprocess(a) => cli::preprocess::run(a),
         Command::Synth(a) => cli::synth::run(a),
+        Command::Segment(a) => cli::segment::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,6 +4,7 @@ pub mod convert;
 pub mod demo;
 pub mod info;
 pub mod preprocess;
+pub mod segment;
 pub mod synth;
 
 /// True when the error is a closed stdout (`pomona info x | head`), which is not a failure.
