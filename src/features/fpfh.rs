@@ -192,20 +192,27 @@ fn approx_atan2(y: f64, x: f64) -> f64 {
     if y < 0.0 { -r } else { r }
 }
 
+/// The histogram bin of a scaled feature t = 11·(f − lo)/(hi − lo): `clamp(floor(t), 0, 10)`,
+/// and whether t lies within `eps` of a bin edge. Truncation equals floor for t ≥ 0, and every
+/// t < 0 clamps to bin 0 either way, so this is exact without a libm `floor` call.
 #[inline(always)]
-fn near_integer(t: f64, eps: f64) -> bool {
-    (t - t.round()).abs() < eps
+fn bin_and_edge(t: f64, eps: f64) -> (usize, bool) {
+    let i = t as i64;
+    let frac = t - i as f64;
+    (
+        i.clamp(0, FPFH_BINS as i64 - 1) as usize,
+        !(eps..=1.0 - eps).contains(&frac),
+    )
 }
 
 /// Bins of a degenerate pair: zero features fall in the middle bins (§5.2).
 const ZERO_BINS: [usize; 3] = [5, FPFH_BINS + 5, 2 * FPFH_BINS + 5];
 
-/// The bins of [`pair_features`] → [`pair_bins`], computed faster: the frame vector is
-/// normalised with one reciprocal and θ's bin comes from a polynomial atan2. Whenever θ or α
-/// lies near a bin edge (within 1e-4 or 1e-9 of a bin in units of bins, far above the
-/// approximation error), or the pair is close to degenerate, the literal evaluation is used
-/// instead, so the bins are exactly those of the literal path. φ and the swap test are computed
-/// with the literal operations.
+/// The bins of [`pair_features`] → [`pair_bins`], computed faster: reciprocals instead of
+/// quotients and θ's bin from a polynomial atan2. Whenever the swap test is near a tie, a
+/// feature lies near a bin edge (within 1e-4 bin for θ, 1e-9 for α and φ: far above the
+/// approximation errors), or the pair is degenerate or nearly so, the literal evaluation is used
+/// instead, so the bins are exactly those of the literal path.
 #[inline]
 fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) -> [usize; 3] {
     let mut d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
@@ -213,15 +220,16 @@ fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) ->
     if len == 0.0 {
         return ZERO_BINS;
     }
-    let a1 = dot(n1, &d) / len;
-    let a2 = dot(n2, &d) / len;
+    // a1, a2 within an ulp or two of the literal quotients; a swap-test tie or an f3 near a
+    // bin edge goes to the literal path below.
+    let inv_len = 1.0 / len;
+    let a1 = dot(n1, &d) * inv_len;
+    let a2 = dot(n2, &d) * inv_len;
     let (b1, b2) = (a1.abs(), a2.abs());
-    let swap = if (b1 - b2).abs() <= SWAP_BAND {
-        b1.acos() > b2.acos()
-    } else {
-        b1 < b2
-    };
-    let (u, nt, f3) = if swap {
+    if (b1 - b2).abs() <= SWAP_BAND {
+        return pair_bins(&pair_features(p1, n1, p2, n2));
+    }
+    let (u, nt, f3) = if b1 < b2 {
         d = [-d[0], -d[1], -d[2]];
         (n2, n1, -a2)
     } else {
@@ -230,7 +238,7 @@ fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) ->
     let v = cross(&d, u);
     let vn = dot(&v, &v).sqrt();
     if vn == 0.0 {
-        return ZERO_BINS;
+        return pair_bins(&pair_features(p1, n1, p2, n2));
     }
     let inv = 1.0 / vn;
     let v = [v[0] * inv, v[1] * inv, v[2] * inv];
@@ -240,11 +248,13 @@ fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) ->
     let t2 = (11.0 * (f2 + 1.0)) * 0.5;
     let t3 = (11.0 * (f3 + 1.0)) * 0.5;
     let t1 = (approx_atan2(y, x) + PI) * (11.0 / (2.0 * PI));
-    if x.abs().max(y.abs()) < 1e-6 || near_integer(t1, 1e-4) || near_integer(t2, 1e-9) {
+    let (k1, e1) = bin_and_edge(t1, 1e-4);
+    let (k2, e2) = bin_and_edge(t2, 1e-9);
+    let (k3, e3) = bin_and_edge(t3, 1e-9);
+    if e1 | e2 | e3 || x.abs().max(y.abs()) < 1e-6 {
         return pair_bins(&pair_features(p1, n1, p2, n2));
     }
-    let bin = |t: f64| (t.floor() as i64).clamp(0, FPFH_BINS as i64 - 1) as usize;
-    [bin(t1), FPFH_BINS + bin(t2), 2 * FPFH_BINS + bin(t3)]
+    [k1, FPFH_BINS + k2, 2 * FPFH_BINS + k3]
 }
 
 /// The SPFH of `row` from its sorted neighbourhood `nb` (the point itself included).
