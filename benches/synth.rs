@@ -8,7 +8,9 @@ use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
     let mut p = OrchardParams::from_seed(1);
-    p.view.distance = Some(1.4);
+    // A view with ~200k returns (camera 1 m from the trunk, 2 m up, looking down at the canopy).
+    p.view.distance = Some(1.0);
+    p.view.height = Some(2.0);
     p.view.lighting = Some(Lighting::FrontLit);
     let n = orchard::generate(&p).map(|s| s.cloud.len()).unwrap_or(0);
     eprintln!("synth orchard scene: {n} points");

@@ -82,6 +82,9 @@ struct OrchardArgs {
     /// Lighting; default drawn from the seed.
     #[arg(long, value_enum)]
     lighting: Option<LightingArg>,
+    /// Sensor height above the ground (m); default drawn from 1.1–1.7 m.
+    #[arg(long)]
+    height: Option<f64>,
     #[command(flatten)]
     common: CommonArgs,
 }
@@ -255,6 +258,7 @@ fn run_orchard(a: OrchardArgs) -> anyhow::Result<()> {
     p.keep_fraction = a.common.keep;
     p.view.distance = a.distance;
     p.view.azimuth_deg = a.azimuth;
+    p.view.height = a.height;
     p.view.lighting = a.lighting.map(Lighting::from);
     let scene = orchard::generate(&p)?;
     let generated = start.elapsed().as_secs_f64();

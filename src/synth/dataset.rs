@@ -154,7 +154,7 @@ impl DatasetParams {
         let vs = orchard::view_seed(ts, view as u64);
         let mut rng = ChaCha8Rng::seed_from_u64(sub_seed(vs, 0x6461_7461, 0));
         let az = 360.0 * view as f64 / self.views as f64 + rng.random_range(-35.0..35.0);
-        let lighting = if (tree + view) % 2 == 0 {
+        let lighting = if (tree + view).is_multiple_of(2) {
             Lighting::FrontLit
         } else {
             Lighting::BackLit

@@ -140,7 +140,8 @@ pub struct AppleTruth {
     pub silhouette_pixels: usize,
     /// Silhouette pixels inside the image where this apple is the first surface in the scene.
     pub visible_pixels: usize,
-    /// `visible_pixels / silhouette_pixels` (0 when the silhouette is empty).
+    /// `visible_pixels / silhouette_pixels` (0 when the silhouette is empty, which includes
+    /// apples behind the sensor or nearer than its minimum range).
     pub visible_fraction: f64,
     /// More than 50 % occluded: `visible_fraction < 0.5`.
     pub blocked: bool,
@@ -404,7 +405,9 @@ fn apple_truth(
             let cs = pose.to_sensor(a.centre);
             let rb = a.bounding_radius();
             let (mut sil, mut vis) = (0usize, 0usize);
-            if cs[2] - rb > 0.02 {
+            // Apples nearer than the sensor's minimum range return nothing; they are not
+            // measured (silhouette 0, visible fraction 0), which also bounds the work here.
+            if cs[2] - rb >= kp.min_range {
                 let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
                 for dx in [-rb, rb] {
                     for dz in [-rb, rb] {

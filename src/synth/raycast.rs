@@ -77,9 +77,9 @@ impl Aabb {
     };
 
     fn grow_point(&mut self, p: &[f64; 3]) {
-        for a in 0..3 {
-            self.lo[a] = self.lo[a].min(p[a]);
-            self.hi[a] = self.hi[a].max(p[a]);
+        for ((lo, hi), v) in self.lo.iter_mut().zip(self.hi.iter_mut()).zip(p) {
+            *lo = lo.min(*v);
+            *hi = hi.max(*v);
         }
     }
 
@@ -208,9 +208,7 @@ impl Bvh {
         let mut stack = [0u32; 128];
         let mut sp = 0usize;
         let mut ni = 0usize;
-        if self.nodes[0].bounds.hit(ray, t_min, t_best).is_none() {
-            return None;
-        }
+        self.nodes[0].bounds.hit(ray, t_min, t_best)?;
         loop {
             let node = &self.nodes[ni];
             if node.count > 0 {

@@ -349,35 +349,41 @@ pub fn grow(params: &TreeParams, rng: &mut ChaCha8Rng) -> Tree {
         let mut s = start * len + rng.random_range(0.0..every);
         while s < len {
             let f = s / len;
-            let (p, r, t) = br.at(f);
+            let (p, r_br, t) = br.at(f);
             let count = if rosette == 1 {
                 1
             } else {
                 rng.random_range(rosette - 2..rosette + 3)
             };
             for _ in 0..count {
-                if rng.random::<f64>() > density {
-                    continue;
-                }
-                let (a, b) = basis(t);
-                let ang: f64 = rng.random_range(0.0..TAU);
-                let out = add(scale(a, ang.cos()), scale(b, ang.sin()));
-                let petiole = rng.random_range(0.01..0.03);
-                let base = axpy(axpy(p, r, out), petiole, normalize(axpy(out, 0.4, t)));
-                let leaf = Leaf::random(
-                    rng,
-                    base,
-                    normalize(axpy(out, 0.5, t)),
-                    light,
-                    params.leaf_light_bias,
-                );
-                let cen = leaf.centre();
-                let inside = apples.iter().any(|ap| {
-                    norm(sub(ap.centre, cen)) < ap.radius + 0.012
-                        || norm(sub(ap.centre, leaf.base)) < ap.radius + 0.004
-                });
-                if !inside {
-                    leaves.push(leaf);
+                // Density ≤ 1 thins the slots; above 1 a slot holds ⌊d⌋ or ⌈d⌉ leaves.
+                let r: f64 = rng.random();
+                let here = if density <= 1.0 {
+                    usize::from(r <= density)
+                } else {
+                    density.floor() as usize + usize::from(r < density.fract())
+                };
+                for _ in 0..here {
+                    let (a, b) = basis(t);
+                    let ang: f64 = rng.random_range(0.0..TAU);
+                    let out = add(scale(a, ang.cos()), scale(b, ang.sin()));
+                    let petiole = rng.random_range(0.01..0.03);
+                    let base = axpy(axpy(p, r_br, out), petiole, normalize(axpy(out, 0.4, t)));
+                    let leaf = Leaf::random(
+                        rng,
+                        base,
+                        normalize(axpy(out, 0.5, t)),
+                        light,
+                        params.leaf_light_bias,
+                    );
+                    let cen = leaf.centre();
+                    let inside = apples.iter().any(|ap| {
+                        norm(sub(ap.centre, cen)) < ap.radius + 0.012
+                            || norm(sub(ap.centre, leaf.base)) < ap.radius + 0.004
+                    });
+                    if !inside {
+                        leaves.push(leaf);
+                    }
                 }
             }
             s += every * rng.random_range(0.7..1.3);
