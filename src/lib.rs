@@ -24,6 +24,7 @@ pub mod io;
 pub mod mesh;
 pub mod metrics;
 pub mod normals;
+pub mod reconstruct;
 pub mod search;
 pub mod segment;
 pub mod synth;

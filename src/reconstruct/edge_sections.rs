@@ -1,0 +1,483 @@
+//! Edge-section turntable reconstruction (ALGORITHMS.md §12.3 steps 3–5, seed 000), meshed
+//! directly by linking consecutive sections instead of in Blender.
+//!
+//! The camera looks perpendicular to the rotation axis, which is horizontal in the image: image
+//! column ↔ axis coordinate z, distance from the axis row ↔ radius r. The axis row is found in
+//! the images themselves: the view half a turn later is the mirror image of a view about the axis,
+//! so the top edge of view k and the bottom edge of view k + K/2 are equidistant from it.
+//!
+//! Two section rules:
+//! - [`SectionRule::SectionView`] is seed 000's: the radius in the section plane of view k comes
+//!   from view k's edge alone, r = |y − y_axis|·s (with the perspective factor when the camera
+//!   distance is known). Each section sees only its own silhouette, so the mesh is not the
+//!   visual hull: it overshoots where a section is seen through the object's own width.
+//! - [`SectionRule::AllViews`] (default) walks out from the axis along each section direction and
+//!   stops at the first point that leaves *any* view's silhouette: every vertex lies on the
+//!   boundary of the 36-view visual hull, so the mesh is the hull itself sampled on the
+//!   (θ, z) grid. With two directions per view (every 5°) the corners of the hull's
+//!   cross-section polygon, which lie half-way between the tangent directions, are sampled too.
+//!
+//! Every section ray is marched in each view's image with sub-pixel steps and the exit bisected,
+//! so the result is exact up to the pixel grid of the masks.
+
+use crate::error::{Error, Result};
+use crate::mesh::TriangleMesh;
+use crate::reconstruct::silhouette::{Mask, edge_pixels};
+use rayon::prelude::*;
+
+/// How image coordinates map to lengths in the section plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SectionCamera {
+    /// Telecentric view: `scale` length units per pixel everywhere (seed 000's s).
+    Orthographic {
+        /// Length per pixel.
+        scale: f64,
+    },
+    /// Pinhole camera `distance` from the axis with focal length `focal_px` pixels (square
+    /// pixels); lengths come out in the unit of `distance`.
+    Perspective {
+        /// Focal length in pixels.
+        focal_px: f64,
+        /// Camera centre to rotation axis.
+        distance: f64,
+    },
+}
+
+/// Which silhouettes bound a section radius.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SectionRule {
+    /// Seed 000: only the view whose section plane holds the direction (top half of the image).
+    SectionView,
+    /// The visual hull: every view.
+    AllViews,
+}
+
+/// Parameters of [`reconstruct_edge_sections`]. `Default`: 36 views 10° apart, 200 rows,
+/// two directions per view, all views, axis and turning direction found from the images.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SectionParams {
+    /// The camera model.
+    pub camera: SectionCamera,
+    /// Rotation between consecutive images, degrees (10). K·step must make a full turn.
+    pub step_deg: f64,
+    /// Turning direction σ = ±1 (+1: counter-clockwise about +z, the `synth turntable`
+    /// convention); `None` = tried both ways, keeping the larger hull (the wrong direction
+    /// carves away consistent parts).
+    pub direction: Option<f64>,
+    /// Axis row in pixels; `None` = found from mirror pairs of views.
+    pub axis_row: Option<f64>,
+    /// Image column where the axis meets the optical axis (z = 0); `None` = image centre.
+    pub axis_col: Option<f64>,
+    /// Number of z rows M (200).
+    pub rows: usize,
+    /// Section directions per view (2: every Δθ/2).
+    pub directions_per_view: usize,
+    /// Section rule.
+    pub rule: SectionRule,
+}
+
+impl Default for SectionParams {
+    fn default() -> Self {
+        SectionParams {
+            camera: SectionCamera::Orthographic { scale: 1.0 },
+            step_deg: 10.0,
+            direction: None,
+            axis_row: None,
+            axis_col: None,
+            rows: 200,
+            directions_per_view: 2,
+            rule: SectionRule::AllViews,
+        }
+    }
+}
+
+/// What the edge-section path found and built.
+#[derive(Debug, Clone)]
+pub struct SectionResult {
+    /// Welded, outward, closed mesh in the object frame (axis = z through the origin).
+    pub mesh: TriangleMesh,
+    /// Axis row used, pixels.
+    pub axis_row: f64,
+    /// Slope of the axis row across the image (pixels per pixel) from the mirror pairs; a
+    /// large value means the axis is not horizontal and the sections are distorted.
+    pub axis_tilt: f64,
+    /// Turning direction used.
+    pub direction: f64,
+    /// Section directions φ_i (radians, object frame).
+    pub phis: Vec<f64>,
+    /// Row positions z_j.
+    pub zs: Vec<f64>,
+    /// Radii `radii[i][j]` along φ_i at z_j.
+    pub radii: Vec<Vec<f64>>,
+}
+
+/// Column-wise extreme foreground rows of the edge image: (top, bottom) per column.
+fn column_extremes(edge: &Mask) -> Vec<Option<(usize, usize)>> {
+    let mut out = vec![None; edge.width];
+    for y in 0..edge.height {
+        for (x, o) in out.iter_mut().enumerate() {
+            if edge.data[y * edge.width + x] {
+                *o = Some(match *o {
+                    None => (y, y),
+                    Some((t, _)) => (t, y),
+                });
+            }
+        }
+    }
+    out
+}
+
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+/// Finds the axis row: for each view k and column, (top edge of k + bottom edge of k + K/2)/2;
+/// the median over all, and the least-squares slope of those midpoints across columns. Without
+/// mirror pairs (odd K), the column-median of (top + bottom)/2 in each view, valid only for
+/// axisymmetric silhouettes.
+pub fn find_axis_row(masks: &[Mask]) -> Result<(f64, f64)> {
+    let ext: Vec<_> = masks
+        .iter()
+        .map(|m| column_extremes(&edge_pixels(m)))
+        .collect();
+    let k = masks.len();
+    let mut mids: Vec<(f64, f64)> = Vec::new();
+    for a in 0..k {
+        let b = if k % 2 == 0 { (a + k / 2) % k } else { a };
+        let (ea, eb) = (&ext[a], &ext[b]);
+        for (x, (ta, tb)) in ea.iter().zip(eb).enumerate() {
+            if let (Some((top, _)), Some((_, bot))) = (ta, tb) {
+                mids.push((x as f64, (*top as f64 + *bot as f64) / 2.0));
+            }
+        }
+    }
+    let mut ys: Vec<f64> = mids.iter().map(|m| m.1).collect();
+    let row = median(&mut ys)
+        .ok_or_else(|| Error::InvalidInput("no silhouette edge in any image".into()))?;
+    let n = mids.len() as f64;
+    let mx = mids.iter().map(|m| m.0).sum::<f64>() / n;
+    let my = mids.iter().map(|m| m.1).sum::<f64>() / n;
+    let sxx: f64 = mids.iter().map(|m| (m.0 - mx).powi(2)).sum();
+    let sxy: f64 = mids.iter().map(|m| (m.0 - mx) * (m.1 - my)).sum();
+    let tilt = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    Ok((row, tilt))
+}
+
+/// One view's projection of object points.
+#[derive(Clone, Copy)]
+struct ViewProj {
+    cos: f64,
+    sin: f64,
+    u0: f64,
+    v0: f64,
+    camera: SectionCamera,
+}
+
+impl ViewProj {
+    /// Pixel of the point at distance t from the axis along φ, at height z, given cos/sin of
+    /// φ + σθ_k precomputed in (c, s).
+    #[inline]
+    fn project(&self, c: f64, s: f64, t: f64, z: f64) -> (f64, f64) {
+        let (wx, wy) = (t * c, t * s);
+        match self.camera {
+            SectionCamera::Orthographic { scale } => (self.u0 + z / scale, self.v0 + wx / scale),
+            SectionCamera::Perspective { focal_px, distance } => {
+                let depth = distance + wy;
+                (
+                    self.u0 + focal_px * z / depth,
+                    self.v0 + focal_px * wx / depth,
+                )
+            }
+        }
+    }
+}
+
+/// Length per pixel at the axis.
+fn axis_scale(c: SectionCamera) -> f64 {
+    match c {
+        SectionCamera::Orthographic { scale } => scale,
+        SectionCamera::Perspective { focal_px, distance } => distance / focal_px,
+    }
+}
+
+/// First exit of the ray (φ, z) from view `m` before `t_stop`, or `t_stop` when none.
+fn exit_in_view(m: &Mask, p: &ViewProj, c: f64, s: f64, z: f64, t_stop: f64, px: f64) -> f64 {
+    // Pixel speed bound: |d(u, v)/dt| ≤ (|c| + |s|·(|z| + t)/d)/px·(1 + slack).
+    let speed = match p.camera {
+        SectionCamera::Orthographic { .. } => c.abs() / px,
+        SectionCamera::Perspective { distance, .. } => {
+            (c.abs() + s.abs() * (z.abs() + t_stop) / distance) / px * 1.3
+        }
+    };
+    let dt = if speed > 1e-9 {
+        (0.5 / speed).min(t_stop)
+    } else {
+        t_stop
+    };
+    let inside = |t: f64| {
+        let (u, v) = p.project(c, s, t, z);
+        m.at(u, v)
+    };
+    let mut t0 = 0.0;
+    while t0 < t_stop {
+        let t1 = (t0 + dt).min(t_stop);
+        if !inside(t1) {
+            let (mut lo, mut hi) = (t0, t1);
+            for _ in 0..12 {
+                let mid = 0.5 * (lo + hi);
+                if inside(mid) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            return 0.5 * (lo + hi);
+        }
+        t0 = t1;
+    }
+    t_stop
+}
+
+struct Setup {
+    views: Vec<ViewProj>,
+    thetas: Vec<f64>,
+    zs: Vec<f64>,
+    t_max: f64,
+    px: f64,
+}
+
+fn section_radii(
+    masks: &[Mask],
+    setup: &Setup,
+    phis: &[f64],
+    sigma: f64,
+    rule: SectionRule,
+) -> Vec<Vec<f64>> {
+    let k = masks.len();
+    phis.par_iter()
+        .map(|&phi| {
+            // The view whose section plane holds φ (its image-up half), checked first.
+            let own = (0..k)
+                .min_by(|&a, &b| {
+                    let ca = (phi + sigma * setup.thetas[a]).cos();
+                    let cb = (phi + sigma * setup.thetas[b]).cos();
+                    ca.total_cmp(&cb)
+                })
+                .unwrap_or(0);
+            setup
+                .zs
+                .iter()
+                .map(|&z| {
+                    let order = std::iter::once(own).chain((0..k).filter(|&v| v != own));
+                    let mut t = setup.t_max;
+                    for v in order {
+                        let p = &setup.views[v];
+                        let ang = phi + sigma * setup.thetas[v];
+                        let (c, s) = (ang.cos(), ang.sin());
+                        let (u, vv) = p.project(c, s, 0.0, z);
+                        if !masks[v].at(u, vv) {
+                            return 0.0;
+                        }
+                        t = exit_in_view(&masks[v], p, c, s, z, t, setup.px);
+                        if rule == SectionRule::SectionView {
+                            break;
+                        }
+                    }
+                    t
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Meshes radii `r[i][j]` (direction φ_i, row z_j) into a closed surface: side quads split along
+/// the shorter diagonal, pole fans half a row beyond the first and last non-empty rows, faces
+/// turned outward by the signed volume, degenerate faces dropped, vertices welded.
+pub fn mesh_sections(phis: &[f64], zs: &[f64], radii: &[Vec<f64>]) -> Result<TriangleMesh> {
+    let n = phis.len();
+    let active: Vec<usize> = (0..zs.len())
+        .filter(|&j| radii.iter().any(|r| r.get(j).copied().unwrap_or(0.0) > 0.0))
+        .collect();
+    let (Some(&j0), Some(&j1)) = (active.first(), active.last()) else {
+        return Err(Error::InvalidInput("empty silhouettes: no section".into()));
+    };
+    if n < 3 {
+        return Err(Error::InvalidParameter(format!("{n} section directions")));
+    }
+    let dz = if zs.len() > 1 { zs[1] - zs[0] } else { 0.0 };
+    let rows: Vec<usize> = (j0..=j1).collect();
+    let mut vertices = Vec::with_capacity(n * rows.len() + 2);
+    for &j in &rows {
+        for (i, &phi) in phis.iter().enumerate() {
+            let r = radii[i][j];
+            vertices.push([r * phi.cos() + 0.0, r * phi.sin() + 0.0, zs[j]]);
+        }
+    }
+    let p0 = vertices.len() as u32;
+    vertices.push([0.0, 0.0, zs[j0] - 0.5 * dz]);
+    let p1 = vertices.len() as u32;
+    vertices.push([0.0, 0.0, zs[j1] + 0.5 * dz]);
+    let id = |i: usize, row: usize| (row * n + i % n) as u32;
+    let d2 = |a: u32, b: u32| {
+        let (p, q) = (vertices[a as usize], vertices[b as usize]);
+        (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>()
+    };
+    let mut faces = Vec::with_capacity(2 * n * rows.len());
+    for row in 0..rows.len().saturating_sub(1) {
+        for i in 0..n {
+            let (a, b, c, d) = (
+                id(i, row),
+                id(i + 1, row),
+                id(i + 1, row + 1),
+                id(i, row + 1),
+            );
+            if d2(a, c) <= d2(b, d) {
+                faces.push([a, b, c]);
+                faces.push([a, c, d]);
+            } else {
+                faces.push([a, b, d]);
+                faces.push([b, c, d]);
+            }
+        }
+    }
+    let last = rows.len() - 1;
+    for i in 0..n {
+        faces.push([p0, id(i + 1, 0), id(i, 0)]);
+        faces.push([p1, id(i, last), id(i + 1, last)]);
+    }
+    let mut mesh = TriangleMesh {
+        vertices,
+        faces,
+        vertex_normals: None,
+        vertex_colors: None,
+    };
+    if mesh.volume() < 0.0 {
+        for f in &mut mesh.faces {
+            f.swap(1, 2);
+        }
+    }
+    let (mut welded, _) = mesh.welded_by_position();
+    let v = &welded.vertices;
+    welded.faces.retain(|f| {
+        let [a, b, c] = f.map(|i| v[i as usize]);
+        let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let w = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+        let nx = u[1] * w[2] - u[2] * w[1];
+        let ny = u[2] * w[0] - u[0] * w[2];
+        let nz = u[0] * w[1] - u[1] * w[0];
+        nx * nx + ny * ny + nz * nz > 0.0
+    });
+    Ok(welded)
+}
+
+/// The edge-section path from masks (one per view, view k turned by k·step): axis, sections,
+/// Cartesian vertices, direct meshing.
+pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<SectionResult> {
+    let k = masks.len();
+    if k < 3 {
+        return Err(Error::InvalidInput(format!("{k} silhouettes (need ≥ 3)")));
+    }
+    let (w, h) = (masks[0].width, masks[0].height);
+    if masks.iter().any(|m| m.width != w || m.height != h) {
+        return Err(Error::InvalidInput("silhouettes of different sizes".into()));
+    }
+    if ((k as f64) * p.step_deg - 360.0).abs() > 1e-6 {
+        return Err(Error::InvalidParameter(format!(
+            "{k} views × {}° is not a full turn",
+            p.step_deg
+        )));
+    }
+    if p.rows < 3 || p.directions_per_view == 0 {
+        return Err(Error::InvalidParameter(format!(
+            "rows = {}, directions per view = {}",
+            p.rows, p.directions_per_view
+        )));
+    }
+    let (found_row, tilt) = find_axis_row(masks)?;
+    let axis_row = p.axis_row.unwrap_or(found_row);
+    let u0 = p.axis_col.unwrap_or((w as f64 - 1.0) / 2.0);
+    let px = axis_scale(p.camera);
+    // z range: the columns holding foreground in any view, one pixel of margin.
+    let (mut x1, mut x2) = (usize::MAX, 0usize);
+    for m in masks {
+        for y in 0..h {
+            for x in 0..w {
+                if m.data[y * w + x] {
+                    x1 = x1.min(x);
+                    x2 = x2.max(x);
+                }
+            }
+        }
+    }
+    if x1 > x2 {
+        return Err(Error::InvalidInput("empty silhouettes".into()));
+    }
+    // In perspective the nearest object points project further out: widen by 20 %.
+    let z_of = |x: f64| (x - u0) * px;
+    let (za, zb) = (z_of(x1 as f64 - 1.0), z_of(x2 as f64 + 1.0));
+    let (za, zb) = match p.camera {
+        SectionCamera::Orthographic { .. } => (za, zb),
+        SectionCamera::Perspective { .. } => (za.min(za * 1.2), zb.max(zb * 1.2)),
+    };
+    let zs: Vec<f64> = (0..p.rows)
+        .map(|j| za + (zb - za) * j as f64 / (p.rows - 1) as f64)
+        .collect();
+    let t_max = (h.max(w) as f64) * px;
+    let thetas: Vec<f64> = (0..k)
+        .map(|i| (i as f64 * p.step_deg).to_radians())
+        .collect();
+    let views = (0..k)
+        .map(|_| ViewProj {
+            cos: 1.0,
+            sin: 0.0,
+            u0,
+            v0: axis_row,
+            camera: p.camera,
+        })
+        .collect();
+    let setup = Setup {
+        views,
+        thetas,
+        zs,
+        t_max,
+        px,
+    };
+    let nd = k * p.directions_per_view;
+    let step = p.step_deg.to_radians() / p.directions_per_view as f64;
+    let run = |sigma: f64| {
+        // Direction i: the image-up half of view i/n's section plane (−x_world), then between.
+        let phis: Vec<f64> = (0..nd)
+            .map(|i| std::f64::consts::PI - sigma * step * i as f64)
+            .collect();
+        let radii = section_radii(masks, &setup, &phis, sigma, p.rule);
+        (phis, radii)
+    };
+    let area_of = |radii: &[Vec<f64>]| -> f64 { radii.iter().flatten().map(|r| r * r).sum() };
+    let (direction, (phis, radii)) = match p.direction {
+        Some(s) => (s.signum(), run(s.signum())),
+        None => {
+            let a = run(1.0);
+            let b = run(-1.0);
+            if area_of(&b.1) > area_of(&a.1) * (1.0 + 1e-9) {
+                (-1.0, b)
+            } else {
+                (1.0, a)
+            }
+        }
+    };
+    let mesh = mesh_sections(&phis, &setup.zs, &radii)?;
+    let _ = (setup.views[0].cos, setup.views[0].sin);
+    Ok(SectionResult {
+        mesh,
+        axis_row,
+        axis_tilt: tilt,
+        direction,
+        phis,
+        zs: setup.zs,
+        radii,
+    })
+}
