@@ -55,7 +55,7 @@ impl Sphere {
 pub fn sphere_from_four(p: &[[f64; 3]; 4]) -> Option<Sphere> {
     let q: Vec<Vector3<f64>> = (1..4).map(|i| Vector3::from(sub(&p[i], &p[0]))).collect();
     let scale = q.iter().map(|v| v.norm()).fold(0.0f64, f64::max);
-    if !(scale > 0.0) || !scale.is_finite() {
+    if !scale.is_finite() || scale <= 0.0 {
         return None;
     }
     let m = Matrix3::from_rows(&[
@@ -106,7 +106,7 @@ pub fn fit_algebraic(points: &[[f64; 3]], idx: &[usize]) -> Option<Sphere> {
         .iter()
         .map(|&i| norm(&sub(&points[i], &m)))
         .fold(0.0f64, f64::max);
-    if !(spread > 0.0) || !spread.is_finite() {
+    if !spread.is_finite() || spread <= 0.0 {
         return None;
     }
     let n = idx.len();
@@ -132,7 +132,7 @@ pub fn fit_algebraic(points: &[[f64; 3]], idx: &[usize]) -> Option<Sphere> {
     let x = r.solve_upper_triangular(&qtb)?;
     let c = [x[0], x[1], x[2]];
     let r2 = x[3] + c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
-    if !(r2 > 0.0) {
+    if r2.is_nan() || r2 <= 0.0 {
         return None;
     }
     let s = Sphere {
@@ -329,8 +329,8 @@ mod tests {
         ];
         let p: [[f64; 3]; 4] = dirs.map(|d| [c[0] + r * d[0], c[1] + r * d[1], c[2] + r * d[2]]);
         let s = sphere_from_four(&p).unwrap();
-        for k in 0..3 {
-            assert!((s.center[k] - c[k]).abs() < 1e-12);
+        for (a, b) in s.center.iter().zip(&c) {
+            assert!((a - b).abs() < 1e-12);
         }
         assert!((s.radius - r).abs() < 1e-12);
     }
