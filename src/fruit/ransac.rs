@@ -230,13 +230,14 @@ fn flagged(subset: &[usize], flags: &[bool]) -> Vec<usize> {
         .collect()
 }
 
-/// Indices of `subset` whose residual to `sphere` is below `tau` (strict), in subset order.
+/// Indices of `subset` whose residual to `sphere` is below `tau` (strict), in subset order;
+/// indices outside `points` are skipped.
 pub fn inliers_of(points: &[[f64; 3]], subset: &[usize], sphere: &Sphere, tau: f64) -> Vec<usize> {
     let shell = Shell::new(sphere, tau);
     subset
         .iter()
         .copied()
-        .filter(|&i| shell.contains(&points[i]))
+        .filter(|&i| points.get(i).is_some_and(|p| shell.contains(p)))
         .collect()
 }
 
