@@ -4,7 +4,8 @@
 //! (15 bytes a point, 15 MB) is generated in a temporary directory from a fixed seed; the timed
 //! region is the whole `pomona::io::read_cloud` call: reading the file from disk (page cache),
 //! parsing the header, decoding every column and assembling the cloud. The same cloud in ascii
-//! PLY and as XYZ text is timed too, for reference (no target).
+//! PLY and as XYZ text is timed too, for reference (no target), and so is ply-rs-bw's own
+//! `read_ply` on the binary file (the reason the body is decoded by Pomona).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pomona::PointCloud;
@@ -61,6 +62,15 @@ fn bench(c: &mut Criterion) {
         b.iter(|| black_box(pomona::io::read_cloud(&bin).expect("read")))
     });
     g.sample_size(10).measurement_time(Duration::from_secs(10));
+    // For comparison: ply-rs-bw's own payload decoder (one hash map per vertex) on the same file.
+    g.bench_function("ply_rs_bw_read_ply_1m_xyz_rgb", |b| {
+        b.iter(|| {
+            let bytes = std::fs::read(&bin).expect("read");
+            let parser = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new();
+            let ply = parser.read_ply(&mut &bytes[..]).expect("ply-rs-bw");
+            black_box(ply.payload.get("vertex").map(Vec::len))
+        })
+    });
     g.bench_function("ply_ascii_1m_xyz_rgb", |b| {
         b.iter(|| black_box(pomona::io::read_cloud(&ascii).expect("read")))
     });

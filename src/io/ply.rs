@@ -982,15 +982,18 @@ impl VertexData<'_> {
         }
     }
 
-    /// Columns `idx` as rows of three, each value multiplied by `scale`.
-    fn triple(&mut self, idx: [usize; 3], scale: f64) -> Vec<[f64; 3]> {
+    /// Columns `idx` as rows of three; with `u8_colors` each value v becomes
+    /// `color_from_u8(v)` (the exact same f64 the rest of Pomona uses).
+    fn triple(&mut self, idx: [usize; 3], u8_colors: bool) -> Vec<[f64; 3]> {
+        let lut: [f64; 256] = std::array::from_fn(|i| color_from_u8(i as u8));
+        let map = |v: f64| if u8_colors { lut[v as u8 as usize] } else { v };
         match self {
             VertexData::Columns(_) => {
                 let [a, b, c] = idx.map(|i| self.column(i));
                 a.into_iter()
                     .zip(b)
                     .zip(c)
-                    .map(|((a, b), c)| [a * scale, b * scale, c * scale])
+                    .map(|((a, b), c)| [map(a), map(b), map(c)])
                     .collect()
             }
             VertexData::Rows {
@@ -1004,15 +1007,43 @@ impl VertexData<'_> {
                 let (o, k, big, stride) =
                     (idx.map(|i| offs[i]), idx.map(|i| kinds[i]), *big, *stride);
                 let mut out = vec![[0.0f64; 3]; *n];
-                out.par_chunks_mut(ROW_CHUNK)
-                    .zip(rows.par_chunks(ROW_CHUNK * stride))
-                    .for_each(|(dst, src)| {
-                        for (d, r) in dst.iter_mut().zip(src.chunks_exact(stride)) {
-                            for a in 0..3 {
-                                d[a] = read_bin(r, o[a], k[a], big).unwrap_or(f64::NAN) * scale;
+                // Specialised loops for the common same-type triples; generic otherwise.
+                macro_rules! fill {
+                    ($t:ty, $sz:expr) => {
+                        out.par_chunks_mut(ROW_CHUNK)
+                            .zip(rows.par_chunks(ROW_CHUNK * stride))
+                            .for_each(|(dst, src)| {
+                                for (d, r) in dst.iter_mut().zip(src.chunks_exact(stride)) {
+                                    for a in 0..3 {
+                                        let mut b = [0u8; $sz];
+                                        b.copy_from_slice(&r[o[a]..o[a] + $sz]);
+                                        let v = if big {
+                                            <$t>::from_be_bytes(b)
+                                        } else {
+                                            <$t>::from_le_bytes(b)
+                                        };
+                                        d[a] = map(v as f64);
+                                    }
+                                }
+                            })
+                    };
+                }
+                let same = k[1] == k[0] && k[2] == k[0];
+                match k[0] {
+                    ScalarKind::F32 if same => fill!(f32, 4),
+                    ScalarKind::F64 if same => fill!(f64, 8),
+                    ScalarKind::U8 if same => fill!(u8, 1),
+                    _ => out
+                        .par_chunks_mut(ROW_CHUNK)
+                        .zip(rows.par_chunks(ROW_CHUNK * stride))
+                        .for_each(|(dst, src)| {
+                            for (d, r) in dst.iter_mut().zip(src.chunks_exact(stride)) {
+                                for a in 0..3 {
+                                    d[a] = map(read_bin(r, o[a], k[a], big).unwrap_or(f64::NAN));
+                                }
                             }
-                        }
-                    });
+                        }),
+                }
                 out
             }
         }
@@ -1045,7 +1076,7 @@ fn cloud_from_vertices(
         position_kind: Some(position_kind),
         ..Default::default()
     };
-    cloud.positions = data.triple([ix, iy, iz], 1.0);
+    cloud.positions = data.triple([ix, iy, iz], false);
     used[ix] = true;
     used[iy] = true;
     used[iz] = true;
@@ -1054,7 +1085,7 @@ fn cloud_from_vertices(
         elem,
         &[["nx", "ny", "nz"], ["normal_x", "normal_y", "normal_z"]],
     ) {
-        cloud.normals = Some(data.triple([a, b, c], 1.0));
+        cloud.normals = Some(data.triple([a, b, c], false));
         for i in [a, b, c] {
             used[i] = true;
         }
@@ -1080,14 +1111,7 @@ fn cloud_from_vertices(
         };
         if let Some(float) = take {
             // u8 values become exactly color_from_u8(v).
-            let c = data.triple(rgb, 1.0);
-            cloud.colors = Some(if float {
-                c
-            } else {
-                c.into_iter()
-                    .map(|p| p.map(|v| color_from_u8(v as u8)))
-                    .collect()
-            });
+            cloud.colors = Some(data.triple(rgb, !float));
             cloud.float_colors = float;
             for i in rgb {
                 used[i] = true;
