@@ -27,6 +27,8 @@ enum Command {
     Synth(cli::synth::Args),
     /// Segment a coloured cloud (PCL RegionGrowingRGB, seed-002 RGB growing, R−G Otsu, Euclidean).
     Segment(cli::segment::Args),
+    /// Turntable reconstruction: silhouettes or RGB-D frames → closed mesh.
+    Reconstruct(cli::reconstruct::Args),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +39,7 @@ fn main() -> ExitCode {
         Command::Convert(a) => cli::convert::run(a),
         Command::Preprocess(a) => cli::preprocess::run(a),
         Command::Synth(a) => cli::synth::run(a),
+        Command::Reconstruct(a) => cli::reconstruct::run(a),
         Command::Segment(a) => cli::segment::run(a),
     };
     match result {

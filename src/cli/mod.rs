@@ -4,6 +4,7 @@ pub mod convert;
 pub mod demo;
 pub mod info;
 pub mod preprocess;
+pub mod reconstruct;
 pub mod segment;
 pub mod synth;
 

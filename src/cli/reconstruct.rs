@@ -1,0 +1,192 @@
+//! `pomona reconstruct silhouettes DIR -o MESH` (issue 8, seed 000's path) and
+//! `pomona reconstruct rgbd DIR -o MESH` (helper H11's path): build a closed mesh from a turntable
+//! scan, print its vertex and face counts, volume, area and the time taken, and write a PNG
+//! render beside the mesh (`MESH` with `.png`).
+
+use anyhow::Context;
+use pomona::reconstruct::edge_sections::{SectionCamera, SectionParams, SectionRule};
+use pomona::reconstruct::metrics::mesh_stats;
+use pomona::reconstruct::render::{RenderParams, render_mesh};
+use pomona::reconstruct::{SilhouetteParams, input, silhouettes_to_mesh};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// `pomona reconstruct …`
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    command: Sub,
+}
+
+#[derive(clap::Subcommand)]
+enum Sub {
+    /// 36 chroma-key photographs → edge sections → closed mesh (PLY, OBJ or STL).
+    Silhouettes(SilArgs),
+    /// RGB-D frames → registered cloud → closed mesh (helper H11's path).
+    Rgbd(RgbdArgs),
+}
+
+#[derive(clap::Args)]
+struct SilArgs {
+    /// Folder of images (or a `synth turntable` folder with images/ and turntable.json).
+    dir: PathBuf,
+    /// Output mesh (.ply, .obj or .stl); a PNG render is written beside it.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Degrees between consecutive images (default: from turntable.json, else 10).
+    #[arg(long)]
+    step: Option<f64>,
+    /// Length per pixel at the axis when no turntable.json gives the camera (orthographic).
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
+    /// Focal length in pixels (with --distance: perspective; default from turntable.json).
+    #[arg(long)]
+    focal: Option<f64>,
+    /// Camera-to-axis distance (with --focal).
+    #[arg(long)]
+    distance: Option<f64>,
+    /// Number of z rows M.
+    #[arg(long, default_value_t = 200)]
+    rows: usize,
+    /// Seed 000's rule: each section from its own view only (not the visual hull).
+    #[arg(long)]
+    section_view_only: bool,
+    /// Do not write the PNG render.
+    #[arg(long)]
+    no_render: bool,
+}
+
+#[derive(clap::Args)]
+struct RgbdArgs {
+    /// Folder of a `synth turntable` scan (rgbd/ and turntable.json).
+    dir: PathBuf,
+    /// Output mesh (.ply, .obj or .stl).
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+/// Runs `pomona reconstruct`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Sub::Silhouettes(a) => silhouettes(a),
+        // H11: replace this arm with a call into `pomona::reconstruct::rgbd::...`.
+        Sub::Rgbd(a) => {
+            let _ = (&a.dir, &a.output);
+            anyhow::bail!("reconstruct rgbd: not implemented yet")
+        }
+    }
+}
+
+fn render_png(mesh: &pomona::TriangleMesh, out: &Path) -> anyhow::Result<PathBuf> {
+    let p = RenderParams::default();
+    let px = render_mesh(mesh, &p);
+    let png = out.with_extension("png");
+    pomona::atomic::write_atomic(&png, |w| {
+        use image::ImageEncoder;
+        image::codecs::png::PngEncoder::new(w)
+            .write_image(
+                &px,
+                p.width as u32,
+                p.height as u32,
+                image::ExtendedColorType::Rgb8,
+            )
+            .map_err(|e| pomona::Error::io(&png, std::io::Error::other(e)))
+    })?;
+    Ok(png)
+}
+
+fn silhouettes(a: SilArgs) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let json = a.dir.join("turntable.json");
+    let cam = if json.is_file() {
+        Some(input::read_turntable_camera(&json)?)
+    } else {
+        None
+    };
+    let paths = input::list_images(&a.dir)?;
+    let imgs = input::read_images(&paths)?;
+    let t_read = t0.elapsed();
+    let (w, h) = imgs.first().map(|i| (i.width, i.height)).unwrap_or((0, 0));
+    let camera = match (a.focal, a.distance, &cam) {
+        (Some(f), Some(d), _) => SectionCamera::Perspective {
+            focal_px: f,
+            distance: d,
+        },
+        (_, _, Some(c)) => SectionCamera::Perspective {
+            focal_px: c.focal_px,
+            distance: c.distance,
+        },
+        _ => SectionCamera::Orthographic { scale: a.scale },
+    };
+    let step = a
+        .step
+        .or(cam.as_ref().map(|c| c.step_deg))
+        .unwrap_or(360.0 / imgs.len().max(1) as f64);
+    let params = SilhouetteParams {
+        sections: SectionParams {
+            camera,
+            step_deg: step,
+            axis_col: cam.as_ref().map(|c| c.cx),
+            rows: a.rows,
+            rule: if a.section_view_only {
+                SectionRule::SectionView
+            } else {
+                SectionRule::AllViews
+            },
+            ..SectionParams::default()
+        },
+        ..SilhouetteParams::default()
+    };
+    let t1 = Instant::now();
+    let views: Vec<&[u8]> = imgs.iter().map(|i| i.data.as_slice()).collect();
+    let rec = silhouettes_to_mesh(&views, w, h, &params)
+        .with_context(|| format!("reconstructing from {}", a.dir.display()))?;
+    let t_rec = t1.elapsed();
+    pomona::io::write_mesh(&a.output, &rec.mesh)?;
+    let st = mesh_stats(&rec.mesh);
+    println!(
+        "silhouettes: {} images {}×{}, background hue {:.1}° (mean), axis row {:.2} px (tilt {:.4}), turning {}",
+        imgs.len(),
+        w,
+        h,
+        rec.hues.iter().sum::<f64>() / rec.hues.len().max(1) as f64,
+        rec.sections.axis_row,
+        rec.sections.axis_tilt,
+        if rec.sections.direction > 0.0 {
+            "counter-clockwise"
+        } else {
+            "clockwise"
+        }
+    );
+    println!(
+        "mesh {}: {} vertices, {} faces, watertight {}, χ = {}",
+        a.output.display(),
+        st.vertices,
+        st.faces,
+        st.watertight,
+        st.euler
+    );
+    println!(
+        "volume {:.6e}, area {:.6e} (units of the camera: m³/m² with a turntable.json or --distance){}",
+        st.volume,
+        st.area,
+        cam.as_ref()
+            .and_then(|c| c.true_volume)
+            .map(|v| format!(
+                "; true volume {v:.6e} ({:+.2} %)",
+                100.0 * (st.volume - v) / v
+            ))
+            .unwrap_or_default()
+    );
+    println!(
+        "time: read {:.3} s, masks + sections + mesh {:.3} s, total {:.3} s",
+        t_read.as_secs_f64(),
+        t_rec.as_secs_f64(),
+        t0.elapsed().as_secs_f64()
+    );
+    if !a.no_render {
+        let png = render_png(&rec.mesh, &a.output)?;
+        println!("render {}", png.display());
+    }
+    Ok(())
+}
