@@ -217,3 +217,135 @@ fn sor_pcl_convention_keeps_pcl_set() {
         "sor_pcl_convention_keeps_pcl_set",
     );
 }
+
+/// §1.4 oracle: radius outlier removal equals a brute-force O(N²) count in both conventions
+/// (PCL: ≥ m others with d² ≤ r²; Open3D: > m points, self included, with d² < r²), on a random
+/// cloud with sparse outliers.
+#[test]
+fn radius_outlier_removal_equals_brute_force_counts() {
+    use pomona::filter::{RadiusOutlier, radius_outlier_removal};
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut pts: Vec<[f64; 3]> = (0..3000)
+        .map(|_| [rng.random_range(0.0..0.3), rng.random_range(0.0..0.3), 1.0])
+        .collect();
+    for _ in 0..30 {
+        pts.push([0, 1, 2].map(|_| rng.random_range(-1.0..1.0)));
+    }
+    let cloud = PointCloud::from_positions(pts.clone());
+    let index = NeighborIndex::from_cloud(&cloud).unwrap();
+    let (r, m) = (0.012, 4);
+    for convention in [OutlierConvention::Pcl, OutlierConvention::Open3d] {
+        let kept = radius_outlier_removal(
+            &cloud,
+            &index,
+            &RadiusOutlier {
+                radius: r,
+                min_neighbors: m,
+                convention,
+            },
+        )
+        .unwrap();
+        let want: Vec<usize> = (0..pts.len())
+            .filter(|&i| {
+                let c = (0..pts.len())
+                    .filter(|&j| {
+                        let d: f64 = (0..3).map(|a| (pts[i][a] - pts[j][a]).powi(2)).sum();
+                        match convention {
+                            OutlierConvention::Pcl => j != i && d <= r * r,
+                            OutlierConvention::Open3d => d < r * r,
+                        }
+                    })
+                    .count();
+                match convention {
+                    OutlierConvention::Pcl => c >= m,
+                    OutlierConvention::Open3d => c > m,
+                }
+            })
+            .collect();
+        assert!(
+            want.len() > 2500 && want.len() < pts.len(),
+            "test data must remove some"
+        );
+        assert_eq!(kept, want, "{convention:?}");
+    }
+}
+
+/// §1.3 equivalence oracle on random data: Open3D(nb = k+1, r) keeps the same points as
+/// PCL(mean_k = k, r); the PCL threshold equals (k+1)/k times the Open3D one.
+#[test]
+fn sor_conventions_agree_on_random_data() {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut pts: Vec<[f64; 3]> = (0..5000)
+        .map(|_| {
+            [
+                rng.random_range(0.0..0.5),
+                rng.random_range(0.0..0.5),
+                rng.random_range(1.0..1.01),
+            ]
+        })
+        .collect();
+    for _ in 0..50 {
+        pts.push([0, 1, 2].map(|_| rng.random_range(-1.0..2.0)));
+    }
+    let cloud = PointCloud::from_positions(pts);
+    let index = NeighborIndex::from_cloud(&cloud).unwrap();
+    let run = |convention| {
+        statistical_outlier_removal(
+            &cloud,
+            &index,
+            &StatisticalOutlier {
+                k: 15,
+                std_mul: 1.0,
+                convention,
+            },
+        )
+        .unwrap()
+    };
+    let (p, o) = (run(OutlierConvention::Pcl), run(OutlierConvention::Open3d));
+    assert!(p.kept.len() < cloud.len() && p.kept.len() > 4000);
+    assert_eq!(p.kept, o.kept);
+    assert!((p.threshold * 15.0 / 16.0 - o.threshold).abs() < 1e-12 * p.threshold);
+}
+
+/// §1.1 oracle: pass-through keeps exactly the mask count, inclusive at both ends, drops
+/// non-finite points, complements with `negative`, and is idempotent.
+#[test]
+fn pass_through_is_inclusive_and_idempotent() {
+    use pomona::filter::{PassField, PassThrough, pass_through};
+    let zs = [0.4, 0.5, 1.0, 2.0, 2.1, f64::NAN];
+    let cloud = PointCloud::from_positions(zs.iter().map(|&z| [0.0, 0.0, z]).collect());
+    let p = PassThrough::default();
+    let kept = pass_through(&cloud, &p).unwrap();
+    assert_eq!(kept, vec![1, 2, 3]);
+    let neg = pass_through(
+        &cloud,
+        &PassThrough {
+            negative: true,
+            ..p
+        },
+    )
+    .unwrap();
+    assert_eq!(neg, vec![0, 4]);
+    let again = pass_through(&cloud.select(&kept), &p).unwrap();
+    assert_eq!(again, vec![0, 1, 2]);
+    let range = PassThrough {
+        field: PassField::Range,
+        lo: 0.0,
+        hi: 1.0,
+        negative: false,
+    };
+    assert_eq!(pass_through(&cloud, &range).unwrap(), vec![0, 1, 2]);
+    assert!(
+        pass_through(
+            &cloud,
+            &PassThrough {
+                lo: 2.0,
+                hi: 1.0,
+                ..p
+            }
+        )
+        .is_err()
+    );
+}

@@ -131,7 +131,7 @@ fn pca_normal(pos: &[[f64; 3]], nb: &[(f64, u32)], fill: NormalFill) -> ([f64; 3
     let e = sym_eigen3(&c);
     let v = e.vectors[0];
     let len2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-    if !(len2 > 0.0) {
+    if len2.is_nan() || len2 <= 0.0 {
         return undefined([0.0, 0.0, 1.0]);
     }
     let [l0, l1, l2] = e.values;

@@ -4,7 +4,7 @@
 //! Why it exists next to kiddo: on fragment.pcd, kNN(31) through kiddo 6.3's `nearest_n` costs
 //! about 3 µs per query on this machine, which makes SOR and normals slower than Open3D
 //! (nanoflann). This tree stores the points contiguously in tree order with their cloud row,
-//! keeps the best k in a small sorted array compared by (sq_dist, row) — so ties at the k-th
+//! keeps the best k by (sq_dist, row) in a small buffer — so ties at the k-th
 //! boundary are resolved by index during the search itself, with no fix-up — and prunes with
 //! the incremental cell distance (the sum of per-axis offsets to the far cell).
 //!
@@ -111,43 +111,48 @@ fn lower_bound(off: &[f64; 3]) -> f64 {
     off[0] * off[0] + off[1] * off[1] + off[2] * off[2]
 }
 
-#[inline]
-fn less(a: (f64, u32), b: (f64, u32)) -> bool {
-    a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
-}
-
+/// k-nearest state: an unsorted candidate buffer of at most 2k entries, compacted to the best
+/// k (by (sq_dist, row)) when full, with `worst` the k-th distance at the last compaction.
+/// Candidates at exactly `worst` are kept (they may win a tie by row), so the final selection is
+/// exact; offers are amortised O(1) instead of an insertion into a sorted array.
 struct Knn<'a> {
     q: [f64; 3],
     k: usize,
     out: &'a mut Vec<(f64, u32)>,
+    worst: f64,
+}
+
+#[inline]
+fn cmp(a: &(f64, u32), b: &(f64, u32)) -> std::cmp::Ordering {
+    a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
 }
 
 impl Knn<'_> {
-    /// Current pruning distance: +∞ until k candidates are held.
     #[inline]
-    fn worst(&self) -> f64 {
-        if self.out.len() < self.k {
-            f64::INFINITY
-        } else {
-            self.out[self.k - 1].0
+    fn offer(&mut self, cand: (f64, u32)) {
+        self.out.push(cand);
+        let len = self.out.len();
+        if len == self.k && self.worst == f64::INFINITY {
+            self.worst = self.out.iter().fold(0.0f64, |m, c| m.max(c.0));
+        } else if len >= 2 * self.k {
+            self.compact();
         }
     }
 
-    #[inline]
-    fn offer(&mut self, cand: (f64, u32)) {
-        let len = self.out.len();
-        if len == self.k {
-            if !less(cand, self.out[len - 1]) {
-                return;
-            }
-            self.out.pop();
+    fn compact(&mut self) {
+        let k = self.k;
+        if self.out.len() > k {
+            self.out.select_nth_unstable_by(k - 1, cmp);
+            self.out.truncate(k);
         }
-        // Insertion from the back (k is small).
-        let mut i = self.out.len();
-        while i > 0 && less(cand, self.out[i - 1]) {
-            i -= 1;
+        if self.out.len() == k {
+            self.worst = self.out[..k].iter().fold(0.0f64, |m, c| m.max(c.0));
         }
-        self.out.insert(i, cand);
+    }
+
+    fn finish(&mut self) {
+        self.compact();
+        self.out.sort_unstable_by(cmp);
     }
 }
 
@@ -176,19 +181,23 @@ impl BucketTree {
         if self.pts.is_empty() || k == 0 {
             return;
         }
-        let mut s = Knn { q: *q, k, out };
+        let mut s = Knn {
+            q: *q,
+            k,
+            out,
+            worst: f64::INFINITY,
+        };
         self.knn_rec(0, 0, self.pts.len(), [0.0; 3], &mut s);
+        s.finish();
     }
 
     fn knn_rec(&self, pos: usize, lo: usize, hi: usize, off: [f64; 3], s: &mut Knn<'_>) {
         let node = self.nodes[pos];
         if node.axis == 3 {
-            let mut w = s.worst();
             for (p, &id) in self.pts[lo..hi].iter().zip(&self.ids[lo..hi]) {
                 let d = sq_dist(&s.q, p);
-                if d <= w {
+                if d <= s.worst {
                     s.offer((d, id));
-                    w = s.worst();
                 }
             }
             return;
@@ -206,7 +215,7 @@ impl BucketTree {
         let mut off_far = off;
         off_far[a] = diff;
         // `<=` keeps cells that may hold a tie with a smaller row.
-        if lower_bound(&off_far) <= s.worst() {
+        if lower_bound(&off_far) <= s.worst {
             self.knn_rec(far, far_lo, far_hi, off_far, s);
         }
     }
