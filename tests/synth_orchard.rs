@@ -243,14 +243,15 @@ fn realism_report() {
         let s = scene(seed, d, l);
         let c = &s.truth.counts;
         let f = &s.frame;
+        // Flying pixels are the `other` points without an instance (ground and post have one).
         let fly = f
             .labels
             .iter()
-            .zip(&f.first_instance)
-            .filter(|(l, i)| **l == 3 && **i >= 0 && **i < s.truth.apples.len() as i32 + 1_000_000)
+            .zip(&f.instances)
+            .filter(|(l, i)| **l == 3 && **i == -1)
             .count();
         println!(
-            "seed {seed} d={d} {:?}: {} points: apple {} branch {} leaf {} other {} (pixels {}, returns {:.1} %, apples {}, blocked {}), flying+ground {fly}",
+            "seed {seed} d={d} {:?}: {} points: apple {} branch {} leaf {} other {} (pixels {}, returns {:.1} %, apples {}, blocked {}), flying pixels {fly}",
             l,
             c.total(),
             c.apple,

@@ -58,7 +58,7 @@ impl Default for KinectParams {
             max_range: 4.5,
             noise_at_1m: 0.0015,
             edge_threshold: 0.04,
-            flying_probability: 0.5,
+            flying_probability: 0.3,
             grazing_start_deg: 72.0,
             grazing_end_deg: 88.0,
             base_dropout: 0.002,
