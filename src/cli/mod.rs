@@ -10,8 +10,9 @@ pub mod synth;
 
 /// True when the error is a closed stdout (`pomona info x | head`), which is not a failure.
 pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    let broken = |io: &std::io::Error| io.kind() == std::io::ErrorKind::BrokenPipe;
     e.chain().any(|c| {
-        c.downcast_ref::<std::io::Error>()
-            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+        c.downcast_ref::<std::io::Error>().is_some_and(broken)
+            || matches!(c.downcast_ref::<pomona::Error>(), Some(pomona::Error::Io { cause, .. }) if broken(cause))
     })
 }
