@@ -30,6 +30,9 @@ pub struct ScoreParams {
     pub min_fraction: f64,
     /// Class id of apples in the ground-truth labels.
     pub apple_label: i32,
+    /// Instances with fewer points are left out of the instance scores (a fruit seen by a
+    /// handful of points cannot survive any minimum segment size).
+    pub min_instance_points: usize,
 }
 
 impl Default for ScoreParams {
@@ -37,6 +40,7 @@ impl Default for ScoreParams {
         ScoreParams {
             min_fraction: 0.1,
             apple_label: 0,
+            min_instance_points: 1,
         }
     }
 }
@@ -44,7 +48,7 @@ impl Default for ScoreParams {
 /// Scores of a segmentation against ground-truth apple instances.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InstanceScore {
-    /// Ground-truth apple instances with at least one point.
+    /// Ground-truth apple instances with at least `min_instance_points` points.
     pub n_instances: usize,
     /// Predicted segments.
     pub n_segments: usize,
@@ -103,6 +107,8 @@ pub fn score_instances(
             }
         }
     }
+    inst_size.retain(|_, &mut c| c >= params.min_instance_points);
+    overlap.retain(|&(g, _), _| inst_size.contains_key(&g));
     // Per instance: significant segments and main segment.
     let mut by_inst: HashMap<i32, Vec<(i32, usize)>> = HashMap::new();
     let mut by_seg: HashMap<i32, Vec<(i32, usize)>> = HashMap::new();
