@@ -22,7 +22,9 @@
 
 use crate::error::{Error, Result};
 use crate::mesh::TriangleMesh;
-use crate::reconstruct::silhouette::{Mask, edge_pixels};
+use crate::reconstruct::silhouette::Mask;
+#[cfg(doc)]
+use crate::reconstruct::silhouette::edge_pixels;
 use rayon::prelude::*;
 
 /// How image coordinates map to lengths in the section plane.
@@ -111,7 +113,9 @@ pub struct SectionResult {
     pub radii: Vec<Vec<f64>>,
 }
 
-/// Column-wise extreme foreground rows of the edge image: (top, bottom) per column.
+/// Column-wise extreme foreground rows: (top, bottom) per column. The topmost and bottommost
+/// foreground pixels of a column always have a background neighbour, so these are also the
+/// extremes of the 3×3-kernel edge image ([`edge_pixels`]) — computed here without it.
 fn column_extremes(edge: &Mask) -> Vec<Option<(usize, usize)>> {
     let mut out = vec![None; edge.width];
     for y in 0..edge.height {
@@ -140,10 +144,7 @@ fn median(v: &mut [f64]) -> Option<f64> {
 /// mirror pairs (odd K), the column-median of (top + bottom)/2 in each view, valid only for
 /// axisymmetric silhouettes.
 pub fn find_axis_row(masks: &[Mask]) -> Result<(f64, f64)> {
-    let ext: Vec<_> = masks
-        .iter()
-        .map(|m| column_extremes(&edge_pixels(m)))
-        .collect();
+    let ext: Vec<_> = masks.par_iter().map(column_extremes).collect();
     let k = masks.len();
     let mut mids: Vec<(f64, f64)> = Vec::new();
     for a in 0..k {
@@ -204,8 +205,79 @@ fn axis_scale(c: SectionCamera) -> f64 {
     }
 }
 
-/// First exit of the ray (φ, z) from view `m` before `t_stop`, or `t_stop` when none.
-fn exit_in_view(m: &Mask, p: &ViewProj, c: f64, s: f64, z: f64, t_stop: f64, px: f64) -> f64 {
+/// Chessboard distance from each foreground pixel to the nearest background pixel (0 on the
+/// background; outside the image is background). A lower bound on the Euclidean distance, so a
+/// ray may safely jump `d − 1` pixels.
+pub fn chessboard_distance(m: &Mask) -> Vec<u16> {
+    let (w, h) = (m.width, m.height);
+    let mut d = vec![0u16; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            if !m.data[y * w + x] {
+                continue;
+            }
+            let mut v = u16::MAX;
+            let g = |xx: i64, yy: i64, d: &[u16]| -> u16 {
+                if xx < 0 || yy < 0 || xx >= w as i64 {
+                    0
+                } else {
+                    d[yy as usize * w + xx as usize]
+                }
+            };
+            let (xi, yi) = (x as i64, y as i64);
+            for (dx, dy) in [(-1, 0), (-1, -1), (0, -1), (1, -1)] {
+                v = v.min(g(xi + dx, yi + dy, &d));
+            }
+            d[y * w + x] = v.saturating_add(1);
+        }
+    }
+    for y in (0..h).rev() {
+        for x in (0..w).rev() {
+            let i = y * w + x;
+            if d[i] == 0 {
+                continue;
+            }
+            let (xi, yi) = (x as i64, y as i64);
+            let mut v = d[i];
+            for (dx, dy) in [(1i64, 0i64), (1, 1), (0, 1), (-1, 1)] {
+                let (xx, yy) = (xi + dx, yi + dy);
+                let n = if xx < 0 || xx >= w as i64 || yy >= h as i64 {
+                    0
+                } else {
+                    d[yy as usize * w + xx as usize]
+                };
+                v = v.min(n.saturating_add(1));
+            }
+            d[i] = v;
+        }
+    }
+    d
+}
+
+/// A mask with its distance map.
+struct Traced<'a> {
+    mask: &'a Mask,
+    dist: Vec<u16>,
+}
+
+impl Traced<'_> {
+    #[inline]
+    fn free(&self, u: f64, v: f64) -> u16 {
+        if !(u > -0.5 && v > -0.5) {
+            return 0;
+        }
+        let (x, y) = ((u + 0.5) as usize, (v + 0.5) as usize);
+        if x >= self.mask.width || y >= self.mask.height {
+            return 0;
+        }
+        self.dist[y * self.mask.width + x]
+    }
+}
+
+/// First exit of the ray (φ, z) from view `m` before `t_stop`, or `t_stop` when none: sphere
+/// tracing on the chessboard distance (jumps that cannot skip a background pixel), then a
+/// bisection of the last step.
+fn exit_in_view(m: &Traced, p: &ViewProj, c: f64, s: f64, z: f64, t_stop: f64, px: f64) -> f64 {
     // Pixel speed bound: |d(u, v)/dt| ≤ (|c| + |s|·(|z| + t)/d)/px·(1 + slack).
     let speed = match p.camera {
         SectionCamera::Orthographic { .. } => c.abs() / px,
@@ -213,23 +285,27 @@ fn exit_in_view(m: &Mask, p: &ViewProj, c: f64, s: f64, z: f64, t_stop: f64, px:
             (c.abs() + s.abs() * (z.abs() + t_stop) / distance) / px * 1.3
         }
     };
-    let dt = if speed > 1e-9 {
-        (0.5 / speed).min(t_stop)
-    } else {
-        t_stop
-    };
-    let inside = |t: f64| {
-        let (u, v) = p.project(c, s, t, z);
-        m.at(u, v)
-    };
+    let min_dt = if speed > 1e-9 { 0.5 / speed } else { t_stop };
     let mut t0 = 0.0;
+    let mut d0 = {
+        let (u, v) = p.project(c, s, 0.0, z);
+        m.free(u, v)
+    };
     while t0 < t_stop {
-        let t1 = (t0 + dt).min(t_stop);
-        if !inside(t1) {
+        let jump = if speed > 1e-9 {
+            (f64::from(d0) - 1.0).max(0.0) / speed
+        } else {
+            t_stop
+        };
+        let t1 = (t0 + jump.max(min_dt)).min(t_stop);
+        let (u, v) = p.project(c, s, t1, z);
+        let d1 = m.free(u, v);
+        if d1 == 0 {
             let (mut lo, mut hi) = (t0, t1);
             for _ in 0..12 {
                 let mid = 0.5 * (lo + hi);
-                if inside(mid) {
+                let (u, v) = p.project(c, s, mid, z);
+                if m.mask.at(u, v) {
                     lo = mid;
                 } else {
                     hi = mid;
@@ -238,6 +314,7 @@ fn exit_in_view(m: &Mask, p: &ViewProj, c: f64, s: f64, z: f64, t_stop: f64, px:
             return 0.5 * (lo + hi);
         }
         t0 = t1;
+        d0 = d1;
     }
     t_stop
 }
@@ -251,7 +328,7 @@ struct Setup {
 }
 
 fn section_radii(
-    masks: &[Mask],
+    masks: &[Traced],
     setup: &Setup,
     phis: &[f64],
     sigma: f64,
@@ -279,7 +356,7 @@ fn section_radii(
                         let ang = phi + sigma * setup.thetas[v];
                         let (c, s) = (ang.cos(), ang.sin());
                         let (u, vv) = p.project(c, s, 0.0, z);
-                        if !masks[v].at(u, vv) {
+                        if !masks[v].mask.at(u, vv) {
                             return 0.0;
                         }
                         t = exit_in_view(&masks[v], p, c, s, z, t, setup.px);
@@ -405,11 +482,10 @@ pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<Se
     let (mut x1, mut x2) = (usize::MAX, 0usize);
     for m in masks {
         for y in 0..h {
-            for x in 0..w {
-                if m.data[y * w + x] {
-                    x1 = x1.min(x);
-                    x2 = x2.max(x);
-                }
+            let row = &m.data[y * w..(y + 1) * w];
+            if let Some(a) = row.iter().position(|&b| b) {
+                x1 = x1.min(a);
+                x2 = x2.max(row.iter().rposition(|&b| b).unwrap_or(a));
             }
         }
     }
@@ -446,6 +522,13 @@ pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<Se
         t_max,
         px,
     };
+    let traced: Vec<Traced> = masks
+        .par_iter()
+        .map(|m| Traced {
+            mask: m,
+            dist: chessboard_distance(m),
+        })
+        .collect();
     let nd = k * p.directions_per_view;
     let step = p.step_deg.to_radians() / p.directions_per_view as f64;
     let run = |sigma: f64| {
@@ -453,7 +536,7 @@ pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<Se
         let phis: Vec<f64> = (0..nd)
             .map(|i| std::f64::consts::PI - sigma * step * i as f64)
             .collect();
-        let radii = section_radii(masks, &setup, &phis, sigma, p.rule);
+        let radii = section_radii(&traced, &setup, &phis, sigma, p.rule);
         (phis, radii)
     };
     let area_of = |radii: &[Vec<f64>]| -> f64 { radii.iter().flatten().map(|r| r * r).sum() };

@@ -182,38 +182,35 @@ pub fn key_image(rgb: &[u8], width: usize, height: usize, p: &KeyParams) -> Resu
     Ok(Silhouette { mask, hue_deg: hue })
 }
 
+/// 3×3 dilation or erosion, separable (1×3 then 3×1). Outside the image counts as background
+/// for dilation and as foreground for erosion, so the frame edge does not eat the object.
 fn morph(m: &Mask, dilate: bool) -> Mask {
-    let mut out = Mask::new(m.width, m.height);
-    for y in 0..m.height as i64 {
-        for x in 0..m.width as i64 {
-            let mut acc = !dilate;
-            'n: for dy in -1..=1 {
-                for dx in -1..=1 {
-                    // Outside the image counts as background for dilation and as foreground
-                    // for erosion, so the frame edge does not eat the object.
-                    let inside = x + dx >= 0
-                        && y + dy >= 0
-                        && x + dx < m.width as i64
-                        && y + dy < m.height as i64;
-                    let v = if inside {
-                        m.get(x + dx, y + dy)
-                    } else {
-                        !dilate
-                    };
-                    if dilate && v {
-                        acc = true;
-                        break 'n;
-                    }
-                    if !dilate && !v {
-                        acc = false;
-                        break 'n;
-                    }
-                }
-            }
-            out.data[y as usize * m.width + x as usize] = acc;
+    let (w, h) = (m.width, m.height);
+    let pad = !dilate;
+    let op = |a: bool, b: bool, c: bool| if dilate { a | b | c } else { a & b & c };
+    let mut tmp = vec![false; w * h];
+    for y in 0..h {
+        let row = &m.data[y * w..(y + 1) * w];
+        let out = &mut tmp[y * w..(y + 1) * w];
+        for x in 0..w {
+            let l = if x > 0 { row[x - 1] } else { pad };
+            let r = if x + 1 < w { row[x + 1] } else { pad };
+            out[x] = op(l, row[x], r);
         }
     }
-    out
+    let mut data = vec![false; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let u = if y > 0 { tmp[(y - 1) * w + x] } else { pad };
+            let d = if y + 1 < h { tmp[(y + 1) * w + x] } else { pad };
+            data[y * w + x] = op(u, tmp[y * w + x], d);
+        }
+    }
+    Mask {
+        width: w,
+        height: h,
+        data,
+    }
 }
 
 /// 3×3 opening then closing, the largest 8-connected foreground component, holes filled.
