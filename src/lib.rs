@@ -25,6 +25,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod normals;
 pub mod reconstruct;
+pub mod registration;
 pub mod search;
 pub mod segment;
 pub mod synth;
