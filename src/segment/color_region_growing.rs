@@ -80,7 +80,7 @@ impl ColorRegionGrowingParams {
                 self.color_threshold
             )));
         }
-        if !(self.distance_threshold >= 0.0) {
+        if self.distance_threshold.is_nan() || self.distance_threshold < 0.0 {
             return Err(Error::InvalidParameter(format!(
                 "distance threshold must be >= 0, got {}",
                 self.distance_threshold

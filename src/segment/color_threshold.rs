@@ -195,8 +195,8 @@ mod tests {
         // Two modes at bins 100 and 300 with some spread: T in (100, 300).
         let mut h = vec![0u64; 511];
         for d in -5i32..=5 {
-            h[(100 + d) as usize] += 50 - (d.abs() as u64) * 5;
-            h[(300 + d) as usize] += 30 - (d.abs() as u64) * 3;
+            h[(100 + d) as usize] += 50 - u64::from(d.unsigned_abs()) * 5;
+            h[(300 + d) as usize] += 30 - u64::from(d.unsigned_abs()) * 3;
         }
         let t = otsu(&h).unwrap();
         assert!((105..295).contains(&t), "t = {t}");

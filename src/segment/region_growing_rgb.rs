@@ -349,8 +349,7 @@ fn knn_lists_keyed<K: DistKey>(
                     cnt[j - base] = keys.len() as u32;
                 };
                 let mut pending: Vec<usize> = Vec::new();
-                for c in c0..c1 {
-                    let (kc, s, e) = cells[c];
+                for (c, &(kc, s, e)) in cells.iter().enumerate().take(c1).skip(c0) {
                     pending.clear();
                     pending.extend(s..e);
                     let mut r = 1;
