@@ -127,6 +127,8 @@ fn silhouettes(a: SilArgs) -> anyhow::Result<()> {
             camera,
             step_deg: step,
             axis_col: cam.as_ref().map(|c| c.cx),
+            // `synth turntable` turns counter-clockwise; a bare folder: found from the images.
+            direction: cam.as_ref().map(|_| 1.0),
             rows: a.rows,
             rule: if a.section_view_only {
                 SectionRule::SectionView

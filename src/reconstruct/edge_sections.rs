@@ -302,7 +302,7 @@ fn exit_in_view(m: &Traced, p: &ViewProj, c: f64, s: f64, z: f64, t_stop: f64, p
         let d1 = m.free(u, v);
         if d1 == 0 {
             let (mut lo, mut hi) = (t0, t1);
-            for _ in 0..12 {
+            for _ in 0..8 {
                 let mid = 0.5 * (lo + hi);
                 let (u, v) = p.project(c, s, mid, z);
                 if m.mask.at(u, v) {

@@ -75,6 +75,10 @@ pub struct KeyParams {
     pub border: usize,
     /// Morphological clean-up (3×3 opening then closing) and largest component + hole fill.
     pub clean: bool,
+    /// When the border is not a saturated screen but a dark one (median value below 0.2), key
+    /// by value instead: background iff V ≤ max(`dark_floor`, 3 × the border's 95th-percentile
+    /// value). 0.12 by default.
+    pub dark_floor: f64,
 }
 
 impl Default for KeyParams {
@@ -86,6 +90,7 @@ impl Default for KeyParams {
             v_min: 0.15,
             border: 4,
             clean: true,
+            dark_floor: 0.12,
         }
     }
 }
@@ -95,8 +100,28 @@ impl Default for KeyParams {
 pub struct Silhouette {
     /// Foreground mask.
     pub mask: Mask,
-    /// Background hue used, degrees.
+    /// Background hue used, degrees (NaN for a dark screen).
     pub hue_deg: f64,
+    /// Value threshold used for a dark screen (`None` for a chroma key).
+    pub dark_v_max: Option<f64>,
+}
+
+/// Value threshold for a dark (black) screen, or `None` when the border is not dark.
+fn dark_threshold(rgb: &[u8], width: usize, height: usize, p: &KeyParams) -> Option<f64> {
+    let b = p.border.max(1).min(width / 2).min(height / 2).max(1);
+    let mut vs = Vec::new();
+    for y in 0..height {
+        for x in 0..width {
+            if x >= b && x + b < width && y >= b && y + b < height {
+                continue;
+            }
+            vs.push(hsv_of(rgb, y * width + x).2);
+        }
+    }
+    vs.sort_by(f64::total_cmp);
+    let med = *vs.get(vs.len() / 2)?;
+    let p95 = *vs.get((vs.len() * 95 / 100).min(vs.len() - 1))?;
+    (med < 0.2).then(|| p.dark_floor.max(3.0 * p95))
 }
 
 /// HSV of an RGB triple in [0, 1]: hue in degrees [0, 360), saturation and value in [0, 1].
@@ -156,7 +181,7 @@ pub fn estimate_background_hue(
 }
 
 /// Keys an 8-bit RGB image (row-major, `width × height × 3` bytes) against its chroma-key
-/// background.
+/// background; a border that is dark rather than saturated (a black screen) is keyed by value.
 pub fn key_image(rgb: &[u8], width: usize, height: usize, p: &KeyParams) -> Result<Silhouette> {
     if width == 0 || height == 0 || rgb.len() != width * height * 3 {
         return Err(Error::InvalidInput(format!(
@@ -166,7 +191,26 @@ pub fn key_image(rgb: &[u8], width: usize, height: usize, p: &KeyParams) -> Resu
     }
     let hue = match p.hue_deg {
         Some(h) => h,
-        None => estimate_background_hue(rgb, width, height, p)?,
+        None => match estimate_background_hue(rgb, width, height, p) {
+            Ok(h) => h,
+            Err(e) => {
+                let Some(vmax) = dark_threshold(rgb, width, height, p) else {
+                    return Err(e);
+                };
+                let mut mask = Mask::new(width, height);
+                for (i, m) in mask.data.iter_mut().enumerate() {
+                    *m = hsv_of(rgb, i).2 > vmax;
+                }
+                if p.clean {
+                    mask = clean_cropped(&mask);
+                }
+                return Ok(Silhouette {
+                    mask,
+                    hue_deg: f64::NAN,
+                    dark_v_max: Some(vmax),
+                });
+            }
+        },
     };
     let mut mask = Mask::new(width, height);
     for (i, m) in mask.data.iter_mut().enumerate() {
@@ -177,9 +221,13 @@ pub fn key_image(rgb: &[u8], width: usize, height: usize, p: &KeyParams) -> Resu
         *m = !background;
     }
     if p.clean {
-        mask = clean_mask(&mask);
+        mask = clean_cropped(&mask);
     }
-    Ok(Silhouette { mask, hue_deg: hue })
+    Ok(Silhouette {
+        mask,
+        hue_deg: hue,
+        dark_v_max: None,
+    })
 }
 
 /// 3×3 dilation or erosion, separable (1×3 then 3×1). Outside the image counts as background
@@ -211,6 +259,44 @@ fn morph(m: &Mask, dilate: bool) -> Mask {
         height: h,
         data,
     }
+}
+
+/// [`clean_mask`] on the bounding box of the foreground plus a 3-pixel margin (the result is the
+/// same: the margin is background, so no operation reaches past it), pasted back.
+fn clean_cropped(m: &Mask) -> Mask {
+    let (w, h) = (m.width, m.height);
+    let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0usize, usize::MAX, 0usize);
+    for y in 0..h {
+        let row = &m.data[y * w..(y + 1) * w];
+        if let Some(a) = row.iter().position(|&b| b) {
+            let b = row.iter().rposition(|&b| b).unwrap_or(a);
+            x0 = x0.min(a);
+            x1 = x1.max(b);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if x0 > x1 {
+        return m.clone();
+    }
+    let margin = 3;
+    if x0 < margin || y0 < margin || x1 + margin >= w || y1 + margin >= h {
+        return clean_mask(m);
+    }
+    let (cx0, cy0) = (x0 - margin, y0 - margin);
+    let (cw, ch) = (x1 + margin + 1 - cx0, y1 + margin + 1 - cy0);
+    let mut crop = Mask::new(cw, ch);
+    for y in 0..ch {
+        let src = (cy0 + y) * w + cx0;
+        crop.data[y * cw..(y + 1) * cw].copy_from_slice(&m.data[src..src + cw]);
+    }
+    let cleaned = clean_mask(&crop);
+    let mut out = Mask::new(w, h);
+    for y in 0..ch {
+        let dst = (cy0 + y) * w + cx0;
+        out.data[dst..dst + cw].copy_from_slice(&cleaned.data[y * cw..(y + 1) * cw]);
+    }
+    out
 }
 
 /// 3×3 opening then closing, the largest 8-connected foreground component, holes filled.
