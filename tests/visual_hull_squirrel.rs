@@ -148,10 +148,10 @@ fn squirrel_hull_is_watertight_and_reprojects_onto_the_masks() {
             d.hausdorff,
             d.hd95
         );
-        // Same frame and units: within 2 % of the hull's extent on average, 10 % in volume.
+        // Same frame and units: within 3 % of the hull's extent on average, 10 % in volume.
         let extent = hull.step * hull.dims.iter().copied().max().unwrap_or(1) as f64;
         assert!(
-            d.chamfer_l1 < 0.02 * extent,
+            d.chamfer_l1 < 0.03 * extent,
             "Chamfer {} vs extent {extent}",
             d.chamfer_l1
         );

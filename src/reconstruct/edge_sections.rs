@@ -148,7 +148,11 @@ pub fn find_axis_row(masks: &[Mask]) -> Result<(f64, f64)> {
     let k = masks.len();
     let mut mids: Vec<(f64, f64)> = Vec::new();
     for a in 0..k {
-        let b = if k % 2 == 0 { (a + k / 2) % k } else { a };
+        let b = if k.is_multiple_of(2) {
+            (a + k / 2) % k
+        } else {
+            a
+        };
         let (ea, eb) = (&ext[a], &ext[b]);
         for (x, (ta, tb)) in ea.iter().zip(eb).enumerate() {
             if let (Some((top, _)), Some((_, bot))) = (ta, tb) {

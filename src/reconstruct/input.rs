@@ -46,14 +46,7 @@ pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>> {
                 })
             })
             .collect();
-        v.sort_by_key(|p| {
-            number_key(
-                &p.file_stem()
-                    .and_then(|s| s.to_str())
-                    .unwrap_or("")
-                    .to_string(),
-            )
-        });
+        v.sort_by_key(|p| number_key(p.file_stem().and_then(|s| s.to_str()).unwrap_or("")));
         Ok(v)
     };
     let mut v = scan(dir)?;

@@ -72,7 +72,7 @@ pub fn sample_surface(m: &TriangleMesh, n: usize, seed: u64) -> Result<Vec<[f64;
         cum.push(total);
         tris.push([a, b, c]);
     }
-    if !(total > 0.0) {
+    if total.is_nan() || total <= 0.0 {
         return Err(Error::InvalidInput("mesh surface of zero area".into()));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
