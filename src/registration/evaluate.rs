@@ -8,13 +8,16 @@ use super::{RegistrationResult, Transform, check_transform, transform_point};
 use crate::error::{Error, Result};
 use crate::search::{NeighborIndex, Search};
 
+/// (source, target) pairs in source order and their squared distances.
+pub(crate) type Matches = (Vec<(usize, usize)>, Vec<f64>);
+
 /// Correspondences of already transformed source points (`moved`) against `target_index`:
 /// (pairs in source order, their squared distances). Runs in parallel.
 pub(crate) fn nearest_within(
     moved: &[[f64; 3]],
     target_index: &NeighborIndex,
     max_corr: f64,
-) -> Result<(Vec<(usize, usize)>, Vec<f64>)> {
+) -> Result<Matches> {
     let search = Search::Hybrid {
         radius: max_corr,
         max_nn: 1,

@@ -231,6 +231,7 @@ pub fn registration_icp(
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
 

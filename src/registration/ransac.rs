@@ -338,6 +338,7 @@ pub fn registration_ransac_based_on_feature_matching<const D: usize>(
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
     use crate::registration::icp::vector6_to_transform;
