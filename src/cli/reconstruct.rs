@@ -54,6 +54,13 @@ struct SilArgs {
     /// Do not write the PNG render.
     #[arg(long)]
     no_render: bool,
+    /// Calibrated visual hull instead of edge sections: an OpenCV FileStorage XML of one 3×4
+    /// projection matrix per image (e.g. `viff.xml`), images in name-number order.
+    #[arg(long)]
+    projections: Option<PathBuf>,
+    /// Cells along the longest side of the carved box (with --projections).
+    #[arg(long, default_value_t = 160)]
+    resolution: usize,
 }
 
 #[derive(clap::Args)]
@@ -93,6 +100,70 @@ fn render_png(mesh: &pomona::TriangleMesh, out: &Path) -> anyhow::Result<PathBuf
             .map_err(|e| pomona::Error::io(&png, std::io::Error::other(e)))
     })?;
     Ok(png)
+}
+
+fn carve_cmd(a: &SilArgs, xml: &Path, imgs: &[input::RgbImage], t0: Instant) -> anyhow::Result<()> {
+    use pomona::reconstruct::silhouette::{KeyParams, key_image};
+    use pomona::reconstruct::visual_hull::{HullParams, carve};
+    let cams = input::read_opencv_matrices(xml)?;
+    anyhow::ensure!(
+        cams.len() == imgs.len(),
+        "{} images but {} matrices in {}",
+        imgs.len(),
+        cams.len(),
+        xml.display()
+    );
+    let t1 = Instant::now();
+    let masks = imgs
+        .iter()
+        .map(|i| {
+            key_image(&i.data, i.width, i.height, &KeyParams::default())
+                .map(|s| s.mask)
+                .with_context(|| format!("keying {}", i.path.display()))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let hull = carve(
+        &masks,
+        &cams,
+        &HullParams {
+            resolution: a.resolution,
+            bbox: None,
+        },
+    )?;
+    let mesh = hull.mesh();
+    let t_rec = t1.elapsed();
+    pomona::io::write_mesh(&a.output, &mesh)?;
+    let st = mesh_stats(&mesh);
+    println!(
+        "visual hull: {} images, {} matrices, grid {:?} step {:.4}, {} nodes kept",
+        imgs.len(),
+        cams.len(),
+        hull.dims,
+        hull.step,
+        hull.count()
+    );
+    println!(
+        "mesh {}: {} vertices, {} faces, watertight {}, χ = {}",
+        a.output.display(),
+        st.vertices,
+        st.faces,
+        st.watertight,
+        st.euler
+    );
+    println!(
+        "volume {:.6e}, area {:.6e} (units of the projection matrices)",
+        st.volume, st.area
+    );
+    println!(
+        "time: masks + carve + mesh {:.3} s, total {:.3} s",
+        t_rec.as_secs_f64(),
+        t0.elapsed().as_secs_f64()
+    );
+    if !a.no_render {
+        let png = render_png(&mesh, &a.output)?;
+        println!("render {}", png.display());
+    }
+    Ok(())
 }
 
 fn silhouettes(a: SilArgs) -> anyhow::Result<()> {
@@ -139,6 +210,9 @@ fn silhouettes(a: SilArgs) -> anyhow::Result<()> {
         },
         ..SilhouetteParams::default()
     };
+    if let Some(xml) = &a.projections {
+        return carve_cmd(&a, xml, &imgs, t0);
+    }
     let t1 = Instant::now();
     let views: Vec<&[u8]> = imgs.iter().map(|i| i.data.as_slice()).collect();
     let rec = silhouettes_to_mesh(&views, w, h, &params)
