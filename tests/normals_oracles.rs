@@ -81,7 +81,7 @@ fn normals_match_open3d_knn30_and_radius_2cm() {
             if d < worst.0 {
                 worst = (d, i);
             }
-            if !(d >= 1.0 - 1e-9) {
+            if d.is_nan() || d < 1.0 - 1e-9 {
                 bad.push((i, d));
             }
         }

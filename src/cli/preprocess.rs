@@ -53,7 +53,7 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
         .ok_or_else(|| format!("expected MIN..MAX, got `{s}`"))?;
     let lo: f64 = a.trim().parse().map_err(|_| format!("bad MIN `{a}`"))?;
     let hi: f64 = b.trim().parse().map_err(|_| format!("bad MAX `{b}`"))?;
-    if !(lo <= hi) {
+    if lo.is_nan() || hi.is_nan() || lo > hi {
         return Err(format!("MIN must be <= MAX, got {lo}..{hi}"));
     }
     Ok((lo, hi))

@@ -15,7 +15,9 @@ pub fn shared_dir(test: &str) -> Option<PathBuf> {
     if std::env::var("POMONA_REQUIRE_SHARED").is_ok_and(|v| v == "1") {
         panic!("{test}: ../shared is required (POMONA_REQUIRE_SHARED=1) but absent at {dir:?}");
     }
-    eprintln!("{test}: skipped, ../shared is absent (a fresh clone); set it beside the project to run");
+    eprintln!(
+        "{test}: skipped, ../shared is absent (a fresh clone); set it beside the project to run"
+    );
     None
 }
 
@@ -31,10 +33,30 @@ pub fn npy_f64(path: &Path) -> (Vec<f64>, Vec<usize>) {
     };
     let values: Vec<f64> = match &descr[1..] {
         "f8" => npy.into_vec::<f64>().unwrap(),
-        "f4" => npy.into_vec::<f32>().unwrap().into_iter().map(f64::from).collect(),
-        "i4" => npy.into_vec::<i32>().unwrap().into_iter().map(f64::from).collect(),
-        "i8" => npy.into_vec::<i64>().unwrap().into_iter().map(|v| v as f64).collect(),
-        "u1" | "b1" => npy.into_vec::<u8>().unwrap().into_iter().map(f64::from).collect(),
+        "f4" => npy
+            .into_vec::<f32>()
+            .unwrap()
+            .into_iter()
+            .map(f64::from)
+            .collect(),
+        "i4" => npy
+            .into_vec::<i32>()
+            .unwrap()
+            .into_iter()
+            .map(f64::from)
+            .collect(),
+        "i8" => npy
+            .into_vec::<i64>()
+            .unwrap()
+            .into_iter()
+            .map(|v| v as f64)
+            .collect(),
+        "u1" | "b1" => npy
+            .into_vec::<u8>()
+            .unwrap()
+            .into_iter()
+            .map(f64::from)
+            .collect(),
         d => panic!("{path:?}: unsupported dtype {d}"),
     };
     (values, shape)
