@@ -79,8 +79,18 @@ fn b3_full_cloud_matches_pcl_and_the_reference() {
     let index = NeighborIndex::from_cloud(&cloud).unwrap();
     let t_index = t.elapsed().as_secs_f64();
     for (min, pcl_file, ref_file, min_agree) in [
-        (600, "labels_finite_all.npy", "labels_finite_all_ref.npy", 0.98),
-        (1, "labels_finite_min1.npy", "labels_finite_min1_ref.npy", 0.999),
+        (
+            600,
+            "labels_finite_all.npy",
+            "labels_finite_all_ref.npy",
+            0.98,
+        ),
+        (
+            1,
+            "labels_finite_min1.npy",
+            "labels_finite_min1_ref.npy",
+            0.999,
+        ),
     ] {
         let t = Instant::now();
         let r = region_growing_rgb(&cloud, &index, &tutorial(min)).unwrap();
