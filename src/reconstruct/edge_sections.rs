@@ -175,8 +175,6 @@ pub fn find_axis_row(masks: &[Mask]) -> Result<(f64, f64)> {
 /// One view's projection of object points.
 #[derive(Clone, Copy)]
 struct ViewProj {
-    cos: f64,
-    sin: f64,
     u0: f64,
     v0: f64,
     camera: SectionCamera,
@@ -512,8 +510,6 @@ pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<Se
         .collect();
     let views = (0..k)
         .map(|_| ViewProj {
-            cos: 1.0,
-            sin: 0.0,
             u0,
             v0: axis_row,
             camera: p.camera,
@@ -557,7 +553,6 @@ pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<Se
         }
     };
     let mesh = mesh_sections(&phis, &setup.zs, &radii)?;
-    let _ = (setup.views[0].cos, setup.views[0].sin);
     Ok(SectionResult {
         mesh,
         axis_row,
@@ -567,4 +562,53 @@ pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<Se
         zs: setup.zs,
         radii,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Orthographic silhouettes of a cylinder of radius R (pixels) along the axis: every view
+    /// is the same rectangle. Seed 000's rule at one direction per view gives the inscribed
+    /// 36-gon, volume πR²h·K·sin(2π/K)/(2π) (§12.3 oracle).
+    #[test]
+    fn cylinder_section_view_volume_is_the_inscribed_polygon() {
+        let (w, h) = (200usize, 160usize);
+        let (r, axis, x0, x1) = (40.0, 79.5, 50usize, 149usize);
+        let mut m = Mask::new(w, h);
+        for y in 0..h {
+            for x in x0..=x1 {
+                m.data[y * w + x] = (y as f64 - axis).abs() <= r;
+            }
+        }
+        let masks = vec![m; 36];
+        let p = SectionParams {
+            direction: Some(1.0),
+            directions_per_view: 1,
+            rule: SectionRule::SectionView,
+            rows: 101,
+            ..SectionParams::default()
+        };
+        let res = reconstruct_edge_sections(&masks, &p).unwrap();
+        assert!((res.axis_row - axis).abs() < 1e-9, "{}", res.axis_row);
+        assert!(res.mesh.topology().is_watertight());
+        assert_eq!(res.mesh.topology().euler_characteristic(), 2);
+        // Rows 40..=119 are foreground: their outer pixel edges lie r = 40 from the axis row.
+        let rr = r;
+        let active: Vec<f64> = res
+            .zs
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| res.radii[0][*j] > 0.0)
+            .map(|(_, z)| *z)
+            .collect();
+        let dz = res.zs[1] - res.zs[0];
+        let len = active.last().unwrap() - active.first().unwrap();
+        let k = 36.0;
+        let polygon = rr * rr * k * (2.0 * std::f64::consts::PI / k).sin() / 2.0;
+        // Side between the first and last rows plus the two cones of height dz/2.
+        let expected = polygon * len + 2.0 * polygon * dz / 2.0 / 3.0;
+        let v = res.mesh.volume();
+        assert!((v - expected).abs() / expected < 2e-3, "{v} vs {expected}");
+    }
 }

@@ -162,3 +162,98 @@ pub fn mesh_cloud_distances(
     let sa = sample_surface(a, n, seed)?;
     point_distances(&sa, cloud)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit_cube() -> TriangleMesh {
+        let vertices = (0..8)
+            .map(|i| {
+                [
+                    f64::from(i & 1),
+                    f64::from((i >> 1) & 1),
+                    f64::from((i >> 2) & 1),
+                ]
+            })
+            .collect();
+        let faces = vec![
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        TriangleMesh {
+            vertices,
+            faces,
+            vertex_normals: None,
+            vertex_colors: None,
+        }
+    }
+
+    #[test]
+    fn unit_cube_volume_area_watertight() {
+        let s = mesh_stats(&unit_cube());
+        assert!((s.volume - 1.0).abs() < 1e-12 && (s.area - 6.0).abs() < 1e-12);
+        assert!(s.watertight && s.euler == 2);
+        assert!(
+            unit_cube().volume() > 0.0,
+            "outward faces give a positive volume"
+        );
+    }
+
+    #[test]
+    fn volume_translation_invariant_and_flips_with_orientation() {
+        let mut m = unit_cube();
+        for v in &mut m.vertices {
+            v[0] += 3.5;
+            v[2] -= 7.25;
+        }
+        assert!((m.volume() - 1.0).abs() < 1e-12);
+        for f in &mut m.faces {
+            f.swap(1, 2);
+        }
+        assert!((m.volume() + 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn chamfer_of_a_set_with_itself_is_zero_and_hausdorff_is_symmetric() {
+        let m = unit_cube();
+        let a = sample_surface(&m, 2000, 1).unwrap();
+        let d = point_distances(&a, &a).unwrap();
+        assert_eq!(d.chamfer_l1, 0.0);
+        assert_eq!(d.hausdorff, 0.0);
+        let b: Vec<[f64; 3]> = sample_surface(&m, 1500, 2)
+            .unwrap()
+            .into_iter()
+            .map(|p| [p[0] * 1.1, p[1], p[2]])
+            .collect();
+        let ab = point_distances(&a, &b).unwrap();
+        let ba = point_distances(&b, &a).unwrap();
+        assert_eq!(ab.hausdorff, ba.hausdorff);
+        assert!((ab.chamfer_l1 - ba.chamfer_l1).abs() < 1e-12);
+        // Scaling x by 1.1 moves the x = 1 face by 0.1: the Hausdorff distance is ≈ 0.1.
+        assert!((ab.hausdorff - 0.1).abs() < 0.03, "{}", ab.hausdorff);
+    }
+
+    #[test]
+    fn samples_lie_on_the_surface_and_are_seeded() {
+        let m = unit_cube();
+        let a = sample_surface(&m, 500, 9).unwrap();
+        assert_eq!(a, sample_surface(&m, 500, 9).unwrap());
+        for p in &a {
+            let on_face = p
+                .iter()
+                .any(|&x| x.abs() < 1e-12 || (x - 1.0).abs() < 1e-12);
+            assert!(on_face && p.iter().all(|&x| (-1e-12..=1.0 + 1e-12).contains(&x)));
+        }
+    }
+}
