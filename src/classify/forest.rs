@@ -273,13 +273,7 @@ impl RandomForest {
     /// Most probable label; ties go to the smallest class.
     pub fn predict_one(&self, x: &[f64]) -> Result<i32> {
         let p = self.predict_proba(x)?;
-        let mut best = 0;
-        for c in 1..p.len() {
-            if p[c] > p[best] {
-                best = c;
-            }
-        }
-        Ok(self.classes.get(best).copied().unwrap_or_default())
+        Ok(super::most_probable(&p, &self.classes))
     }
 
     /// Labels of many samples (in parallel).

@@ -216,13 +216,7 @@ impl Knn {
     /// Majority label of the k nearest neighbours; ties go to the smallest class.
     pub fn predict_one(&self, q: &[f64]) -> Result<i32> {
         let p = self.predict_proba(q)?;
-        let mut best = 0;
-        for c in 1..p.len() {
-            if p[c] > p[best] {
-                best = c;
-            }
-        }
-        Ok(self.classes.get(best).copied().unwrap_or_default())
+        Ok(super::most_probable(&p, &self.classes))
     }
 
     /// Labels of many queries (in parallel).

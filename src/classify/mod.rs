@@ -72,3 +72,15 @@ pub fn label_order(labels: &[i32]) -> Vec<i32> {
     }
     out
 }
+
+/// The class with the highest probability in `p` (one entry per class in `classes`); ties go to
+/// the first, i.e. the smallest class. Shared by the k-NN and random-forest baselines.
+pub(crate) fn most_probable(p: &[f64], classes: &[i32]) -> i32 {
+    let mut best = 0;
+    for c in 1..p.len() {
+        if p[c] > p[best] {
+            best = c;
+        }
+    }
+    classes.get(best).copied().unwrap_or_default()
+}

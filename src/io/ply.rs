@@ -1292,6 +1292,22 @@ struct OutProp<'a> {
     src: Src<'a>,
 }
 
+/// Appends the three per-axis properties `names` (x/y/z, nx/ny/nz, red/green/blue) of one kind.
+fn push_triple<'a>(
+    props: &mut Vec<OutProp<'a>>,
+    names: [&str; 3],
+    kind: ScalarKind,
+    src: fn(usize) -> Src<'a>,
+) {
+    for (a, n) in names.into_iter().enumerate() {
+        props.push(OutProp {
+            name: n.into(),
+            kind,
+            src: src(a),
+        });
+    }
+}
+
 /// F32 when every value survives a round trip through f32 (NaN included), else F64.
 fn float_kind<'a>(mut values: impl Iterator<Item = &'a f64>) -> ScalarKind {
     if values.all(|&v| v.is_nan() || f64::from(v as f32) == v) {
@@ -1304,22 +1320,10 @@ fn float_kind<'a>(mut values: impl Iterator<Item = &'a f64>) -> ScalarKind {
 fn cloud_props(cloud: &PointCloud) -> Vec<OutProp<'_>> {
     let mut props = Vec::new();
     let pk = cloud.position_kind.unwrap_or(ScalarKind::F32);
-    for (a, n) in ["x", "y", "z"].iter().enumerate() {
-        props.push(OutProp {
-            name: (*n).into(),
-            kind: pk,
-            src: Src::Pos(a),
-        });
-    }
+    push_triple(&mut props, ["x", "y", "z"], pk, Src::Pos);
     if let Some(nr) = &cloud.normals {
         let k = float_kind(nr.iter().flatten());
-        for (a, n) in ["nx", "ny", "nz"].iter().enumerate() {
-            props.push(OutProp {
-                name: (*n).into(),
-                kind: k,
-                src: Src::Normal(a),
-            });
-        }
+        push_triple(&mut props, ["nx", "ny", "nz"], k, Src::Normal);
     }
     if let Some(c) = &cloud.colors {
         let k = if cloud.float_colors {
@@ -1327,13 +1331,7 @@ fn cloud_props(cloud: &PointCloud) -> Vec<OutProp<'_>> {
         } else {
             ScalarKind::U8
         };
-        for (a, n) in ["red", "green", "blue"].iter().enumerate() {
-            props.push(OutProp {
-                name: (*n).into(),
-                kind: k,
-                src: Src::Color(a),
-            });
-        }
+        push_triple(&mut props, ["red", "green", "blue"], k, Src::Color);
     }
     if let Some(c) = &cloud.curvature {
         props.push(OutProp {
@@ -1566,31 +1564,18 @@ pub fn write_mesh(
 ) -> Result<()> {
     let mut props = Vec::new();
     let pk = float_kind(mesh.vertices.iter().flatten());
-    for (a, n) in ["x", "y", "z"].iter().enumerate() {
-        props.push(OutProp {
-            name: (*n).into(),
-            kind: pk,
-            src: Src::MeshPos(a),
-        });
-    }
+    push_triple(&mut props, ["x", "y", "z"], pk, Src::MeshPos);
     if let Some(nr) = &mesh.vertex_normals {
         let k = float_kind(nr.iter().flatten());
-        for (a, n) in ["nx", "ny", "nz"].iter().enumerate() {
-            props.push(OutProp {
-                name: (*n).into(),
-                kind: k,
-                src: Src::MeshNormal(a),
-            });
-        }
+        push_triple(&mut props, ["nx", "ny", "nz"], k, Src::MeshNormal);
     }
     if mesh.vertex_colors.is_some() {
-        for (a, n) in ["red", "green", "blue"].iter().enumerate() {
-            props.push(OutProp {
-                name: (*n).into(),
-                kind: ScalarKind::U8,
-                src: Src::MeshColor(a),
-            });
-        }
+        push_triple(
+            &mut props,
+            ["red", "green", "blue"],
+            ScalarKind::U8,
+            Src::MeshColor,
+        );
     }
     let mut head = Vec::new();
     write_header(
