@@ -26,6 +26,7 @@ pub mod metrics;
 pub mod normals;
 pub mod reconstruct;
 pub mod registration;
+pub mod report;
 pub mod search;
 pub mod segment;
 pub mod synth;
