@@ -5,16 +5,22 @@
 //! - [`edge_sections`]: axis, (r, θ, z) sections, Cartesian vertices, direct meshing (§12.3).
 //! - [`visual_hull`]: calibrated voxel carving with 3×4 matrices, marching tetrahedra.
 //! - [`metrics`]: volume, area, watertightness, Chamfer and Hausdorff distances (§12.4).
+//! - [`poisson`]: screened Poisson surface from oriented points (§12.1).
+//! - [`marching_cubes`]: table-free, watertight iso-surface extraction on a dense grid.
 //! - [`render`]: a small shaded picture of a mesh.
 //! - [`input`]: image folders, `turntable.json` cameras, OpenCV matrix files.
 //! - [`silhouettes_to_mesh`]: the whole silhouette path in one call.
 
 pub mod edge_sections;
 pub mod input;
+pub mod marching_cubes;
 pub mod metrics;
+pub mod poisson;
 pub mod render;
 pub mod silhouette;
 pub mod visual_hull;
+
+pub use poisson::{PoissonParams, PoissonResult, poisson_reconstruct};
 
 use crate::error::Result;
 use crate::mesh::TriangleMesh;
