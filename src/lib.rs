@@ -21,6 +21,7 @@ pub mod features;
 pub mod filter;
 pub mod fruit;
 pub mod io;
+pub mod keypoints;
 pub mod mesh;
 pub mod metrics;
 pub mod normals;
