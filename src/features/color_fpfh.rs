@@ -134,7 +134,8 @@ pub fn compute_color_fpfh(
 }
 
 /// How keypoint descriptors become classifier samples (ALGORITHMS.md §6.4).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum SegmentAggregation {
     /// Option A: every keypoint is a sample with its segment's label; segments are decided by a
     /// vote of their keypoints ([`vote_segment`]). CV folds must be grouped by segment.

@@ -117,10 +117,28 @@ const SWAP_BAND: f64 = 1e-12;
 /// (binned as 5/16/27 by [`pair_bins`]). Normals must be unit length.
 #[inline]
 pub fn pair_features(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) -> [f64; 4] {
-    let mut d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
+    let d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
     let len = dot(&d, &d).sqrt();
     if len == 0.0 {
         return [0.0; 4];
+    }
+    pair_features_checked(p1, n1, p2, n2).unwrap_or([0.0, 0.0, 0.0, len])
+}
+
+/// [`pair_features`], but `None` for the two degenerate cases where PCL's `computePairFeatures`
+/// returns false (coincident points, or a connecting line parallel to the source normal). VFH
+/// skips such pairs (ALGORITHMS.md §7.3) where FPFH bins them as zeros.
+#[inline]
+pub fn pair_features_checked(
+    p1: &[f64; 3],
+    n1: &[f64; 3],
+    p2: &[f64; 3],
+    n2: &[f64; 3],
+) -> Option<[f64; 4]> {
+    let mut d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
+    let len = dot(&d, &d).sqrt();
+    if len == 0.0 {
+        return None;
     }
     let a1 = dot(n1, &d) / len;
     let a2 = dot(n2, &d) / len;
@@ -139,13 +157,13 @@ pub fn pair_features(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3])
     let mut v = cross(&d, u);
     let vn = dot(&v, &v).sqrt();
     if vn == 0.0 {
-        return [0.0, 0.0, 0.0, len];
+        return None;
     }
     v = [v[0] / vn, v[1] / vn, v[2] / vn];
     let w = cross(u, &v);
     let f2 = dot(&v, nt);
     let f1 = dot(&w, nt).atan2(dot(u, nt));
-    [f1, f2, f3, len]
+    Some([f1, f2, f3, len])
 }
 
 /// The three histogram positions (0..11, 11..22, 22..33) of a pair's features (§5.2), in
