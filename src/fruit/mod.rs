@@ -6,15 +6,23 @@
 //!   ChaCha8 stream), adaptive iteration count from the confidence, radius bounds, refinement.
 //! - [`multi`]: several fruits per cluster (touching apples) by iterative extraction, and
 //!   merging of fruits split across clusters.
+//! - [`locate`]: fruit points → clusters → fruits with a noise-adaptive refit, visible fraction
+//!   and blocked flag; [`visibility`] estimates how much of a fruit's silhouette was seen.
 //!
 //! Units are metres; the inlier threshold is a distance, never squared.
 
+pub mod evaluate;
+pub mod locate;
 pub mod multi;
 pub mod ransac;
 pub mod sphere;
+pub mod visibility;
 
+pub use evaluate::{AppleMatch, match_spheres};
+pub use locate::{LocateParams, LocatedFruit, cluster_points, color_fruit_points, locate_fruits};
 pub use multi::{FruitSphere, MultiSphereParams, MultiSphereResult, extract_spheres};
 pub use ransac::{
     RansacParams, Score, SphereFit, inliers_of, iterations_for, ransac_sphere, ransac_sphere_subset,
 };
 pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
+pub use visibility::{VisibilityParams, visible_fraction};

@@ -1,0 +1,237 @@
+//! From fruit points to located fruits: cluster the points, fit every sphere in every cluster
+//! ([`super::multi`]), merge fruits split across clusters, and describe each fruit (centre,
+//! radius, inliers, RMS residual, estimated visible fraction, blocked flag).
+//!
+//! Which points are fruit is the caller's decision: the colour threshold of Mai et al.
+//! ([`color_fruit_points`], ALGORITHMS.md §3.3) or the classifier's apple labels (the
+//! `pipeline::fruits` module). Clustering is PCL's Euclidean cluster extraction (§3.4) over the
+//! fruit points only, with its own neighbour index (the fruit points are a small part of a scan).
+//!
+//! After RANSAC, each fruit is refitted once more with a noise-adaptive shell
+//! ([`LocateParams::adaptive_shell`]): the RANSAC threshold τ suits a sensor whose noise is
+//! below τ, but a Kinect's depth noise grows with the square of the range (σ ≈ 6 mm at 2 m), and
+//! a τ-shell then truncates the noise distribution and drops half of a far fruit's points. The
+//! adaptive step estimates the fruit's own noise (1.4826·MAD of its cluster residuals near the
+//! sphere) and refits over the points within `k`·σ̂ (never less than τ), until that set is
+//! stable.
+
+use super::multi::{FruitSphere, MultiSphereParams, extract_spheres};
+use super::ransac::inliers_of;
+use super::sphere::{Sphere, fit_geometric};
+use super::visibility::{VisibilityParams, visible_fraction};
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+use crate::search::NeighborIndex;
+use crate::segment::{ColorThresholdParams, EuclideanParams, color_threshold, euclidean_clusters};
+
+/// Settings of [`locate_fruits`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocateParams {
+    /// Sphere extraction per cluster and the merge of split fruits (τ, radius bounds, seed…).
+    pub spheres: MultiSphereParams,
+    /// Euclidean clustering of the fruit points. Default ε 12.5 mm, min 20, max 200 000.
+    pub clusters: EuclideanParams,
+    /// Noise-adaptive refit: the shell half-width in units of the fruit's estimated noise σ̂
+    /// (`None` keeps the RANSAC inliers within τ). Default `Some(2.5)`.
+    pub adaptive_shell: Option<f64>,
+    /// A fruit with an estimated visible fraction below this is flagged as blocked (more than
+    /// half occluded). Default 0.5.
+    pub blocked_below: f64,
+    /// How the visible fraction is estimated.
+    pub visibility: VisibilityParams,
+}
+
+impl Default for LocateParams {
+    fn default() -> Self {
+        LocateParams {
+            spheres: MultiSphereParams {
+                min_inliers: 20,
+                ..MultiSphereParams::default()
+            },
+            clusters: EuclideanParams {
+                tolerance: 0.0125,
+                min_size: 20,
+                max_size: 200_000,
+            },
+            adaptive_shell: Some(2.5),
+            blocked_below: 0.5,
+            visibility: VisibilityParams::default(),
+        }
+    }
+}
+
+/// One located fruit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocatedFruit {
+    /// Fitted centre and radius (metres).
+    pub sphere: Sphere,
+    /// Indices of the supporting points (into the positions given), ascending.
+    pub inliers: Vec<usize>,
+    /// RMS of ‖p − c‖ − r over the inliers (metres).
+    pub rms: f64,
+    /// Estimated fraction of the fruit's silhouette that the sensor saw ([`visible_fraction`]).
+    pub visible_fraction: f64,
+    /// More than half occluded by the visible-fraction rule (`visible_fraction < blocked_below`).
+    pub blocked: bool,
+    /// The clusters it was found in (more than one when a split fruit was merged), ascending.
+    pub clusters: Vec<usize>,
+}
+
+/// The fruit points of a coloured cloud by the R−G threshold (Otsu by default, §3.3), with the
+/// threshold used.
+pub fn color_fruit_points(
+    cloud: &PointCloud,
+    params: &ColorThresholdParams,
+) -> Result<(Vec<usize>, f64)> {
+    let r = color_threshold(cloud, params)?;
+    Ok((r.fruit, r.threshold))
+}
+
+/// Euclidean clusters (§3.4) of the points `subset` of `positions`, as lists of indices into
+/// `positions`, largest first. Builds a neighbour index over the subset alone.
+pub fn cluster_points(
+    positions: &[[f64; 3]],
+    subset: &[usize],
+    params: &EuclideanParams,
+) -> Result<Vec<Vec<usize>>> {
+    if subset.is_empty() {
+        return Ok(Vec::new());
+    }
+    if let Some(&bad) = subset.iter().find(|&&i| i >= positions.len()) {
+        return Err(Error::InvalidInput(format!(
+            "fruit point index {bad} is outside the {} points",
+            positions.len()
+        )));
+    }
+    let sub = PointCloud::from_positions(subset.iter().map(|&i| positions[i]).collect());
+    let index = NeighborIndex::from_cloud(&sub)?;
+    let seg = euclidean_clusters(&sub, &index, None, params)?;
+    Ok(seg
+        .clusters
+        .into_iter()
+        .map(|c| c.into_iter().map(|k| subset[k]).collect())
+        .collect())
+}
+
+/// Median of a slice (reorders it); `None` when empty.
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    Some(*v.select_nth_unstable_by(mid, f64::total_cmp).1)
+}
+
+/// The noise-adaptive refit of one fruit over its cluster's points `pool` (see the module
+/// documentation). Returns the refitted sphere and its support, or `None` when a step fails or
+/// leaves the radius bounds (the caller then keeps the RANSAC fit).
+fn adaptive_refit(
+    points: &[[f64; 3]],
+    pool: &[usize],
+    start: &FruitSphere,
+    k: f64,
+    params: &MultiSphereParams,
+) -> Option<(Sphere, Vec<usize>)> {
+    let tau = params.ransac.threshold;
+    let mut sphere = start.sphere;
+    let mut support = start.inliers.clone();
+    for _ in 0..8 {
+        // Noise from the residuals of the points within a generous window of the sphere (the
+        // window bounds the influence of other fruits and leaves in the same cluster).
+        let window = inliers_of(points, pool, &sphere, 3.0 * tau.max(k * tau));
+        let mut abs: Vec<f64> = window
+            .iter()
+            .map(|&i| sphere.signed_distance(&points[i]))
+            .collect();
+        let centre = median(&mut abs.clone())?;
+        for e in &mut abs {
+            *e = (*e - centre).abs();
+        }
+        let sigma = 1.4826 * median(&mut abs)?;
+        let shell = (k * sigma).max(tau);
+        let mut next = inliers_of(points, pool, &sphere, shell);
+        next.sort_unstable();
+        if next.len() <= 4 {
+            return None;
+        }
+        let fit = fit_geometric(points, &next, &sphere, &params.ransac.lm)?;
+        if !params.ransac.radius_ok(fit.sphere.radius) {
+            return None;
+        }
+        let stable = next == support;
+        sphere = fit.sphere;
+        support = next;
+        if stable {
+            break;
+        }
+    }
+    Some((sphere, support))
+}
+
+fn rms_of(points: &[[f64; 3]], idx: &[usize], s: &Sphere) -> f64 {
+    if idx.is_empty() {
+        return 0.0;
+    }
+    let ss: f64 = idx
+        .iter()
+        .map(|&i| s.signed_distance(&points[i]).powi(2))
+        .sum();
+    (ss / idx.len() as f64).sqrt()
+}
+
+/// Fits every fruit in `clusters` (lists of indices into `points`, e.g. from [`cluster_points`])
+/// and describes it as seen from `viewpoint` (the sensor; the origin for a cloud in the sensor
+/// frame). Fruits come in the order of [`extract_spheres`] (cluster, then extraction round).
+///
+/// Errors on invalid parameters, an index outside `points` or a non-finite point.
+pub fn locate_fruits(
+    points: &[[f64; 3]],
+    clusters: &[Vec<usize>],
+    viewpoint: [f64; 3],
+    params: &LocateParams,
+) -> Result<Vec<LocatedFruit>> {
+    if !(params.blocked_below.is_finite() && (0.0..=1.0).contains(&params.blocked_below)) {
+        return Err(Error::InvalidParameter(format!(
+            "blocked_below must lie in [0, 1], got {}",
+            params.blocked_below
+        )));
+    }
+    if let Some(k) = params.adaptive_shell
+        && !(k.is_finite() && k > 0.0)
+    {
+        return Err(Error::InvalidParameter(format!(
+            "adaptive_shell must be positive, got {k}"
+        )));
+    }
+    let found = extract_spheres(points, clusters, &params.spheres)?;
+    let fruits = found
+        .fruits
+        .into_iter()
+        .map(|f| {
+            let (sphere, inliers) = match params.adaptive_shell {
+                Some(k) => {
+                    let mut pool: Vec<usize> = f
+                        .clusters
+                        .iter()
+                        .flat_map(|&c| clusters[c].iter().copied())
+                        .collect();
+                    pool.sort_unstable();
+                    pool.dedup();
+                    adaptive_refit(points, &pool, &f, k, &params.spheres)
+                        .unwrap_or((f.sphere, f.inliers.clone()))
+                }
+                None => (f.sphere, f.inliers.clone()),
+            };
+            let vis = visible_fraction(points, &inliers, &sphere, viewpoint, &params.visibility);
+            LocatedFruit {
+                sphere,
+                rms: rms_of(points, &inliers, &sphere),
+                inliers,
+                visible_fraction: vis,
+                blocked: vis < params.blocked_below,
+                clusters: f.clusters,
+            }
+        })
+        .collect();
+    Ok(fruits)
+}
