@@ -25,6 +25,7 @@ pub mod keypoints;
 pub mod mesh;
 pub mod metrics;
 pub mod normals;
+pub mod pipeline;
 pub mod reconstruct;
 pub mod registration;
 pub mod report;

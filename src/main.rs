@@ -27,8 +27,12 @@ enum Command {
     Synth(cli::synth::Args),
     /// Segment a coloured cloud (PCL RegionGrowingRGB, seed-002 RGB growing, R−G Otsu, Euclidean).
     Segment(cli::segment::Args),
+    /// Describe every segment (Color-FPFH, FPFH, VFH or ESF) and write the rows as CSV.
+    Features(cli::features::Args),
     /// Turntable reconstruction: silhouettes or RGB-D frames → closed mesh.
     Reconstruct(cli::reconstruct::Args),
+    /// Train a classifier on a labelled dataset (manifest, labelled scenes or class folders).
+    Train(cli::train::Args),
 }
 
 fn main() -> ExitCode {
@@ -41,6 +45,8 @@ fn main() -> ExitCode {
         Command::Synth(a) => cli::synth::run(a),
         Command::Reconstruct(a) => cli::reconstruct::run(a),
         Command::Segment(a) => cli::segment::run(a),
+        Command::Features(a) => cli::features::run(a),
+        Command::Train(a) => cli::train::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,11 +2,13 @@
 
 pub mod convert;
 pub mod demo;
+pub mod features;
 pub mod info;
 pub mod preprocess;
 pub mod reconstruct;
 pub mod segment;
 pub mod synth;
+pub mod train;
 
 /// True when the error is a closed stdout (`pomona info x | head`), which is not a failure.
 pub fn is_broken_pipe(e: &anyhow::Error) -> bool {

@@ -309,22 +309,33 @@ pub struct SegmentPrediction {
     pub votes: Vec<usize>,
 }
 
-/// Classifies the rows of one segment (one per keypoint under §6.4 option A, else a single row)
-/// by the §6.4A vote: (predicted position in `labels`, mean scores, votes).
-pub(crate) fn classify_rows(
+/// Classifies segments given as their descriptor rows (one per keypoint under §6.4 option A,
+/// else a single row) by the §6.4A vote: per segment (predicted position in `labels`, mean
+/// scores, votes). All rows go through the scaler and the classifier in one parallel batch.
+pub(crate) fn classify_batch(
     labels: &[i32],
     scaler: &Scaler,
     classifier: &Classifier,
-    rows: &[Vec<f64>],
-) -> Result<(usize, Vec<f64>, Vec<usize>)> {
-    if rows.is_empty() {
-        return Err(Error::InvalidInput(
-            "the segment has no descriptor rows".into(),
-        ));
+    segments: &[&[Vec<f64>]],
+) -> Result<Vec<(usize, Vec<f64>, Vec<usize>)>> {
+    if let Some(i) = segments.iter().position(|r| r.is_empty()) {
+        return Err(Error::InvalidInput(format!(
+            "segment {i} has no descriptor rows"
+        )));
     }
-    let samples = scaler.transform(rows)?;
-    let preds = classifier.predict_scores(labels, &samples)?;
-    Ok(vote(labels.len(), &preds))
+    let flat: Vec<Vec<f64>> = segments
+        .iter()
+        .flat_map(|r| r.iter())
+        .map(|r| scaler.transform_row(r))
+        .collect::<Result<_>>()?;
+    let preds = classifier.predict_scores(labels, &flat)?;
+    let mut out = Vec::with_capacity(segments.len());
+    let mut start = 0;
+    for r in segments {
+        out.push(vote(labels.len(), &preds[start..start + r.len()]));
+        start += r.len();
+    }
+    Ok(out)
 }
 
 /// §6.4A vote over per-sample predictions: majority, ties to the larger summed score, then to the
@@ -461,35 +472,48 @@ impl Model {
     }
 
     /// Classifies described segments: one prediction per segment (keypoint vote per §6.4
-    /// option A, or the pooled row). Segments are classified in parallel.
+    /// option A, or the pooled row). All rows are classified in one parallel batch.
     pub fn classify_segments(&self, feats: &[SegmentFeatures]) -> Result<Vec<SegmentPrediction>> {
         let labels = class_labels(&self.classes);
-        feats
-            .par_iter()
-            .enumerate()
-            .map(|(i, f)| {
-                let (c, scores, votes) =
-                    classify_rows(&labels, &self.scaler, &self.classifier, &f.rows)
-                        .map_err(|e| Error::InvalidInput(format!("segment {i}: {e}")))?;
-                Ok(SegmentPrediction {
+        let rows: Vec<&[Vec<f64>]> = feats.iter().map(|f| f.rows.as_slice()).collect();
+        Ok(
+            classify_batch(&labels, &self.scaler, &self.classifier, &rows)?
+                .into_iter()
+                .map(|(c, scores, votes)| SegmentPrediction {
                     class: self.classes[c],
                     scores,
                     votes,
                 })
-            })
-            .collect()
+                .collect(),
+        )
     }
 
     /// Blocked-apple decision for one apple segment, or `None` when the model has no blocked
     /// classifier.
     pub fn classify_blocked(&self, feats: &SegmentFeatures) -> Result<Option<BlockedPrediction>> {
+        Ok(self
+            .classify_blocked_segments(std::slice::from_ref(feats))?
+            .and_then(|mut v| v.pop()))
+    }
+
+    /// Blocked-apple decisions for many apple segments in one batch, or `None` when the model
+    /// has no blocked classifier.
+    pub fn classify_blocked_segments(
+        &self,
+        feats: &[SegmentFeatures],
+    ) -> Result<Option<Vec<BlockedPrediction>>> {
         let Some(b) = &self.blocked else {
             return Ok(None);
         };
-        let (c, scores, _) = classify_rows(&BLOCKED_LABELS, &b.scaler, &b.classifier, &feats.rows)?;
-        Ok(Some(BlockedPrediction {
-            blocked: BLOCKED_LABELS[c] == 0,
-            scores,
-        }))
+        let rows: Vec<&[Vec<f64>]> = feats.iter().map(|f| f.rows.as_slice()).collect();
+        Ok(Some(
+            classify_batch(&BLOCKED_LABELS, &b.scaler, &b.classifier, &rows)?
+                .into_iter()
+                .map(|(c, scores, _)| BlockedPrediction {
+                    blocked: BLOCKED_LABELS[c] == 0,
+                    scores,
+                })
+                .collect(),
+        ))
     }
 }

@@ -87,7 +87,7 @@ impl SegmentSource {
 pub struct SampleOptions {
     /// Segment source for labelled scenes (ignored for class folders).
     pub source: SegmentSource,
-    /// Segments with fewer points after preprocessing are dropped.
+    /// Segments with fewer points with a defined normal after preprocessing are dropped.
     pub min_points: usize,
     /// Region-grown segments whose majority label covers less than this share are dropped.
     pub min_purity: f64,
@@ -534,9 +534,17 @@ fn run_job(
         }
         (cloud, cands)
     };
+    // A point counts when its normal is defined (every descriptor but ESF needs normals, and
+    // a sparse segment has many undefined ones).
+    let defined = |i: usize| {
+        cloud
+            .normals
+            .as_ref()
+            .is_none_or(|n| n[i].iter().all(|v| v.is_finite()))
+    };
     let mut kept = Vec::new();
     for c in candidates {
-        if c.points.len() < opts.min_points {
+        if c.points.iter().filter(|&&i| defined(i)).count() < opts.min_points {
             *dropped.entry("small".into()).or_default() += 1;
         } else if c.purity < opts.min_purity {
             *dropped.entry("impure".into()).or_default() += 1;
@@ -545,17 +553,37 @@ fn run_job(
         }
     }
     let point_lists: Vec<Vec<usize>> = kept.iter().map(|c| c.points.clone()).collect();
-    let feats = describe_segments(&cloud, &point_lists, &pipeline.describe).map_err(named)?;
+    let feats: Vec<Option<SegmentFeatures>> =
+        match describe_segments(&cloud, &point_lists, &pipeline.describe) {
+            Ok(f) => f.into_iter().map(Some).collect(),
+            // One segment the descriptor cannot handle fails the whole call; describe the
+            // segments one by one then, and drop the ones that fail.
+            Err(e) => {
+                let one: Vec<Option<SegmentFeatures>> = point_lists
+                    .par_iter()
+                    .map(|seg| {
+                        describe_segments(&cloud, std::slice::from_ref(seg), &pipeline.describe)
+                            .ok()
+                            .and_then(|mut v| v.pop())
+                    })
+                    .collect();
+                // Not a problem of some segments but of the scene or the parameters.
+                if one.iter().all(Option::is_none) {
+                    return Err(named(e));
+                }
+                one
+            }
+        };
     let truth = match &job.truth {
         Some(t) => Some(load_truth(t)?),
         None => None,
     };
     let mut segments = Vec::new();
     for (c, f) in kept.into_iter().zip(feats) {
-        if f.rows.is_empty() {
+        let Some(f) = f.filter(|f| !f.rows.is_empty()) else {
             *dropped.entry("no descriptor".into()).or_default() += 1;
             continue;
-        }
+        };
         let occl = (c.class == Class::Apple)
             .then(|| {
                 c.instance

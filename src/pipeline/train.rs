@@ -20,7 +20,7 @@ use std::time::Instant;
 use super::PipelineParams;
 use super::model::{
     BLOCKED_LABELS, BlockedModel, Classifier, CvMetrics, EvalMetrics, GaSummary, MODEL_FORMAT,
-    MODEL_VERSION, Model, TrainingSummary, classify_rows,
+    MODEL_VERSION, Model, TrainingSummary, classify_batch,
 };
 use super::samples::SampleSet;
 use crate::class::Class;
@@ -80,6 +80,10 @@ pub struct TrainParams {
     pub max_rows_per_segment: Option<usize>,
     /// Also train the blocked-apple classifier when the data allow it.
     pub blocked: bool,
+    /// Weight the SVM's C per side of the blocked-apple problem by n / (2 n_side) (LIBSVM
+    /// `-wi`, §8.1 pitfalls): blocked apples are the minority, and without weights the SVM
+    /// tends to call every apple unblocked.
+    pub blocked_balanced: bool,
 }
 
 impl Default for TrainParams {
@@ -94,6 +98,7 @@ impl Default for TrainParams {
             forest_trees: 100,
             max_rows_per_segment: None,
             blocked: true,
+            blocked_balanced: true,
         }
     }
 }
@@ -299,18 +304,23 @@ fn fit_head(
             let tr: Vec<Vec<f64>> = train.iter().map(|&i| scaled[i].clone()).collect();
             let tl: Vec<i32> = train.iter().map(|&i| y[i]).collect();
             let model = fit_with(&hyper, &tr, &tl)?;
-            segs.iter()
-                .enumerate()
-                .filter(|(s, _)| seg_fold[*s] == f)
-                .map(|(s, seg)| {
-                    let sub: Vec<Vec<f64>> = budget(seg.rows, params.max_rows_per_segment)
+            let members: Vec<usize> = (0..segs.len()).filter(|&s| seg_fold[s] == f).collect();
+            let subs: Vec<Vec<Vec<f64>>> = members
+                .iter()
+                .map(|&s| {
+                    budget(segs[s].rows, params.max_rows_per_segment)
                         .into_iter()
                         .cloned()
-                        .collect();
-                    let (p, _, _) = classify_rows(labels, &scaler, &model, &sub)?;
-                    Ok((s, p))
+                        .collect()
                 })
-                .collect::<Result<Vec<_>>>()
+                .collect();
+            let refs: Vec<&[Vec<f64>]> = subs.iter().map(Vec::as_slice).collect();
+            let pred = classify_batch(labels, &scaler, &model, &refs)?;
+            Ok(members
+                .into_iter()
+                .zip(pred)
+                .map(|(s, (p, _, _))| (s, p))
+                .collect())
         })
         .collect::<Result<_>>()?;
     let pos = |l: i32| labels.iter().position(|&c| c == l).unwrap_or(0);
@@ -341,10 +351,11 @@ fn evaluate(
     scaler: &Scaler,
     classifier: &Classifier,
 ) -> Result<EvalMetrics> {
-    let pred: Vec<usize> = segs
-        .par_iter()
-        .map(|s| Ok(classify_rows(labels, scaler, classifier, s.rows)?.0))
-        .collect::<Result<_>>()?;
+    let refs: Vec<&[Vec<f64>]> = segs.iter().map(|s| s.rows).collect();
+    let pred: Vec<usize> = classify_batch(labels, scaler, classifier, &refs)?
+        .into_iter()
+        .map(|p| p.0)
+        .collect();
     let pos = |l: i32| labels.iter().position(|&c| c == l).unwrap_or(0);
     let truth: Vec<usize> = segs.iter().map(|s| pos(s.label)).collect();
     Ok(EvalMetrics::from_predictions(&truth, &pred, labels.len()))
@@ -530,11 +541,20 @@ fn train_blocked(
             ntr[0], ntr[1], MIN_BLOCKED_PER_CLASS
         )));
     }
+    let mut bp = params.clone();
+    if params.blocked_balanced {
+        let n = tr.len() as f64;
+        bp.svm.class_weights = BLOCKED_LABELS
+            .iter()
+            .zip(ntr)
+            .map(|(&l, c)| (l, n / (2.0 * c as f64)))
+            .collect();
+    }
     let p = progress.map(|p| move |g: &GaProgress| p(Stage::Blocked, g));
     let head = fit_head(
         &tr,
         &BLOCKED_LABELS,
-        params,
+        &bp,
         p.as_ref().map(|f| f as &(dyn Fn(&GaProgress) + Sync)),
     )?;
     let test = if te.is_empty() {
