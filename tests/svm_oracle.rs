@@ -7,7 +7,7 @@ mod common;
 
 use std::path::Path;
 
-use pomona::classify::{ScaleMethod, Scaler, SvmModel, SvmParams};
+use pomona::classify::{ScaleMethod, Scaler, SvmBackend, SvmModel, SvmParams};
 
 struct Oracle {
     train_raw: Vec<Vec<f64>>,
@@ -48,18 +48,20 @@ fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Trains C = 8, γ = 0.05 at tolerance `eps` and returns (model, binary decision values, labels).
-fn train(o: &Oracle, eps: f64) -> (SvmModel, Vec<f64>, Vec<i32>) {
+/// Trains C = 8, γ = 0.05 at tolerance `eps` with `backend` and returns (model, binary decision
+/// values, labels).
+fn train(o: &Oracle, eps: f64, backend: SvmBackend) -> (SvmModel, Vec<f64>, Vec<i32>) {
     let params = SvmParams {
         c: 8.0,
         gamma: Some(0.05),
         eps,
+        backend,
         ..SvmParams::default()
     };
     let t0 = std::time::Instant::now();
     let model = SvmModel::train(&o.train, &o.train_labels, &params).unwrap();
     eprintln!(
-        "eps {eps:e}: linfa-svm training on 2100 x 39 took {:.3} s",
+        "eps {eps:e}: {backend:?} training on 2100 x 39 took {:.3} s",
         t0.elapsed().as_secs_f64()
     );
     let pred = model.predict_many(&o.test).unwrap();
@@ -75,30 +77,32 @@ fn decision_values_match_libsvm_tight_tolerance_to_1e_3_with_identical_predictio
     };
     let dir = shared.join("oracles/e_svm_corn");
     let o = load(&dir);
-    let (model, dec, labels) = train(&o, 1e-7);
     let (want, _) = common::npy_f64(&dir.join("dec_libsvm_eps1e-7.npy"));
     let (pred, _) = common::npy_i64(&dir.join("pred_libsvm.npy"));
-    let diff = max_abs_diff(&dec, &want);
-    let mismatches = labels
-        .iter()
-        .zip(&pred)
-        .filter(|(a, b)| **a as i64 != **b)
-        .count();
-    eprintln!(
-        "tight (-e 1e-7): max |dec - libsvm| = {diff:.3e}, nSV = {} {:?}, rho = {:.9}, \
+    for backend in [SvmBackend::Native, SvmBackend::Linfa] {
+        let (model, dec, labels) = train(&o, 1e-7, backend);
+        let diff = max_abs_diff(&dec, &want);
+        let mismatches = labels
+            .iter()
+            .zip(&pred)
+            .filter(|(a, b)| **a as i64 != **b)
+            .count();
+        eprintln!(
+            "tight (-e 1e-7) {backend:?}: max |dec - libsvm| = {diff:.3e}, nSV = {} {:?}, rho = {:.9}, \
          prediction mismatches = {mismatches}",
-        model.n_support(),
-        model.n_support_per_class(),
-        model.binary[0].rho
-    );
-    // LIBSVM's label order is [1, 2] (first seen in training), dec > 0 means label 1.
-    assert_eq!(model.classes, vec![1, 2]);
-    // Issue gate 1e-3; README e2 expects 5e-5 at this tolerance (LIBSVM keeps Q in float32).
-    assert!(diff <= 5e-5, "max |Δdec| = {diff}");
-    assert_eq!(mismatches, 0);
-    // svm.json → tight_tolerance: total_sv 324, rho −6.643932789807149.
-    assert_eq!(model.n_support(), 324);
-    assert!((model.binary[0].rho - -6.643932789807149).abs() <= 1e-3);
+            model.n_support(),
+            model.n_support_per_class(),
+            model.binary[0].rho
+        );
+        // LIBSVM's label order is [1, 2] (first seen in training), dec > 0 means label 1.
+        assert_eq!(model.classes, vec![1, 2]);
+        // Issue gate 1e-3; README e2 expects 5e-5 at this tolerance (LIBSVM keeps Q in float32).
+        assert!(diff <= 5e-5, "max |Δdec| = {diff}");
+        assert_eq!(mismatches, 0);
+        // svm.json → tight_tolerance: total_sv 324, rho −6.643932789807149.
+        assert_eq!(model.n_support(), 324);
+        assert!((model.binary[0].rho - -6.643932789807149).abs() <= 1e-3);
+    }
 }
 
 #[test]
@@ -108,27 +112,29 @@ fn default_tolerance_matches_libsvm_within_the_oracles_bounds() {
     };
     let dir = shared.join("oracles/e_svm_corn");
     let o = load(&dir);
-    let (model, dec, labels) = train(&o, 1e-3);
     let (want, _) = common::npy_f64(&dir.join("dec_libsvm.npy"));
     let (want_tight, _) = common::npy_f64(&dir.join("dec_libsvm_eps1e-7.npy"));
     let (pred, _) = common::npy_i64(&dir.join("pred_libsvm.npy"));
-    let diff = max_abs_diff(&dec, &want);
-    let diff_tight = max_abs_diff(&dec, &want_tight);
-    let mismatches = labels
-        .iter()
-        .zip(&pred)
-        .filter(|(a, b)| **a as i64 != **b)
-        .count();
-    eprintln!(
-        "default (-e 1e-3): max |dec - libsvm| = {diff:.3e}, vs tight libsvm = {diff_tight:.3e}, \
+    for backend in [SvmBackend::Native, SvmBackend::Linfa] {
+        let (model, dec, labels) = train(&o, 1e-3, backend);
+        let diff = max_abs_diff(&dec, &want);
+        let diff_tight = max_abs_diff(&dec, &want_tight);
+        let mismatches = labels
+            .iter()
+            .zip(&pred)
+            .filter(|(a, b)| **a as i64 != **b)
+            .count();
+        eprintln!(
+            "default (-e 1e-3) {backend:?}: max |dec - libsvm| = {diff:.3e}, vs tight libsvm = {diff_tight:.3e}, \
          nSV = {} {:?}, mismatches = {mismatches}",
-        model.n_support(),
-        model.n_support_per_class()
-    );
-    // README e2: |Δdec| ≤ 2e-3 at ε = 1e-3, identical predictions, SV count 324 ± 1 %.
-    assert!(diff <= 2e-3, "max |Δdec| = {diff}");
-    assert_eq!(mismatches, 0);
-    assert!((model.n_support() as f64 - 324.0).abs() <= 3.24);
+            model.n_support(),
+            model.n_support_per_class()
+        );
+        // README e2: |Δdec| ≤ 2e-3 at ε = 1e-3, identical predictions, SV count 324 ± 1 %.
+        assert!(diff <= 2e-3, "max |Δdec| = {diff}");
+        assert_eq!(mismatches, 0);
+        assert!((model.n_support() as f64 - 324.0).abs() <= 3.24);
+    }
 }
 
 #[test]

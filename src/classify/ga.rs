@@ -21,9 +21,10 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::check_rows;
 use super::cv::{Folds, grouped_stratified_folds};
-use super::svm::{SvmModel, SvmParams};
-use super::{check_rows, label_order};
+use super::fitness::CvContext;
+use super::svm::{SvmBackend, SvmParams};
 use crate::{Error, Result};
 
 /// GA parameters; the defaults are §8.3b.
@@ -55,7 +56,19 @@ pub struct GaParams {
     pub folds: usize,
     /// Seed of the folds and of the GA.
     pub seed: u64,
+    /// Training budget of the fitness: each fold trains on at most this many samples, a grouped
+    /// and stratified subset ([`CvContext`]); `None` trains on the whole training part. Validation
+    /// always uses the whole fold, and the final model is trained on everything by the caller.
+    #[serde(default = "default_budget")]
+    pub max_train_samples: Option<usize>,
 }
+
+fn default_budget() -> Option<usize> {
+    Some(DEFAULT_TRAIN_BUDGET)
+}
+
+/// Default per-fold training budget of the GA fitness (see [`GaParams::max_train_samples`]).
+pub const DEFAULT_TRAIN_BUDGET: usize = 1500;
 
 impl Default for GaParams {
     fn default() -> Self {
@@ -73,6 +86,7 @@ impl Default for GaParams {
             min_improvement: 1e-4,
             folds: 5,
             seed: 0,
+            max_train_samples: default_budget(),
         }
     }
 }
@@ -363,69 +377,17 @@ where
 }
 
 /// Cross-validated fitness of one SVM parameter set on fixed folds: mean fold accuracy and the
-/// macro recall of the pooled fold predictions. The folds are trained in parallel.
+/// macro recall of the pooled fold predictions. Every fold trains on all its training samples; the
+/// folds are trained in parallel. For many evaluations on the same folds build a [`CvContext`]
+/// once instead.
 pub fn cv_fitness(
     rows: &[Vec<f64>],
     labels: &[i32],
     folds: &Folds,
     params: &SvmParams,
 ) -> Result<Fitness> {
-    check_rows("cross-validation", rows, Some(labels.len()))?;
-    if folds.fold_of.len() != rows.len() {
-        return Err(Error::InvalidInput(format!(
-            "cross-validation: {} samples but {} fold ids",
-            rows.len(),
-            folds.fold_of.len()
-        )));
-    }
-    let per_fold: Vec<(usize, Vec<(usize, i32)>)> = (0..folds.k)
-        .into_par_iter()
-        .map(|f| {
-            let (train, valid) = folds.split(f);
-            if valid.is_empty() || train.is_empty() {
-                return Ok((0, Vec::new()));
-            }
-            let tr: Vec<Vec<f64>> = train.iter().map(|&i| rows[i].clone()).collect();
-            let tl: Vec<i32> = train.iter().map(|&i| labels[i]).collect();
-            let model = SvmModel::train(&tr, &tl, params)?;
-            let pred = valid
-                .iter()
-                .map(|&i| Ok((i, model.predict_one(&rows[i])?)))
-                .collect::<Result<Vec<_>>>()?;
-            Ok((valid.len(), pred))
-        })
-        .collect::<Result<_>>()?;
-    let mut acc_sum = 0.0;
-    let mut n_folds = 0;
-    let classes = label_order(labels);
-    let mut hit = vec![0usize; classes.len()];
-    let mut tot = vec![0usize; classes.len()];
-    for (nv, pred) in &per_fold {
-        if *nv == 0 {
-            continue;
-        }
-        let correct = pred.iter().filter(|(i, p)| labels[*i] == *p).count();
-        acc_sum += correct as f64 / *nv as f64;
-        n_folds += 1;
-        for (i, p) in pred {
-            if let Some(c) = classes.iter().position(|&c| c == labels[*i]) {
-                tot[c] += 1;
-                if labels[*i] == *p {
-                    hit[c] += 1;
-                }
-            }
-        }
-    }
-    let recalls: Vec<f64> = hit
-        .iter()
-        .zip(&tot)
-        .filter(|(_, t)| **t > 0)
-        .map(|(h, t)| *h as f64 / *t as f64)
-        .collect();
-    Ok(Fitness {
-        accuracy: acc_sum / n_folds.max(1) as f64,
-        macro_recall: recalls.iter().sum::<f64>() / recalls.len().max(1) as f64,
-    })
+    let precompute = params.backend == SvmBackend::Native;
+    CvContext::new_with(rows, labels, None, folds, None, 0, precompute)?.fitness(params)
 }
 
 /// Tunes (C, γ) of an RBF C-SVC by the GA, with fitness = grouped stratified k-fold CV accuracy.
@@ -443,6 +405,16 @@ pub fn tune_svm(
 ) -> Result<GaResult> {
     check_rows("GA tuning", rows, Some(labels.len()))?;
     let folds = grouped_stratified_folds(labels, groups, params.folds, params.seed)?;
+    let precompute = base.backend == SvmBackend::Native;
+    let ctx = CvContext::new_with(
+        rows,
+        labels,
+        groups,
+        &folds,
+        params.max_train_samples,
+        params.seed,
+        precompute,
+    )?;
     ga_optimise(
         |u, w| {
             let p = SvmParams {
@@ -450,7 +422,7 @@ pub fn tune_svm(
                 gamma: Some(w.exp2()),
                 ..base.clone()
             };
-            cv_fitness(rows, labels, &folds, &p)
+            ctx.fitness(&p)
         },
         params,
         progress,
@@ -487,11 +459,25 @@ pub fn grid_for_budget(params: &GaParams, budget: usize) -> (Vec<f64>, Vec<f64>)
 }
 
 /// Exhaustive search over the grid `log2_c × log2_gamma` with the same folds and ranking as the
-/// GA (for the comparison in the report); points are evaluated in parallel.
+/// GA (for the comparison in the report); points are evaluated in parallel. Every fold trains on
+/// all its training samples; [`grid_search_in`] takes a prepared (possibly budgeted) context.
 pub fn grid_search(
     rows: &[Vec<f64>],
     labels: &[i32],
     folds: &Folds,
+    base: &SvmParams,
+    log2_c: &[f64],
+    log2_gamma: &[f64],
+) -> Result<GridResult> {
+    let precompute = base.backend == SvmBackend::Native;
+    let ctx = CvContext::new_with(rows, labels, None, folds, None, 0, precompute)?;
+    grid_search_in(&ctx, base, log2_c, log2_gamma)
+}
+
+/// [`grid_search`] on a prepared context, so the GA and the grid can share one fitness (same
+/// folds, same training budget).
+pub fn grid_search_in(
+    ctx: &CvContext,
     base: &SvmParams,
     log2_c: &[f64],
     log2_gamma: &[f64],
@@ -514,7 +500,7 @@ pub fn grid_search(
             Ok(Candidate {
                 log2_c: u,
                 log2_gamma: w,
-                fitness: cv_fitness(rows, labels, folds, &p)?,
+                fitness: ctx.fitness(&p)?,
             })
         })
         .collect::<Result<_>>()?;

@@ -7,18 +7,24 @@
 //! routines take an explicit seed and are deterministic for it.
 
 pub mod cv;
+pub mod fitness;
 pub mod forest;
 pub mod ga;
 pub mod knn;
 pub mod scale;
+mod smo;
 pub mod svm;
+pub mod toy;
 
 pub use cv::{Folds, grouped_stratified_folds};
+pub use fitness::CvContext;
 pub use forest::{ForestParams, RandomForest};
-pub use ga::{GaParams, GaResult, GridResult, cv_fitness, grid_search, tune_svm};
+pub use ga::{
+    GaParams, GaProgress, GaResult, GridResult, cv_fitness, grid_search, grid_search_in, tune_svm,
+};
 pub use knn::{Knn, KnnParams};
 pub use scale::{ScaleMethod, Scaler};
-pub use svm::{SvmModel, SvmParams};
+pub use svm::{SvmBackend, SvmModel, SvmParams};
 
 use crate::{Error, Result};
 

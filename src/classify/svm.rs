@@ -1,8 +1,13 @@
-//! Multi-class RBF C-SVC with LIBSVM's conventions (ALGORITHMS.md §8.1), trained with linfa-svm.
+//! Multi-class RBF C-SVC with LIBSVM's conventions (ALGORITHMS.md §8.1). Two binary solvers
+//! are selectable with [`SvmParams::backend`]:
+//! - [`SvmBackend::Native`] (default): our port of LIBSVM's SMO ([`super::smo`]) with working
+//!   shrinking and an LRU kernel cache;
+//! - [`SvmBackend::Linfa`]: linfa-svm 0.8.1, the crate the project brief names.
 //!
-//! linfa-svm solves the binary C-SVC dual with LIBSVM's SMO (second-order working-set selection,
-//! optional shrinking, the same stopping rule `Gmax + Gmax2 < eps`). Its conventions map onto
-//! LIBSVM's as follows, and this module relies on each of them:
+//! Why the native solver is the default: linfa-svm's shrinking is broken, and without it linfa is
+//! about 10× slower than our solver on the corn oracle (see the classify report and
+//! `benches/svm.rs`), too slow for the GA's thousands of trainings. Both agree with LIBSVM on the
+//! oracle (`tests/svm_oracle.rs`). linfa-svm's conventions map onto LIBSVM's as follows:
 //! - `gaussian_kernel(eps)` is exp(−‖x−y‖²/eps), so eps = 1/γ;
 //! - `pos_neg_weights(c_pos, c_neg)` is the box bound of the `true` and `false` samples, so LIBSVM's
 //!   `-c C -wi w` becomes c_pos = C·w_i;
@@ -30,8 +35,74 @@ use ndarray::{Array1, Array2};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::smo::{self, BinaryProblem, KernelSource, RowKernel};
 use super::{check_rows, label_order};
 use crate::{Error, Result};
+
+/// One solved pair: source indices of its support vectors, their y·α, and ρ.
+pub(crate) type PairSolution = (Vec<usize>, Vec<f64>, f64);
+
+/// The one-vs-one pairs (i, j), i < j, of `k` classes in LIBSVM order.
+pub(crate) fn ovo_pairs(k: usize) -> Vec<(usize, usize)> {
+    (0..k)
+        .flat_map(|i| ((i + 1)..k).map(move |j| (i, j)))
+        .collect()
+}
+
+/// Solves every one-vs-one pair with the native SMO, in parallel. `members[c]` lists the source
+/// indices of class c in training order and `cbox[c]` is its box bound C·w_c; the samples of a
+/// pair are those of i followed by those of j, as LIBSVM orders them.
+pub(crate) fn solve_pairs(
+    kernel: &dyn KernelSource,
+    members: &[Vec<usize>],
+    cbox: &[f64],
+    params: &SvmParams,
+) -> Vec<PairSolution> {
+    ovo_pairs(members.len())
+        .par_iter()
+        .map(|&(i, j)| {
+            let idx: Vec<usize> = members[i].iter().chain(&members[j]).copied().collect();
+            let positive: Vec<bool> = (0..idx.len()).map(|t| t < members[i].len()).collect();
+            let sol = smo::solve(&BinaryProblem {
+                kernel,
+                idx: &idx,
+                positive: &positive,
+                c_pos: cbox[i],
+                c_neg: cbox[j],
+                eps: params.eps,
+                shrinking: params.shrinking,
+                cache_bytes: params.cache_mb.saturating_mul(1 << 20),
+            });
+            let mut sv = Vec::new();
+            let mut coef = Vec::new();
+            for (t, &a) in sol.coef.iter().enumerate() {
+                if a != 0.0 {
+                    sv.push(idx[t]);
+                    coef.push(a);
+                }
+            }
+            (sv, coef, sol.rho)
+        })
+        .collect()
+}
+
+/// Which binary solver trains the one-vs-one problems.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SvmBackend {
+    /// Our port of LIBSVM's SMO ([`super::smo`]): shrinking, LRU kernel cache. The default.
+    #[default]
+    Native,
+    /// linfa-svm 0.8.1, always with shrinking off (its shrinking is broken, see the module doc).
+    Linfa,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_cache_mb() -> usize {
+    100
+}
 
 /// Training parameters of the C-SVC. The defaults are LIBSVM's `svm-train -s 0 -t 2`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -44,6 +115,15 @@ pub struct SvmParams {
     pub eps: f64,
     /// Per-class multipliers of C (LIBSVM `-wi`), as (label, weight); unlisted classes have 1.
     pub class_weights: Vec<(i32, f64)>,
+    /// Binary solver (default [`SvmBackend::Native`]).
+    #[serde(default)]
+    pub backend: SvmBackend,
+    /// LIBSVM's shrinking heuristic (`-h`, default on); the linfa backend ignores it (always off).
+    #[serde(default = "default_true")]
+    pub shrinking: bool,
+    /// Kernel cache per binary problem in MB (LIBSVM `-m`, default 100); native backend only.
+    #[serde(default = "default_cache_mb")]
+    pub cache_mb: usize,
 }
 
 impl Default for SvmParams {
@@ -53,6 +133,9 @@ impl Default for SvmParams {
             gamma: None,
             eps: 1e-3,
             class_weights: Vec::new(),
+            backend: SvmBackend::Native,
+            shrinking: true,
+            cache_mb: 100,
         }
     }
 }
@@ -153,46 +236,52 @@ impl SvmModel {
                 .find(|(l, _)| *l == classes[c])
                 .map_or(1.0, |(_, w)| *w)
         };
-        let pairs: Vec<(usize, usize)> = (0..k)
-            .flat_map(|i| ((i + 1)..k).map(move |j| (i, j)))
-            .collect();
+        let pairs = ovo_pairs(k);
 
         // Each pair: (sample indices of its support vectors, their coefficients, rho).
-        let solved: Vec<(Vec<usize>, Vec<f64>, f64)> = pairs
-            .par_iter()
-            .map(|&(i, j)| {
-                let idx: Vec<usize> = members[i].iter().chain(&members[j]).copied().collect();
-                let mut flat = Vec::with_capacity(idx.len() * d);
-                for &s in &idx {
-                    flat.extend_from_slice(&rows[s]);
-                }
-                let records = Array2::from_shape_vec((idx.len(), d), flat)
-                    .map_err(|e| Error::InvalidInput(format!("SVM training: {e}")))?;
-                let targets: Array1<bool> = idx.iter().map(|&s| class_of[s] == i).collect();
-                let data = Dataset::new(records, targets);
-                let fitted: Svm<f64, bool> = Svm::<f64, bool>::params()
-                    .pos_neg_weights(params.c * weight(i), params.c * weight(j))
-                    .gaussian_kernel(1.0 / gamma)
-                    .eps(params.eps)
-                    .shrinking(false)
-                    .fit(&data)
-                    .map_err(|e| {
-                        Error::InvalidInput(format!(
-                            "SVM training of classes {} vs {}: {e}",
-                            classes[i], classes[j]
-                        ))
-                    })?;
-                let mut sv = Vec::new();
-                let mut coef = Vec::new();
-                for (p, &a) in fitted.alpha.iter().enumerate() {
-                    if a != 0.0 {
-                        sv.push(idx[p]);
-                        coef.push(a);
+        let solved: Vec<PairSolution> = match params.backend {
+            SvmBackend::Native => {
+                let flat = rows.concat();
+                let kernel = RowKernel::new(&flat, d, gamma);
+                let cbox: Vec<f64> = (0..k).map(|c| params.c * weight(c)).collect();
+                solve_pairs(&kernel, &members, &cbox, params)
+            }
+            SvmBackend::Linfa => pairs
+                .par_iter()
+                .map(|&(i, j)| {
+                    let idx: Vec<usize> = members[i].iter().chain(&members[j]).copied().collect();
+                    let mut flat = Vec::with_capacity(idx.len() * d);
+                    for &s in &idx {
+                        flat.extend_from_slice(&rows[s]);
                     }
-                }
-                Ok((sv, coef, fitted.rho))
-            })
-            .collect::<Result<_>>()?;
+                    let records = Array2::from_shape_vec((idx.len(), d), flat)
+                        .map_err(|e| Error::InvalidInput(format!("SVM training: {e}")))?;
+                    let targets: Array1<bool> = idx.iter().map(|&s| class_of[s] == i).collect();
+                    let data = Dataset::new(records, targets);
+                    let fitted: Svm<f64, bool> = Svm::<f64, bool>::params()
+                        .pos_neg_weights(params.c * weight(i), params.c * weight(j))
+                        .gaussian_kernel(1.0 / gamma)
+                        .eps(params.eps)
+                        .shrinking(false)
+                        .fit(&data)
+                        .map_err(|e| {
+                            Error::InvalidInput(format!(
+                                "SVM training of classes {} vs {}: {e}",
+                                classes[i], classes[j]
+                            ))
+                        })?;
+                    let mut sv = Vec::new();
+                    let mut coef = Vec::new();
+                    for (p, &a) in fitted.alpha.iter().enumerate() {
+                        if a != 0.0 {
+                            sv.push(idx[p]);
+                            coef.push(a);
+                        }
+                    }
+                    Ok((sv, coef, fitted.rho))
+                })
+                .collect::<Result<_>>()?,
+        };
 
         // Shared support-vector table in LIBSVM order: by class, then training order.
         let mut is_sv = vec![false; rows.len()];
@@ -325,6 +414,17 @@ impl SvmModel {
     /// Predicted labels of many samples (in parallel).
     pub fn predict(&self, rows: &[Vec<f64>]) -> Result<Vec<i32>> {
         rows.par_iter().map(|r| self.predict_one(r)).collect()
+    }
+
+    /// Per-class scores of many samples for P-R curves, one row per sample with one entry per
+    /// class in [`Self::classes`] order: for two classes (f, −f); for more, sklearn's one-vs-rest
+    /// aggregation votes_c + S_c/(3(|S_c|+1)), S_c the summed signed pairwise decision values in
+    /// favour of c (§8.1 "Scores for P-R curves"). The argmax of a row is the predicted class
+    /// except when the vote is tied, where the LIBSVM vote rule (first class) decides the label.
+    pub fn class_scores(&self, rows: &[Vec<f64>]) -> Result<Vec<Vec<f64>>> {
+        rows.par_iter()
+            .map(|r| self.predict_full(r).map(|p| p.scores))
+            .collect()
     }
 
     /// Full predictions of many samples (in parallel).
