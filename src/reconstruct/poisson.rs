@@ -47,6 +47,9 @@ pub struct PoissonParams {
     pub base_depth: u32,
     /// Neighbours (the sample included) used to estimate each sample's area, π·r_k²/(k−1).
     pub area_neighbors: usize,
+    /// Above `base_depth`, each level updates only the nodes within this many nodes of a cell
+    /// holding a sample; the rest keep the prolonged coarser solution (0 = the whole grid).
+    pub band_cells: u32,
 }
 
 impl Default for PoissonParams {
@@ -59,6 +62,7 @@ impl Default for PoissonParams {
             cg_iterations: 8,
             base_depth: 5,
             area_neighbors: 10,
+            band_cells: 4,
         }
     }
 }
@@ -68,14 +72,30 @@ impl Default for PoissonParams {
 pub struct PoissonResult {
     /// The iso-surface, counter-clockwise seen from outside (after trimming, if asked).
     pub mesh: crate::mesh::TriangleMesh,
-    /// Per vertex: the sample density around it (trilinear sample counts splatted one level
-    /// coarser than `depth`, interpolated at the vertex). Low values mark surface invented far
-    /// from the data.
+    /// Per vertex: the sample density around it, Σ over depths ℓ = 2 … D−1 of the trilinear
+    /// sample count at depth ℓ interpolated at the vertex, divided by 4^(D−1−ℓ) (a surface's count
+    /// per node quadruples per coarser level). Positive almost everywhere, largest near the
+    /// samples; low values mark surface invented far from the data.
     pub densities: Vec<f64>,
     /// The iso-value used (mean χ at the samples).
     pub iso_value: f64,
-    /// Relative residual ‖b − Ax‖/‖b‖ after the last level's iterations.
+    /// Relative residual ‖b − Ax‖/‖b‖ on the finest level's active nodes after its iterations.
     pub relative_residual: f64,
+    /// Nodes the finest level's solver updated (the band around the samples).
+    pub active_nodes: usize,
+    /// Time per stage.
+    pub timings: PoissonTimings,
+}
+
+/// Seconds spent in each stage of [`poisson_reconstruct`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PoissonTimings {
+    /// Validation, bounding cube, per-sample areas (k-d tree) and sorting.
+    pub setup: f64,
+    /// Right-hand sides, bands and the cascadic CG solve, all levels.
+    pub solve: f64,
+    /// Iso-value, marching cubes, densities and trimming.
+    pub extract: f64,
 }
 
 /// Screened Poisson surface from oriented points (normals pointing outward).
@@ -87,16 +107,24 @@ pub fn poisson_reconstruct(
     normals: &[[f64; 3]],
     params: &PoissonParams,
 ) -> Result<PoissonResult> {
+    let t0 = std::time::Instant::now();
     validate(points, normals, params)?;
     let frame = Frame::new(points, params.scale)?;
     let samples = Samples::new(points, normals, &frame, params)?;
+    // Σ a_s n_s·(p_s − c) ≈ ∫ n·x dA = 3V: positive for outward normals. The screening target
+    // takes its sign, so inward normals give a consistent χ ≈ −1 inside and a surface whose
+    // signed volume is negative, instead of a conflict between the two terms.
+    let kappa = 0.5 * samples.orientation().signum();
     let depth = params.depth as usize;
     let base = (params.base_depth as usize).clamp(1, depth);
+    let t_setup = t0.elapsed().as_secs_f64();
     let mut x: Vec<f32> = Vec::new();
     let mut prev: Option<Level> = None;
     let mut residual = 0.0;
+    let mut active = 0;
     for d in base..=depth {
-        let level = Level::new(d, &samples, params.point_weight);
+        let band = (d > base && params.band_cells > 0).then_some(params.band_cells as usize);
+        let level = Level::new(d, &samples, params.point_weight, kappa, band);
         let mut sol = match &prev {
             None => vec![0f32; level.len()],
             Some(coarse) => prolong(&x, coarse, &level),
@@ -110,16 +138,19 @@ pub fn poisson_reconstruct(
         };
         let tol = if d == base { 1e-7 } else { 1e-5 };
         residual = level.solve(&mut sol, iters, tol);
+        active = level.active();
         x = sol;
         prev = Some(level);
     }
     let level = prev.ok_or_else(|| Error::InvalidParameter("depth must be ≥ 1".into()))?;
+    let t_solve = t0.elapsed().as_secs_f64() - t_setup;
     let iso = samples.mean_value(&level, &x);
     let grid = marching_cubes(&x, [level.m; 3], iso as f32);
+    drop(x);
     let h = level.h;
     let vertices: Vec<[f64; 3]> = grid
         .vertices
-        .iter()
+        .par_iter()
         .map(|g| frame.to_world([g[0] * h, g[1] * h, g[2] * h]))
         .collect();
     let densities = samples.vertex_densities(&grid.vertices, depth);
@@ -133,11 +164,18 @@ pub fn poisson_reconstruct(
         Some(q) if q > 0.0 && !densities.is_empty() => trim(&mut mesh, densities, q),
         _ => densities,
     };
+    let t_extract = t0.elapsed().as_secs_f64() - t_setup - t_solve;
     Ok(PoissonResult {
         mesh,
         densities,
         iso_value: iso,
         relative_residual: residual,
+        active_nodes: active,
+        timings: PoissonTimings {
+            setup: t_setup,
+            solve: t_solve,
+            extract: t_extract,
+        },
     })
 }
 
@@ -295,27 +333,52 @@ impl Samples {
         sum / self.pos.len() as f64
     }
 
-    /// Sample counts splatted (trilinear) at depth − 1, interpolated at grid-unit vertex
-    /// positions of the finest level.
+    /// Σ a_s n_s·(p_s − centroid): three times the enclosed volume for outward normals.
+    fn orientation(&self) -> f64 {
+        let n = self.pos.len() as f64;
+        let c: [f64; 3] = std::array::from_fn(|a| self.pos.iter().map(|p| p[a]).sum::<f64>() / n);
+        (0..self.pos.len())
+            .map(|s| {
+                (0..3)
+                    .map(|a| self.area[s] * self.nrm[s][a] * (self.pos[s][a] - c[a]))
+                    .sum::<f64>()
+            })
+            .sum()
+    }
+
+    /// Multi-scale sample density at grid-unit vertex positions of depth `depth` (see
+    /// [`PoissonResult::densities`]).
     fn vertex_densities(&self, grid_vertices: &[[f64; 3]], depth: usize) -> Vec<f64> {
-        let dd = depth.saturating_sub(1).max(1);
-        let n = 1usize << dd;
-        let m = n + 1;
-        let mut count = vec![0f64; m * m * m];
-        for p in &self.pos {
-            let (b, w) = trilinear(p, n);
-            for c in 0..8 {
-                count[b + corner(c, m)] += weight(&w, c);
-            }
-        }
+        let top = depth.saturating_sub(1).max(1);
+        let levels: Vec<(usize, f64, Vec<f32>)> = (2.min(top)..=top)
+            .into_par_iter()
+            .map(|dd| {
+                let n = 1usize << dd;
+                let m = n + 1;
+                let mut count = vec![0f32; m * m * m];
+                for p in &self.pos {
+                    let (b, w) = trilinear(p, n);
+                    for c in 0..8 {
+                        count[b + corner(c, m)] += weight(&w, c) as f32;
+                    }
+                }
+                (n, 0.25f64.powi((top - dd) as i32), count)
+            })
+            .collect();
         let nf = (1usize << depth) as f64;
         grid_vertices
             .par_iter()
             .map(|g| {
                 let u = g.map(|v| v / nf);
-                let (b, w) = trilinear(&u, n);
-                (0..8)
-                    .map(|c| count[b + corner(c, m)] * weight(&w, c))
+                levels
+                    .iter()
+                    .map(|(n, scale, count)| {
+                        let (b, w) = trilinear(&u, *n);
+                        let s: f64 = (0..8)
+                            .map(|c| f64::from(count[b + corner(c, n + 1)]) * weight(&w, c))
+                            .sum();
+                        s * scale
+                    })
                     .sum()
             })
             .collect()
@@ -345,7 +408,8 @@ fn weight(f: &[f64; 3], c: usize) -> f64 {
     w(0, c & 1) * w(1, (c >> 1) & 1) * w(2, (c >> 2) & 1)
 }
 
-/// One grid of the cascade: the right-hand side, the Jacobi diagonal and the screening data.
+/// One grid of the cascade: the right-hand side, the Jacobi diagonal, the screening data and
+/// the active node segments the solver touches.
 struct Level {
     n: usize,
     m: usize,
@@ -359,12 +423,38 @@ struct Level {
     sfrac: Vec<[f32; 3]>,
     /// Sample ranges per lower-node z layer (layer k: `layer_start[k]..layer_start[k+1]`).
     layer_start: Vec<usize>,
+    /// Disjoint, sorted runs `start..end` of node indices (along x) the solver updates; all
+    /// other nodes keep their value (boundary nodes 0, nodes outside the band the prolonged
+    /// coarse solution).
+    segments: Vec<(usize, usize)>,
+}
+
+/// A raw pointer that rayon tasks may share; every use writes a range no other task touches.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f32);
+// SAFETY: used only to write disjoint segments of one slice from parallel tasks.
+unsafe impl Send for SharedMut {}
+// SAFETY: as above.
+unsafe impl Sync for SharedMut {}
+
+impl SharedMut {
+    /// The mutable subslice `a..b`.
+    ///
+    /// # Safety
+    /// The caller guarantees `a..b` lies inside the slice this pointer came from and that no
+    /// other live reference overlaps it.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn range(&self, a: usize, b: usize) -> &mut [f32] {
+        // SAFETY: guaranteed by the caller.
+        unsafe { std::slice::from_raw_parts_mut(self.0.add(a), b - a) }
+    }
 }
 
 impl Level {
-    fn new(d: usize, s: &Samples, alpha: f64) -> Self {
+    fn new(d: usize, s: &Samples, alpha: f64, kappa: f64, band: Option<usize>) -> Self {
         let n = 1usize << d;
         let m = n + 1;
+        let mm = m * m;
         let h = 1.0 / n as f64;
         let screen = alpha * (n as f64) * s.mean_area / h;
         let ns = s.pos.len();
@@ -377,15 +467,15 @@ impl Level {
         }
         let mut layer_start = vec![0usize; m + 1];
         for &b in &sbase {
-            layer_start[b as usize / (m * m) + 1] += 1;
+            layer_start[b as usize / mm + 1] += 1;
         }
         for k in 0..m {
             layer_start[k + 1] += layer_start[k];
         }
-        let mut rhs = vec![0f64; m * m * m];
-        let mut diag = vec![0f64; m * m * m];
+        let mut rhs = vec![0f32; m * mm];
+        let mut diag = vec![6f32; m * mm];
         let inv_h2 = 1.0 / (h * h);
-        let step = [1usize, m, m * m];
+        let step = [1usize, m, mm];
         for (si, p) in s.pos.iter().enumerate() {
             // Divergence of the staggered normal field: edge e (lower node i, axis a) carries
             // V_e = a_s·(−n_a)·T_e/h³; b_i += h·(V_{i−e_a} − V_i).
@@ -402,12 +492,10 @@ impl Level {
                     f[b] = g - i as f64;
                 }
                 let v = an * s.nrm[si][a];
+                let origin = base[2] * mm + base[1] * m + base[0];
                 for c in 0..8 {
-                    let t = weight(&f, c) * v;
-                    let node = (base[2] + ((c >> 2) & 1)) * m * m
-                        + (base[1] + ((c >> 1) & 1)) * m
-                        + base[0]
-                        + (c & 1);
+                    let t = (weight(&f, c) * v) as f32;
+                    let node = origin + corner(c, m);
                     rhs[node] += t;
                     rhs[node + step[a]] -= t;
                 }
@@ -415,24 +503,32 @@ impl Level {
             let (b, w) = trilinear(p, n);
             for c in 0..8 {
                 let wc = weight(&w, c);
-                rhs[b + corner(c, m)] += screen * 0.5 * wc;
-                diag[b + corner(c, m)] += screen * wc * wc;
+                rhs[b + corner(c, m)] += (screen * kappa * wc) as f32;
+                diag[b + corner(c, m)] += (screen * wc * wc) as f32;
             }
         }
-        let interior = |idx: usize| {
-            let (i, j, k) = (idx % m, (idx / m) % m, idx / (m * m));
-            i > 0 && j > 0 && k > 0 && i < n && j < n && k < n
+        // Dirichlet boundary: rhs 0, diagonal 1 (never used).
+        let zero_boundary = |v: &mut [f32], fill: f32| {
+            v[..mm].fill(fill);
+            v[(m - 1) * mm..].fill(fill);
+            for k in 1..m - 1 {
+                let slab = &mut v[k * mm..(k + 1) * mm];
+                slab[..m].fill(fill);
+                slab[(m - 1) * m..].fill(fill);
+                for j in 1..m - 1 {
+                    slab[j * m] = fill;
+                    slab[j * m + m - 1] = fill;
+                }
+            }
         };
-        let rhs = rhs
-            .par_iter()
-            .enumerate()
-            .map(|(i, &v)| if interior(i) { v as f32 } else { 0.0 })
-            .collect();
-        let diag = diag
-            .par_iter()
-            .enumerate()
-            .map(|(i, &v)| if interior(i) { (6.0 + v) as f32 } else { 1.0 })
-            .collect();
+        zero_boundary(&mut rhs, 0.0);
+        zero_boundary(&mut diag, 1.0);
+        let segments = match band {
+            None => (1..n)
+                .flat_map(|k| (1..n).map(move |j| (k * mm + j * m + 1, k * mm + j * m + n)))
+                .collect(),
+            Some(b) => band_segments(&sbase, n, b),
+        };
         Self {
             n,
             m,
@@ -443,11 +539,17 @@ impl Level {
             sbase,
             sfrac,
             layer_start,
+            segments,
         }
     }
 
     fn len(&self) -> usize {
         self.m * self.m * self.m
+    }
+
+    /// Nodes the solver updates.
+    fn active(&self) -> usize {
+        self.segments.iter().map(|(a, b)| b - a).sum()
     }
 
     /// χ at sample `s` (trilinear).
@@ -459,45 +561,32 @@ impl Level {
             .sum()
     }
 
-    /// y = A·x (7-point Laplacian on interior nodes plus screening); returns x·y.
+    /// y = A·x on the active segments (7-point Laplacian plus screening); returns Σ x·y over
+    /// them. Entries of `y` outside the segments are left as they are.
     fn apply(&self, x: &[f32], y: &mut [f32]) -> f64 {
         let m = self.m;
         let mm = m * m;
-        let n = self.n;
-        let mut dot: f64 = y
-            .par_chunks_mut(mm)
-            .enumerate()
-            .map(|(k, slab)| {
-                if k == 0 || k == n {
-                    slab.fill(0.0);
-                    return 0.0;
+        let out = SharedMut(y.as_mut_ptr());
+        let mut dot: f64 = self
+            .segments
+            .par_iter()
+            .with_min_len(64)
+            .map(|&(a, b)| {
+                // SAFETY: segments are disjoint ranges inside `y`.
+                let row = unsafe { out.range(a, b) };
+                let mut acc = 0f32;
+                for (o, c) in row.iter_mut().zip(a..b) {
+                    let v = 6.0 * x[c]
+                        - x[c - 1]
+                        - x[c + 1]
+                        - x[c - m]
+                        - x[c + m]
+                        - x[c - mm]
+                        - x[c + mm];
+                    *o = v;
+                    acc += v * x[c];
                 }
-                let mut acc = 0f64;
-                for j in 0..m {
-                    let row = &mut slab[j * m..(j + 1) * m];
-                    if j == 0 || j == n {
-                        row.fill(0.0);
-                        continue;
-                    }
-                    let o = k * mm + j * m;
-                    row[0] = 0.0;
-                    row[n] = 0.0;
-                    let mut racc = 0f32;
-                    for i in 1..n {
-                        let c = o + i;
-                        let v = 6.0 * x[c]
-                            - x[c - 1]
-                            - x[c + 1]
-                            - x[c - m]
-                            - x[c + m]
-                            - x[c - mm]
-                            - x[c + mm];
-                        row[i] = v;
-                        racc += v * x[c];
-                    }
-                    acc += f64::from(racc);
-                }
-                acc
+                f64::from(acc)
             })
             .sum();
         dot += self.add_screening(x, y);
@@ -553,31 +642,37 @@ impl Level {
         total
     }
 
-    /// Jacobi-preconditioned CG from `x`; at most `iters` iterations, stops when
-    /// ‖r‖ ≤ tol·‖b‖. Returns the final relative residual.
+    /// Jacobi-preconditioned CG on the active nodes, from `x` (the other nodes are fixed); at
+    /// most `iters` iterations, stops when ‖r‖ ≤ tol·‖b‖. Returns the final relative residual.
     fn solve(&self, x: &mut [f32], iters: usize, tol: f64) -> f64 {
         let len = self.len();
+        let segs = &self.segments;
         let mut q = vec![0f32; len];
+        let mut r = vec![0f32; len];
+        let mut p = vec![0f32; len];
         self.apply(x, &mut q);
-        let mut r: Vec<f32> = self.rhs.par_iter().zip(&q).map(|(b, ax)| b - ax).collect();
-        let bnorm = self
-            .rhs
+        let (rp, pp) = (SharedMut(r.as_mut_ptr()), SharedMut(p.as_mut_ptr()));
+        let (bb, rz0, rr0) = segs
             .par_iter()
-            .map(|&v| f64::from(v) * f64::from(v))
-            .sum::<f64>()
-            .sqrt()
-            .max(1e-300);
-        let mut p: Vec<f32> = r.par_iter().zip(&self.diag).map(|(r, d)| r / d).collect();
-        let mut rz: f64 = r
-            .par_iter()
-            .zip(&p)
-            .map(|(&a, &b)| f64::from(a) * f64::from(b))
-            .sum();
-        let mut rnorm = r
-            .par_iter()
-            .map(|&v| f64::from(v) * f64::from(v))
-            .sum::<f64>()
-            .sqrt();
+            .with_min_len(64)
+            .map(|&(a, b)| {
+                // SAFETY: disjoint segments.
+                let (rs, ps) = unsafe { (rp.range(a, b), pp.range(a, b)) };
+                let mut acc = (0f64, 0f64, 0f64);
+                for (t, c) in (a..b).enumerate() {
+                    let bv = f64::from(self.rhs[c]);
+                    rs[t] = self.rhs[c] - q[c];
+                    ps[t] = rs[t] / self.diag[c];
+                    acc.0 += bv * bv;
+                    acc.1 += f64::from(rs[t]) * f64::from(ps[t]);
+                    acc.2 += f64::from(rs[t]) * f64::from(rs[t]);
+                }
+                acc
+            })
+            .reduce(|| (0.0, 0.0, 0.0), |u, v| (u.0 + v.0, u.1 + v.1, u.2 + v.2));
+        let bnorm = bb.sqrt().max(1e-300);
+        let mut rz = rz0;
+        let mut rnorm = rr0.sqrt();
         for _ in 0..iters {
             if rnorm <= tol * bnorm || rz <= 0.0 {
                 break;
@@ -587,34 +682,118 @@ impl Level {
                 break;
             }
             let alpha = (rz / pq) as f32;
-            let (rz_new, rr): (f64, f64) = x
-                .par_chunks_mut(4096)
-                .zip(r.par_chunks_mut(4096))
-                .zip(p.par_chunks(4096).zip(q.par_chunks(4096)))
-                .zip(self.diag.par_chunks(4096))
-                .map(|(((xc, rc), (pc, qc)), dc)| {
-                    let mut a = 0f64;
-                    let mut b = 0f64;
-                    for i in 0..xc.len() {
-                        xc[i] += alpha * pc[i];
-                        rc[i] -= alpha * qc[i];
-                        let z = rc[i] / dc[i];
-                        a += f64::from(rc[i]) * f64::from(z);
-                        b += f64::from(rc[i]) * f64::from(rc[i]);
+            let (xp, rp) = (SharedMut(x.as_mut_ptr()), SharedMut(r.as_mut_ptr()));
+            let (rz_new, rr): (f64, f64) = segs
+                .par_iter()
+                .with_min_len(64)
+                .map(|&(a, b)| {
+                    // SAFETY: disjoint segments.
+                    let (xs, rs) = unsafe { (xp.range(a, b), rp.range(a, b)) };
+                    let mut acc = (0f64, 0f64);
+                    for (t, c) in (a..b).enumerate() {
+                        xs[t] += alpha * p[c];
+                        rs[t] -= alpha * q[c];
+                        let z = rs[t] / self.diag[c];
+                        acc.0 += f64::from(rs[t]) * f64::from(z);
+                        acc.1 += f64::from(rs[t]) * f64::from(rs[t]);
                     }
-                    (a, b)
+                    acc
                 })
                 .reduce(|| (0.0, 0.0), |u, v| (u.0 + v.0, u.1 + v.1));
             let beta = (rz_new / rz) as f32;
             rz = rz_new;
             rnorm = rr.sqrt();
-            p.par_iter_mut()
-                .zip(&r)
-                .zip(&self.diag)
-                .for_each(|((pv, rv), dv)| *pv = rv / dv + beta * *pv);
+            let pp = SharedMut(p.as_mut_ptr());
+            segs.par_iter().with_min_len(64).for_each(|&(a, b)| {
+                // SAFETY: disjoint segments.
+                let ps = unsafe { pp.range(a, b) };
+                for (t, c) in (a..b).enumerate() {
+                    ps[t] = r[c] / self.diag[c] + beta * ps[t];
+                }
+            });
         }
         rnorm / bnorm
     }
+}
+
+/// Runs of interior nodes within `band` nodes of a cell holding a sample (sample lower nodes
+/// `sbase` on a grid of `n` cells), by separable dilation of a node mask.
+fn band_segments(sbase: &[u32], n: usize, band: usize) -> Vec<(usize, usize)> {
+    let m = n + 1;
+    let mm = m * m;
+    let mut seed = vec![0u8; m * mm];
+    for &b in sbase {
+        seed[b as usize] = 1;
+    }
+    // Cell (lower node b) covers nodes b..b+1 per axis: dilate by [−band, band + 1].
+    let dilate_line = |src: &[u8], dst: &mut [u8], len: usize, stride: usize| {
+        let mut last: isize = isize::MIN / 2;
+        for i in 0..len {
+            if src[i * stride] != 0 {
+                last = i as isize;
+            }
+            if i as isize - last <= band as isize + 1 {
+                dst[i * stride] = 1;
+            }
+        }
+        let mut next: isize = isize::MAX / 2;
+        for i in (0..len).rev() {
+            if src[i * stride] != 0 {
+                next = i as isize;
+            }
+            if next - i as isize <= band as isize {
+                dst[i * stride] = 1;
+            }
+        }
+    };
+    let mut tmp = vec![0u8; m * mm];
+    // x then y, per slab.
+    seed.par_chunks_mut(mm)
+        .zip(tmp.par_chunks_mut(mm))
+        .for_each(|(s, t)| {
+            for j in 0..m {
+                dilate_line(&s[j * m..(j + 1) * m], &mut t[j * m..(j + 1) * m], m, 1);
+            }
+            s.fill(0);
+            for i in 0..m {
+                dilate_line(&t[i..], &mut s[i..], m, m);
+            }
+        });
+    // z: node k is active when any slab in k−band−1 ..= k+band holds a mark.
+    let src = &seed;
+    let mask: Vec<u8> = (0..m)
+        .into_par_iter()
+        .flat_map_iter(|k| {
+            let lo = k.saturating_sub(band + 1);
+            let hi = (k + band).min(m - 1);
+            let mut out = vec![0u8; mm];
+            for kk in lo..=hi {
+                for (o, &v) in out.iter_mut().zip(&src[kk * mm..(kk + 1) * mm]) {
+                    *o |= v;
+                }
+            }
+            out
+        })
+        .collect();
+    let mut segs = Vec::new();
+    for k in 1..n {
+        for j in 1..n {
+            let row = k * mm + j * m;
+            let mut i = 1;
+            while i < n {
+                if mask[row + i] != 0 {
+                    let a = i;
+                    while i < n && mask[row + i] != 0 {
+                        i += 1;
+                    }
+                    segs.push((row + a, row + i));
+                } else {
+                    i += 1;
+                }
+            }
+        }
+    }
+    segs
 }
 
 /// Trilinear prolongation of a coarse solution onto the next finer level (exact for the
