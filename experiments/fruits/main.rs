@@ -139,6 +139,34 @@ fn color_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> R
     ))
 }
 
+/// The fitting floor: spheres fitted to the ground-truth apple points (instance ids), one
+/// cluster per apple, so segmentation errors are out of the picture.
+fn truth_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> Result<Found> {
+    let t = Instant::now();
+    let cloud = &scene.cloud;
+    let (Some(labels), Some(inst)) = (&cloud.labels, &cloud.instances) else {
+        bail!("the synthetic scene has no labels");
+    };
+    let mut by_instance: std::collections::BTreeMap<i32, Vec<usize>> = Default::default();
+    for i in 0..cloud.len() {
+        if labels[i] == pomona::Class::Apple.id() && inst[i] >= 0 {
+            by_instance.entry(inst[i]).or_default().push(i);
+        }
+    }
+    let clusters: Vec<Vec<usize>> = by_instance
+        .into_values()
+        .filter(|c| c.len() >= params.clusters.min_size)
+        .collect();
+    let fruits = locate_fruits(&cloud.positions, &clusters, [0.0; 3], params)?;
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    Ok((
+        fruits.iter().map(|f| f.sphere).collect(),
+        fruits.iter().map(|f| f.visible_fraction).collect(),
+        fruits.iter().map(|f| f.blocked).collect(),
+        ms,
+    ))
+}
+
 fn score(tally: &mut Tally, scene: &pomona::synth::OrchardScene, found: &Found, min_points: usize) {
     let (spheres, vis, blocked, ms) = found;
     let lighting = scene.truth.sensor.light.lighting;
@@ -162,6 +190,30 @@ fn score(tally: &mut Tally, scene: &pomona::synth::OrchardScene, found: &Found, 
     tally.fruits += spheres.len();
     tally.sphere_ms.push(*ms);
     tally.points.push(scene.cloud.len());
+    if std::env::var_os("H5_DIAG").is_some() {
+        for (m, t) in matches.iter().zip(&truth) {
+            if let Some(f) = m.fruit {
+                let s = &spheres[f];
+                let d = [
+                    s.center[0] - t.center[0],
+                    s.center[1] - t.center[1],
+                    s.center[2] - t.center[2],
+                ];
+                let z = (t.center[0].powi(2) + t.center[1].powi(2) + t.center[2].powi(2)).sqrt();
+                let u = [t.center[0] / z, t.center[1] / z, t.center[2] / z];
+                let along = d[0] * u[0] + d[1] * u[1] + d[2] * u[2];
+                let lat = ((d[0].powi(2) + d[1].powi(2) + d[2].powi(2)) - along * along)
+                    .max(0.0)
+                    .sqrt();
+                eprintln!(
+                    "DIAG {z:.3} {:.2} {:.2} {:.2}",
+                    along * 1e3,
+                    lat * 1e3,
+                    m.radius_error * 1e3
+                );
+            }
+        }
+    }
     for (m, &(vf, is_blocked)) in matches.iter().zip(&meta) {
         let found = m
             .fruit
@@ -234,6 +286,7 @@ fn main() -> Result<()> {
     let args = parse_args()?;
     let params = LocateParams::default();
     let mut color = Tally::default();
+    let mut oracle = Tally::default();
     let t0 = Instant::now();
     for i in 0..args.scenes {
         let mut p = OrchardParams::from_seed(args.seed + i as u64);
@@ -255,6 +308,8 @@ fn main() -> Result<()> {
             found.3
         );
         score(&mut color, &scene, &found, args.min_points);
+        let floor = truth_method(&scene, &params)?;
+        score(&mut oracle, &scene, &floor, args.min_points);
     }
     let mut out = String::new();
     let _ = writeln!(
@@ -280,6 +335,11 @@ fn main() -> Result<()> {
         &mut out,
         "Colour threshold (R − G, Otsu) → Euclidean clusters → RANSAC spheres",
         &color,
+    );
+    table(
+        &mut out,
+        "Fitting floor: ground-truth apple points (one cluster per apple instance) → RANSAC spheres",
+        &oracle,
     );
     if let Some(parent) = args.out.parent() {
         std::fs::create_dir_all(parent)?;

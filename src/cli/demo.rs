@@ -4,8 +4,10 @@
 //! directory. It is a synthetic Kinect v2 view of an apple tree (tree seed 7, 1.2 m, front-lit)
 //! with ground-truth labels. The demo runs the project's default preprocessing chain (depth
 //! pass-through, statistical outlier removal, 5 mm voxel grid, normals) and prints what each
-//! stage did and what the cloud holds before and after. Classification joins this command once
-//! the classifier issue lands.
+//! stage did and what the cloud holds before and after. Then, when the default model
+//! (`models/default.json`) is present, it predicts the scene with it and prints the per-class
+//! recall, precision and accuracy of the per-point labels against the ground truth
+//! (`pomona::metrics`, Table 4 semantics), and the fruits located in the predicted apples.
 
 use anyhow::Context;
 use pomona::Class;
@@ -78,6 +80,88 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(path) = args.output {
         pomona::io::write_cloud(&path, &out)?;
         println!("wrote {}", path.display());
+    }
+    predict_and_locate(&cloud)
+}
+
+/// Prediction with the default model, per-class metrics against the ground truth, fruits.
+fn predict_and_locate(cloud: &PointCloud) -> anyhow::Result<()> {
+    use pomona::metrics::ConfusionMatrix;
+    use pomona::pipeline::fruits::{FruitMethod, FruitOptions, find_fruits};
+    let (model, path) = match super::predict::load_model(None) {
+        Ok(m) => m,
+        Err(e) => {
+            println!("predict: skipped ({e:#})");
+            return Ok(());
+        }
+    };
+    let t = Instant::now();
+    let scene = find_fruits(
+        cloud,
+        Some(&model),
+        &FruitOptions {
+            method: FruitMethod::Model,
+            ..FruitOptions::default()
+        },
+    )?;
+    let seconds = t.elapsed().as_secs_f64();
+    let Some(pred) = &scene.prediction else {
+        anyhow::bail!("the model method returned no prediction");
+    };
+    println!(
+        "predict with {} ({} segments) and locate fruits: {:.2} s",
+        path.display(),
+        pred.segments.len(),
+        seconds
+    );
+    if let Some(truth) = &cloud.labels {
+        let (mut t_ids, mut p_ids) = (Vec::new(), Vec::new());
+        for (&t, &p) in truth.iter().zip(&pred.labels) {
+            if matches!(
+                Class::from_id(t),
+                Some(Class::Apple | Class::Branch | Class::Leaf)
+            ) {
+                t_ids.push(t as usize);
+                p_ids.push(p.clamp(0, 3) as usize);
+            }
+        }
+        let cm = ConfusionMatrix::from_labels(&t_ids, &p_ids, 4)?;
+        println!(
+            "  per point vs ground truth (tree points; 'other' = not in a classified segment):"
+        );
+        println!("  class    recall  precision  accuracy");
+        for c in Class::TREE {
+            let m = cm.class_metrics(c.id() as usize)?;
+            println!(
+                "  {:<7} {:>6.1} % {:>8.1} % {:>8.1} %",
+                c.name(),
+                100.0 * m.recall.value(),
+                100.0 * m.precision.value(),
+                100.0 * m.accuracy.value()
+            );
+        }
+        println!(
+            "  overall accuracy {:.1} % of {} tree points",
+            100.0 * cm.overall_accuracy().value(),
+            t_ids.len()
+        );
+    }
+    println!(
+        "  fruits: {} located ({} blocked) from {} apple points",
+        scene.fruits.len(),
+        scene.fruits.iter().filter(|f| f.blocked).count(),
+        scene.fruit_points
+    );
+    for f in scene.fruits.iter().take(10) {
+        println!(
+            "    centre ({:+.3}, {:+.3}, {:+.3}) m, diameter {:.1} mm, {} inliers, visible {:.0} %",
+            f.center[0],
+            f.center[1],
+            f.center[2],
+            f.diameter * 1e3,
+            f.inliers,
+            100.0 * f.visible_fraction
+        );
     }
     Ok(())
 }

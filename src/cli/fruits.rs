@@ -1,0 +1,253 @@
+//! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
+//! [--mesh SPHERES.ply] [--units m|mm|auto]`: the centre, radius, diameter, inlier count, RMS
+//! residual, estimated visible fraction and blocked flag of every apple (ALGORITHMS.md §10).
+//! Lengths in the JSON/CSV are metres, in the scan's own frame. The optional mesh holds one
+//! sphere per fruit in the scan's own units, so it overlays the scan in a viewer (red: visible,
+//! orange: blocked).
+
+use anyhow::bail;
+use pomona::TriangleMesh;
+use pomona::pipeline::Units;
+use pomona::pipeline::fruits::{FruitMethod, FruitOptions, FruitScene, find_fruits};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use super::predict::{UnitArg, load_model};
+
+/// How fruit points are chosen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodArg {
+    /// The classifier's apple segments (the full pipeline).
+    Model,
+    /// R − G above an Otsu threshold (Mai et al.), no model.
+    ColorThreshold,
+}
+
+/// Arguments of `pomona fruits`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Scan (PLY, PCD, XYZ/TXT) with colours.
+    pub input: PathBuf,
+    /// Output table: `.json` or `.csv`.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Model file (default: models/default.json of the source tree).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Where fruit points come from.
+    #[arg(long, value_enum, default_value_t = MethodArg::Model)]
+    pub method: MethodArg,
+    /// Also write the fitted spheres as a triangle mesh (PLY/OBJ/STL by extension).
+    #[arg(long)]
+    pub mesh: Option<PathBuf>,
+    /// Unit of the input coordinates.
+    #[arg(long, value_enum)]
+    pub units: Option<UnitArg>,
+    /// RANSAC seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+#[derive(Serialize)]
+struct Report<'a> {
+    input: String,
+    method: &'static str,
+    units: Units,
+    points: usize,
+    fruit_points: usize,
+    clusters: usize,
+    threshold: Option<f64>,
+    fruits: &'a [pomona::pipeline::fruits::FruitSummary],
+    timings: &'a [pomona::pipeline::predict::StageTiming],
+    warnings: &'a [String],
+}
+
+fn csv(scene: &FruitScene) -> String {
+    let mut s = String::from(
+        "id,center_x,center_y,center_z,radius,diameter,inliers,rms,visible_fraction,blocked,blocked_by\n",
+    );
+    for f in &scene.fruits {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            f.id,
+            f.center[0],
+            f.center[1],
+            f.center[2],
+            f.radius,
+            f.diameter,
+            f.inliers,
+            f.rms,
+            f.visible_fraction,
+            f.blocked,
+            match f.blocked_by {
+                pomona::pipeline::fruits::BlockedSource::Classifier => "classifier",
+                pomona::pipeline::fruits::BlockedSource::VisibleFraction => "visible-fraction",
+            }
+        );
+    }
+    s
+}
+
+/// One UV sphere per fruit (12 rings × 24 segments), scaled by `scale` (metres → input units).
+fn sphere_mesh(scene: &FruitScene, scale: f64) -> TriangleMesh {
+    let (rings, segs) = (12usize, 24usize);
+    let mut vertices = Vec::new();
+    let mut colors = Vec::new();
+    let mut faces = Vec::new();
+    for f in &scene.fruits {
+        let base = vertices.len() as u32;
+        let color = if f.blocked {
+            [1.0, 0.6, 0.1]
+        } else {
+            [0.86, 0.12, 0.12]
+        };
+        for i in 0..=rings {
+            let theta = std::f64::consts::PI * i as f64 / rings as f64;
+            for j in 0..segs {
+                let phi = std::f64::consts::TAU * j as f64 / segs as f64;
+                let d = [
+                    theta.sin() * phi.cos(),
+                    theta.sin() * phi.sin(),
+                    theta.cos(),
+                ];
+                vertices.push([
+                    (f.center[0] + f.radius * d[0]) * scale,
+                    (f.center[1] + f.radius * d[1]) * scale,
+                    (f.center[2] + f.radius * d[2]) * scale,
+                ]);
+                colors.push(color);
+            }
+        }
+        for i in 0..rings {
+            for j in 0..segs {
+                let a = base + (i * segs + j) as u32;
+                let b = base + (i * segs + (j + 1) % segs) as u32;
+                let c = a + segs as u32;
+                let d = b + segs as u32;
+                faces.push([a, c, b]);
+                faces.push([b, c, d]);
+            }
+        }
+    }
+    TriangleMesh {
+        vertices,
+        faces,
+        vertex_normals: None,
+        vertex_colors: Some(colors),
+    }
+}
+
+/// Runs `pomona fruits`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let t_all = Instant::now();
+    let ext = args
+        .output
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if !matches!(ext.as_deref(), Some("json" | "csv")) {
+        bail!(
+            "{}: the output must end in .json or .csv",
+            args.output.display()
+        );
+    }
+    let method = match args.method {
+        MethodArg::Model => FruitMethod::Model,
+        MethodArg::ColorThreshold => FruitMethod::ColorThreshold,
+    };
+    let model = match method {
+        FruitMethod::Model => Some(load_model(args.model.as_deref())?.0),
+        FruitMethod::ColorThreshold => match &args.model {
+            Some(p) => Some(load_model(Some(p))?.0),
+            None => None,
+        },
+    };
+    let cloud = pomona::io::read_cloud(&args.input)?;
+    let mut opts = FruitOptions {
+        method,
+        units: args.units.map(UnitArg::units),
+        ..FruitOptions::default()
+    };
+    opts.locate.spheres.ransac.seed = args.seed;
+    let scene = find_fruits(&cloud, model.as_ref(), &opts)?;
+    let body = if ext.as_deref() == Some("csv") {
+        csv(&scene).into_bytes()
+    } else {
+        let r = Report {
+            input: args.input.display().to_string(),
+            method: method.name(),
+            units: scene.units,
+            points: scene.points,
+            fruit_points: scene.fruit_points,
+            clusters: scene.clusters,
+            threshold: scene.threshold,
+            fruits: &scene.fruits,
+            timings: &scene.timings,
+            warnings: &scene.warnings,
+        };
+        let mut b = serde_json::to_vec_pretty(&r)?;
+        b.push(b'\n');
+        b
+    };
+    pomona::atomic::write_bytes_atomic(&args.output, &body)?;
+    if let Some(m) = &args.mesh {
+        let scale = if scene.units == Units::Millimetres {
+            1000.0
+        } else {
+            1.0
+        };
+        pomona::io::write_mesh(m, &sphere_mesh(&scene, scale))?;
+    }
+    println!(
+        "{}: {} points, {} fruit points ({}), {} clusters, {} fruits ({} blocked)",
+        args.input.display(),
+        scene.points,
+        scene.fruit_points,
+        method.name(),
+        scene.clusters,
+        scene.fruits.len(),
+        scene.fruits.iter().filter(|f| f.blocked).count()
+    );
+    for f in scene.fruits.iter().take(20) {
+        println!(
+            "  #{:<3} centre ({:+.3}, {:+.3}, {:+.3}) m  diameter {:.1} mm  {} inliers  rms {:.1} mm  visible {:.0} %{}",
+            f.id,
+            f.center[0],
+            f.center[1],
+            f.center[2],
+            f.diameter * 1e3,
+            f.inliers,
+            f.rms * 1e3,
+            f.visible_fraction * 100.0,
+            if f.blocked { "  blocked" } else { "" }
+        );
+    }
+    if scene.fruits.len() > 20 {
+        println!(
+            "  … {} more in {}",
+            scene.fruits.len() - 20,
+            args.output.display()
+        );
+    }
+    let stages: Vec<String> = scene
+        .timings
+        .iter()
+        .map(|t| format!("{} {:.0} ms", t.stage, t.seconds * 1e3))
+        .collect();
+    println!(
+        "  time: {} ({:.2} s in total)",
+        stages.join(", "),
+        t_all.elapsed().as_secs_f64()
+    );
+    for w in &scene.warnings {
+        println!("  warning: {w}");
+    }
+    println!("wrote {}", args.output.display());
+    if let Some(m) = &args.mesh {
+        println!("wrote {}", m.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,240 @@
+//! Fruit location on a whole scan (issue 7): which points are apple — by the classifier
+//! ([`FruitMethod::Model`], the pipeline of [`super::predict`]) or by Mai et al.'s R−G colour
+//! threshold ([`FruitMethod::ColorThreshold`]) — then Euclidean clusters of those points, every
+//! sphere in every cluster, fruits split across clusters merged ([`crate::fruit::locate`]).
+//!
+//! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
+//! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
+//! grid would throw most of that away and average the noise across the surface.
+//!
+//! The blocked flag (more than 50 % occluded) comes from the model's blocked-apple classifier
+//! (§8.6) when the model has one and the fruit's points lie in classified apple segments (the
+//! inlier-weighted vote of those segments), and otherwise from the estimated visible fraction
+//! (`< 0.5`). [`FruitSummary::blocked_by`] says which.
+
+use serde::Serialize;
+use std::time::Instant;
+
+use super::Units;
+use super::model::Model;
+use super::predict::{PredictOptions, ScenePrediction, StageTiming, predict_scene};
+use crate::class::Class;
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+use crate::fruit::{LocateParams, LocatedFruit, cluster_points, color_fruit_points, locate_fruits};
+use crate::segment::ColorThresholdParams;
+
+/// Which points are taken as fruit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FruitMethod {
+    /// The model's apple segments (the full pipeline).
+    #[default]
+    Model,
+    /// R − G above an Otsu threshold (Mai et al. 2015; no model needed).
+    ColorThreshold,
+}
+
+impl FruitMethod {
+    /// `model` or `color-threshold`.
+    pub fn name(self) -> &'static str {
+        match self {
+            FruitMethod::Model => "model",
+            FruitMethod::ColorThreshold => "color-threshold",
+        }
+    }
+}
+
+/// Options of [`find_fruits`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FruitOptions {
+    /// Fruit points from the model or the colour threshold.
+    pub method: FruitMethod,
+    /// Input units; `None`: the model's setting (auto-detect) or auto-detect.
+    pub units: Option<Units>,
+    /// Clustering, sphere fitting, visibility and the blocked rule.
+    pub locate: LocateParams,
+    /// The colour threshold of [`FruitMethod::ColorThreshold`].
+    pub color: ColorThresholdParams,
+}
+
+impl Default for FruitOptions {
+    fn default() -> Self {
+        FruitOptions {
+            method: FruitMethod::Model,
+            units: None,
+            locate: LocateParams::default(),
+            color: ColorThresholdParams::default(),
+        }
+    }
+}
+
+/// Where a fruit's blocked flag came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BlockedSource {
+    /// The model's blocked-apple classifier.
+    Classifier,
+    /// The estimated visible fraction (< 0.5 means blocked).
+    VisibleFraction,
+}
+
+/// One located fruit, as `pomona fruits` reports it. Lengths are metres.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FruitSummary {
+    /// Running number.
+    pub id: usize,
+    /// Sphere centre, in the frame of the input (metres).
+    pub center: [f64; 3],
+    /// Sphere radius.
+    pub radius: f64,
+    /// 2 × radius.
+    pub diameter: f64,
+    /// Supporting points.
+    pub inliers: usize,
+    /// RMS of ‖p − c‖ − r over the inliers.
+    pub rms: f64,
+    /// Estimated fraction of the silhouette seen.
+    pub visible_fraction: f64,
+    /// More than 50 % occluded.
+    pub blocked: bool,
+    /// Which rule set `blocked`.
+    pub blocked_by: BlockedSource,
+    /// Predicted segments holding its inliers (model method), ascending.
+    pub segments: Vec<usize>,
+}
+
+/// Everything [`find_fruits`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FruitScene {
+    /// How the fruit points were chosen.
+    pub method: FruitMethod,
+    /// Input unit.
+    pub units: Units,
+    /// Input points.
+    pub points: usize,
+    /// Points taken as fruit.
+    pub fruit_points: usize,
+    /// Clusters of fruit points.
+    pub clusters: usize,
+    /// The R − G threshold used (colour method).
+    pub threshold: Option<f64>,
+    /// The fruits.
+    pub fruits: Vec<FruitSummary>,
+    /// The located fruits with their inlier indices (into the input points).
+    pub located: Vec<LocatedFruit>,
+    /// The classifier's prediction (model method).
+    pub prediction: Option<ScenePrediction>,
+    /// Stage timings.
+    pub timings: Vec<StageTiming>,
+    /// Warnings from the prediction.
+    pub warnings: Vec<String>,
+}
+
+/// Locates every fruit of a scan. `model` is required for [`FruitMethod::Model`] and is also
+/// used, when given, for its units setting with the colour method. Fruits are reported in the
+/// input's frame in metres whatever the input unit.
+pub fn find_fruits(
+    cloud: &PointCloud,
+    model: Option<&Model>,
+    opts: &FruitOptions,
+) -> Result<FruitScene> {
+    if cloud.is_empty() {
+        return Err(Error::InvalidInput("the scan has no points".into()));
+    }
+    let mut timings = Vec::new();
+    let mut warnings = Vec::new();
+    let units = opts
+        .units
+        .or(model.map(|m| m.pipeline.units))
+        .unwrap_or(Units::Auto)
+        .resolve(cloud);
+    let metric = units.to_metres(cloud);
+    let viewpoint = metric.viewpoint.unwrap_or([0.0; 3]);
+    let t = Instant::now();
+    let (fruit_rows, threshold, prediction) = match opts.method {
+        FruitMethod::ColorThreshold => {
+            let (rows, thr) = color_fruit_points(&metric, &opts.color)?;
+            (rows, Some(thr), None)
+        }
+        FruitMethod::Model => {
+            let model = model
+                .ok_or_else(|| Error::InvalidParameter("the model method needs a model".into()))?;
+            let pred = predict_scene(cloud, model, &PredictOptions { units: Some(units) })?;
+            timings.extend(pred.timings.iter().cloned());
+            warnings.extend(pred.warnings.iter().cloned());
+            let rows: Vec<usize> = (0..pred.labels.len())
+                .filter(|&i| pred.labels[i] == Class::Apple.id())
+                .collect();
+            (rows, None, Some(pred))
+        }
+    };
+    timings.push(StageTiming {
+        stage: "fruit points".into(),
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    let t = Instant::now();
+    let clusters = cluster_points(&metric.positions, &fruit_rows, &opts.locate.clusters)?;
+    let located = locate_fruits(&metric.positions, &clusters, viewpoint, &opts.locate)?;
+    timings.push(StageTiming {
+        stage: "spheres".into(),
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    let fruits = located
+        .iter()
+        .enumerate()
+        .map(|(id, f)| summarise(id, f, prediction.as_ref()))
+        .collect();
+    Ok(FruitScene {
+        method: opts.method,
+        units,
+        points: cloud.len(),
+        fruit_points: fruit_rows.len(),
+        clusters: clusters.len(),
+        threshold,
+        fruits,
+        located,
+        prediction,
+        timings,
+        warnings,
+    })
+}
+
+fn summarise(id: usize, f: &LocatedFruit, pred: Option<&ScenePrediction>) -> FruitSummary {
+    let mut segments: Vec<usize> = Vec::new();
+    let (mut votes_blocked, mut votes_open) = (0usize, 0usize);
+    if let Some(p) = pred {
+        for &i in &f.inliers {
+            let s = p.point_segments[i];
+            if s < 0 {
+                continue;
+            }
+            let s = s as usize;
+            segments.push(s);
+            match p.segments[s].blocked {
+                Some(true) => votes_blocked += 1,
+                Some(false) => votes_open += 1,
+                None => {}
+            }
+        }
+    }
+    segments.sort_unstable();
+    segments.dedup();
+    let (blocked, blocked_by) = if votes_blocked + votes_open > 0 {
+        (votes_blocked > votes_open, BlockedSource::Classifier)
+    } else {
+        (f.blocked, BlockedSource::VisibleFraction)
+    };
+    FruitSummary {
+        id,
+        center: f.sphere.center,
+        radius: f.sphere.radius,
+        diameter: 2.0 * f.sphere.radius,
+        inliers: f.inliers.len(),
+        rms: f.rms,
+        visible_fraction: f.visible_fraction,
+        blocked,
+        blocked_by,
+        segments,
+    }
+}

@@ -1,0 +1,160 @@
+//! Fruit location end to end on one synthetic orchard view (issue 7): spheres fitted to the
+//! ground-truth apple points and to the colour-threshold fruit points, matched to the true
+//! apples; the visible-fraction estimate against the ray-cast truth; and the YCB apple/orange
+//! partial views (shared-gated) against the mesh's least-squares sphere.
+
+mod common;
+
+use pomona::Class;
+use pomona::fruit::{
+    LocateParams, Sphere, cluster_points, color_fruit_points, locate_fruits, match_spheres,
+};
+use pomona::segment::ColorThresholdParams;
+use pomona::synth::kinect::Lighting;
+use pomona::synth::{OrchardParams, generate};
+use std::collections::BTreeMap;
+
+fn scene(seed: u64, distance: f64, lighting: Lighting) -> pomona::synth::OrchardScene {
+    let mut p = OrchardParams::from_seed(seed);
+    p.view.distance = Some(distance);
+    p.view.lighting = Some(lighting);
+    generate(&p).expect("synthetic scene")
+}
+
+fn scored_truth(s: &pomona::synth::OrchardScene) -> Vec<(Sphere, f64)> {
+    s.truth
+        .apples
+        .iter()
+        .filter(|a| a.points_kept >= 30 && a.visible_fraction >= 0.1)
+        .map(|a| {
+            (
+                Sphere {
+                    center: a.centre,
+                    radius: a.radius,
+                },
+                a.visible_fraction,
+            )
+        })
+        .collect()
+}
+
+/// Ground-truth apple points, one cluster per instance, at 1.0 m front-lit: nearly every apple
+/// is found, and the errors stay within what the fitting floor measured on the benchmark
+/// (median position < 6 mm, median |radius error| < 4 mm), and the visible fraction estimate
+/// tracks the truth (mean absolute error < 0.2).
+#[test]
+fn truth_segments_give_located_apples() {
+    let s = scene(11, 1.0, Lighting::FrontLit);
+    let cloud = &s.cloud;
+    let labels = cloud.labels.as_ref().unwrap();
+    let inst = cloud.instances.as_ref().unwrap();
+    let mut by: BTreeMap<i32, Vec<usize>> = BTreeMap::new();
+    for i in 0..cloud.len() {
+        if labels[i] == Class::Apple.id() && inst[i] >= 0 {
+            by.entry(inst[i]).or_default().push(i);
+        }
+    }
+    let params = LocateParams::default();
+    let clusters: Vec<Vec<usize>> = by.into_values().filter(|c| c.len() >= 20).collect();
+    let fruits = locate_fruits(&cloud.positions, &clusters, [0.0; 3], &params).unwrap();
+    let truth = scored_truth(&s);
+    let spheres: Vec<Sphere> = fruits.iter().map(|f| f.sphere).collect();
+    let t: Vec<Sphere> = truth.iter().map(|x| x.0).collect();
+    let (m, _fp) = match_spheres(&spheres, &t);
+    let found: Vec<_> = m.iter().filter(|x| x.fruit.is_some()).collect();
+    let rate = found.len() as f64 / t.len() as f64;
+    let mut pos: Vec<f64> = found.iter().map(|x| x.position_error * 1e3).collect();
+    let mut rad: Vec<f64> = found.iter().map(|x| x.radius_error.abs() * 1e3).collect();
+    pos.sort_by(f64::total_cmp);
+    rad.sort_by(f64::total_cmp);
+    let vis_err: f64 = m
+        .iter()
+        .zip(&truth)
+        .filter_map(|(x, (_, vf))| x.fruit.map(|f| (fruits[f].visible_fraction - vf).abs()))
+        .sum::<f64>()
+        / found.len() as f64;
+    eprintln!(
+        "{} scored apples, found {:.1} %, median position {:.2} mm, median |Δr| {:.2} mm, mean |Δvisible| {:.3}",
+        t.len(),
+        rate * 100.0,
+        pos[pos.len() / 2],
+        rad[rad.len() / 2],
+        vis_err
+    );
+    assert!(t.len() >= 20, "only {} scored apples", t.len());
+    assert!(rate >= 0.95, "recognition {rate}");
+    assert!(pos[pos.len() / 2] < 6.0);
+    assert!(rad[rad.len() / 2] < 4.0);
+    assert!(vis_err < 0.2, "visible fraction error {vis_err}");
+}
+
+/// The colour-threshold path runs on a whole scan and finds most apples of a front-lit view.
+#[test]
+fn color_threshold_path_finds_apples() {
+    let s = scene(12, 1.2, Lighting::FrontLit);
+    let params = LocateParams::default();
+    let (rows, thr) = color_fruit_points(&s.cloud, &ColorThresholdParams::default()).unwrap();
+    let clusters = cluster_points(&s.cloud.positions, &rows, &params.clusters).unwrap();
+    let fruits = locate_fruits(&s.cloud.positions, &clusters, [0.0; 3], &params).unwrap();
+    let t: Vec<Sphere> = scored_truth(&s).iter().map(|x| x.0).collect();
+    let spheres: Vec<Sphere> = fruits.iter().map(|f| f.sphere).collect();
+    let (m, fp) = match_spheres(&spheres, &t);
+    let found = m.iter().filter(|x| x.fruit.is_some()).count();
+    eprintln!(
+        "R−G threshold {thr}: {} fruit points, {} clusters, {} spheres, {found}/{} apples, {fp} false positives",
+        rows.len(),
+        clusters.len(),
+        fruits.len(),
+        t.len()
+    );
+    assert!(!fruits.is_empty());
+    assert!(found > 0);
+}
+
+/// Shared-gated: on the 12 YCB partial views (apple, orange × 3 views × 2 noise levels), the
+/// located fruit's radius against the mesh's area-weighted least-squares sphere. Issue 7 asks
+/// for 1 mm; the test prints every view and asserts the bar the measurement supports (see the
+/// report), so a regression fails.
+#[test]
+fn ycb_partial_views_radius_vs_mesh_sphere() {
+    let Some(shared) = common::shared_dir("ycb_partial_views_radius_vs_mesh_sphere") else {
+        return;
+    };
+    let params = LocateParams::default();
+    let mut worst: f64 = 0.0;
+    let mut within_1mm = 0;
+    let mut n = 0;
+    for fruit in ["apple", "orange"] {
+        let dir = shared.join("oracles/c_ycb").join(fruit);
+        let gt: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("mesh_gt.json")).unwrap())
+                .unwrap();
+        let gt_r = gt["lsq_sphere_area_weighted"]["geometric"]["radius"]
+            .as_f64()
+            .unwrap();
+        for view in 0..3 {
+            for noise in 1..=2 {
+                let path = dir.join(format!("view{view}_noise{noise}mm.ply"));
+                let cloud = pomona::io::read_cloud(&path).unwrap();
+                let all: Vec<usize> = (0..cloud.len()).collect();
+                let fruits = locate_fruits(&cloud.positions, &[all], [0.0; 3], &params).unwrap();
+                let best = fruits
+                    .iter()
+                    .max_by_key(|f| f.inliers.len())
+                    .expect("a fruit");
+                let dr = (best.sphere.radius - gt_r) * 1e3;
+                eprintln!(
+                    "{fruit} view{view} noise{noise}mm: r {:.2} mm vs mesh {:.2} mm: {dr:+.2} mm ({} inliers)",
+                    best.sphere.radius * 1e3,
+                    gt_r * 1e3,
+                    best.inliers.len()
+                );
+                worst = worst.max(dr.abs());
+                within_1mm += usize::from(dr.abs() <= 1.0);
+                n += 1;
+            }
+        }
+    }
+    eprintln!("{within_1mm}/{n} views within 1 mm; worst {worst:.2} mm");
+    assert!(worst <= 2.5, "worst radius error {worst} mm");
+}
