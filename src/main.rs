@@ -33,6 +33,10 @@ enum Command {
     Reconstruct(cli::reconstruct::Args),
     /// Train a classifier on a labelled dataset (manifest, labelled scenes or class folders).
     Train(cli::train::Args),
+    /// Classify every point of a scan with a trained model (preprocess → segment → describe → classify).
+    Predict(cli::predict::Args),
+    /// Locate every apple of a scan: centre, radius, visible fraction, blocked flag (RANSAC spheres).
+    Fruits(cli::fruits::Args),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +51,8 @@ fn main() -> ExitCode {
         Command::Segment(a) => cli::segment::run(a),
         Command::Features(a) => cli::features::run(a),
         Command::Train(a) => cli::train::run(a),
+        Command::Predict(a) => cli::predict::run(a),
+        Command::Fruits(a) => cli::fruits::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

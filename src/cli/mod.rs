@@ -3,7 +3,9 @@
 pub mod convert;
 pub mod demo;
 pub mod features;
+pub mod fruits;
 pub mod info;
+pub mod predict;
 pub mod preprocess;
 pub mod reconstruct;
 pub mod segment;

@@ -8,8 +8,10 @@
 //! (preprocessing, segmentation, descriptor, units): prediction reruns exactly the chain the
 //! training data went through. Nothing below this module depends on it.
 
+pub mod fruits;
 pub mod model;
 mod params;
+pub mod predict;
 pub mod samples;
 pub mod train;
 
