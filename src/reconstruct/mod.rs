@@ -17,6 +17,7 @@ pub mod marching_cubes;
 pub mod metrics;
 pub mod poisson;
 pub mod render;
+pub mod rgbd;
 pub mod silhouette;
 pub mod visual_hull;
 

@@ -6,7 +6,8 @@
 //!   (Gauss–Newton, R = Rz·Ry·Rx, T ← ΔT·T);
 //! - [`correspondence`]: nearest-feature matches with the mutual filter;
 //! - [`ransac`]: `registration_ransac_based_on_feature_matching` with the edge-length, distance
-//!   and normal checkers, seeded (ChaCha8) and deterministic although parallel.
+//!   and normal checkers, seeded (ChaCha8) and deterministic although parallel;
+//! - [`refine`]: ICP restarts around the result, keeping the best fixpoint (Open3D's rule).
 //!
 //! Transforms are row-major 4×4 matrices ([`Transform`]) mapping source coordinates into the
 //! target frame.
@@ -15,6 +16,7 @@ pub mod correspondence;
 pub mod evaluate;
 pub mod icp;
 pub mod ransac;
+pub mod refine;
 
 pub use correspondence::{CorrespondenceParams, correspondences_from_features};
 pub use evaluate::evaluate_registration;
@@ -23,6 +25,7 @@ pub use ransac::{
     Checker, RansacCriteria, RansacInput, RansacParams,
     registration_ransac_based_on_correspondence, registration_ransac_based_on_feature_matching,
 };
+pub use refine::{RefineParams, refine_icp};
 
 /// A rigid transform as a row-major homogeneous 4×4 matrix (last row 0 0 0 1).
 pub type Transform = [[f64; 4]; 4];

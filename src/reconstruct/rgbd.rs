@@ -1,0 +1,779 @@
+//! The RGB-D turntable path (issue 8 item 2, seed 003): partial clouds of a fruit turning on a
+//! turntable → registered, merged cloud → screened Poisson → closed mesh.
+//!
+//! Steps (ALGORITHMS.md §11.4, §11.2, §11.3, §12.1):
+//! 1. **Per frame** (in parallel): drop non-finite points, voxel down-sample at `voxel` for
+//!    registration, PCA normals oriented toward the camera (the frame's origin).
+//! 2. **Initial guess** for each consecutive pair (k → k−1) from the turntable: with the
+//!    world-to-camera transform W of the rig and the angles θ, T0 = W·R_z(θ_{k−1} − θ_k)·W⁻¹ (the
+//!    axis is the world z axis, as `synth turntable` writes it). Without a rig or an angle the
+//!    guess is the identity.
+//! 3. **Per pair** (in parallel): point-to-plane ICP from T0 at 3v, then at 0.4v; if the
+//!    fitness at 3v is below `min_fitness` (or there is no prior), FPFH-RANSAC (Hybrid(5v, 100),
+//!    mutual matching, EdgeLength 0.9 and Distance 1.5v) followed by the same two ICPs, and the
+//!    candidate with the higher fitness at 3v wins (ties: lower rmse).
+//! 4. **Chain and loop closure**: poses P_k = P_{k−1}·T_{k−1←k}. When the frames close a full
+//!    turn, the closing pair (0 → last) gives the loop error E = P_last·T_{last←0}, which should be
+//!    the identity; its rotation (axis-angle) and translation are removed in equal fractions
+//!    per step.
+//! 5. **Merge**: every frame's full-resolution points go into the output frame (the object frame
+//!    of `synth turntable` when the rig and the angle of frame 0 are known, else frame 0's
+//!    camera), each carrying the unit direction toward the camera that saw it. Voxel grid at
+//!    `merge_voxel` (positions and view directions averaged), statistical outlier removal, PCA
+//!    normals flipped to agree with the mean view direction: a surface is only ever seen from its
+//!    outer side, so this orients normals outward even in the stalk cavity, where "away from the
+//!    centroid or the axis" fails.
+//! 6. **Poisson** ([`super::poisson`]) on the oriented points: a watertight mesh.
+//!
+//! [`read_scan_dir`] reads a `synth turntable` folder (or a bare folder of clouds).
+
+use super::poisson::{PoissonParams, poisson_reconstruct};
+use crate::PointCloud;
+use crate::error::{Error, Result};
+use crate::features::fpfh::{FpfhConvention, FpfhParams, compute_fpfh};
+use crate::filter::outlier::{StatisticalOutlier, statistical_outlier_removal};
+use crate::filter::voxel::{VoxelGrid, voxel_grid};
+use crate::mesh::TriangleMesh;
+use crate::normals::{NormalFill, NormalParams, Orientation, estimate_normals};
+use crate::registration::{
+    Checker, IDENTITY, IcpEstimation, IcpParams, RansacCriteria, RansacInput, RansacParams,
+    RegistrationResult, Transform, compose, evaluate_registration, registration_icp,
+    registration_ransac_based_on_feature_matching, transform_point,
+};
+use crate::search::{NeighborIndex, Search};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// One RGB-D frame: a partial cloud in its camera's frame and, when known, the turntable angle.
+#[derive(Debug, Clone)]
+pub struct RgbdFrame {
+    /// Points in the camera frame (metres); the camera centre is the origin.
+    pub cloud: PointCloud,
+    /// Turntable angle of this frame in degrees (counter-clockwise about the axis), if known.
+    pub angle_deg: Option<f64>,
+}
+
+/// Parameters of [`reconstruct_rgbd`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbdParams {
+    /// Registration voxel v (metres); ICP runs at 3v then 0.4v, RANSAC at 1.5v.
+    pub voxel: f64,
+    /// Below this ICP fitness (at 3v) the turntable guess is not trusted and FPFH-RANSAC runs.
+    pub min_fitness: f64,
+    /// Seed of the RANSAC streams.
+    pub seed: u64,
+    /// Voxel of the merged cloud (metres).
+    pub merge_voxel: f64,
+    /// Normal search radius on the merged cloud (metres), with at most 30 neighbours.
+    pub normal_radius: f64,
+    /// Statistical outlier removal on the merged cloud (None: skip).
+    pub outliers: Option<StatisticalOutlier>,
+    /// Spread the loop-closure error when the frames close a full turn.
+    pub loop_closure: bool,
+    /// Poisson parameters.
+    pub poisson: PoissonParams,
+}
+
+impl Default for RgbdParams {
+    /// v = 2 mm, fitness 0.3, seed 0, merge voxel 1 mm, normals within 4 mm, SOR (k 20,
+    /// 2σ, Open3D convention), loop closure on, Poisson at its defaults (depth 8).
+    fn default() -> Self {
+        RgbdParams {
+            voxel: 0.002,
+            min_fitness: 0.3,
+            seed: 0,
+            merge_voxel: 0.001,
+            normal_radius: 0.004,
+            outliers: Some(StatisticalOutlier {
+                k: 20,
+                std_mul: 2.0,
+                convention: crate::filter::outlier::OutlierConvention::Open3d,
+            }),
+            loop_closure: true,
+            poisson: PoissonParams::default(),
+        }
+    }
+}
+
+/// How one consecutive pair was registered.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairReport {
+    /// Source frame k (registered onto `target`).
+    pub source: usize,
+    /// Target frame.
+    pub target: usize,
+    /// Fitness at 3v of the ICP started from the turntable guess (None without a guess).
+    pub prior_fitness: Option<f64>,
+    /// Fitness at 3v of the RANSAC + ICP candidate, when RANSAC ran.
+    pub ransac_fitness: Option<f64>,
+    /// Whether the RANSAC candidate was kept.
+    pub used_ransac: bool,
+    /// The kept transform (source camera → target camera).
+    pub transformation: Transform,
+    /// Its fitness and rmse at 0.4v (the fine ICP's own figures).
+    pub fitness: f64,
+    /// Inlier rmse of the fine ICP.
+    pub inlier_rmse: f64,
+}
+
+/// The RGB-D path's output.
+#[derive(Debug, Clone)]
+pub struct RgbdReconstruction {
+    /// The closed mesh, in the output frame.
+    pub mesh: TriangleMesh,
+    /// The merged, filtered, oriented cloud given to Poisson.
+    pub merged: PointCloud,
+    /// Per frame, camera → output frame.
+    pub poses: Vec<Transform>,
+    /// Per consecutive pair (and the closing pair last, when there is one).
+    pub pairs: Vec<PairReport>,
+    /// Loop-closure error before it was spread: rotation (degrees) and translation (metres).
+    pub loop_error: Option<(f64, f64)>,
+    /// True when the output frame is the turntable's object frame (rig and angle 0 known).
+    pub object_frame: bool,
+    /// Seconds spent per stage: frames, registration, merge, Poisson.
+    pub timings: [f64; 4],
+}
+
+/// Inverse of a rigid transform.
+pub fn invert_rigid(t: &Transform) -> Transform {
+    let mut out = IDENTITY;
+    for i in 0..3 {
+        for j in 0..3 {
+            out[i][j] = t[j][i];
+        }
+    }
+    for i in 0..3 {
+        out[i][3] = -(0..3).map(|k| t[k][i] * t[k][3]).sum::<f64>();
+    }
+    out
+}
+
+fn rot_z(deg: f64) -> Transform {
+    let (s, c) = deg.to_radians().sin_cos();
+    let mut t = IDENTITY;
+    t[0][0] = c;
+    t[0][1] = -s;
+    t[1][0] = s;
+    t[1][1] = c;
+    t
+}
+
+/// Rotation of a rigid transform as an axis-angle vector (radians).
+fn log_rotation(t: &Transform) -> [f64; 3] {
+    let tr = t[0][0] + t[1][1] + t[2][2];
+    let angle = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos();
+    let v = [t[2][1] - t[1][2], t[0][2] - t[2][0], t[1][0] - t[0][1]];
+    let s = angle.sin();
+    if angle < 1e-12 {
+        return [v[0] / 2.0, v[1] / 2.0, v[2] / 2.0];
+    }
+    if s.abs() < 1e-9 {
+        // Near π: the axis from the diagonal (the loop error is never this large in practice).
+        let d = [t[0][0], t[1][1], t[2][2]];
+        let i = (0..3).max_by(|&a, &b| d[a].total_cmp(&d[b])).unwrap_or(0);
+        let mut axis = [0.0; 3];
+        axis[i] = ((d[i] + 1.0) / 2.0).max(0.0).sqrt();
+        for j in 0..3 {
+            if j != i && axis[i] > 0.0 {
+                axis[j] = (t[i][j] + t[j][i]) / (4.0 * axis[i]);
+            }
+        }
+        return axis.map(|a| a * angle);
+    }
+    let k = angle / (2.0 * s);
+    v.map(|x| x * k)
+}
+
+/// Rodrigues: axis-angle vector (radians) and translation → rigid transform.
+fn exp_rotation(w: [f64; 3], t: [f64; 3]) -> Transform {
+    let angle = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    let mut out = IDENTITY;
+    if angle > 0.0 {
+        let u = w.map(|x| x / angle);
+        let (s, c) = angle.sin_cos();
+        let k = [[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]];
+        for i in 0..3 {
+            for j in 0..3 {
+                let kk: f64 = (0..3).map(|m| k[i][m] * k[m][j]).sum();
+                out[i][j] = f64::from(u8::from(i == j)) + s * k[i][j] + (1.0 - c) * kk;
+            }
+        }
+    }
+    for i in 0..3 {
+        out[i][3] = t[i];
+    }
+    out
+}
+
+/// A frame prepared for registration.
+struct Prepared {
+    positions: Vec<[f64; 3]>,
+    normals: Vec<[f64; 3]>,
+    index: NeighborIndex,
+}
+
+fn finite_cloud(cloud: &PointCloud, k: usize) -> Result<PointCloud> {
+    let keep: Vec<usize> = (0..cloud.len())
+        .filter(|&i| cloud.positions[i].iter().all(|v| v.is_finite()))
+        .collect();
+    if keep.len() < 10 {
+        return Err(Error::InvalidInput(format!(
+            "RGB-D frame {k}: {} finite points (at least 10 are needed)",
+            keep.len()
+        )));
+    }
+    let mut c = cloud.select(&keep);
+    c.normals = None;
+    c.curvature = None;
+    Ok(c)
+}
+
+fn prepare(frame: &RgbdFrame, k: usize, p: &RgbdParams) -> Result<Prepared> {
+    let mut c = finite_cloud(&frame.cloud, k)?;
+    c.colors = None;
+    let down = voxel_grid(&c, &VoxelGrid::new(p.voxel))?;
+    if down.len() < 10 {
+        return Err(Error::InvalidInput(format!(
+            "RGB-D frame {k}: {} points after the {} m voxel grid",
+            down.len(),
+            p.voxel
+        )));
+    }
+    let index = NeighborIndex::new(&down.positions)?;
+    let normals = estimate_normals(
+        &down,
+        &index,
+        &NormalParams {
+            search: Search::Hybrid {
+                radius: 2.5 * p.voxel,
+                max_nn: 30,
+            },
+            orientation: Orientation::TowardCamera([0.0; 3]),
+            fill: NormalFill::Open3dCompat,
+        },
+    )?
+    .normals;
+    Ok(Prepared {
+        positions: down.positions,
+        normals,
+        index,
+    })
+}
+
+fn icp(
+    src: &Prepared,
+    tgt: &Prepared,
+    init: Transform,
+    max_corr: f64,
+) -> Result<RegistrationResult> {
+    registration_icp(
+        &src.positions,
+        &tgt.positions,
+        Some(&tgt.normals),
+        &tgt.index,
+        &IcpParams {
+            max_correspondence_distance: max_corr,
+            init,
+            estimation: IcpEstimation::PointToPlane,
+            ..Default::default()
+        },
+    )
+}
+
+/// Coarse then fine ICP; returns (fine result, fitness and rmse of the result at 3v).
+fn two_stage(
+    src: &Prepared,
+    tgt: &Prepared,
+    init: Transform,
+    v: f64,
+) -> Result<(RegistrationResult, RegistrationResult)> {
+    let coarse = icp(src, tgt, init, 3.0 * v)?;
+    let fine = icp(src, tgt, coarse.transformation, 0.4 * v)?;
+    let score = evaluate_registration(&src.positions, &tgt.index, 3.0 * v, &fine.transformation)?;
+    Ok((fine, score))
+}
+
+fn fpfh(p: &Prepared, v: f64) -> Result<Vec<[f64; 33]>> {
+    Ok(compute_fpfh(
+        &p.positions,
+        &p.normals,
+        &p.index,
+        &FpfhParams {
+            search: Search::Hybrid {
+                radius: 5.0 * v,
+                max_nn: 100,
+            },
+            convention: FpfhConvention::Open3d,
+            keep_spfh: false,
+        },
+        None,
+    )?
+    .features)
+}
+
+fn register_pair(
+    frames: &[Prepared],
+    feats: &dyn Fn(usize) -> Result<std::sync::Arc<Vec<[f64; 33]>>>,
+    (s, t): (usize, usize),
+    prior: Option<Transform>,
+    p: &RgbdParams,
+) -> Result<PairReport> {
+    let v = p.voxel;
+    let (src, tgt) = (&frames[s], &frames[t]);
+    let from_prior = match prior {
+        Some(t0) => Some(two_stage(src, tgt, t0, v)?),
+        None => None,
+    };
+    let need_ransac = from_prior
+        .as_ref()
+        .is_none_or(|(_, score)| score.fitness < p.min_fitness);
+    let from_ransac = if need_ransac {
+        let (fs, ft) = (feats(s)?, feats(t)?);
+        let input = RansacInput {
+            source: &src.positions,
+            target: &tgt.positions,
+            source_normals: Some(&src.normals),
+            target_normals: Some(&tgt.normals),
+            target_index: &tgt.index,
+        };
+        let params = RansacParams {
+            max_correspondence_distance: 1.5 * v,
+            ransac_n: 3,
+            checkers: vec![Checker::EdgeLength(0.9), Checker::Distance(1.5 * v)],
+            criteria: RansacCriteria::default(),
+            seed: p.seed ^ ((s as u64) << 20 | t as u64),
+            ..Default::default()
+        };
+        let r = registration_ransac_based_on_feature_matching(&input, &fs, &ft, &params)?;
+        Some(two_stage(src, tgt, r.transformation, v)?)
+    } else {
+        None
+    };
+    let prior_fitness = from_prior.as_ref().map(|(_, sc)| sc.fitness);
+    let ransac_fitness = from_ransac.as_ref().map(|(_, sc)| sc.fitness);
+    let (kept, used_ransac) = match (from_prior, from_ransac) {
+        (Some(a), Some(b)) => {
+            if b.1.is_better_than(&a.1) {
+                (b.0, true)
+            } else {
+                (a.0, false)
+            }
+        }
+        (Some(a), None) => (a.0, false),
+        (None, Some(b)) => (b.0, true),
+        (None, None) => unreachable!("RANSAC runs whenever there is no prior"),
+    };
+    Ok(PairReport {
+        source: s,
+        target: t,
+        prior_fitness,
+        ransac_fitness,
+        used_ransac,
+        transformation: kept.transformation,
+        fitness: kept.fitness,
+        inlier_rmse: kept.inlier_rmse,
+    })
+}
+
+/// Whether the angles close a full turn: the step from the last frame back to the first equals
+/// the mean step (within 1°) and the steps add up to 360°.
+fn closes_turn(angles: &[Option<f64>]) -> bool {
+    let Some(a): Option<Vec<f64>> = angles.iter().copied().collect() else {
+        return false;
+    };
+    if a.len() < 3 {
+        return false;
+    }
+    let span = a[a.len() - 1] - a[0];
+    let step = span / (a.len() - 1) as f64;
+    let closing = 360.0 - span.rem_euclid(360.0);
+    step.abs() > 0.0 && (closing - step.abs()).abs() < 1.0
+}
+
+/// Turntable guess T_{t←s} (source camera s → target camera t).
+fn turntable_prior(w2c: &Transform, from_deg: f64, to_deg: f64) -> Transform {
+    compose(w2c, &compose(&rot_z(to_deg - from_deg), &invert_rigid(w2c)))
+}
+
+/// Runs the whole RGB-D path on frames in turntable order.
+///
+/// `world_to_camera` is the rig (turntable axis = world z through the origin, as written in
+/// `turntable.json`); with it and per-frame angles, the turntable guess seeds every pair.
+/// `progress` is called with the name of each stage as it starts.
+///
+/// Errors: fewer than 2 frames, a frame with fewer than 10 finite points, bad parameters, or
+/// a failure of Poisson.
+pub fn reconstruct_rgbd(
+    frames: &[RgbdFrame],
+    world_to_camera: Option<&Transform>,
+    params: &RgbdParams,
+    progress: &mut dyn FnMut(&str),
+) -> Result<RgbdReconstruction> {
+    let p = params;
+    for (name, v) in [
+        ("voxel", p.voxel),
+        ("merge_voxel", p.merge_voxel),
+        ("normal_radius", p.normal_radius),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(Error::InvalidParameter(format!(
+                "RGB-D reconstruction: {name} must be finite and > 0, got {v}"
+            )));
+        }
+    }
+    if frames.len() < 2 {
+        return Err(Error::InvalidInput(format!(
+            "RGB-D reconstruction needs at least 2 frames, got {}",
+            frames.len()
+        )));
+    }
+    if let Some(w) = world_to_camera {
+        crate::registration::check_transform(w, "RGB-D rig world_to_camera")?;
+    }
+    let t0 = std::time::Instant::now();
+    progress("frames");
+    let prepared: Vec<Prepared> = frames
+        .par_iter()
+        .enumerate()
+        .map(|(k, f)| prepare(f, k, p))
+        .collect::<Result<_>>()?;
+    let t_frames = t0.elapsed().as_secs_f64();
+
+    progress("registration");
+    let t1 = std::time::Instant::now();
+    let n = frames.len();
+    let angles: Vec<Option<f64>> = frames.iter().map(|f| f.angle_deg).collect();
+    let closing = p.loop_closure && closes_turn(&angles);
+    let mut jobs: Vec<(usize, usize)> = (1..n).map(|k| (k, k - 1)).collect();
+    if closing {
+        jobs.push((0, n - 1));
+    }
+    let feature_cache: Vec<std::sync::OnceLock<std::sync::Arc<Vec<[f64; 33]>>>> =
+        (0..n).map(|_| std::sync::OnceLock::new()).collect();
+    let feats = |k: usize| -> Result<std::sync::Arc<Vec<[f64; 33]>>> {
+        if let Some(f) = feature_cache[k].get() {
+            return Ok(f.clone());
+        }
+        let f = std::sync::Arc::new(fpfh(&prepared[k], p.voxel)?);
+        Ok(feature_cache[k].get_or_init(|| f).clone())
+    };
+    let pairs: Vec<PairReport> = jobs
+        .par_iter()
+        .map(|&(s, t)| {
+            let prior = match (world_to_camera, angles[s], angles[t]) {
+                (Some(w), Some(a), Some(b)) => Some(turntable_prior(w, a, b)),
+                _ => None,
+            };
+            register_pair(&prepared, &feats, (s, t), prior, p)
+        })
+        .collect::<Result<_>>()?;
+    // Chain: P_k maps camera k into camera 0.
+    let mut chain = vec![IDENTITY; n];
+    for k in 1..n {
+        chain[k] = compose(&chain[k - 1], &pairs[k - 1].transformation);
+    }
+    let mut loop_error = None;
+    if closing {
+        let e = compose(&chain[n - 1], &pairs[n - 1].transformation);
+        let einv = invert_rigid(&e);
+        let w = log_rotation(&einv);
+        let rot_deg = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+            .sqrt()
+            .to_degrees();
+        let trans = (e[0][3].powi(2) + e[1][3].powi(2) + e[2][3].powi(2)).sqrt();
+        loop_error = Some((rot_deg, trans));
+        for (k, pose) in chain.iter_mut().enumerate() {
+            let f = k as f64 / n as f64;
+            let c = exp_rotation(
+                w.map(|x| x * f),
+                [einv[0][3] * f, einv[1][3] * f, einv[2][3] * f],
+            );
+            *pose = compose(&c, pose);
+        }
+    }
+    let object_frame = matches!((world_to_camera, angles[0]), (Some(_), Some(_)));
+    let to_output = match (world_to_camera, angles[0]) {
+        (Some(w), Some(a0)) => compose(&rot_z(-a0), &invert_rigid(w)),
+        _ => IDENTITY,
+    };
+    let poses: Vec<Transform> = chain.iter().map(|c| compose(&to_output, c)).collect();
+    let t_reg = t1.elapsed().as_secs_f64();
+
+    progress("merge");
+    let t2 = std::time::Instant::now();
+    let merged = merge(frames, &poses, p)?;
+    let t_merge = t2.elapsed().as_secs_f64();
+
+    progress("poisson");
+    let t3 = std::time::Instant::now();
+    let normals = merged.normals.as_deref().unwrap_or(&[]);
+    let rec = poisson_reconstruct(&merged.positions, normals, &p.poisson)?;
+    let t_poisson = t3.elapsed().as_secs_f64();
+    Ok(RgbdReconstruction {
+        mesh: rec.mesh,
+        merged,
+        poses,
+        pairs,
+        loop_error,
+        object_frame,
+        timings: [t_frames, t_reg, t_merge, t_poisson],
+    })
+}
+
+/// Frames → one oriented cloud in the output frame (step 5 of the module documentation).
+fn merge(frames: &[RgbdFrame], poses: &[Transform], p: &RgbdParams) -> Result<PointCloud> {
+    let parts: Vec<(Vec<[f64; 3]>, Vec<[f64; 3]>)> = frames
+        .par_iter()
+        .zip(poses)
+        .map(|(f, pose)| {
+            let cam = transform_point(pose, &[0.0; 3]);
+            let pts: Vec<[f64; 3]> = f
+                .cloud
+                .positions
+                .iter()
+                .filter(|q| q.iter().all(|v| v.is_finite()))
+                .map(|q| transform_point(pose, q))
+                .collect();
+            let views = pts
+                .iter()
+                .map(|q| {
+                    let d = [cam[0] - q[0], cam[1] - q[1], cam[2] - q[2]];
+                    let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    if l > 0.0 {
+                        d.map(|x| x / l)
+                    } else {
+                        [0.0, 0.0, 1.0]
+                    }
+                })
+                .collect();
+            (pts, views)
+        })
+        .collect();
+    let total: usize = parts.iter().map(|(a, _)| a.len()).sum();
+    let mut positions = Vec::with_capacity(total);
+    let mut views = Vec::with_capacity(total);
+    for (a, b) in parts {
+        positions.extend(a);
+        views.extend(b);
+    }
+    let mut all = PointCloud::from_positions(positions);
+    all.normals = Some(views);
+    let mut down = voxel_grid(&all, &VoxelGrid::new(p.merge_voxel))?;
+    drop(all);
+    if let Some(sor) = &p.outliers {
+        let index = NeighborIndex::new(&down.positions)?;
+        let kept = statistical_outlier_removal(&down, &index, sor)?.kept;
+        down = down.select(&kept);
+    }
+    if down.len() < 4 {
+        return Err(Error::Empty {
+            path: PathBuf::from("RGB-D merge"),
+            detail: format!("{} points left after filtering", down.len()),
+        });
+    }
+    let index = NeighborIndex::new(&down.positions)?;
+    let views = down.normals.take().unwrap_or_default();
+    let est = estimate_normals(
+        &down,
+        &index,
+        &NormalParams {
+            search: Search::Hybrid {
+                radius: p.normal_radius,
+                max_nn: 30,
+            },
+            orientation: Orientation::None,
+            fill: NormalFill::Open3dCompat,
+        },
+    )?;
+    let normals: Vec<[f64; 3]> = est
+        .normals
+        .iter()
+        .zip(&views)
+        .map(|(nv, v)| {
+            let d = nv[0] * v[0] + nv[1] * v[1] + nv[2] * v[2];
+            if d < 0.0 { nv.map(|x| -x) } else { *nv }
+        })
+        .collect();
+    down.normals = Some(normals);
+    down.curvature = Some(est.curvature);
+    Ok(down)
+}
+
+/// A turntable scan read from disk: frames in order, the rig when known, and the truth when
+/// the folder carries it.
+#[derive(Debug, Clone)]
+pub struct ScanDir {
+    /// Frames in turntable order.
+    pub frames: Vec<RgbdFrame>,
+    /// The RGB-D camera's world-to-camera transform, when `turntable.json` gives it.
+    pub world_to_camera: Option<Transform>,
+    /// True volume (m³) from `turntable.json`, when present.
+    pub true_volume: Option<f64>,
+    /// The cloud files read, in order.
+    pub files: Vec<PathBuf>,
+}
+
+fn json_err(path: &Path, detail: String) -> Error {
+    Error::Malformed {
+        path: path.to_path_buf(),
+        format: "turntable.json",
+        detail,
+    }
+}
+
+fn json_matrix(v: &serde_json::Value, path: &Path, what: &str) -> Result<Transform> {
+    let mut t = [[0.0; 4]; 4];
+    for (i, row) in t.iter_mut().enumerate() {
+        for (j, x) in row.iter_mut().enumerate() {
+            *x = v
+                .get(i)
+                .and_then(|r| r.get(j))
+                .and_then(serde_json::Value::as_f64)
+                .ok_or_else(|| json_err(path, format!("{what} is not a 4×4 matrix of numbers")))?;
+        }
+    }
+    Ok(t)
+}
+
+/// Reads a `synth turntable` folder: `turntable.json` (rig, angles, truth) and the clouds it
+/// lists under `rgbd/`. Without `turntable.json`, every `.ply`/`.pcd` in `DIR/rgbd/` (else in
+/// `DIR`) is read in name order, with no angles.
+///
+/// Errors: a missing or unreadable folder or file, malformed JSON, no clouds.
+pub fn read_scan_dir(dir: &Path) -> Result<ScanDir> {
+    if !dir.is_dir() {
+        return Err(Error::io(
+            dir,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "not a directory"),
+        ));
+    }
+    let json_path = dir.join("turntable.json");
+    if json_path.is_file() {
+        let text = std::fs::read_to_string(&json_path).map_err(|e| Error::io(&json_path, e))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| json_err(&json_path, format!("not JSON: {e}")))?;
+        let rgbd = v.get("rgbd").ok_or_else(|| {
+            json_err(
+                &json_path,
+                "no `rgbd` section (scanned with --no-rgbd?)".into(),
+            )
+        })?;
+        let w2c = json_matrix(
+            &rgbd["camera"]["world_to_camera"],
+            &json_path,
+            "rgbd.camera.world_to_camera",
+        )?;
+        let list = rgbd["frames"]
+            .as_array()
+            .ok_or_else(|| json_err(&json_path, "rgbd.frames is not a list".into()))?;
+        let mut frames = Vec::with_capacity(list.len());
+        let mut files = Vec::with_capacity(list.len());
+        for (k, f) in list.iter().enumerate() {
+            let angle = f["angle_deg"].as_f64();
+            let name = f["files"]
+                .as_array()
+                .and_then(|a| {
+                    a.iter()
+                        .filter_map(serde_json::Value::as_str)
+                        .find(|s| s.ends_with(".ply") || s.ends_with(".pcd"))
+                })
+                .ok_or_else(|| {
+                    json_err(&json_path, format!("rgbd frame {k} lists no cloud file"))
+                })?;
+            let path = dir.join(name);
+            let cloud = crate::io::read_cloud(&path)?;
+            frames.push(RgbdFrame {
+                cloud,
+                angle_deg: angle,
+            });
+            files.push(path);
+        }
+        if frames.is_empty() {
+            return Err(Error::Empty {
+                path: json_path,
+                detail: "no RGB-D frames listed".into(),
+            });
+        }
+        return Ok(ScanDir {
+            frames,
+            world_to_camera: Some(w2c),
+            true_volume: v["true_volume_m3"].as_f64(),
+            files,
+        });
+    }
+    let sub = dir.join("rgbd");
+    let folder = if sub.is_dir() { sub } else { dir.to_path_buf() };
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(&folder)
+        .map_err(|e| Error::io(&folder, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| e.eq_ignore_ascii_case("ply") || e.eq_ignore_ascii_case("pcd"))
+        })
+        .collect();
+    paths.sort();
+    if paths.is_empty() {
+        return Err(Error::Empty {
+            path: folder,
+            detail: "no turntable.json and no .ply/.pcd clouds".into(),
+        });
+    }
+    let frames = paths
+        .iter()
+        .map(|p| {
+            crate::io::read_cloud(p).map(|cloud| RgbdFrame {
+                cloud,
+                angle_deg: None,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(ScanDir {
+        frames,
+        world_to_camera: None,
+        true_volume: None,
+        files: paths,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_and_exp_rotation_round_trip() {
+        let t = exp_rotation([0.1, -0.2, 0.3], [0.01, 0.02, -0.03]);
+        let w = log_rotation(&t);
+        assert!((w[0] - 0.1).abs() < 1e-12 && (w[1] + 0.2).abs() < 1e-12);
+        let inv = invert_rigid(&t);
+        let id = compose(&t, &inv);
+        for i in 0..4 {
+            for j in 0..4 {
+                let want = f64::from(u8::from(i == j));
+                assert!((id[i][j] - want).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn turntable_prior_is_a_rotation_about_the_camera_frame_axis() {
+        // Camera 0.35 m from the axis: the axis point maps onto itself under the prior.
+        let mut w2c = exp_rotation([0.3, 0.1, -0.2], [0.0, 0.0, 0.0]);
+        w2c[2][3] = 0.35;
+        let t = turntable_prior(&w2c, 10.0, 0.0);
+        let a = transform_point(&w2c, &[0.0, 0.0, 0.05]);
+        let b = transform_point(&t, &a);
+        assert!((0..3).all(|i| (a[i] - b[i]).abs() < 1e-12));
+        let ang = crate::registration::rotation_angle_deg(&t, &IDENTITY);
+        assert!((ang - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn full_turn_is_detected() {
+        let a: Vec<Option<f64>> = (0..36).map(|k| Some(10.0 * k as f64)).collect();
+        assert!(closes_turn(&a));
+        assert!(!closes_turn(&a[..30]));
+        assert!(!closes_turn(&[Some(0.0), None, Some(20.0)]));
+    }
+}
