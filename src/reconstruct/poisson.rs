@@ -806,7 +806,7 @@ fn prolong(x: &[f32], coarse: &Level, fine: &Level) -> Vec<f32> {
         .enumerate()
         .for_each(|(k, slab)| {
             let taps = |i: usize| -> [(usize, f32); 2] {
-                if i % 2 == 0 {
+                if i.is_multiple_of(2) {
                     [(i / 2, 1.0), (i / 2, 0.0)]
                 } else {
                     [(i / 2, 0.5), (i / 2 + 1, 0.5)]

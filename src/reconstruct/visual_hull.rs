@@ -232,6 +232,202 @@ pub fn carve(masks: &[Mask], cams: &[Projection], p: &HullParams) -> Result<Voxe
     Ok(hull)
 }
 
+/// 1-D squared Euclidean distance transform (Felzenszwalb & Huttenlocher 2012) of `f` into
+/// `d`, with scratch `v` (len n) and `z` (len n + 1).
+fn edt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
+    let n = f.len();
+    let mut k = 0usize;
+    v[0] = 0;
+    z[0] = f64::NEG_INFINITY;
+    z[1] = f64::INFINITY;
+    for q in 1..n {
+        loop {
+            let p = v[k];
+            let s =
+                ((f[q] + (q * q) as f64) - (f[p] + (p * p) as f64)) / (2.0 * (q as f64 - p as f64));
+            if s <= z[k] && k > 0 {
+                k -= 1;
+                continue;
+            }
+            if s <= z[k] {
+                // k == 0 and the new parabola dominates from −∞.
+                v[0] = q;
+                z[1] = f64::INFINITY;
+                break;
+            }
+            k += 1;
+            v[k] = q;
+            z[k] = s;
+            z[k + 1] = f64::INFINITY;
+            break;
+        }
+    }
+    k = 0;
+    for (q, out) in d.iter_mut().enumerate() {
+        while z[k + 1] < q as f64 {
+            k += 1;
+        }
+        let p = v[k];
+        *out = (q as f64 - p as f64).powi(2) + f[p];
+    }
+}
+
+/// Exact Euclidean distance (in pixels, between pixel centres) from every pixel to the nearest
+/// pixel where `target(mask)` holds; infinite when there is none.
+fn distance_to(m: &Mask, target: bool) -> Vec<f64> {
+    let (w, h) = (m.width, m.height);
+    const BIG: f64 = 1e20;
+    let mut g: Vec<f64> = m
+        .data
+        .iter()
+        .map(|&b| if b == target { 0.0 } else { BIG })
+        .collect();
+    let n = w.max(h);
+    let (mut f, mut d) = (vec![0.0; n], vec![0.0; n]);
+    let (mut v, mut z) = (vec![0usize; n], vec![0.0; n + 1]);
+    for x in 0..w {
+        for y in 0..h {
+            f[y] = g[y * w + x];
+        }
+        edt_1d(&f[..h], &mut d[..h], &mut v, &mut z);
+        for y in 0..h {
+            g[y * w + x] = d[y];
+        }
+    }
+    for y in 0..h {
+        f[..w].copy_from_slice(&g[y * w..(y + 1) * w]);
+        edt_1d(&f[..w], &mut d[..w], &mut v, &mut z);
+        g[y * w..(y + 1) * w].copy_from_slice(&d[..w]);
+    }
+    g.into_iter()
+        .map(|d2| {
+            if d2 >= BIG * 0.5 {
+                f64::INFINITY
+            } else {
+                d2.sqrt()
+            }
+        })
+        .collect()
+}
+
+/// Signed distance (pixels) to the silhouette boundary, which is taken half-way between
+/// foreground and background pixel centres: positive inside, negative outside.
+pub fn signed_distance(m: &Mask) -> Vec<f32> {
+    let to_bg = distance_to(m, false);
+    let to_fg = distance_to(m, true);
+    m.data
+        .iter()
+        .zip(to_bg.iter().zip(&to_fg))
+        .map(|(&inside, (&db, &df))| {
+            let v = if inside { db - 0.5 } else { -(df - 0.5) };
+            v.clamp(-1e6, 1e6) as f32
+        })
+        .collect()
+}
+
+/// The visual hull as a level set: every grid node gets min over views of the signed distance
+/// of its projection to that view's silhouette boundary (bilinear in the per-pixel signed
+/// distances, converted to metres at the node's depth), and marching cubes extracts the zero
+/// set. Unlike the binary carve (O(h) volume error), the surface is placed to sub-voxel
+/// accuracy, so it converges as O(h²) and needs no extrapolation. Returns the closed, outward
+/// mesh; `p.bbox` must be given or is found as in [`carve`].
+pub fn hull_level_set(masks: &[Mask], cams: &[Projection], p: &HullParams) -> Result<TriangleMesh> {
+    let coarse = carve(
+        masks,
+        cams,
+        &HullParams {
+            resolution: 48,
+            bbox: p.bbox,
+        },
+    )?;
+    let (lo, hi) = match p.bbox {
+        Some(b) => b,
+        None => occupied_bounds(&coarse)
+            .ok_or_else(|| Error::InvalidInput("the silhouettes have no common volume".into()))?,
+    };
+    let sdfs: Vec<Vec<f32>> = masks.par_iter().map(signed_distance).collect();
+    // Per camera: P scaled so that ‖M₂‖ = 1 (w is then the depth), and the focal length.
+    let cams_n: Vec<(Projection, f64)> = cams
+        .iter()
+        .map(|c| {
+            let n2 = (c[2][0].powi(2) + c[2][1].powi(2) + c[2][2].powi(2)).sqrt();
+            let q: Projection = c.map(|r| r.map(|v| v / n2));
+            let r2 = [q[2][0], q[2][1], q[2][2]];
+            let f = |r: &[f64; 4]| {
+                let d = r[0] * r2[0] + r[1] * r2[1] + r[2] * r2[2];
+                ((r[0] - d * r2[0]).powi(2)
+                    + (r[1] - d * r2[1]).powi(2)
+                    + (r[2] - d * r2[2]).powi(2))
+                .sqrt()
+            };
+            (q, 0.5 * (f(&q[0]) + f(&q[1])))
+        })
+        .collect();
+    let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+    let step = ext[0].max(ext[1]).max(ext[2]) / p.resolution.max(2) as f64;
+    let dims = ext.map(|e| (e / step).ceil() as usize + 3);
+    let origin = [lo[0] - step, lo[1] - step, lo[2] - step];
+    let mut field = vec![-1f32; dims[0] * dims[1] * dims[2]];
+    field
+        .par_chunks_mut(dims[0] * dims[1])
+        .enumerate()
+        .for_each(|(k, slab)| {
+            if k == 0 || k + 1 == dims[2] {
+                return;
+            }
+            for j in 1..dims[1] - 1 {
+                for i in 1..dims[0] - 1 {
+                    let x = [
+                        origin[0] + i as f64 * step,
+                        origin[1] + j as f64 * step,
+                        origin[2] + k as f64 * step,
+                    ];
+                    let mut best = f64::INFINITY;
+                    for ((m, sd), (q, f)) in masks.iter().zip(&sdfs).zip(&cams_n) {
+                        let w = q[2][0] * x[0] + q[2][1] * x[1] + q[2][2] * x[2] + q[2][3];
+                        let Some((u, v)) = project(q, x) else {
+                            best = f64::NEG_INFINITY;
+                            break;
+                        };
+                        let d = bilinear(sd, m.width, m.height, u, v) * w / f;
+                        best = best.min(d);
+                        if best < -4.0 * step {
+                            break;
+                        }
+                    }
+                    slab[j * dims[0] + i] = best.clamp(-1.0, 1.0) as f32;
+                }
+            }
+        });
+    let g = super::marching_cubes::marching_cubes(&field, dims, 0.0);
+    Ok(TriangleMesh {
+        vertices: g
+            .vertices
+            .iter()
+            .map(|v| [0, 1, 2].map(|a| origin[a] + v[a] * step))
+            .collect(),
+        faces: g.faces,
+        vertex_normals: None,
+        vertex_colors: None,
+    })
+}
+
+/// Bilinear interpolation of a per-pixel field at (u, v) (pixel centres at integers), clamped
+/// to the image.
+fn bilinear(f: &[f32], w: usize, h: usize, u: f64, v: f64) -> f64 {
+    let u = u.clamp(0.0, (w - 1) as f64);
+    let v = v.clamp(0.0, (h - 1) as f64);
+    let (x0, y0) = (
+        (u.floor() as usize).min(w.saturating_sub(2)),
+        (v.floor() as usize).min(h.saturating_sub(2)),
+    );
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = (u - x0 as f64, v - y0 as f64);
+    let at = |x: usize, y: usize| f64::from(f[y * w + x]);
+    (1.0 - fy) * ((1.0 - fx) * at(x0, y0) + fx * at(x1, y0))
+        + fy * ((1.0 - fx) * at(x0, y1) + fx * at(x1, y1))
+}
+
 /// The six tetrahedra of a cube around its main diagonal 0–7 (corner bit 1 = +x, 2 = +y, 4 = +z).
 const TETS: [[usize; 4]; 6] = [
     [0, 1, 3, 7],
@@ -374,4 +570,39 @@ pub fn reproject(h: &VoxelHull, cam: &Projection, width: usize, height: usize) -
         }
     }
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn signed_distance_matches_brute_force() {
+        let (w, h) = (23, 17);
+        let mut m = Mask::new(w, h);
+        let mut s = 99u64;
+        for px in m.data.iter_mut() {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
+            *px = (s >> 60) < 5;
+        }
+        let sd = signed_distance(&m);
+        for y in 0..h {
+            for x in 0..w {
+                let me = m.data[y * w + x];
+                let mut best = f64::INFINITY;
+                for yy in 0..h {
+                    for xx in 0..w {
+                        if m.data[yy * w + xx] != me {
+                            let d = ((x as f64 - xx as f64).powi(2)
+                                + (y as f64 - yy as f64).powi(2))
+                            .sqrt();
+                            best = best.min(d);
+                        }
+                    }
+                }
+                let want = if me { best - 0.5 } else { -(best - 0.5) };
+                assert!((f64::from(sd[y * w + x]) - want).abs() < 1e-4, "({x},{y})");
+            }
+        }
+    }
 }
