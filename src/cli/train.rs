@@ -94,8 +94,10 @@ pub struct Args {
     /// Seed of the folds, the GA and the forest; the same seed gives the same model file.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Keypoint aggregation (local descriptors).
-    #[arg(long, value_enum, default_value_t = AggregationArg::Keypoints)]
+    /// Keypoint aggregation (local descriptors). The default is pooling (§6.4 option B): on
+    /// the shipped dataset it trains in about a tenth of the time of keypoint voting and
+    /// recognises branches far better (see models/README.md).
+    #[arg(long, value_enum, default_value_t = AggregationArg::Pooled)]
     pub aggregation: AggregationArg,
     /// Keypoint detector of the local descriptors.
     #[arg(long, value_enum, default_value_t = KeypointsArg::NarfLike)]
