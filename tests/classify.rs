@@ -6,9 +6,10 @@ mod common;
 use std::collections::HashMap;
 
 use pomona::classify::ga::{Fitness, GaParams, ga_optimise, grid_for_budget};
+use pomona::classify::toy::{ToyParams, keypoint_problem};
 use pomona::classify::{
-    ForestParams, Knn, KnnParams, RandomForest, SvmModel, SvmParams, cv_fitness,
-    grouped_stratified_folds, tune_svm,
+    CvContext, ForestParams, Knn, KnnParams, RandomForest, SvmBackend, SvmModel, SvmParams,
+    cv_fitness, grouped_stratified_folds, tune_svm,
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -255,48 +256,51 @@ fn multiclass_one_vs_one_matches_libsvm_svm_train_when_installed() {
             .map(|v| v.parse().unwrap())
             .collect()
     };
-    let params = SvmParams {
-        c: 4.0,
-        gamma: Some(0.5),
-        eps: 1e-7,
-        ..SvmParams::default()
-    };
-    let ours = SvmModel::train(&x, &y, &params).unwrap();
-    let labels: Vec<i32> = field("label").iter().map(|&v| v as i32).collect();
-    assert_eq!(ours.classes, labels);
-    let rho = field("rho");
-    let nr_sv: Vec<usize> = field("nr_sv").iter().map(|&v| v as usize).collect();
-    let max_rho = ours
-        .binary
-        .iter()
-        .zip(&rho)
-        .map(|(b, r)| (b.rho - r).abs())
-        .fold(0.0, f64::max);
-    eprintln!(
-        "4-class vs svm-train: max |Δrho| over 6 pairs = {max_rho:.2e}, nr_sv ours {:?} libsvm {nr_sv:?}",
-        ours.n_support_per_class()
-    );
-    assert!(max_rho <= 1e-3);
-    assert_eq!(ours.n_support_per_class(), nr_sv);
-    // Predictions: svm-predict on a fresh test set.
     let (xt, yt) = blobs(50, 4, 3, 2.5, 22);
-    let test = dir.path().join("test.txt");
-    let pred_path = dir.path().join("pred.txt");
-    write_libsvm(&test, &xt, &yt);
-    let out = std::process::Command::new("/usr/bin/svm-predict")
-        .args(["-q"])
-        .arg(&test)
-        .arg(&model_path)
-        .arg(&pred_path)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "svm-predict failed: {out:?}");
-    let theirs: Vec<i32> = std::fs::read_to_string(&pred_path)
-        .unwrap()
-        .lines()
-        .map(|l| l.trim().parse::<f64>().unwrap() as i32)
-        .collect();
-    assert_eq!(ours.predict(&xt).unwrap(), theirs);
+    for backend in [SvmBackend::Native, SvmBackend::Linfa] {
+        let params = SvmParams {
+            c: 4.0,
+            gamma: Some(0.5),
+            eps: 1e-7,
+            backend,
+            ..SvmParams::default()
+        };
+        let ours = SvmModel::train(&x, &y, &params).unwrap();
+        let labels: Vec<i32> = field("label").iter().map(|&v| v as i32).collect();
+        assert_eq!(ours.classes, labels);
+        let rho = field("rho");
+        let nr_sv: Vec<usize> = field("nr_sv").iter().map(|&v| v as usize).collect();
+        let max_rho = ours
+            .binary
+            .iter()
+            .zip(&rho)
+            .map(|(b, r)| (b.rho - r).abs())
+            .fold(0.0, f64::max);
+        eprintln!(
+            "4-class vs svm-train, {backend:?}: max |Δrho| over 6 pairs = {max_rho:.2e}, nr_sv ours {:?} libsvm {nr_sv:?}",
+            ours.n_support_per_class()
+        );
+        assert!(max_rho <= 1e-3);
+        assert_eq!(ours.n_support_per_class(), nr_sv);
+        // Predictions: svm-predict on a fresh test set.
+        let test = dir.path().join("test.txt");
+        let pred_path = dir.path().join("pred.txt");
+        write_libsvm(&test, &xt, &yt);
+        let out = std::process::Command::new("/usr/bin/svm-predict")
+            .args(["-q"])
+            .arg(&test)
+            .arg(&model_path)
+            .arg(&pred_path)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "svm-predict failed: {out:?}");
+        let theirs: Vec<i32> = std::fs::read_to_string(&pred_path)
+            .unwrap()
+            .lines()
+            .map(|l| l.trim().parse::<f64>().unwrap() as i32)
+            .collect();
+        assert_eq!(ours.predict(&xt).unwrap(), theirs);
+    }
 }
 
 #[test]
@@ -390,4 +394,202 @@ fn grid_for_budget_stays_within_budget_and_bounds() {
         assert_eq!((u[0], *u.last().unwrap()), (-5.0, 15.0));
         assert_eq!((w[0], *w.last().unwrap()), (-15.0, 3.0));
     }
+}
+
+#[test]
+fn native_and_linfa_backends_agree_on_a_three_class_keypoint_problem() {
+    let toy = keypoint_problem(&ToyParams {
+        segments_per_class: vec![12, 8, 15],
+        seed: 4,
+        ..ToyParams::default()
+    })
+    .unwrap();
+    let (x, y) = (&toy.rows, &toy.labels);
+    let train = |backend, shrinking| {
+        let p = SvmParams {
+            c: 2.0,
+            gamma: Some(0.05),
+            eps: 1e-6,
+            backend,
+            shrinking,
+            ..SvmParams::default()
+        };
+        SvmModel::train(x, y, &p).unwrap()
+    };
+    let linfa = train(SvmBackend::Linfa, false);
+    for shrinking in [true, false] {
+        let native = train(SvmBackend::Native, shrinking);
+        let mut max = 0.0f64;
+        for r in x {
+            let a = native.decision_values(r).unwrap();
+            let b = linfa.decision_values(r).unwrap();
+            for (u, v) in a.iter().zip(&b) {
+                max = max.max((u - v).abs());
+            }
+        }
+        eprintln!(
+            "n = {}: native (shrinking {shrinking}) vs linfa max |Δdec| = {max:.2e}, nSV {} vs {}",
+            x.len(),
+            native.n_support(),
+            linfa.n_support()
+        );
+        assert!(max <= 1e-3, "max |Δdec| = {max}");
+        assert_eq!(native.predict(x).unwrap(), linfa.predict(x).unwrap());
+        assert_eq!(native.n_support_per_class(), linfa.n_support_per_class());
+    }
+}
+
+#[test]
+fn class_scores_have_one_column_per_class_and_rank_the_predicted_class_first() {
+    let (x, y) = blobs(30, 3, 4, 4.0, 6);
+    let model = SvmModel::train(&x, &y, &SvmParams::default()).unwrap();
+    let scores = model.class_scores(&x).unwrap();
+    let pred = model.predict_many(&x).unwrap();
+    assert_eq!(scores.len(), x.len());
+    for (s, p) in scores.iter().zip(&pred) {
+        assert_eq!(s.len(), 3);
+        let top = (0..3).max_by(|&a, &b| s[a].total_cmp(&s[b])).unwrap();
+        // Without a tied vote the argmax of the scores is the predicted class.
+        let max_votes = *p.votes.iter().max().unwrap();
+        if p.votes.iter().filter(|&&v| v == max_votes).count() == 1 {
+            assert_eq!(model.classes[top], p.label);
+        }
+    }
+    assert!(model.class_scores(&[vec![0.0; 2]]).is_err());
+}
+
+#[test]
+fn training_budget_gives_grouped_stratified_subsets_and_validates_on_whole_folds() {
+    let toy = keypoint_problem(&ToyParams {
+        segments_per_class: vec![30, 15, 50],
+        seed: 2,
+        ..ToyParams::default()
+    })
+    .unwrap();
+    let folds = grouped_stratified_folds(&toy.labels, Some(&toy.groups), 5, 7).unwrap();
+    let full = CvContext::new(&toy.rows, &toy.labels, Some(&toy.groups), &folds, None, 7).unwrap();
+    let budget = 200;
+    let cut = CvContext::new(
+        &toy.rows,
+        &toy.labels,
+        Some(&toy.groups),
+        &folds,
+        Some(budget),
+        7,
+    )
+    .unwrap();
+    eprintln!(
+        "n = {}: training sizes without budget {:?}, with budget {budget}: {:?}",
+        toy.rows.len(),
+        full.train_sizes(),
+        cut.train_sizes()
+    );
+    for (f, (&a, &b)) in full
+        .train_sizes()
+        .iter()
+        .zip(&cut.train_sizes())
+        .enumerate()
+    {
+        assert!(a > budget, "fold {f}: the budget must bite in this test");
+        // Whole groups are taken, so a subset can exceed the budget by less than one group per class.
+        assert!(
+            b <= budget + 3 * 15 && b >= budget / 2,
+            "fold {f}: {b} samples"
+        );
+    }
+    // The fast context gives the same fitness as training a model per fold when there is no budget.
+    let p = SvmParams {
+        c: 4.0,
+        gamma: Some(0.03),
+        ..SvmParams::default()
+    };
+    let fast = full.fitness(&p).unwrap();
+    let slow = full
+        .fitness(&SvmParams {
+            backend: SvmBackend::Linfa,
+            ..p.clone()
+        })
+        .unwrap();
+    let reference = cv_fitness(&toy.rows, &toy.labels, &folds, &p).unwrap();
+    eprintln!(
+        "CV accuracy: native context {:.4}, linfa {:.4}, cv_fitness {:.4}, budgeted {:.4}",
+        fast.accuracy,
+        slow.accuracy,
+        reference.accuracy,
+        cut.fitness(&p).unwrap().accuracy
+    );
+    assert!((fast.accuracy - slow.accuracy).abs() <= 0.005);
+    assert_eq!(fast, reference);
+    // Deterministic for a seed.
+    let again = CvContext::new(
+        &toy.rows,
+        &toy.labels,
+        Some(&toy.groups),
+        &folds,
+        Some(budget),
+        7,
+    )
+    .unwrap();
+    assert_eq!(again.train_sizes(), cut.train_sizes());
+    assert_eq!(again.fitness(&p).unwrap(), cut.fitness(&p).unwrap());
+}
+
+/// Issue 5 item 8: GA-SVM tuning on a Table 3-sized problem (590 segments, 3–15 keypoints each,
+/// 39-D) in under 20 s on 2 threads. Timing test, so ignored by default:
+/// `cargo test --release --test classify -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn ga_on_a_table_3_sized_keypoint_problem_takes_under_20_s_on_2_threads() {
+    let toy = keypoint_problem(&ToyParams {
+        seed: 1,
+        ..ToyParams::default()
+    })
+    .unwrap();
+    let ga = GaParams {
+        seed: 1,
+        ..GaParams::default()
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let t = std::time::Instant::now();
+    let res = pool
+        .install(|| {
+            tune_svm(
+                &toy.rows,
+                &toy.labels,
+                Some(&toy.groups),
+                &SvmParams::default(),
+                &ga,
+                None,
+            )
+        })
+        .unwrap();
+    let secs = t.elapsed().as_secs_f64();
+    eprintln!(
+        "GA on {} rows / 590 segments: {secs:.2} s, {} generations, {} evaluations, best {:.4} \
+         at log2 C = {:.3}, log2 gamma = {:.3}",
+        toy.rows.len(),
+        res.history.len() - 1,
+        res.evaluations,
+        res.best.fitness.accuracy,
+        res.best.log2_c,
+        res.best.log2_gamma
+    );
+    assert!(secs < 20.0, "GA took {secs:.1} s");
+}
+
+#[test]
+fn knn_round_trips_through_serde_with_identical_predictions() {
+    let (x, y) = blobs(30, 3, 39, 3.0, 8);
+    let knn = Knn::fit(&x, &y, KnnParams::default()).unwrap();
+    let json = serde_json::to_string(&knn).unwrap();
+    let back: Knn = serde_json::from_str(&json).unwrap();
+    let (xt, _) = blobs(20, 3, 39, 3.0, 9);
+    assert_eq!(knn.predict(&xt).unwrap(), back.predict(&xt).unwrap());
+    assert_eq!(knn.classes(), back.classes());
+    // A corrupted training set is a deserialisation error, not a panic.
+    let bad = json.replacen("\"k\":5", "\"k\":0", 1);
+    assert!(serde_json::from_str::<Knn>(&bad).is_err());
 }

@@ -12,11 +12,13 @@ use std::num::NonZeroUsize;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
+use serde::{Deserialize, Serialize};
+
 use super::check_rows;
 use crate::{Error, Result};
 
 /// k-NN parameters.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct KnnParams {
     /// Number of neighbours (default 5, sklearn's default; the paper does not state k).
     pub k: usize,
@@ -120,6 +122,41 @@ impl std::fmt::Debug for Knn {
             .field("n_train", &self.rows.len())
             .field("classes", &self.classes)
             .finish()
+    }
+}
+
+/// What a serialised k-NN holds: k and the training set (the k-d tree is rebuilt on loading).
+#[derive(Serialize)]
+struct KnnRef<'a> {
+    k: usize,
+    rows: &'a [Vec<f64>],
+    labels: Vec<i32>,
+}
+
+#[derive(Deserialize)]
+struct KnnOwned {
+    k: usize,
+    rows: Vec<Vec<f64>>,
+    labels: Vec<i32>,
+}
+
+impl Serialize for Knn {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        KnnRef {
+            k: self.params.k,
+            rows: &self.rows,
+            labels: self.class_of.iter().map(|&c| self.classes[c]).collect(),
+        }
+        .serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Knn {
+    /// Validates the stored training set like [`Knn::fit`] and rebuilds the k-d tree.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let data = KnnOwned::deserialize(d)?;
+        Knn::fit(&data.rows, &data.labels, KnnParams { k: data.k })
+            .map_err(serde::de::Error::custom)
     }
 }
 
