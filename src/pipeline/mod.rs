@@ -8,6 +8,7 @@
 //! (preprocessing, segmentation, descriptor, units): prediction reruns exactly the chain the
 //! training data went through. Nothing below this module depends on it.
 
+pub mod evaluate;
 pub mod fruits;
 pub mod model;
 mod params;
