@@ -116,5 +116,45 @@ fn bench_spheres(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_spheres);
+/// Issue 7 item 6 on a real-sized scan: a synthetic orchard view (Kinect v2 model, 1.0 m,
+/// front-lit), every apple located from (a) the ground-truth apple points, one cluster per
+/// apple, and (b) the R − G colour threshold of the whole scan (threshold, clustering, spheres).
+fn bench_scene(c: &mut Criterion) {
+    use pomona::fruit::{LocateParams, cluster_points, color_fruit_points, locate_fruits};
+    let mut p = pomona::synth::OrchardParams::from_seed(3);
+    p.view.distance = Some(1.0);
+    p.view.lighting = Some(pomona::synth::kinect::Lighting::FrontLit);
+    let scene = pomona::synth::generate(&p).unwrap();
+    let cloud = &scene.cloud;
+    let labels = cloud.labels.as_ref().unwrap();
+    let inst = cloud.instances.as_ref().unwrap();
+    let mut by = std::collections::BTreeMap::<i32, Vec<usize>>::new();
+    for i in 0..cloud.len() {
+        if labels[i] == pomona::Class::Apple.id() && inst[i] >= 0 {
+            by.entry(inst[i]).or_default().push(i);
+        }
+    }
+    let params = LocateParams::default();
+    let clusters: Vec<Vec<usize>> = by.into_values().filter(|c| c.len() >= 20).collect();
+    let apple_points: usize = clusters.iter().map(Vec::len).sum();
+    let fruits = locate_fruits(&cloud.positions, &clusters, [0.0; 3], &params).unwrap();
+    eprintln!(
+        "orchard scene: {} points, {} apple clusters ({apple_points} points), {} fruits",
+        cloud.len(),
+        clusters.len(),
+        fruits.len()
+    );
+    c.bench_function("locate_fruits_scene_truth_clusters", |b| {
+        b.iter(|| locate_fruits(black_box(&cloud.positions), &clusters, [0.0; 3], &params).unwrap())
+    });
+    c.bench_function("locate_fruits_scene_color_threshold", |b| {
+        b.iter(|| {
+            let (rows, _) = color_fruit_points(black_box(cloud), &Default::default()).unwrap();
+            let cl = cluster_points(&cloud.positions, &rows, &params.clusters).unwrap();
+            locate_fruits(&cloud.positions, &cl, [0.0; 3], &params).unwrap()
+        })
+    });
+}
+
+criterion_group!(benches, bench_spheres, bench_scene);
 criterion_main!(benches);
