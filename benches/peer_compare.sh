@@ -1,9 +1,21 @@
 #!/usr/bin/env bash
-# Speed of Pomona's voxel grid, SOR and normals against Open3D 0.20 with 2 threads, on the same
-# inputs in the same sitting (issue 2 item 8).
+# Speed of Pomona against its peers on the same inputs in the same sitting: voxel grid, SOR and
+# normals against Open3D 0.20 with 2 threads (issue 2 item 8); FPFH against Open3D 0.20 with
+# 2 threads and PCL RegionGrowingRGB (pcl_extra rgbgrow, single-threaded PCL) against ours on 2
+# threads (issue 4 item 7).
 #
-#   bash benches/peer_compare.sh            # criterion bench, then the Open3D scripts, then a table
+#   bash benches/peer_compare.sh            # criterion benches, then the peers, then a table
 #   SKIP_BENCH=1 bash benches/peer_compare.sh   # reuse the last criterion results
+#   ONLY=issue4 bash benches/peer_compare.sh    # FPFH and region growing only
+#   ONLY=issue2 bash benches/peer_compare.sh    # voxel, SOR, normals only
+#
+# FPFH: radius 25 mm (pure radius search, Open3D KDTreeSearchParamRadius) on every point of the
+# 259,847-point Kinect cloud ../shared/oracles/b_rgbgrow/input_finite.ply with normals
+# Hybrid(0.01, 30); the fpfh bench writes that cloud with its normals to
+# target/bench_data/fpfh_bench_cloud.ply and both sides time index build + FPFH.
+# Region growing: the PCL tutorial parameters (dist 10, point colour 6, region colour 5, k 30,
+# min 600) on the same cloud; both sides time search-tree build + growth + merging (PCL's
+# core_ms, TicToc around extract()).
 #
 # Inputs: ../shared/data/real/Open3D/examples/test_data/fragment.pcd (113,662 points) and the
 # synthetic 1M-point cloud the bench writes to target/bench_data/cloud_1m.ply.
@@ -21,6 +33,45 @@ OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 
 echo "machine: $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
+ONLY=${ONLY:-all}
+
+if [[ "$ONLY" != issue2 ]]; then
+    KINECT="$ROOT/../shared/oracles/b_rgbgrow/input_finite.ply"
+    FPFH_IN="$ROOT/target/bench_data/fpfh_bench_cloud.ply"
+    if [[ -z "${SKIP_BENCH:-}" ]]; then
+        cargo bench --bench fpfh -- --noplot 'fpfh_kinect_259k_r25mm/index' 2>&1 | grep -E 'time:' || true
+        cargo bench --bench segment -- --noplot 'region_growing_rgb_tutorial' 2>&1 | grep -E 'time:' || true
+    fi
+    [[ -f "$FPFH_IN" ]] || { echo "missing $FPFH_IN (run the fpfh bench first)" >&2; exit 1; }
+    python3 "$PEERS/o3d_fpfh.py" "$FPFH_IN" --radius 0.025 --max-nn 0 --threads 2 --repeat "$REPEAT" \
+        | tail -n 1 >"$OUT/fpfh.json"
+    pcl_ply2pcd -format 1 "$KINECT" "$OUT/kinect.pcd" >/dev/null 2>&1
+    for _ in $(seq "$REPEAT"); do
+        "$PEERS/pcl_extra/pcl_extra" rgbgrow "$OUT/kinect.pcd" "$OUT/rg_out.pcd" -dist 10 -pcolor 6 \
+            -rcolor 5 -k 30 -min 600 | tail -n 1 >>"$OUT/rgbgrow.jsonl"
+    done
+    echo "load after the peer runs: $(cut -d' ' -f1-3 /proc/loadavg)"
+    python3 - "$ROOT/target/criterion" "$OUT" <<'EOF'
+import glob, json, os, statistics, sys
+crit, out = sys.argv[1], sys.argv[2]
+def ours(group, prefix):
+    hits = [d for d in glob.glob(os.path.join(crit, group, "*")) if os.path.basename(d).startswith(prefix)]
+    est = [os.path.join(d, "new", "estimates.json") for d in hits]
+    est = [e for e in est if os.path.exists(e)]
+    return json.load(open(est[0]))["median"]["point_estimate"] / 1e6 if est else None
+print(f"{'benchmark':44} {'pomona ms':>10} {'peer ms':>10} {'peer/pomona':>12}  peer")
+f = ours("fpfh_kinect_259k_r25mm", "index")
+p = json.load(open(os.path.join(out, "fpfh.json")))
+t = p["time_s"] * 1e3
+print(f"{'fpfh kinect 259,847 pts radius 25 mm':44} {f:10.1f} {t:10.1f} {t / f:12.2f}  Open3D threads={p.get('threads')}")
+r = ours("segment_259847", "region_growing_rgb_tutorial")
+runs = [json.loads(l) for l in open(os.path.join(out, "rgbgrow.jsonl")) if l.strip()]
+t = statistics.median(x["core_ms"] for x in runs)
+print(f"{'RegionGrowingRGB kinect 259,847 pts tutorial':44} {r:10.1f} {t:10.1f} {t / r:12.2f}  PCL 1.13 pcl_extra (1 thread), median of {len(runs)}")
+EOF
+fi
+[[ "$ONLY" == issue4 ]] && exit 0
+
 if [[ -z "${SKIP_BENCH:-}" ]]; then
     cargo bench --bench preprocess -- --noplot 2>&1 | grep -E '^(fragment|cloud1m)/|time:' || true
 fi

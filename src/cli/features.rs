@@ -3,7 +3,7 @@
 //! (global descriptors, or `--pooled`).
 //!
 //! Segments come from the cloud's per-point `instance`/`segment` property when it has one (ids
-//! < 0 are unassigned), else from the default segmentation (PCL RegionGrowingRGB with
+//! < 0 are unassigned; segments under 3 points are skipped), else from the default segmentation (PCL RegionGrowingRGB with
 //! `pomona segment`'s defaults). Normals are estimated when the cloud has none (Hybrid(0.015 m,
 //! 30), oriented to the viewpoint, Open3D's fill for points with < 3 neighbours).
 //!
@@ -13,8 +13,8 @@
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use pomona::features::describe::{DescribeParams, Descriptor, describe_segments};
 use pomona::features::SegmentAggregation;
+use pomona::features::describe::{DescribeParams, Descriptor, describe_segments};
 use pomona::normals::{NormalFill, NormalParams, estimate_normals_in_place};
 use pomona::search::NeighborIndex;
 use pomona::segment::{self, RegionGrowingRgbParams};
@@ -22,6 +22,9 @@ use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+
+/// Segments with fewer points are skipped (and counted in the report).
+const MIN_SEGMENT: usize = 3;
 
 /// Arguments of `pomona features`.
 #[derive(clap::Args, Debug)]
@@ -75,7 +78,10 @@ fn groups_of(ids: impl Iterator<Item = i64>) -> Vec<(i64, Vec<usize>)> {
 /// Runs `pomona features`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.fpfh_radius.is_finite() && args.fpfh_radius > 0.0) {
-        bail!("--fpfh-radius must be finite and > 0, got {}", args.fpfh_radius);
+        bail!(
+            "--fpfh-radius must be finite and > 0, got {}",
+            args.fpfh_radius
+        );
     }
     let t = Instant::now();
     let mut cloud = pomona::io::read_cloud(&args.input)?;
@@ -146,6 +152,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )
         }
     };
+    // VFH needs 2 points and ESF 3 non-collinear ones: segments under 3 points are skipped.
+    let n_all = segments.len();
+    let segments: Vec<(i64, Vec<usize>)> = segments
+        .into_iter()
+        .filter(|(_, r)| r.len() >= MIN_SEGMENT)
+        .collect();
+    let n_small = n_all - segments.len();
     if segments.is_empty() {
         bail!(
             "{}: no segments (every point unassigned in the {source})",
@@ -186,7 +199,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         counts
             .iter()
-            .fold((-1, 0), |best, (&l, &c)| if c > best.1 { (l, c) } else { best })
+            .fold(
+                (-1, 0),
+                |best, (&l, &c)| if c > best.1 { (l, c) } else { best },
+            )
             .0
     };
     let with_keypoint = args.descriptor.is_local() && !args.pooled;
@@ -229,11 +245,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     writeln!(
         so,
-        "describe  {:>10} segments {:>7.3} s  {} ({} from the {source}; {n_fallback} with keypoint fallback)",
+        "describe  {:>10} segments {:>7.3} s  {} (from the {source}; {n_small} under {MIN_SEGMENT} points skipped; {n_fallback} with keypoint fallback)",
         feats.len(),
         describe_s,
         args.descriptor,
-        segments.len()
     )?;
     writeln!(
         so,

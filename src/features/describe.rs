@@ -216,8 +216,11 @@ fn check_segments(cloud: &PointCloud, segments: &[Vec<usize>]) -> Result<()> {
 /// Segments are lists of rows of `cloud`; the result is parallel to `segments`. Parallel
 /// (rayon); one k-d tree is built for the whole cloud.
 ///
+/// Points whose normal is not finite are skipped: never keypoints or FPFH neighbours (local
+/// descriptors), left out of VFH.
+///
 /// Errors: missing normals or colours, an empty segment, a row out of range, a parameter out of
-/// its domain, or a segment the chosen descriptor cannot describe (fewer than 2 points with
+/// its domain, a segment without a keypoint that has a finite normal, or a segment the chosen descriptor cannot describe (fewer than 2 points with
 /// normals for VFH, fewer than 3 non-collinear points for ESF), naming the segment.
 pub fn describe_segments(
     cloud: &PointCloud,
@@ -288,9 +291,37 @@ fn describe_local(
 ) -> Result<Vec<SegmentFeatures>> {
     let search = params.fpfh_search();
     search.validate()?;
-    let kps: Vec<SegmentKeypoints> = segments_keypoints(cloud, segments, &params.keypoints)?;
+    let normals = cloud.normals.as_deref().unwrap_or_default();
+    let finite = |i: usize| normals[i].iter().all(|v| v.is_finite());
+    let mut kps: Vec<SegmentKeypoints> = segments_keypoints(cloud, segments, &params.keypoints)?;
+    // Points without a normal (NaN from normal estimation) can be neither keypoints nor FPFH
+    // neighbours: they are left out of the index (it skips non-finite rows) and of the
+    // keypoint lists.
+    let index = if (0..cloud.len()).all(finite) {
+        NeighborIndex::from_cloud(cloud)?
+    } else {
+        let masked: Vec<[f64; 3]> = (0..cloud.len())
+            .map(|i| {
+                if finite(i) {
+                    cloud.positions[i]
+                } else {
+                    [f64::NAN; 3]
+                }
+            })
+            .collect();
+        for k in kps.iter_mut() {
+            k.indices.retain(|&i| finite(i));
+        }
+        NeighborIndex::new(&masked)?
+    };
+    for (s, k) in kps.iter().enumerate() {
+        if k.indices.is_empty() {
+            return Err(Error::InvalidInput(format!(
+                "segment {s} has no keypoint with a finite normal"
+            )));
+        }
+    }
     let all: Vec<usize> = kps.iter().flat_map(|k| k.indices.iter().copied()).collect();
-    let index = NeighborIndex::from_cloud(cloud)?;
     let fpfh = FpfhParams {
         search,
         convention: FpfhConvention::Open3d,
@@ -308,7 +339,6 @@ fn describe_local(
             r.descriptors.iter().map(|x| x.to_vec()).collect()
         }
         _ => {
-            let normals = cloud.normals.as_deref().unwrap_or_default();
             let r = compute_fpfh(&cloud.positions, normals, &index, &fpfh, Some(&all))?;
             r.features
                 .iter()
@@ -325,10 +355,7 @@ fn describe_local(
     let base = params.descriptor.dim(SegmentAggregation::KeypointSamples);
     let mut out = Vec::with_capacity(segments.len());
     let mut rows = rows.into_iter();
-    for (s, k) in kps.into_iter().enumerate() {
-        if k.indices.is_empty() {
-            return Err(Error::InvalidInput(format!("segment {s} has no keypoints")));
-        }
+    for k in kps {
         let seg_rows: Vec<Vec<f64>> = rows.by_ref().take(k.indices.len()).collect();
         let rows = match params.aggregation {
             SegmentAggregation::KeypointSamples => seg_rows,

@@ -275,10 +275,26 @@ fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) ->
     [k1, FPFH_BINS + k2, 2 * FPFH_BINS + k3]
 }
 
-/// The SPFH of `row` from its sorted neighbourhood `nb` (the point itself included).
+/// Position of the entry that comes first in (sq_dist, index) order: Open3D's "position 0"
+/// of a sorted result, found in an unsorted one.
+#[inline]
+fn first_position(nb: &[usize], d2: &[f64]) -> usize {
+    let mut best = 0;
+    for k in 1..nb.len() {
+        if d2[k] < d2[best] || (d2[k] == d2[best] && nb[k] < nb[best]) {
+            best = k;
+        }
+    }
+    best
+}
+
+/// The SPFH of `row` from its neighbourhood `nb` (the point itself included) with squared
+/// distances `d2`, in any order: histogram increments are all equal, so their order does not
+/// change the sums.
 fn spfh_of(
     row: usize,
     nb: &[usize],
+    d2: &[f64],
     positions: &[[f64; 3]],
     normals: &[[f64; 3]],
     convention: FpfhConvention,
@@ -296,18 +312,25 @@ fn spfh_of(
         }
     };
     match convention {
-        // Open3D skips result position 0, assuming it is the point itself.
-        FpfhConvention::Open3d => nb[1..].iter().for_each(|&j| add(j)),
+        // Open3D skips result position 0 of its sorted result, assuming it is the point itself.
+        FpfhConvention::Open3d => {
+            let p0 = first_position(nb, d2);
+            nb[..p0].iter().chain(&nb[p0 + 1..]).for_each(|&j| add(j))
+        }
         // PCL skips the point by index wherever it sits.
         FpfhConvention::Pcl => nb.iter().filter(|&&j| j != row).for_each(|&j| add(j)),
     }
     h
 }
 
-/// The FPFH of query `row` from its sorted neighbourhood, the SPFH table and the slot map.
+/// The FPFH of query `row` from its neighbourhood (in any order), the SPFH table and the slot
+/// map.
 ///
 /// The squared distances are recomputed as `(dx² + dy²) + dz²`, the same expression (and so the
-/// same value) as the neighbour search's.
+/// same value) as the neighbour search's. Open3D skips position 0 of its sorted result, which is
+/// a zero-distance entry (the point itself, or a duplicate), so skipping every zero-distance
+/// entry, as both peers then do, is the same. The neighbour terms are summed in search order
+/// rather than by ascending distance; that changes the bins by rounding only (≈ 1e-14).
 fn fpfh_of(
     row: usize,
     nb: &[u32],
@@ -317,18 +340,11 @@ fn fpfh_of(
     convention: FpfhConvention,
 ) -> Histogram {
     let mut h = [0.0; FPFH_DIM];
-    let m = nb.len();
-    let skip = match convention {
-        FpfhConvention::Open3d => {
-            if m <= 1 {
-                return h;
-            }
-            1
-        }
-        FpfhConvention::Pcl => 0,
-    };
+    if convention == FpfhConvention::Open3d && nb.len() <= 1 {
+        return h;
+    }
     let p = positions[row];
-    for &j in &nb[skip..] {
+    for &j in nb {
         let q = positions[j as usize];
         let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
         let dist = dot(&d, &d);
@@ -463,8 +479,15 @@ pub fn compute_fpfh(
             };
             ch.offsets.push(0);
             for (h, &r) in hs.iter_mut().zip(rows) {
-                index.search_into(&positions[r], search, buf);
-                *h = spfh_of(r, &buf.indices, positions, normals, convention);
+                index.search_unsorted_into(&positions[r], search, buf);
+                *h = spfh_of(
+                    r,
+                    &buf.indices,
+                    &buf.sq_dists,
+                    positions,
+                    normals,
+                    convention,
+                );
                 ch.idx.extend(buf.indices.iter().map(|&j| j as u32));
                 ch.offsets.push(ch.idx.len());
             }
@@ -493,8 +516,15 @@ pub fn compute_fpfh(
             .zip(rows_r.par_chunks(CHUNK))
             .for_each_init(NeighborBuf::new, |buf, (hs, rows)| {
                 for (h, &r) in hs.iter_mut().zip(rows) {
-                    index.search_into(&positions[r], search, buf);
-                    *h = spfh_of(r, &buf.indices, positions, normals, convention);
+                    index.search_unsorted_into(&positions[r], search, buf);
+                    *h = spfh_of(
+                        r,
+                        &buf.indices,
+                        &buf.sq_dists,
+                        positions,
+                        normals,
+                        convention,
+                    );
                 }
             });
         spfh.extend_from_slice(&extra);

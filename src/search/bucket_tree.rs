@@ -191,6 +191,23 @@ impl BucketTree {
         s.finish();
     }
 
+    /// The same k points as [`Self::knn`] (the k best by (sq_dist, row)), in no particular
+    /// order: skips the final sort, for callers that only need the set.
+    pub(crate) fn knn_unsorted(&self, q: &[f64; 3], k: usize, out: &mut Vec<(f64, u32)>) {
+        out.clear();
+        if self.pts.is_empty() || k == 0 {
+            return;
+        }
+        let mut s = Knn {
+            q: *q,
+            k,
+            out,
+            worst: f64::INFINITY,
+        };
+        self.knn_rec(0, 0, self.pts.len(), [0.0; 3], &mut s);
+        s.compact();
+    }
+
     fn knn_rec(&self, pos: usize, lo: usize, hi: usize, off: [f64; 3], s: &mut Knn<'_>) {
         let node = self.nodes[pos];
         if node.axis == 3 {

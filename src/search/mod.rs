@@ -374,6 +374,41 @@ impl NeighborIndex {
         }
     }
 
+    /// Raw query into `out` with the same result set as [`Self::raw`] but in no particular
+    /// order (the bucket tree skips its final sort; kiddo results stay sorted).
+    fn raw_unsorted(&self, q: &[f64; 3], search: Search, out: &mut Vec<(f64, u32)>) {
+        let Tree::Bucket(t) = &self.tree else {
+            return self.raw(q, search, out);
+        };
+        out.clear();
+        if self.n_indexed == 0 || !is_finite3(q) {
+            return;
+        }
+        match search {
+            Search::Knn(k) => t.knn_unsorted(q, k.min(self.n_indexed), out),
+            Search::Radius(r) => t.within(q, r * r, out),
+            Search::Hybrid { radius, max_nn } => {
+                t.knn_unsorted(q, max_nn.min(self.n_indexed), out);
+                let r2 = radius * radius;
+                out.retain(|&(d, _)| d < r2);
+            }
+        }
+    }
+
+    /// As [`Self::search_into`], but the neighbours come in no particular order. The set (and
+    /// each entry's squared distance) is exactly that of [`Self::search_into`]; only the
+    /// (sq_dist, index) sort is skipped, which is a quarter of the cost of a radius query. For
+    /// consumers that treat a neighbourhood as a set (FPFH histograms, counts). The order is
+    /// deterministic.
+    pub fn search_unsorted_into(&self, query: &[f64; 3], search: Search, buf: &mut NeighborBuf) {
+        buf.clear();
+        let mut scratch = std::mem::take(&mut buf.scratch);
+        self.raw_unsorted(query, search, &mut scratch);
+        buf.indices.extend(scratch.iter().map(|&(_, i)| i as usize));
+        buf.sq_dists.extend(scratch.iter().map(|&(d, _)| d));
+        buf.scratch = scratch;
+    }
+
     /// One query: writes the neighbours of `query` into `buf` (cleared first), sorted by
     /// (sq_dist, index). Invalid parameters (k = 0, radius ≤ 0) yield an empty result; call
     /// [`Search::validate`] first to get an error instead.
