@@ -1,5 +1,5 @@
 //! `pomona reconstruct silhouettes DIR -o MESH` (issue 8, seed 000's path) and
-//! `pomona reconstruct rgbd DIR -o MESH` (helper H11's path): build a closed mesh from a turntable
+//! `pomona reconstruct rgbd DIR -o MESH` (seed 003's path): build a closed mesh from a turntable
 //! scan, print its vertex and face counts, volume, area and the time taken, and write a PNG
 //! render beside the mesh (`MESH` with `.png`).
 
@@ -22,7 +22,8 @@ pub struct Args {
 enum Sub {
     /// 36 chroma-key photographs → edge sections → closed mesh (PLY, OBJ or STL).
     Silhouettes(SilArgs),
-    /// RGB-D frames → registered cloud → closed mesh (helper H11's path).
+    /// RGB-D frames → turntable guess, FPFH-RANSAC, point-to-plane ICP → merged cloud →
+    /// Poisson → closed mesh.
     Rgbd(RgbdArgs),
 }
 
@@ -65,29 +66,45 @@ struct SilArgs {
 
 #[derive(clap::Args)]
 struct RgbdArgs {
-    /// Folder of a `synth turntable` scan (rgbd/ and turntable.json).
+    /// Folder of a `synth turntable` scan (rgbd/ and turntable.json), or a folder of partial
+    /// clouds in turntable order (then registered without the turntable guess).
     dir: PathBuf,
     /// Output mesh (.ply, .obj or .stl).
     #[arg(short, long)]
     output: PathBuf,
+    /// PNG render of the mesh (default: the mesh path with `.png`).
+    #[arg(long, value_name = "PNG")]
+    render: Option<PathBuf>,
+    /// Do not write the PNG render.
+    #[arg(long)]
+    no_render: bool,
+    /// Registration voxel in metres (ICP at 3v then 0.4v).
+    #[arg(long, default_value_t = 0.002)]
+    voxel: f64,
+    /// Poisson depth (2^depth cells across the bounding cube).
+    #[arg(long, default_value_t = 8)]
+    depth: u32,
+    /// Seed of the RANSAC fallback.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 /// Runs `pomona reconstruct`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Sub::Silhouettes(a) => silhouettes(a),
-        // H11: replace this arm with a call into `pomona::reconstruct::rgbd::...`.
-        Sub::Rgbd(a) => {
-            let _ = (&a.dir, &a.output);
-            anyhow::bail!("reconstruct rgbd: not implemented yet")
-        }
+        Sub::Rgbd(a) => rgbd(a),
     }
 }
 
 fn render_png(mesh: &pomona::TriangleMesh, out: &Path) -> anyhow::Result<PathBuf> {
+    write_render(mesh, &out.with_extension("png"))
+}
+
+fn write_render(mesh: &pomona::TriangleMesh, png: &Path) -> anyhow::Result<PathBuf> {
+    let png = png.to_path_buf();
     let p = RenderParams::default();
     let px = render_mesh(mesh, &p);
-    let png = out.with_extension("png");
     pomona::atomic::write_atomic(&png, |w| {
         use image::ImageEncoder;
         image::codecs::png::PngEncoder::new(w)
@@ -265,4 +282,110 @@ fn silhouettes(a: SilArgs) -> anyhow::Result<()> {
         println!("render {}", png.display());
     }
     Ok(())
+}
+
+fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
+    use pomona::reconstruct::rgbd::{RgbdParams, read_scan_dir, reconstruct_rgbd};
+    let t0 = Instant::now();
+    let scan = read_scan_dir(&a.dir)?;
+    let t_read = t0.elapsed();
+    let params = RgbdParams {
+        voxel: a.voxel,
+        seed: a.seed,
+        poisson: pomona::reconstruct::PoissonParams {
+            depth: a.depth,
+            ..Default::default()
+        },
+        ..RgbdParams::default()
+    };
+    let bar = spinner("reconstruct rgbd: frames");
+    let rec = reconstruct_rgbd(
+        &scan.frames,
+        scan.world_to_camera.as_ref(),
+        &params,
+        &mut |stage| bar.set_message(format!("reconstruct rgbd: {stage}")),
+    )
+    .with_context(|| format!("reconstructing from {}", a.dir.display()))?;
+    bar.finish_and_clear();
+    pomona::io::write_mesh(&a.output, &rec.mesh)?;
+    let st = mesh_stats(&rec.mesh);
+    let ransac = rec.pairs.iter().filter(|p| p.used_ransac).count();
+    let worst = rec
+        .pairs
+        .iter()
+        .map(|p| p.fitness)
+        .fold(f64::INFINITY, f64::min);
+    println!(
+        "rgbd: {} frames, turntable guess {}, {} pairs registered (RANSAC kept on {ransac}), worst fine-ICP fitness {worst:.3}{}",
+        scan.frames.len(),
+        if scan.world_to_camera.is_some() {
+            "yes"
+        } else {
+            "no"
+        },
+        rec.pairs.len(),
+        rec.loop_error
+            .map(|(r, t)| format!(", loop error {r:.3}° / {:.2} mm spread", t * 1e3))
+            .unwrap_or_default()
+    );
+    println!(
+        "merged cloud: {} oriented points; frame: {}",
+        rec.merged.len(),
+        if rec.object_frame {
+            "turntable object frame"
+        } else {
+            "first camera"
+        }
+    );
+    println!(
+        "mesh {}: {} vertices, {} faces, watertight {}, χ = {}",
+        a.output.display(),
+        st.vertices,
+        st.faces,
+        st.watertight,
+        st.euler
+    );
+    println!(
+        "volume {:.6e} m³, area {:.6e} m²{}",
+        st.volume,
+        st.area,
+        scan.true_volume
+            .map(|v| format!(
+                "; true volume {v:.6e} ({:+.2} %)",
+                100.0 * (st.volume - v) / v
+            ))
+            .unwrap_or_default()
+    );
+    println!(
+        "time: read {:.3} s, frames {:.3} s, registration {:.3} s, merge {:.3} s, Poisson {:.3} s, total {:.3} s",
+        t_read.as_secs_f64(),
+        rec.timings[0],
+        rec.timings[1],
+        rec.timings[2],
+        rec.timings[3],
+        t0.elapsed().as_secs_f64()
+    );
+    if !a.no_render {
+        let png = match &a.render {
+            Some(p) => write_render(&rec.mesh, p)?,
+            None => render_png(&rec.mesh, &a.output)?,
+        };
+        println!("render {}", png.display());
+    }
+    Ok(())
+}
+
+/// A spinner on stderr naming the current stage (hidden when stderr is not a terminal).
+fn spinner(msg: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new_spinner();
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}") {
+        pb.set_style(style);
+    }
+    pb.set_message(msg.to_string());
+    pb.enable_steady_tick(std::time::Duration::from_millis(120));
+    pb
 }
