@@ -312,7 +312,8 @@ pub struct CornResult {
 /// Runs the experiment on the corn folder `corn` (= `../shared/data/real/corn`).
 pub fn run(corn: &Path, params: &CornParams) -> Result<CornResult, String> {
     let t0 = std::time::Instant::now();
-    let load = |names: &[&str]| -> Result<Vec<(Plant, Vec<[f64; 39]>)>, String> {
+    type Described = Vec<(Plant, Vec<[f64; 39]>)>;
+    let load = |names: &[&str]| -> Result<Described, String> {
         names
             .iter()
             .map(|n| {
@@ -373,6 +374,9 @@ pub fn run(corn: &Path, params: &CornParams) -> Result<CornResult, String> {
             &SvmParams {
                 c: params.c,
                 gamma: Some(params.gamma),
+                // Stems are ~12 % of the points: balanced weights n / (2·n_c) keep the SVM from
+                // calling everything leaf (unweighted it found no stem point at all).
+                class_weights: balanced_weights(&labels),
                 ..SvmParams::default()
             },
         )
@@ -536,4 +540,20 @@ pub fn markdown(r: &CornResult, params: &CornParams) -> String {
         r.variants[0].confusion.rows()
     );
     s
+}
+
+/// LIBSVM `-wi` weights n / (k·n_c) for the k classes of `labels` (sklearn's "balanced").
+fn balanced_weights(labels: &[i32]) -> Vec<(i32, f64)> {
+    let mut counts: Vec<(i32, usize)> = Vec::new();
+    for &l in labels {
+        match counts.iter_mut().find(|(c, _)| *c == l) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((l, 1)),
+        }
+    }
+    let k = counts.len() as f64;
+    counts
+        .into_iter()
+        .map(|(c, n)| (c, labels.len() as f64 / (k * n as f64)))
+        .collect()
 }

@@ -11,6 +11,9 @@
 //! Conventions: metres, f64 everywhere, colours in [0, 1], radii never squared in a public API
 //! (the neighbour index squares them internally), every random routine takes an explicit seed.
 #![warn(missing_docs)]
+// Numeric kernels (the LIBSVM SMO port, covariance accumulation, voxel neighbourhoods) index
+// several arrays with one loop variable; iterator rewrites would obscure the formulas they follow.
+#![allow(clippy::needless_range_loop)]
 
 pub mod atomic;
 pub mod class;

@@ -37,6 +37,8 @@ enum Command {
     Predict(cli::predict::Args),
     /// Locate every apple of a scan: centre, radius, visible fraction, blocked flag (RANSAC spheres).
     Fruits(cli::fruits::Args),
+    /// Evaluate a model on a test dataset: HTML/Markdown report, CSV/JSON tables, P-R curves, plots.
+    Report(cli::report::Args),
 }
 
 fn main() -> ExitCode {
@@ -53,6 +55,7 @@ fn main() -> ExitCode {
         Command::Train(a) => cli::train::run(a),
         Command::Predict(a) => cli::predict::run(a),
         Command::Fruits(a) => cli::fruits::run(a),
+        Command::Report(a) => cli::report::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -8,6 +8,7 @@ pub mod info;
 pub mod predict;
 pub mod preprocess;
 pub mod reconstruct;
+pub mod report;
 pub mod segment;
 pub mod synth;
 pub mod train;

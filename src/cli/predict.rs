@@ -93,8 +93,6 @@ struct Summary<'a> {
     points_per_class: serde_json::Value,
     segments_per_class: serde_json::Value,
     segments: &'a [pomona::pipeline::predict::SegmentSummary],
-    timings: &'a [pomona::pipeline::predict::StageTiming],
-    total_seconds: f64,
     warnings: &'a [String],
 }
 
@@ -106,13 +104,9 @@ fn per_class(counts: [usize; 4]) -> serde_json::Value {
     serde_json::Value::Object(m)
 }
 
-/// The JSON summary of a prediction.
-pub fn summary_json(
-    input: &Path,
-    model: &str,
-    pred: &ScenePrediction,
-    total_seconds: f64,
-) -> anyhow::Result<Vec<u8>> {
+/// The JSON summary of a prediction. It holds no timings (they are printed), so the same scan
+/// and model give byte-identical summaries whatever the machine or thread count.
+pub fn summary_json(input: &Path, model: &str, pred: &ScenePrediction) -> anyhow::Result<Vec<u8>> {
     let s = Summary {
         input: input.display().to_string(),
         model: model.to_string(),
@@ -123,8 +117,6 @@ pub fn summary_json(
         points_per_class: per_class(pred.class_counts()),
         segments_per_class: per_class(pred.segment_counts()),
         segments: &pred.segments,
-        timings: &pred.timings,
-        total_seconds,
         warnings: &pred.warnings,
     };
     let mut bytes = serde_json::to_vec_pretty(&s)?;
@@ -153,7 +145,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let write_s = t.elapsed().as_secs_f64();
     let total = t_all.elapsed().as_secs_f64();
     if let Some(j) = &args.json {
-        let bytes = summary_json(&args.input, &model_name, &pred, total)?;
+        let bytes = summary_json(&args.input, &model_name, &pred)?;
         pomona::atomic::write_bytes_atomic(j, &bytes)?;
     }
     println!(

@@ -17,6 +17,7 @@
 //! - `pcl_homogeneous_viewpoint`: PCL normalises the 4-vector (vp − c, −1) (its centroid has
 //!   w = 1, the viewpoint w = 0), which shrinks n·d_vp by 1/√(‖vp − c‖² + 1). The default uses
 //!   the true unit direction.
+//!
 //! With both flags on, the result equals `pcl_vfh_estimation` to PCL's float precision (the
 //! ignored peer test in tests/features_vfh.rs).
 //!
@@ -37,7 +38,7 @@ pub const VFH_DIM: usize = 4 * VFH_FEATURE_BINS + VFH_VIEWPOINT_BINS;
 
 /// Parameters of [`vfh`]. The default is PCL `VFHEstimation`'s defaults with the spec's
 /// binning (§7.3).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default)]
 pub struct VfhParams {
     /// Sensor position; `None` takes the cloud's viewpoint when known, else the origin (PCL's
@@ -54,19 +55,6 @@ pub struct VfhParams {
     pub pcl_modern_binning: bool,
     /// Reproduce PCL's homogeneous viewpoint direction (see the module docs).
     pub pcl_homogeneous_viewpoint: bool,
-}
-
-impl Default for VfhParams {
-    fn default() -> Self {
-        VfhParams {
-            viewpoint: None,
-            size_component: false,
-            normalize_distances: false,
-            renormalize_mean_normal: false,
-            pcl_modern_binning: false,
-            pcl_homogeneous_viewpoint: false,
-        }
-    }
 }
 
 impl VfhParams {

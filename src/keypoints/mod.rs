@@ -244,10 +244,10 @@ fn keypoints_unchecked(
         KeypointMethod::Uniform => sampling::uniform_sampling(&positions, params.uniform_radius)?,
         KeypointMethod::Iss => iss::iss_keypoints(&positions, &iss::IssParams::from(params))?,
         KeypointMethod::NarfLike => {
-            let normals = match &cloud.normals {
-                Some(n) => Some(segment.iter().map(|&i| n[i]).collect::<Vec<_>>()),
-                None => None,
-            };
+            let normals = cloud
+                .normals
+                .as_ref()
+                .map(|n| segment.iter().map(|&i| n[i]).collect::<Vec<_>>());
             let sensor = params.sensor.or(cloud.viewpoint).unwrap_or([0.0; 3]);
             narf_like::narf_like_keypoints(&positions, normals.as_deref(), sensor, params)?
         }

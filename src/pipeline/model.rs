@@ -312,6 +312,7 @@ pub struct SegmentPrediction {
 /// Classifies segments given as their descriptor rows (one per keypoint under §6.4 option A,
 /// else a single row) by the §6.4A vote: per segment (predicted position in `labels`, mean
 /// scores, votes). All rows go through the scaler and the classifier in one parallel batch.
+#[allow(clippy::type_complexity)] // (segment, scores, votes) rows, used once by the caller
 pub(crate) fn classify_batch(
     labels: &[i32],
     scaler: &Scaler,

@@ -223,7 +223,14 @@ pub fn predict_scene(
     });
 
     let t = Instant::now();
-    let scene = segment_scene(&metric, &params)?;
+    // `metric` is already in metres: the scene stage must not scale it a second time.
+    let scene = segment_scene(
+        &metric,
+        &PipelineParams {
+            units: Units::Metres,
+            ..params.clone()
+        },
+    )?;
     let seg_seconds = t.elapsed().as_secs_f64();
     let pre: f64 = scene.report.stages.iter().map(|s| s.seconds).sum();
     timings.push(StageTiming {

@@ -523,7 +523,8 @@ pub fn reconstruct_rgbd(
 
 /// Frames → one oriented cloud in the output frame (step 5 of the module documentation).
 fn merge(frames: &[RgbdFrame], poses: &[Transform], p: &RgbdParams) -> Result<PointCloud> {
-    let parts: Vec<(Vec<[f64; 3]>, Vec<[f64; 3]>)> = frames
+    type Part = (Vec<[f64; 3]>, Vec<[f64; 3]>);
+    let parts: Vec<Part> = frames
         .par_iter()
         .zip(poses)
         .map(|(f, pose)| {
