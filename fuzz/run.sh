@@ -9,6 +9,8 @@ for t in ply pcd xyz mesh image_folder model; do
   [ -f "fuzz_targets/$t.rs" ] || continue
   mkdir -p "corpus/$t"
   cp -n seeds/"$t"/* "corpus/$t/" 2>/dev/null || true
+  # The model target also starts from the shipped model.
+  [ "$t" = model ] && cp -n ../models/default.json "corpus/$t/" 2>/dev/null || true
   echo "== $t: ${SECONDS_EACH}s"
   cargo +nightly fuzz run -O "$t" "corpus/$t" -- \
     -max_total_time="$SECONDS_EACH" -rss_limit_mb=2048 -timeout=10 -max_len=65536 \

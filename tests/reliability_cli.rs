@@ -234,6 +234,12 @@ const SUBCOMMANDS: &[Sub] = &[
         args: &["train", "DIR", "-o", "model.json", "--classifier", "svm"],
         output: Some("model.json"),
     },
+    Sub {
+        args: &[
+            "report", "--model", "MODEL", "--test", "DIR", "-o", "report",
+        ],
+        output: None,
+    },
 ];
 
 struct Outcome {
@@ -296,6 +302,7 @@ fn every_subcommand_on_every_malformed_case_succeeds_or_names_the_file() {
                 .map(|a| match *a {
                     "IN" => input.to_string_lossy().into_owned(),
                     "DIR" => data.to_string_lossy().into_owned(),
+                    "MODEL" => concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.json").into(),
                     other => other.to_string(),
                 })
                 .collect();
@@ -316,12 +323,13 @@ fn every_subcommand_on_every_malformed_case_succeeds_or_names_the_file() {
                 // never drops data), so those files are legal for them.
                 let lossless = matches!(sub.args[0], "info" | "convert")
                     && matches!(case.name, "nan.ply" | "inf.pcd");
-                if !case.legal && !lossless && sub.args[0] != "train" {
+                if !case.legal && !lossless && !matches!(sub.args[0], "train" | "report") {
                     failures.push(format!("{what}: accepted an illegal input"));
                 }
             } else {
                 // The message names the input file (or, for train, its folder's file).
-                let names_folder = sub.args[0] == "train" && o.stderr.contains("data");
+                let names_folder =
+                    matches!(sub.args[0], "train" | "report") && o.stderr.contains("data");
                 if !o.stderr.contains(case.name) && !names_folder {
                     failures.push(format!(
                         "{what}: error does not name the file: {}",
@@ -352,4 +360,83 @@ fn every_subcommand_on_every_malformed_case_succeeds_or_names_the_file() {
         failures.len(),
         failures.join("\n")
     );
+}
+
+/// A turntable folder whose images are truncated, empty, not images at all, or of mixed sizes:
+/// `reconstruct silhouettes` and `reconstruct rgbd` exit non-zero naming the bad file, never panic.
+#[test]
+fn reconstruct_on_broken_image_folders_names_the_file() {
+    fn png(w: u32, h: u32) -> Vec<u8> {
+        let mut buf = Vec::new();
+        let img =
+            image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 7) as u8, (y * 5) as u8, 90]));
+        img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+            .unwrap();
+        buf
+    }
+    let good = png(32, 24);
+    let cases: Vec<(&str, Vec<(String, Vec<u8>)>)> = vec![
+        (
+            "truncated",
+            vec![
+                ("image_0.png".into(), good.clone()),
+                ("image_1.png".into(), good[..good.len() / 2].to_vec()),
+            ],
+        ),
+        (
+            "empty",
+            vec![
+                ("image_0.png".into(), good.clone()),
+                ("image_1.png".into(), Vec::new()),
+            ],
+        ),
+        (
+            "not_an_image",
+            vec![
+                ("image_0.png".into(), good.clone()),
+                ("image_1.png".into(), b"hello, not a png".to_vec()),
+            ],
+        ),
+        (
+            "mixed_sizes",
+            vec![
+                ("image_0.png".into(), good.clone()),
+                ("image_1.png".into(), png(16, 16)),
+            ],
+        ),
+    ];
+    let root = tempfile::tempdir().unwrap();
+    let mut failures = Vec::new();
+    for (name, files) in cases {
+        let dir = root.path().join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        for (f, bytes) in &files {
+            std::fs::write(dir.join(f), bytes).unwrap();
+        }
+        for mode in ["silhouettes", "rgbd"] {
+            let args = vec![
+                "reconstruct".to_string(),
+                mode.to_string(),
+                dir.to_string_lossy().into_owned(),
+                "-o".to_string(),
+                root.path()
+                    .join(format!("{name}-{mode}.ply"))
+                    .to_string_lossy()
+                    .into_owned(),
+            ];
+            let o = run(&args, root.path(), Duration::from_secs(60));
+            let what = format!("reconstruct {mode} on {name}");
+            if o.stderr.contains("panicked") || o.code == Some(101) {
+                failures.push(format!("{what}: panicked: {}", o.stderr.trim()));
+            } else if o.success {
+                failures.push(format!("{what}: accepted a broken folder"));
+            } else if !o.stderr.contains(name) {
+                failures.push(format!(
+                    "{what}: error does not name the folder or file: {}",
+                    o.stderr.trim()
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
