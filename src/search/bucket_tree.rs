@@ -177,23 +177,17 @@ impl BucketTree {
 
     /// The k nearest by (sq_dist, row), ascending, into `out` (cleared first).
     pub(crate) fn knn(&self, q: &[f64; 3], k: usize, out: &mut Vec<(f64, u32)>) {
-        out.clear();
-        if self.pts.is_empty() || k == 0 {
-            return;
-        }
-        let mut s = Knn {
-            q: *q,
-            k,
-            out,
-            worst: f64::INFINITY,
-        };
-        self.knn_rec(0, 0, self.pts.len(), [0.0; 3], &mut s);
-        s.finish();
+        self.knn_into(q, k, out, true);
     }
 
     /// The same k points as [`Self::knn`] (the k best by (sq_dist, row)), in no particular
     /// order: skips the final sort, for callers that only need the set.
     pub(crate) fn knn_unsorted(&self, q: &[f64; 3], k: usize, out: &mut Vec<(f64, u32)>) {
+        self.knn_into(q, k, out, false);
+    }
+
+    /// The k best by (sq_dist, row) into `out`, sorted when `sorted`, else merely compacted.
+    fn knn_into(&self, q: &[f64; 3], k: usize, out: &mut Vec<(f64, u32)>, sorted: bool) {
         out.clear();
         if self.pts.is_empty() || k == 0 {
             return;
@@ -205,7 +199,11 @@ impl BucketTree {
             worst: f64::INFINITY,
         };
         self.knn_rec(0, 0, self.pts.len(), [0.0; 3], &mut s);
-        s.compact();
+        if sorted {
+            s.finish();
+        } else {
+            s.compact();
+        }
     }
 
     fn knn_rec(&self, pos: usize, lo: usize, hi: usize, off: [f64; 3], s: &mut Knn<'_>) {
