@@ -375,7 +375,8 @@ fn reconstruct_on_broken_image_folders_names_the_file() {
         buf
     }
     let good = png(32, 24);
-    let cases: Vec<(&str, Vec<(String, Vec<u8>)>)> = vec![
+    type Folder = Vec<(String, Vec<u8>)>;
+    let cases: Vec<(&str, Folder)> = vec![
         (
             "truncated",
             vec![
