@@ -16,6 +16,7 @@
 mod corn;
 mod paper;
 
+use pomona::features::color_fpfh::SegmentAggregation;
 use pomona::features::describe::{DescribeParams, Descriptor};
 use pomona::metrics::Rounding;
 use pomona::pipeline::PipelineParams;
@@ -37,6 +38,15 @@ use std::time::Instant;
 type AnyResult<T> = Result<T, String>;
 
 const CLASSES: [&str; 3] = ["apple", "branch", "leaf"];
+
+/// `p` relative to the crate root when it lies under it, so the results do not carry this
+/// machine's checkout path.
+fn shown(p: &Path) -> String {
+    p.strip_prefix(env!("CARGO_MANIFEST_DIR"))
+        .unwrap_or(p)
+        .display()
+        .to_string()
+}
 
 fn classes() -> Vec<String> {
     CLASSES.map(String::from).to_vec()
@@ -90,10 +100,14 @@ const CLASSIFIERS: [ClassifierKind; 4] = [
     ClassifierKind::Rf,
 ];
 
+/// The pipeline of `pomona train`'s defaults under descriptor `d`: local descriptors pooled per
+/// segment (§6.4 option B), the aggregation `models/default.json` ships with. Option A (every
+/// keypoint a sample) trains on ~10× more rows and took 819 s for the GA-SVM alone here.
 fn pipeline_for(d: Descriptor) -> PipelineParams {
     PipelineParams {
         describe: DescribeParams {
             descriptor: d,
+            aggregation: SegmentAggregation::Pooled { log_count: false },
             ..DescribeParams::default()
         },
         ..PipelineParams::default()
@@ -103,7 +117,7 @@ fn pipeline_for(d: Descriptor) -> PipelineParams {
 impl Ctx {
     fn described(&mut self, d: Descriptor) -> AnyResult<&Described> {
         if !self.described.contains_key(d.name()) {
-            eprintln!("describing {} with {}", self.dataset.display(), d);
+            eprintln!("describing {} with {}", shown(&self.dataset), d);
             let t = Instant::now();
             let samples =
                 load_dataset(&self.dataset, &pipeline_for(d), None).map_err(|e| e.to_string())?;
@@ -188,7 +202,7 @@ impl Ctx {
              here is measured on training data. Percentages: ours rounded half-even, with the \
              exact fraction; the paper's as printed (truncated). Per-class accuracy is the \
              paper's one-vs-rest (TP+TN)/n.\n\n",
-            self.dataset.display(),
+            shown(&self.dataset),
             self.seed
         )
     }
@@ -603,7 +617,7 @@ fn report(ctx: &mut Ctx) -> AnyResult<()> {
             let model =
                 &ctx.runs[&(Descriptor::ColorFpfh.name(), ClassifierKind::GaSvm.name())].model;
             Some(
-                classified_scene(&cloud, model, &format!("{} (test tree)", p.display()))
+                classified_scene(&cloud, model, &format!("{} (test tree)", shown(p)))
                     .map_err(|e| e.to_string())?,
             )
         }
@@ -613,7 +627,7 @@ fn report(ctx: &mut Ctx) -> AnyResult<()> {
         title: "Pomona — Tao & Zhou 2017 reproduced on the synthetic orchard".into(),
         classes: classes(),
         provenance: vec![
-            ("dataset".into(), ctx.dataset.display().to_string()),
+            ("dataset".into(), shown(&ctx.dataset)),
             ("seed".into(), ctx.seed.to_string()),
             (
                 "command".into(),
