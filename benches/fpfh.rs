@@ -3,10 +3,11 @@
 //! scene, finite points), and on the fragment.pcd oracle cloud at radius 5 cm.
 //!
 //! Normals are estimated once with Hybrid(0.01 m, 30), oriented toward the sensor, and the cloud
-//! with those normals is written to `target/bench_data/fpfh_bench_cloud.ply` so that the peer
-//! script times Open3D on identical input in the same sitting:
-//! `python3 ../shared/peers/o3d_fpfh.py target/bench_data/fpfh_bench_cloud.ply --radius 0.025
-//! --max-nn 0 --threads 2`.
+//! with those normals is written to `$CARGO_TARGET_DIR/bench_data/fpfh_bench_cloud.ply`
+//! (`target/` when the variable is unset) so that the peer script times Open3D on identical
+//! input in the same sitting: `python3 ../shared/peers/o3d_fpfh.py
+//! target/bench_data/fpfh_bench_cloud.ply --radius 0.025 --max-nn 0 --threads 2`
+//! (`bash benches/peer_compare.sh` runs both).
 //!
 //! The timed region includes building the k-d tree, as Open3D's `compute_fpfh_feature` builds
 //! its own inside the call.
@@ -22,6 +23,13 @@ use std::time::Duration;
 
 fn manifest() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The cargo target directory this bench runs under (`CARGO_TARGET_DIR`, else `target/`).
+fn target_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| manifest().join("target"))
 }
 
 fn read(rel: &str) -> Option<PointCloud> {
@@ -50,7 +58,7 @@ fn kinect_with_normals() -> Option<PointCloud> {
     let r = estimate_normals(&cloud, &index, &params).ok()?;
     cloud.normals = Some(r.normals);
     cloud.curvature = None;
-    let out = manifest().join("target/bench_data/fpfh_bench_cloud.ply");
+    let out = target_dir().join("bench_data/fpfh_bench_cloud.ply");
     if let Some(dir) = out.parent() {
         let _ = std::fs::create_dir_all(dir);
     }

@@ -12,7 +12,8 @@
 # FPFH: radius 25 mm (pure radius search, Open3D KDTreeSearchParamRadius) on every point of the
 # 259,847-point Kinect cloud ../shared/oracles/b_rgbgrow/input_finite.ply with normals
 # Hybrid(0.01, 30); the fpfh bench writes that cloud with its normals to
-# target/bench_data/fpfh_bench_cloud.ply and both sides time index build + FPFH.
+# $CARGO_TARGET_DIR/bench_data/fpfh_bench_cloud.ply (target/ when unset) and both sides time
+# index build + FPFH.
 # Region growing: the PCL tutorial parameters (dist 10, point colour 6, region colour 5, k 30,
 # min 600) on the same cloud; both sides time search-tree build + growth + merging (PCL's
 # core_ms, TicToc around extract()).
@@ -25,10 +26,17 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
+# Criterion results and bench inputs live in cargo's target directory.
+TGT=${CARGO_TARGET_DIR:-$ROOT/target}
+case "$TGT" in /*) ;; *) TGT="$ROOT/$TGT" ;; esac
+export CARGO_TARGET_DIR="$TGT"
 PEERS="$ROOT/../shared/peers"
 FRAG="$ROOT/../shared/data/real/Open3D/examples/test_data/fragment.pcd"
-BIG="$ROOT/target/bench_data/cloud_1m.ply"
+BIG="$TGT/bench_data/cloud_1m.ply"
+[[ -f "$BIG" ]] || BIG="$ROOT/target/bench_data/cloud_1m.ply"
 REPEAT=${REPEAT:-5}
+# Criterion: short runs (a 259k-point FPFH or region growing takes seconds per iteration).
+CRIT_ARGS=(--noplot --warm-up-time 1 --measurement-time 3 --sample-size 10)
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 
@@ -37,10 +45,11 @@ ONLY=${ONLY:-all}
 
 if [[ "$ONLY" != issue2 ]]; then
     KINECT="$ROOT/../shared/oracles/b_rgbgrow/input_finite.ply"
-    FPFH_IN="$ROOT/target/bench_data/fpfh_bench_cloud.ply"
+    FPFH_IN="$TGT/bench_data/fpfh_bench_cloud.ply"
     if [[ -z "${SKIP_BENCH:-}" ]]; then
-        cargo bench --bench fpfh -- --noplot 'fpfh_kinect_259k_r25mm/index' 2>&1 | grep -E 'time:' || true
-        cargo bench --bench segment -- --noplot 'region_growing_rgb_tutorial' 2>&1 | grep -E 'time:' || true
+        echo "load before our benches: $(cut -d' ' -f1-3 /proc/loadavg)"
+        cargo bench --bench fpfh -- "${CRIT_ARGS[@]}" 'fpfh_kinect_259k_r25mm/index' 2>&1 | grep -E '^fpfh|time:' || true
+        cargo bench --bench segment -- "${CRIT_ARGS[@]}" 'region_growing_rgb_tutorial' 2>&1 | grep -E '^segment|time:' || true
     fi
     [[ -f "$FPFH_IN" ]] || { echo "missing $FPFH_IN (run the fpfh bench first)" >&2; exit 1; }
     python3 "$PEERS/o3d_fpfh.py" "$FPFH_IN" --radius 0.025 --max-nn 0 --threads 2 --repeat "$REPEAT" \
@@ -51,7 +60,7 @@ if [[ "$ONLY" != issue2 ]]; then
             -rcolor 5 -k 30 -min 600 | tail -n 1 >>"$OUT/rgbgrow.jsonl"
     done
     echo "load after the peer runs: $(cut -d' ' -f1-3 /proc/loadavg)"
-    python3 - "$ROOT/target/criterion" "$OUT" <<'EOF'
+    python3 - "$TGT/criterion" "$OUT" <<'EOF'
 import glob, json, os, statistics, sys
 crit, out = sys.argv[1], sys.argv[2]
 def ours(group, prefix):
@@ -90,7 +99,7 @@ for pair in "fragment:$FRAG" "cloud1m:$BIG"; do
 done
 echo "load after the Open3D runs: $(cut -d' ' -f1-3 /proc/loadavg)"
 
-python3 - "$ROOT/target/criterion" "$OUT" <<'EOF'
+python3 - "$TGT/criterion" "$OUT" <<'EOF'
 import json, os, sys
 crit, out = sys.argv[1], sys.argv[2]
 print(f"{'benchmark':28} {'pomona ms':>10} {'open3d ms':>10} {'open3d/pomona':>14}  open3d threads")

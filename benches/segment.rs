@@ -4,7 +4,7 @@
 //! Compare in the same sitting with
 //! `../shared/peers/pcl_extra/pcl_extra rgbgrow input_finite.pcd out.pcd -dist 10 -pcolor 6
 //! -rcolor 5 -k 30 -min 600` (its `core_ms`), after `pomona convert input_finite.ply
-//! input_finite.pcd`.
+//! input_finite.pcd` (`ONLY=issue4 bash benches/peer_compare.sh` runs both). Two rayon threads.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pomona::PointCloud;
@@ -30,6 +30,10 @@ fn tutorial_cloud() -> Option<PointCloud> {
 }
 
 fn benches(c: &mut Criterion) {
+    // Two threads, as in the peer comparison (benches/peer_compare.sh).
+    let _ = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build_global();
     let Some(cloud) = tutorial_cloud() else {
         return;
     };

@@ -203,6 +203,32 @@ impl DistKey for u128 {
     }
 }
 
+/// Per-thread buffers of the grid kNN (reused across cells, so the inner loops never allocate).
+struct Scratch<K> {
+    /// Rows (in `sorted` order) of the current cell still without an exact answer.
+    pending: Vec<usize>,
+    /// Candidate points of the current block.
+    cand: Vec<u32>,
+    /// Packed (d², index) keys of one query.
+    keys: Vec<K>,
+    /// Candidate coordinates (f32 mode).
+    c32: Vec<[f32; 3]>,
+    /// Candidate coordinates (f64 mode).
+    c64: Vec<[f64; 3]>,
+}
+
+impl<K> Default for Scratch<K> {
+    fn default() -> Self {
+        Scratch {
+            pending: Vec::new(),
+            cand: Vec::new(),
+            keys: Vec::new(),
+            c32: Vec::new(),
+            c64: Vec::new(),
+        }
+    }
+}
+
 /// Largest ring (in cells) the grid search tries before falling back to the k-d tree.
 const MAX_RING: i64 = 3;
 
@@ -333,8 +359,8 @@ fn knn_lists_keyed<K: DistKey>(
     let parts: Vec<(Vec<u32>, Vec<f32>, Vec<u32>)> = batches
         .par_iter()
         .map_init(
-            || (Vec::<u32>::new(), Vec::<K>::new(), NeighborBuf::new()),
-            |(cand, scratch, buf), &(c0, c1)| {
+            || (Scratch::<K>::default(), NeighborBuf::new()),
+            |(sc, buf), &(c0, c1)| {
                 let base = cells[c0].1;
                 let npts = cells[c1 - 1].2 - base;
                 let mut idx = vec![0u32; npts * k];
@@ -348,17 +374,37 @@ fn knn_lists_keyed<K: DistKey>(
                     }
                     cnt[j - base] = keys.len() as u32;
                 };
-                let mut pending: Vec<usize> = Vec::new();
                 for (c, &(kc, s, e)) in cells.iter().enumerate().take(c1).skip(c0) {
-                    pending.clear();
-                    pending.extend(s..e);
+                    sc.pending.clear();
+                    sc.pending.extend(s..e);
                     let mut r = 1;
-                    while !pending.is_empty() && use_grid && r <= MAX_RING {
-                        gather(c, r, cand);
-                        if cand.len() < k {
+                    while !sc.pending.is_empty() && use_grid && r <= MAX_RING {
+                        gather(c, r, &mut sc.cand);
+                        if sc.cand.len() < k {
                             r += 1;
                             continue;
                         }
+                        // Candidate coordinates, contiguous, in the distance's precision.
+                        if f32_mode {
+                            sc.c32.clear();
+                            sc.c32.extend(sc.cand.iter().map(|&t| p32[t as usize]));
+                        } else {
+                            sc.c64.clear();
+                            sc.c64.extend(sc.cand.iter().map(|&t| pos[t as usize]));
+                        }
+                        // The previous query of this block and its k-th d² among the
+                        // candidates: by the triangle inequality every one of its k best lies
+                        // within √d²ₖ + |q − prev| of the next query, so candidates beyond
+                        // that (with a relative margin far above rounding) cannot be among the
+                        // next query's k best.
+                        let mut prev: Option<(usize, f64)> = None;
+                        let Scratch {
+                            pending,
+                            cand,
+                            keys,
+                            c32,
+                            c64,
+                        } = &mut *sc;
                         pending.retain(|&j| {
                             let i = sorted[j].1 as usize;
                             // Distance from the query to the block's boundary.
@@ -370,28 +416,58 @@ fn knn_lists_keyed<K: DistKey>(
                                 slack = slack.min(p[a] - lo).min(hi - p[a]);
                             }
                             let bound = slack * slack * (1.0 - 1e-5);
-                            scratch.clear();
-                            scratch.extend(cand.iter().map(|&t| K::pack(dist(i, t as usize), t)));
-                            scratch.select_nth_unstable(k - 1);
-                            if scratch[k - 1].d2() >= bound {
+                            let cut = prev.map_or(f64::INFINITY, |(pi, pk)| {
+                                let s = pk.sqrt() + d2_f64(p, &pos[pi]).sqrt();
+                                s * s * 1.001 + 1e-300
+                            });
+                            let fill = |keys: &mut Vec<K>, cut: f64| {
+                                keys.clear();
+                                if f32_mode {
+                                    let q = &p32[i];
+                                    let cut = cut as f32;
+                                    for (cp, &t) in c32.iter().zip(cand.iter()) {
+                                        let d = d2_f32(q, cp);
+                                        if d <= cut {
+                                            keys.push(K::pack(f64::from(d), t));
+                                        }
+                                    }
+                                } else {
+                                    for (cp, &t) in c64.iter().zip(cand.iter()) {
+                                        let d = d2_f64(p, cp);
+                                        if d <= cut {
+                                            keys.push(K::pack(d, t));
+                                        }
+                                    }
+                                }
+                            };
+                            fill(keys, cut);
+                            if keys.len() < k {
+                                // Cannot happen (prev's k best pass the cut); stay exact anyway.
+                                fill(keys, f64::INFINITY);
+                            }
+                            keys.select_nth_unstable(k - 1);
+                            let kth = keys[k - 1].d2();
+                            prev = Some((i, kth));
+                            if kth >= bound {
                                 return true;
                             }
-                            scratch.truncate(k);
-                            scratch.sort_unstable();
-                            put(j, scratch);
+                            keys.truncate(k);
+                            keys.sort_unstable();
+                            put(j, keys);
                             false
                         });
                         r += 1;
                     }
                     // Fallback: the shared k-d tree.
-                    for &j in &pending {
+                    for &j in &sc.pending {
                         let i = sorted[j].1 as usize;
                         index.search_into(&pos[i], Search::Knn(ask), buf);
-                        scratch.clear();
-                        scratch.extend(buf.indices.iter().map(|&t| K::pack(dist(i, t), t as u32)));
-                        scratch.sort_unstable();
-                        scratch.truncate(k);
-                        put(j, scratch);
+                        sc.keys.clear();
+                        sc.keys
+                            .extend(buf.indices.iter().map(|&t| K::pack(dist(i, t), t as u32)));
+                        sc.keys.sort_unstable();
+                        sc.keys.truncate(k);
+                        put(j, &sc.keys);
                     }
                 }
                 (idx, dst, cnt)
