@@ -61,6 +61,36 @@ pub struct GaParams {
     /// always uses the whole fold, and the final model is trained on everything by the caller.
     #[serde(default = "default_budget")]
     pub max_train_samples: Option<usize>,
+    /// What the GA maximises (the CV accuracy by default).
+    #[serde(default)]
+    pub objective: Objective,
+}
+
+/// The quantity a tuner ranks candidates by first; the other one is the first tie-break.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// Mean fold accuracy (§8.3b).
+    #[default]
+    Accuracy,
+    /// Balanced accuracy, the mean of the per-class recalls pooled over the folds: for
+    /// imbalanced problems (blocked apples), where always answering the majority class scores a
+    /// high accuracy. The [`Fitness`] of a candidate then holds the balanced accuracy in
+    /// `accuracy` and the plain accuracy in `macro_recall`.
+    BalancedAccuracy,
+}
+
+impl Objective {
+    /// `f` with its two values ordered for this objective (see [`Objective::BalancedAccuracy`]).
+    pub fn order(self, f: Fitness) -> Fitness {
+        match self {
+            Objective::Accuracy => f,
+            Objective::BalancedAccuracy => Fitness {
+                accuracy: f.macro_recall,
+                macro_recall: f.accuracy,
+            },
+        }
+    }
 }
 
 fn default_budget() -> Option<usize> {
@@ -87,6 +117,7 @@ impl Default for GaParams {
             folds: 5,
             seed: 0,
             max_train_samples: default_budget(),
+            objective: Objective::Accuracy,
         }
     }
 }
@@ -422,7 +453,7 @@ pub fn tune_svm(
                 gamma: Some(w.exp2()),
                 ..base.clone()
             };
-            ctx.fitness(&p)
+            ctx.fitness(&p).map(|f| params.objective.order(f))
         },
         params,
         progress,

@@ -9,7 +9,7 @@ use pomona::classify::ga::GaProgress;
 use pomona::features::SegmentAggregation;
 use pomona::features::describe::Descriptor;
 use pomona::keypoints::KeypointMethod;
-use pomona::pipeline::model::{EvalMetrics, Model};
+use pomona::pipeline::model::{BlockedInputs, EvalMetrics, Model};
 use pomona::pipeline::samples::{SampleOptions, SegmentSource, load_samples};
 use pomona::pipeline::train::{ClassifierKind, Stage, TrainParams, train};
 use pomona::pipeline::{PipelineParams, Units};
@@ -63,6 +63,17 @@ pub enum SegmentsArg {
     Gt,
     /// The pipeline's region growing, labelled by majority.
     RegionGrown,
+}
+
+/// Inputs of the blocked-apple classifier.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BlockedInputsArg {
+    /// Occlusion cues only (sphere-fit visible fraction, size, shape of the projection).
+    Cues,
+    /// The class model's descriptor only (seed 002 §5).
+    Descriptor,
+    /// Descriptor rows followed by the cues.
+    DescriptorAndCues,
 }
 
 /// Unit of the input clouds.
@@ -123,6 +134,10 @@ pub struct Args {
     /// Do not train the blocked-apple classifier.
     #[arg(long)]
     pub no_blocked: bool,
+    /// What the blocked-apple classifier reads: the occlusion cues of each apple segment
+    /// (visible fraction of a fitted sphere, size, shape), the descriptor, or both.
+    #[arg(long, value_enum, default_value_t = BlockedInputsArg::Cues)]
+    pub blocked_inputs: BlockedInputsArg,
     /// Unit of the input clouds.
     #[arg(long, value_enum, default_value_t = UnitsArg::Auto)]
     pub units: UnitsArg,
@@ -282,6 +297,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         max_rows_per_segment: args.max_keypoints,
         blocked: !args.no_blocked,
+        blocked_inputs: match args.blocked_inputs {
+            BlockedInputsArg::Cues => BlockedInputs::Cues,
+            BlockedInputsArg::Descriptor => BlockedInputs::Descriptor,
+            BlockedInputsArg::DescriptorAndCues => BlockedInputs::DescriptorAndCues,
+        },
         ..TrainParams::default()
     };
     let ga_bar: Mutex<Option<(Stage, indicatif::ProgressBar)>> = Mutex::new(None);
@@ -381,8 +401,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (Some(b), _) => {
             writeln!(
                 so,
-                "blocked apples (< 50 % visible): train {} blocked / {} unblocked, test {} / {}",
-                b.train_segments[0], b.train_segments[1], b.test_segments[0], b.test_segments[1]
+                "blocked apples (< 50 % visible), inputs {}: train {} blocked / {} unblocked, \
+                 test {} / {}",
+                b.inputs.name(),
+                b.train_segments[0],
+                b.train_segments[1],
+                b.test_segments[0],
+                b.test_segments[1]
             )?;
             let bn = ["blocked", "unblocked"];
             print_eval(
@@ -391,8 +416,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 &bn,
                 &b.cv.segments,
             )?;
+            writeln!(
+                so,
+                "  CV balanced accuracy {}",
+                opt_pct(b.cv.segments.balanced_accuracy())
+            )?;
             if let Some(t) = &b.test {
                 print_eval(&mut so, "  test", &bn, t)?;
+                let n = b.test_segments[0] + b.test_segments[1];
+                writeln!(
+                    so,
+                    "  test balanced accuracy {} (always \"unblocked\": accuracy {}, balanced \
+                     50.0 %)",
+                    opt_pct(t.balanced_accuracy()),
+                    pct(b.test_segments[1] as f64 / n.max(1) as f64)
+                )?;
             }
         }
         (None, Some(why)) => writeln!(so, "blocked apples: no model ({why})")?,

@@ -202,6 +202,15 @@ impl EvalMetrics {
     }
 }
 
+impl EvalMetrics {
+    /// Balanced accuracy: the mean recall over the classes that have segments (`None` when
+    /// none has). 50 % for a classifier that always answers one class of two.
+    pub fn balanced_accuracy(&self) -> Option<f64> {
+        let r: Vec<f64> = self.recall.iter().flatten().copied().collect();
+        (!r.is_empty()).then(|| r.iter().sum::<f64>() / r.len() as f64)
+    }
+}
+
 /// Cross-validation on the training split.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CvMetrics {
@@ -243,9 +252,13 @@ pub struct TrainingSummary {
 }
 
 /// Blocked (≥ 50 % occluded) versus unblocked apples (seed 002 §5, ALGORITHMS.md §8.6), a second
-/// classifier over the same descriptors. Labels: 0 = blocked, 1 = unblocked (the positive class).
+/// classifier over the segment's occlusion cues, its descriptor rows, or both ([`BlockedInputs`]).
+/// Labels: 0 = blocked, 1 = unblocked (the positive class).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BlockedModel {
+    /// What the classifier reads: descriptor rows, occlusion cues, or both.
+    #[serde(default)]
+    pub inputs: BlockedInputs,
     /// Scaler fitted on the training apples.
     pub scaler: Scaler,
     /// The classifier.
@@ -258,6 +271,213 @@ pub struct BlockedModel {
     pub cv: CvMetrics,
     /// Held-out test apples (absent when the dataset has no test split).
     pub test: Option<EvalMetrics>,
+}
+
+/// What the blocked-apple classifier reads for one apple segment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BlockedInputs {
+    /// The class model's descriptor rows (what seed 002 §5 used; Table 8). Models written before
+    /// the cues existed read as this.
+    #[default]
+    Descriptor,
+    /// The occlusion cues of [`blocked_cues`] only, one row per segment.
+    Cues,
+    /// Each descriptor row followed by the cues.
+    DescriptorAndCues,
+}
+
+impl BlockedInputs {
+    /// Command-line name (`descriptor`, `cues`, `descriptor-and-cues`).
+    pub fn name(self) -> &'static str {
+        match self {
+            BlockedInputs::Descriptor => "descriptor",
+            BlockedInputs::Cues => "cues",
+            BlockedInputs::DescriptorAndCues => "descriptor-and-cues",
+        }
+    }
+
+    /// True when the segment's points are needed (the cues are computed from them).
+    pub fn needs_points(self) -> bool {
+        self != BlockedInputs::Descriptor
+    }
+
+    /// The classifier rows of one segment from its descriptor rows and (when needed) its cues.
+    pub fn rows(self, feats: &SegmentFeatures, cues: Option<&[f64]>) -> Result<Vec<Vec<f64>>> {
+        let cues = || {
+            cues.ok_or_else(|| {
+                Error::InvalidInput(
+                    "the blocked-apple model needs the occlusion cues of the segment".into(),
+                )
+            })
+        };
+        Ok(match self {
+            BlockedInputs::Descriptor => feats.rows.clone(),
+            BlockedInputs::Cues => vec![cues()?.to_vec()],
+            BlockedInputs::DescriptorAndCues => {
+                let c = cues()?;
+                feats
+                    .rows
+                    .iter()
+                    .map(|r| r.iter().chain(c).copied().collect())
+                    .collect()
+            }
+        })
+    }
+}
+
+/// Names of the values [`blocked_cues`] returns, in order.
+pub const BLOCKED_CUE_NAMES: [&str; 10] = [
+    "ln_points",
+    "view_distance",
+    "sphere_radius",
+    "sphere_visible_fraction",
+    "sphere_rms_over_radius",
+    "centroid_offset_over_radius",
+    "spread_major",
+    "spread_minor",
+    "spread_ratio",
+    "extent_over_diameter",
+];
+
+/// Occlusion cues of one apple segment (`points`, rows of `cloud`, metres) seen from the
+/// cloud's viewpoint (the origin when it has none), for the blocked-apple classifier (§8.6,
+/// seed 002 §5), in [`BLOCKED_CUE_NAMES`] order:
+///
+/// - its size: ln(point count) and the distance of its centroid from the viewpoint;
+/// - a geometric sphere fit ([`crate::fruit::fit_geometric`] from the algebraic fit): radius
+///   (clamped to [5 mm, 15 cm]), the share of the sphere's silhouette the points cover
+///   ([`crate::fruit::visible_fraction`], the estimate `pomona fruits` uses), the RMS residual
+///   over the radius, and how far the points' centroid sits from the sphere's centre across the
+///   line of sight, over the radius (0 for a fully seen fruit, about 0.42 for a half disk);
+/// - the shape of the points projected onto the plane across the line of sight: the square
+///   roots of the two eigenvalues of their covariance (a full disk of radius R gives R/2 for
+///   both, a half disk R/2 and 0.26 R), their ratio, and the extent along the major axis over
+///   the fitted diameter.
+///
+/// Every value is finite: a segment too small or too flat for a sphere fit falls back to the
+/// centroid and the spread of its points.
+pub fn blocked_cues(cloud: &crate::cloud::PointCloud, points: &[usize]) -> Vec<f64> {
+    use crate::fruit::{LmParams, Sphere, VisibilityParams, fit_algebraic, fit_geometric};
+    let pos = &cloud.positions;
+    let idx: Vec<usize> = points
+        .iter()
+        .copied()
+        .filter(|&i| pos.get(i).is_some_and(|p| p.iter().all(|v| v.is_finite())))
+        .collect();
+    let n = idx.len();
+    let vp = cloud.viewpoint.unwrap_or([0.0; 3]);
+    let mut c = [0.0; 3];
+    for &i in &idx {
+        for k in 0..3 {
+            c[k] += pos[i][k];
+        }
+    }
+    if n > 0 {
+        c.iter_mut().for_each(|v| *v /= n as f64);
+    }
+    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let view = sub(c, vp);
+    let dist = dot(view, view).sqrt();
+    // Plane across the line of sight through the centroid.
+    let w = if dist > 0.0 {
+        [view[0] / dist, view[1] / dist, view[2] / dist]
+    } else {
+        [0.0, 0.0, 1.0]
+    };
+    let helper = if w[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let e1 = {
+        let v = cross(w, helper);
+        let l = dot(v, v).sqrt();
+        [v[0] / l, v[1] / l, v[2] / l]
+    };
+    let e2 = cross(w, e1);
+    let uv: Vec<[f64; 2]> = idx
+        .iter()
+        .map(|&i| {
+            let d = sub(pos[i], c);
+            [dot(d, e1), dot(d, e2)]
+        })
+        .collect();
+    let (mut suu, mut svv, mut suv) = (0.0, 0.0, 0.0);
+    for p in &uv {
+        suu += p[0] * p[0];
+        svv += p[1] * p[1];
+        suv += p[0] * p[1];
+    }
+    let m = n.max(1) as f64;
+    let (suu, svv, suv) = (suu / m, svv / m, suv / m);
+    let tr = 0.5 * (suu + svv);
+    let disc = (0.25 * (suu - svv).powi(2) + suv * suv).sqrt();
+    let (l1, l2) = ((tr + disc).max(0.0), (tr - disc).max(0.0));
+    // Major axis direction, and the extent of the points along it.
+    let major = if suv.abs() > 1e-300 || suu >= svv {
+        let (a, b) = if suv.abs() > 1e-300 {
+            (l1 - svv, suv)
+        } else {
+            (1.0, 0.0)
+        };
+        let l = (a * a + b * b).sqrt().max(1e-300);
+        [a / l, b / l]
+    } else {
+        [0.0, 1.0]
+    };
+    let along: Vec<f64> = uv
+        .iter()
+        .map(|p| p[0] * major[0] + p[1] * major[1])
+        .collect();
+    let extent = along.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        - along.iter().copied().fold(f64::INFINITY, f64::min);
+    let extent = if extent.is_finite() { extent } else { 0.0 };
+
+    let fallback = Sphere {
+        center: c,
+        radius: (2.0 * l1.sqrt()).max(0.005),
+    };
+    let fit = fit_algebraic(pos, &idx)
+        .filter(Sphere::is_finite)
+        .and_then(|init| fit_geometric(pos, &idx, &init, &LmParams::default()))
+        .filter(|f| f.sphere.is_finite() && f.rms.is_finite());
+    let (sphere, rms) = match fit {
+        Some(f) => (f.sphere, f.rms),
+        None => (fallback, 0.0),
+    };
+    let r = sphere.radius.clamp(0.005, 0.15);
+    let sphere = Sphere {
+        radius: r,
+        ..sphere
+    };
+    let vis = crate::fruit::visible_fraction(pos, &idx, &sphere, vp, &VisibilityParams::default());
+    let off = sub(c, sphere.center);
+    let offset = (dot(off, e1).powi(2) + dot(off, e2).powi(2)).sqrt() / r;
+    let (s1, s2) = (l1.sqrt(), l2.sqrt());
+    let out = [
+        (n as f64 + 1.0).ln(),
+        dist,
+        r,
+        vis,
+        (rms / r).min(1.0),
+        offset.min(2.0),
+        s1,
+        s2,
+        if s1 > 0.0 { s2 / s1 } else { 0.0 },
+        (extent / (2.0 * r)).min(4.0),
+    ];
+    out.iter()
+        .map(|v| if v.is_finite() { *v } else { 0.0 })
+        .collect()
 }
 
 /// Label ids of the blocked-apple model, in its score order.
@@ -362,6 +582,35 @@ pub(crate) fn vote(n: usize, preds: &[(usize, Vec<f64>)]) -> (usize, Vec<f64>, V
     (best, sums.into_iter().map(|s| s / m).collect(), votes)
 }
 
+/// True when a JSON error means the input was cut short: serde_json's end-of-input category, or
+/// a syntax error found at the last non-blank byte (a file cut inside a number or a literal,
+/// e.g. `1e` or `tru`, is reported as an invalid value there, not as end of input).
+fn ends_at_eof(bytes: &[u8], e: &serde_json::Error) -> bool {
+    use serde_json::error::Category;
+    match e.classify() {
+        Category::Eof => true,
+        Category::Syntax => {
+            let end = bytes
+                .iter()
+                .rposition(|b| !b.is_ascii_whitespace())
+                .map_or(0, |i| i + 1);
+            // serde_json counts lines from 1 and columns in bytes from 1 (0 at a line start).
+            let line_start = if e.line() <= 1 {
+                Some(0)
+            } else {
+                bytes
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, b)| **b == b'\n')
+                    .nth(e.line() - 2)
+                    .map(|(i, _)| i + 1)
+            };
+            line_start.is_some_and(|s| s + e.column() >= end)
+        }
+        _ => false,
+    }
+}
+
 fn class_labels(classes: &[Class]) -> Vec<i32> {
     classes.iter().map(|c| c.id()).collect()
 }
@@ -379,7 +628,7 @@ impl Model {
     pub fn from_json(path: &Path, bytes: &[u8]) -> Result<Model> {
         let json_err = |e: serde_json::Error| {
             let detail = e.to_string();
-            if e.classify() == serde_json::error::Category::Eof {
+            if ends_at_eof(bytes, &e) {
                 Error::Truncated {
                     path: path.to_path_buf(),
                     format: "model JSON",
@@ -489,26 +738,77 @@ impl Model {
         )
     }
 
-    /// Blocked-apple decision for one apple segment, or `None` when the model has no blocked
-    /// classifier.
+    /// Blocked-apple decision for one apple segment from its descriptor rows alone, or `None`
+    /// when the model has no blocked classifier or its classifier reads occlusion cues (use
+    /// [`Self::classify_blocked_at`] then).
     pub fn classify_blocked(&self, feats: &SegmentFeatures) -> Result<Option<BlockedPrediction>> {
         Ok(self
             .classify_blocked_segments(std::slice::from_ref(feats))?
             .and_then(|mut v| v.pop()))
     }
 
-    /// Blocked-apple decisions for many apple segments in one batch, or `None` when the model
-    /// has no blocked classifier.
+    /// Blocked-apple decisions for many apple segments from their descriptor rows alone, or
+    /// `None` when the model has no blocked classifier or its classifier reads occlusion cues.
     pub fn classify_blocked_segments(
         &self,
         feats: &[SegmentFeatures],
     ) -> Result<Option<Vec<BlockedPrediction>>> {
+        match &self.blocked {
+            Some(b) if !b.inputs.needs_points() => {
+                self.classify_blocked_with_cues(feats, &vec![Vec::new(); feats.len()])
+            }
+            _ => Ok(None),
+        }
+    }
+
+    /// Blocked-apple decision for one apple segment of `cloud` (its rows `points`, the cloud
+    /// the descriptor `feats` was computed on), or `None` when the model has no blocked
+    /// classifier. Computes the [`blocked_cues`] when the classifier reads them.
+    pub fn classify_blocked_at(
+        &self,
+        cloud: &crate::cloud::PointCloud,
+        points: &[usize],
+        feats: &SegmentFeatures,
+    ) -> Result<Option<BlockedPrediction>> {
         let Some(b) = &self.blocked else {
             return Ok(None);
         };
-        let rows: Vec<&[Vec<f64>]> = feats.iter().map(|f| f.rows.as_slice()).collect();
+        let cues = if b.inputs.needs_points() {
+            blocked_cues(cloud, points)
+        } else {
+            Vec::new()
+        };
+        Ok(self
+            .classify_blocked_with_cues(std::slice::from_ref(feats), &[cues])?
+            .and_then(|mut v| v.pop()))
+    }
+
+    /// Blocked-apple decisions for many apple segments given their descriptor rows and their
+    /// [`blocked_cues`] (parallel to `feats`; ignored by a descriptor-only classifier), in one
+    /// batch, or `None` when the model has no blocked classifier.
+    pub fn classify_blocked_with_cues(
+        &self,
+        feats: &[SegmentFeatures],
+        cues: &[Vec<f64>],
+    ) -> Result<Option<Vec<BlockedPrediction>>> {
+        let Some(b) = &self.blocked else {
+            return Ok(None);
+        };
+        if cues.len() != feats.len() {
+            return Err(Error::InvalidInput(format!(
+                "blocked apples: {} segments but {} cue rows",
+                feats.len(),
+                cues.len()
+            )));
+        }
+        let rows: Vec<Vec<Vec<f64>>> = feats
+            .iter()
+            .zip(cues)
+            .map(|(f, c)| b.inputs.rows(f, Some(c)))
+            .collect::<Result<_>>()?;
+        let refs: Vec<&[Vec<f64>]> = rows.iter().map(Vec::as_slice).collect();
         Ok(Some(
-            classify_batch(&BLOCKED_LABELS, &b.scaler, &b.classifier, &rows)?
+            classify_batch(&BLOCKED_LABELS, &b.scaler, &b.classifier, &refs)?
                 .into_iter()
                 .map(|(c, scores, _)| BlockedPrediction {
                     blocked: BLOCKED_LABELS[c] == 0,

@@ -27,6 +27,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use super::model::blocked_cues;
 use super::{PipelineParams, preprocess_scene};
 use crate::class::Class;
 use crate::cloud::PointCloud;
@@ -144,6 +145,9 @@ pub struct SegmentSample {
     pub visible_fraction: Option<f64>,
     /// For apples with occlusion truth: more than 50 % occluded.
     pub blocked: Option<bool>,
+    /// For apples: the occlusion cues of the blocked-apple classifier
+    /// ([`super::model::blocked_cues`]), computed from the segment's preprocessed points.
+    pub cues: Option<Vec<f64>>,
     /// Keypoints and descriptor rows.
     pub features: SegmentFeatures,
 }
@@ -600,6 +604,7 @@ fn run_job(
             instance: c.instance,
             visible_fraction: occl.map(|o| o.0),
             blocked: occl.map(|o| o.1),
+            cues: (c.class == Class::Apple).then(|| blocked_cues(&cloud, &c.points)),
             features: f,
         });
     }

@@ -19,12 +19,12 @@ use std::time::Instant;
 
 use super::PipelineParams;
 use super::model::{
-    BLOCKED_LABELS, BlockedModel, Classifier, CvMetrics, EvalMetrics, GaSummary, MODEL_FORMAT,
-    MODEL_VERSION, Model, TrainingSummary, classify_batch,
+    BLOCKED_LABELS, BlockedInputs, BlockedModel, Classifier, CvMetrics, EvalMetrics, GaSummary,
+    MODEL_FORMAT, MODEL_VERSION, Model, TrainingSummary, classify_batch,
 };
 use super::samples::SampleSet;
 use crate::class::Class;
-use crate::classify::ga::{GaProgress, GaResult};
+use crate::classify::ga::{GaProgress, GaResult, Objective};
 use crate::classify::{
     ForestParams, GaParams, RandomForest, ScaleMethod, Scaler, SvmModel, SvmParams,
     grouped_stratified_folds, tune_svm,
@@ -84,6 +84,11 @@ pub struct TrainParams {
     /// `-wi`, §8.1 pitfalls): blocked apples are the minority, and without weights the SVM
     /// tends to call every apple unblocked.
     pub blocked_balanced: bool,
+    /// What the blocked-apple classifier reads (default: the occlusion cues alone).
+    pub blocked_inputs: BlockedInputs,
+    /// What the blocked-apple GA maximises (default: balanced accuracy, since always answering
+    /// "unblocked" already scores about 85 % accuracy).
+    pub blocked_objective: Objective,
 }
 
 impl Default for TrainParams {
@@ -99,6 +104,8 @@ impl Default for TrainParams {
             max_rows_per_segment: None,
             blocked: true,
             blocked_balanced: true,
+            blocked_inputs: BlockedInputs::Cues,
+            blocked_objective: Objective::BalancedAccuracy,
         }
     }
 }
@@ -509,26 +516,38 @@ fn train_blocked(
     params: &TrainParams,
     progress: Option<TrainProgress>,
 ) -> Result<BlockedResult> {
-    let apples = |split: Split| -> Vec<Seg> {
+    // (rows, label, group) of the apples of a split with occlusion truth.
+    let inputs = params.blocked_inputs;
+    let apples = |split: Split| -> Result<Vec<(Vec<Vec<f64>>, i32, usize)>> {
         samples
             .segments
             .iter()
             .filter(|s| s.split == split && s.class == Class::Apple)
             .filter_map(|s| {
-                s.blocked.map(|b| Seg {
-                    rows: &s.features.rows,
-                    label: if b {
+                s.blocked.map(|b| {
+                    let rows = inputs.rows(&s.features, s.cues.as_deref())?;
+                    let label = if b {
                         BLOCKED_LABELS[0]
                     } else {
                         BLOCKED_LABELS[1]
-                    },
-                    group: s.group,
+                    };
+                    Ok((rows, label, s.group))
                 })
             })
             .collect()
     };
-    let tr = apples(Split::Train);
-    let te = apples(Split::Test);
+    let (tr_rows, te_rows) = (apples(Split::Train)?, apples(Split::Test)?);
+    fn as_segs(v: &[(Vec<Vec<f64>>, i32, usize)]) -> Vec<Seg<'_>> {
+        v.iter()
+            .map(|(rows, label, group)| Seg {
+                rows,
+                label: *label,
+                group: *group,
+            })
+            .collect()
+    }
+    let tr = as_segs(&tr_rows);
+    let te = as_segs(&te_rows);
     let count = |v: &[Seg]| {
         let b = v.iter().filter(|s| s.label == BLOCKED_LABELS[0]).count();
         [b, v.len() - b]
@@ -542,6 +561,7 @@ fn train_blocked(
         )));
     }
     let mut bp = params.clone();
+    bp.ga.objective = params.blocked_objective;
     if params.blocked_balanced {
         let n = tr.len() as f64;
         bp.svm.class_weights = BLOCKED_LABELS
@@ -574,6 +594,7 @@ fn train_blocked(
     };
     Ok(Ok((
         BlockedModel {
+            inputs,
             scaler: head.scaler,
             classifier: head.classifier,
             train_segments: ntr,
