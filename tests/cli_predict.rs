@@ -73,6 +73,22 @@ fn predict_demo_scene_metres_and_millimetres() {
         per_class["apple"].as_u64().unwrap() > 0,
         "no apple points on the demo scene"
     );
+    // Coverage and quality against the ground truth: the tree points get a tree class, not
+    // `other` (before absorption, 5,729 of 26,627 did), and most of them the right one
+    // (measured 95.6 % labelled, 85.2 % correct).
+    let truth = input.labels.as_ref().unwrap();
+    let cm = pomona::pipeline::evaluate::point_confusion(truth, labels).unwrap();
+    let tree = cm.total() as f64;
+    let other: u64 = (0..3).map(|t| cm.get(t, 3).unwrap()).sum();
+    assert!(
+        (other as f64) < 0.1 * tree,
+        "{other} of {tree} tree points left other"
+    );
+    assert!(
+        cm.overall_accuracy().value() > 0.75,
+        "per-point accuracy {}",
+        cm.overall_accuracy().value()
+    );
     // Class colours follow the labels.
     let colors = out.colors.as_ref().unwrap();
     for (l, c) in labels.iter().zip(colors).take(1000) {

@@ -86,7 +86,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// Prediction with the default model, per-class metrics against the ground truth, fruits.
 fn predict_and_locate(cloud: &PointCloud) -> anyhow::Result<()> {
-    use pomona::metrics::ConfusionMatrix;
     use pomona::pipeline::fruits::{FruitMethod, FruitOptions, find_fruits};
     let (model, path) = match super::predict::load_model(None) {
         Ok(m) => m,
@@ -115,19 +114,9 @@ fn predict_and_locate(cloud: &PointCloud) -> anyhow::Result<()> {
         seconds
     );
     if let Some(truth) = &cloud.labels {
-        let (mut t_ids, mut p_ids) = (Vec::new(), Vec::new());
-        for (&t, &p) in truth.iter().zip(&pred.labels) {
-            if matches!(
-                Class::from_id(t),
-                Some(Class::Apple | Class::Branch | Class::Leaf)
-            ) {
-                t_ids.push(t as usize);
-                p_ids.push(p.clamp(0, 3) as usize);
-            }
-        }
-        let cm = ConfusionMatrix::from_labels(&t_ids, &p_ids, 4)?;
+        let cm = pomona::pipeline::evaluate::point_confusion(truth, &pred.labels)?;
         println!(
-            "  per point vs ground truth (tree points; 'other' = not in a classified segment):"
+            "  per point vs ground truth (tree points; 'other' = reached by no classified segment):"
         );
         println!("  class    recall  precision  accuracy");
         for c in Class::TREE {
@@ -143,7 +132,7 @@ fn predict_and_locate(cloud: &PointCloud) -> anyhow::Result<()> {
         println!(
             "  overall accuracy {:.1} % of {} tree points",
             100.0 * cm.overall_accuracy().value(),
-            t_ids.len()
+            cm.total()
         );
     }
     println!(

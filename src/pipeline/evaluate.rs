@@ -15,6 +15,7 @@ use super::samples::{SampleOptions, SampleProgress, SampleSet, load_samples};
 use crate::class::Class;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
+use crate::metrics::ConfusionMatrix;
 use crate::report::{FruitOutline, SceneView, ScoredSet};
 use crate::synth::dataset::Split;
 
@@ -153,4 +154,28 @@ pub fn classified_scene(cloud: &PointCloud, model: &Model, caption: &str) -> Res
             })
             .collect(),
     })
+}
+
+/// Per-point confusion of predicted against true labels (both [`Class`] ids), over the points
+/// whose truth is a tree class (apple, branch, leaf): rows and columns are class ids 0–3, so a
+/// tree point left `other` counts against recall. Errors when the lengths differ.
+pub fn point_confusion(truth: &[i32], predicted: &[i32]) -> Result<ConfusionMatrix> {
+    if truth.len() != predicted.len() {
+        return Err(Error::InvalidInput(format!(
+            "{} true labels for {} predicted",
+            truth.len(),
+            predicted.len()
+        )));
+    }
+    let mut cm = ConfusionMatrix::new(4)?;
+    for (&t, &p) in truth.iter().zip(predicted) {
+        if matches!(
+            Class::from_id(t),
+            Some(Class::Apple | Class::Branch | Class::Leaf)
+        ) {
+            let p = Class::from_id(p).unwrap_or(Class::Other);
+            cm.record(t as usize, p.id() as usize)?;
+        }
+    }
+    Ok(cm)
 }

@@ -23,23 +23,28 @@ use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::features::describe::DescribeParams;
 use crate::filter::{
-    PassThrough, PreprocessParams, PreprocessReport, StatisticalOutlier, VoxelGrid, preprocess,
+    PassThrough, PreprocessParams, PreprocessReport, StageReport, StatisticalOutlier, VoxelGrid,
+    preprocess,
 };
-use crate::normals::NormalParams;
+use crate::normals::{NormalParams, estimate_normals_in_place};
 use crate::search::NeighborIndex;
 use crate::segment::{
-    ColorRegionGrowingParams, ColorThresholdParams, EuclideanParams, RegionGrowingRgbParams,
-    Segmentation, color_region_growing, color_threshold, euclidean_clusters, region_growing_rgb,
+    AbsorbParams, ColorRegionGrowingParams, ColorThresholdParams, EuclideanParams,
+    RegionGrowingRgbParams, Segmentation, color_region_growing, color_threshold,
+    euclidean_clusters, region_growing_rgb,
 };
 
 use params::{
     ColorRegionGrowingParamsDef, ColorThresholdParamsDef, EuclideanParamsDef, PreprocessParamsDef,
-    RegionGrowingRgbParamsDef,
+    RegionGrowingRgbParamsDef, opt_absorb,
 };
 
 /// The segmentation stage of the pipeline: one of the methods of [`crate::segment`] with its
 /// parameters. The default is the seed-002 RGB region growing of ALGORITHMS.md §3.2 with the
-/// Appendix A values.
+/// Appendix A values except the minimum region size, 5 instead of 50: a leaf is 10–20 voxels,
+/// and with 50 most of a canopy fell into no segment and was never classified (on the demo
+/// scene 21,328 of 25,974 points). Smaller regions are classified too, and
+/// [`CoverageParams`] gives the rest a class.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SegmentMethod {
@@ -63,7 +68,10 @@ pub enum SegmentMethod {
 
 impl Default for SegmentMethod {
     fn default() -> Self {
-        SegmentMethod::Rgb(ColorRegionGrowingParams::default())
+        SegmentMethod::Rgb(ColorRegionGrowingParams {
+            min_size: 5,
+            ..ColorRegionGrowingParams::default()
+        })
     }
 }
 
@@ -180,17 +188,47 @@ pub struct PipelineParams {
     pub describe: DescribeParams,
     /// Unit of the input coordinates.
     pub units: Units,
+    /// How prediction labels the points the segmentation left out. A model file without this
+    /// field (written before it existed) gets the current default.
+    #[serde(default)]
+    pub coverage: CoverageParams,
+}
+
+/// How the points that no segment holds after segmentation get a class at prediction.
+///
+/// Region growing keeps only colour-pure regions of at least its minimum size; on a canopy most
+/// leaves are smaller than that, so without this step most of a scan would stay unlabelled.
+/// With `absorb` set, every classified segment then takes in the unassigned points nearest to
+/// it along the surface ([`crate::segment::absorb`]), so they inherit its class; the
+/// segments are described and classified *before* they grow, exactly as region growing cut
+/// them. Training on ground-truth segments never uses this.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CoverageParams {
+    /// Geodesic absorption into the nearest segment; `None` labels those points `other`.
+    #[serde(with = "opt_absorb")]
+    pub absorb: Option<AbsorbParams>,
+}
+
+impl Default for CoverageParams {
+    /// Absorption with [`AbsorbParams::default`].
+    fn default() -> Self {
+        CoverageParams {
+            absorb: Some(AbsorbParams::default()),
+        }
+    }
 }
 
 impl Default for PipelineParams {
     /// Appendix A: depth [0.5, 2.0] m, SOR (30, 1.0), 5 mm voxels, normals Hybrid(0.015, 30),
-    /// seed-002 RGB region growing, the default descriptor; units detected.
+    /// seed-002 RGB region growing ([`SegmentMethod::default`]), the default descriptor, units
+    /// detected, unsegmented points absorbed ([`CoverageParams::default`]).
     fn default() -> Self {
         PipelineParams {
             preprocess: default_preprocess(),
             segment: SegmentMethod::default(),
             describe: DescribeParams::default(),
             units: Units::Auto,
+            coverage: CoverageParams::default(),
         }
     }
 }
@@ -234,11 +272,42 @@ pub fn preprocess_scene(
     Ok((out, units, report))
 }
 
+/// As [`preprocess_scene`], and also the neighbour index of the preprocessed cloud: the normals
+/// are estimated over that index, and the caller reuses it for segmentation, absorption and
+/// mapping labels back, so one k-d tree serves every stage after the voxel grid.
+pub fn preprocess_scene_indexed(
+    cloud: &PointCloud,
+    params: &PipelineParams,
+) -> Result<(PointCloud, NeighborIndex, Units, PreprocessReport)> {
+    if cloud.is_empty() {
+        return Err(Error::InvalidInput("the scene cloud has no points".into()));
+    }
+    let units = params.units.resolve(cloud);
+    let metric = units.to_metres(cloud);
+    let chain = PreprocessParams {
+        normals: None,
+        ..params.preprocess.clone()
+    };
+    let (mut out, mut report) = preprocess(&metric, &chain)?;
+    let t = std::time::Instant::now();
+    let index = NeighborIndex::from_cloud(&out)?;
+    if let Some(np) = &params.preprocess.normals {
+        let undefined = estimate_normals_in_place(&mut out, &index, np)?;
+        report.stages.push(StageReport {
+            name: "normals",
+            n_in: out.len(),
+            n_out: out.len(),
+            seconds: t.elapsed().as_secs_f64(),
+            detail: format!("{}: {undefined} undefined", np.search),
+        });
+    }
+    Ok((out, index, units, report))
+}
+
 /// Preprocess a scene cloud and segment it: the preprocessed cloud (with normals) and its
 /// segments (indices into it). The neighbour index of the preprocessed cloud is built once here.
 pub fn segment_scene(cloud: &PointCloud, params: &PipelineParams) -> Result<SegmentedScene> {
-    let (out, units, report) = preprocess_scene(cloud, params)?;
-    let index = NeighborIndex::from_cloud(&out)?;
+    let (out, index, units, report) = preprocess_scene_indexed(cloud, params)?;
     let seg = params.segment.run(&out, &index)?;
     Ok(SegmentedScene {
         cloud: out,

@@ -14,7 +14,7 @@ use crate::filter::{
 use crate::normals::{NormalFill, NormalParams, Orientation};
 use crate::search::Search;
 use crate::segment::{
-    ColorCompare, ColorRegionGrowingParams, ColorThresholdParams, EuclideanParams,
+    AbsorbParams, ColorCompare, ColorRegionGrowingParams, ColorThresholdParams, EuclideanParams,
     RegionGrowingRgbParams, RgMeasure, SmallRegionPolicy, ThresholdMode,
 };
 
@@ -121,7 +121,7 @@ struct NormalParamsDef {
 /// `Option<T>` through a remote definition: a module usable as `#[serde(with = "…")]`.
 macro_rules! option_with {
     ($module:ident, $ty:ty, $def:literal) => {
-        mod $module {
+        pub(crate) mod $module {
             use super::*;
             use serde::{Deserializer, Serializer};
 
@@ -232,3 +232,15 @@ pub(crate) struct EuclideanParamsDef {
     min_size: usize,
     max_size: usize,
 }
+
+/// Serde form of [`AbsorbParams`].
+#[derive(Serialize, Deserialize)]
+#[serde(remote = "AbsorbParams")]
+pub(crate) struct AbsorbParamsDef {
+    k: usize,
+    step: f64,
+    max_distance: f64,
+    color_threshold: Option<f64>,
+}
+
+option_with!(opt_absorb, AbsorbParams, "AbsorbParamsDef");

@@ -3,11 +3,15 @@
 //! input cloud.
 //!
 //! **Per-point labels refer to the input cloud**, not the preprocessed one, so the output PLY
-//! has exactly the input's points. Each input point inside the model's depth range takes the
-//! class (and segment) of its nearest preprocessed point when that point lies within one voxel
-//! diagonal (the voxel grid's centroids are never farther from their own points); every other
-//! point — outside the depth range, isolated outliers removed by SOR, points of regions too
-//! small to be segments — is [`Class::Other`].
+//! has exactly the input's points. The segments are described and classified as the
+//! segmentation cut them; then every preprocessed point in no segment joins the segment nearest
+//! to it along the surface, within the model's reach ([`super::CoverageParams`],
+//! [`crate::segment::absorb`]), and takes its class. Each input point inside the model's depth
+//! range takes the class (and segment) of its nearest preprocessed point when that point lies
+//! within one voxel diagonal (the voxel grid's centroids are never farther from their own
+//! points); every other point — outside the depth range, isolated outliers removed by SOR,
+//! points no segment reaches — is [`Class::Other`]. One neighbour index of the preprocessed
+//! cloud serves normals, segmentation, absorption and this mapping.
 //!
 //! Robustness on clouds that are not orchard scans (the real clouds of ../shared/data/real are
 //! maize, offices, fruit scans…): when the model's depth pass-through would keep no point (a
@@ -21,13 +25,14 @@ use std::borrow::Cow;
 use std::time::Instant;
 
 use super::model::Model;
-use super::{PipelineParams, SegmentMethod, Units, segment_scene};
+use super::{PipelineParams, SegmentMethod, Units, preprocess_scene_indexed};
 use crate::class::Class;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::features::describe::{SegmentFeatures, describe_segments};
 use crate::filter::pass_through;
-use crate::search::{NeighborIndex, Search};
+use crate::search::Search;
+use crate::segment::absorb_unassigned;
 
 /// Options of [`predict_scene`] beyond the model.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -39,7 +44,7 @@ pub struct PredictOptions {
 /// Wall time of one stage.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StageTiming {
-    /// Stage name: `preprocess`, `segment`, `describe`, `classify`, `map`.
+    /// Stage name: `units`, `preprocess`, `segment`, `describe`, `classify`, `absorb`, `map`.
     pub stage: String,
     /// Seconds.
     pub seconds: f64,
@@ -56,7 +61,10 @@ pub struct SegmentSummary {
     pub scores: Vec<f64>,
     /// Points of the preprocessed cloud in the segment.
     pub points: usize,
-    /// Input points mapped to the segment.
+    /// Points of the preprocessed cloud outside the segment that joined it for labelling
+    /// ([`super::CoverageParams`]); they do not enter its description.
+    pub absorbed: usize,
+    /// Input points mapped to the segment (its own and its absorbed points).
     pub input_points: usize,
     /// Centroid of the segment's preprocessed points, metres.
     pub centroid: [f64; 3],
@@ -224,26 +232,28 @@ pub fn predict_scene(
 
     let t = Instant::now();
     // `metric` is already in metres: the scene stage must not scale it a second time.
-    let scene = segment_scene(
+    let (scene_cloud, index, _, _) = preprocess_scene_indexed(
         &metric,
         &PipelineParams {
             units: Units::Metres,
             ..params.clone()
         },
     )?;
-    let seg_seconds = t.elapsed().as_secs_f64();
-    let pre: f64 = scene.report.stages.iter().map(|s| s.seconds).sum();
+    let pre_seconds = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let seg = params.segment.run(&scene_cloud, &index)?;
     timings.push(StageTiming {
         stage: "preprocess".into(),
-        seconds: pre,
+        seconds: pre_seconds,
     });
     timings.push(StageTiming {
         stage: "segment".into(),
-        seconds: (seg_seconds - pre).max(0.0),
+        seconds: t.elapsed().as_secs_f64(),
     });
+    let scene_segments = &seg.clusters;
 
     let t = Instant::now();
-    let feats = describe_tolerant(&scene.cloud, &scene.segments, &params, &mut warnings);
+    let feats = describe_tolerant(&scene_cloud, scene_segments, &params, &mut warnings);
     timings.push(StageTiming {
         stage: "describe".into(),
         seconds: t.elapsed().as_secs_f64(),
@@ -253,8 +263,8 @@ pub fn predict_scene(
     let described: Vec<SegmentFeatures> = feats.iter().flatten().cloned().collect();
     let preds = model.classify_segments(&described)?;
     let mut pred_iter = preds.into_iter();
-    let mut segments = Vec::with_capacity(scene.segments.len());
-    for (id, (seg, f)) in scene.segments.iter().zip(&feats).enumerate() {
+    let mut segments = Vec::with_capacity(scene_segments.len());
+    for (id, (seg, f)) in scene_segments.iter().zip(&feats).enumerate() {
         let (class, scores, keypoints, fallback, blocked) = match f {
             Some(f) => {
                 let p = pred_iter.next().ok_or_else(|| {
@@ -280,8 +290,9 @@ pub fn predict_scene(
             class,
             scores,
             points: seg.len(),
+            absorbed: 0,
             input_points: 0,
-            centroid: centroid(&scene.cloud, seg),
+            centroid: centroid(&scene_cloud, seg),
             keypoints,
             keypoint_fallback: fallback,
             blocked,
@@ -292,21 +303,29 @@ pub fn predict_scene(
         seconds: t.elapsed().as_secs_f64(),
     });
 
+    // Points in no segment join the nearest classified segment along the surface.
+    let t = Instant::now();
+    let covered = match &params.coverage.absorb {
+        Some(p) => absorb_unassigned(&scene_cloud, &index, &seg, p)?,
+        None => seg,
+    };
+    for (summary, grown) in segments.iter_mut().zip(&covered.clusters) {
+        summary.absorbed = grown.len() - summary.points;
+    }
+    let seg_of = covered.labels;
+    timings.push(StageTiming {
+        stage: "absorb".into(),
+        seconds: t.elapsed().as_secs_f64(),
+    });
+
     // Back to the input points.
     let t = Instant::now();
     let n = cloud.len();
-    let mut seg_of = vec![-1i32; scene.cloud.len()];
-    for (s, seg) in scene.segments.iter().enumerate() {
-        for &i in seg {
-            seg_of[i] = s as i32;
-        }
-    }
     let reach = params.preprocess.voxel.map_or(0.005, |v| {
         (v.leaf[0].powi(2) + v.leaf[1].powi(2) + v.leaf[2].powi(2)).sqrt()
     });
     let mut point_segments = vec![-1i32; n];
-    if !scene.cloud.is_empty() {
-        let index = NeighborIndex::from_cloud(&scene.cloud)?;
+    if !scene_cloud.is_empty() {
         let rows: Cow<'_, [usize]> = match &in_range {
             Some(r) => Cow::Borrowed(r),
             None => Cow::Owned((0..n).collect()),
@@ -341,7 +360,7 @@ pub fn predict_scene(
         classes: model.classes.clone(),
         labels,
         point_segments,
-        processed_points: scene.cloud.len(),
+        processed_points: scene_cloud.len(),
         segments,
         timings,
         warnings,

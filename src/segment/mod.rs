@@ -16,12 +16,14 @@
 //! segmentation with ground-truth instances (purity, over- and under-segmentation) and two
 //! partitions with each other (agreement after one-to-one matching).
 
+pub mod absorb;
 pub mod color_region_growing;
 pub mod color_threshold;
 pub mod euclidean;
 pub mod region_growing_rgb;
 pub mod score;
 
+pub use absorb::{AbsorbParams, absorb_unassigned};
 pub use color_region_growing::{
     ColorCompare, ColorRegionGrowingParams, SmallRegionPolicy, color_region_growing,
 };
