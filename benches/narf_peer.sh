@@ -4,7 +4,8 @@
 # intrinsics fx = fy = 525, cx = 320, cy = 240), support 0.2 m and 0.04 m. PCL: pcl_extra narf
 # -organized 1 (single-threaded; its core_ms is TicToc around NarfKeypoint::compute, the
 # range image already built). Ours: the criterion bench `keypoints` (narf_keypoints on a built
-# range image, all cores). Prints both and the ratio PCL / ours.
+# range image: borders + interest + selection, all cores or RAYON_NUM_THREADS). For each support
+# ours and PCL run back to back; prints both, the ratio PCL / ours and the load average.
 #   bash benches/narf_peer.sh          (REPEAT=3 PCL runs each, median)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,8 +16,9 @@ REPEAT=${REPEAT:-3}
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 [[ -x "$PCL" ]] || { echo "missing $PCL (bash ../shared/peers/pcl_extra/build.sh)" >&2; exit 1; }
+CRIT="${CARGO_TARGET_DIR:-$ROOT/target}/criterion"
 echo "machine: $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
-cargo bench --bench keypoints -- --noplot narf_b_narf 2>&1 | grep -E 'narf_b_narf|time:' || true
+cargo bench --bench keypoints --no-run >/dev/null 2>&1
 # Organized binary PCD from the depth image (NaN = no return), as make_oracles.py builds it.
 python3 - "$DEPTH" "$OUT/organized.pcd" <<'PY'
 import sys, numpy as np
@@ -32,13 +34,15 @@ hdr = (f"# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1
 open(sys.argv[2], "wb").write(hdr.encode() + pts.tobytes())
 PY
 for s in 0.2 0.04; do
+  cargo bench --bench keypoints -- --noplot --warm-up-time 1 --measurement-time 3 --sample-size 10 \
+    "narf_b_narf/support_$s\$" 2>&1 | grep -E 'narf_b_narf|time:' || true
   for _ in $(seq "$REPEAT"); do
     "$PCL" narf "$OUT/organized.pcd" "$OUT/kp.pcd" -organized 1 -support "$s" -fx 525 -fy 525 -cx 320 -cy 240 \
       | tail -n 1 >>"$OUT/pcl_$s.jsonl"
   done
 done
 echo "load after the peer runs: $(cut -d' ' -f1-3 /proc/loadavg)"
-python3 - "$ROOT/target/criterion" "$OUT" <<'PY'
+python3 - "$CRIT" "$OUT" <<'PY'
 import json, os, statistics, sys
 crit, out = sys.argv[1], sys.argv[2]
 print(f"{'support':>8} {'ours ms':>9} {'PCL ms':>9} {'PCL/ours':>9} {'PCL kp':>7}")

@@ -171,14 +171,25 @@ impl Ctx<'_> {
         }
         let step = (radius / 2).max(1);
         let k = (((radius / step) + 1) * ((radius / step) + 1)) as usize;
-        buf.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let max_nb_d2 = buf[k.min(buf.len()) - 1].0;
+        // The k-th smallest distance (a selection; the sample order does not matter to PCA).
+        let kth = k.min(buf.len()) - 1;
+        buf.select_nth_unstable_by(kth, |a, b| a.0.total_cmp(&b.0));
+        let max_nb_d2 = buf[kth].0;
         let lim = 4.0 * max_nb_d2;
-        let samples: Vec<[f32; 3]> = buf.iter().take_while(|e| e.0 <= lim).map(|e| e.1).collect();
+        let mut arr = [[0.0f32; 3]; 64];
+        let mut cnt = 0;
+        for e in buf.iter().filter(|e| e.0 <= lim) {
+            if cnt == arr.len() {
+                break;
+            }
+            arr[cnt] = e.1;
+            cnt += 1;
+        }
+        let samples = &arr[..cnt];
         if samples.len() < 3 {
             return None;
         }
-        let (mean, _, vecs) = pca(&samples);
+        let (mean, _, vecs) = pca(samples);
         let v = vecs[0];
         let mut n = [v[0] as f32, v[1] as f32, v[2] as f32];
         if !n.iter().all(|c| c.is_finite()) || dot(n, n) == 0.0 {
@@ -524,7 +535,8 @@ pub fn extract(img: &RangeImage, p: &BorderParams) -> Borders {
             let (x, y) = ((i as i32) % w, (i as i32) / w);
             let mut beams = [true; 9];
             beams[4] = false;
-            let mut samples: Vec<[f32; 3]> = Vec::with_capacity(16);
+            let mut arr = [[0.0f32; 3]; 64];
+            let mut cnt = 0usize;
             for step in 1..=prc {
                 let mut b = 0;
                 for oy in [-1, 0, 1] {
@@ -543,16 +555,19 @@ pub fn extract(img: &RangeImage, p: &BorderParams) -> Borders {
                             beams[beam] = false;
                             continue;
                         }
-                        if let Some(ls2) = &surface[j] {
-                            samples.push(ls2.normal);
+                        if let Some(ls2) = &surface[j]
+                            && cnt < arr.len()
+                        {
+                            arr[cnt] = ls2.normal;
+                            cnt += 1;
                         }
                     }
                 }
             }
-            if samples.len() < 3 {
+            if cnt < 3 {
                 return none;
             }
-            let (_, vals, vecs) = pca(&samples);
+            let (_, vals, vecs) = pca(&arr[..cnt]);
             let mag = vals[2].max(0.0).sqrt() as f32;
             let v = vecs[2];
             let dir = [v[0] as f32, v[1] as f32, v[2] as f32];

@@ -1,17 +1,34 @@
-//! The NARF interest image (ALGORITHMS.md §4.1.3), PCL's complete variant.
+//! The NARF interest image (ALGORITHMS.md §4.1.3) in two variants ([`InterestMode`]).
 //!
-//! For pixel p, a region grows over 8-connected valid, non-veil, non-shadow pixels q that are
-//! within the search radius r = support/2 of p in 3-D or at most 2 pixels away. Every q with a
-//! surface-change score s ≥ min_surface_change_score adds
+//! For pixel p, PCL grows a region over 8-connected valid, non-veil, non-shadow pixels q that
+//! are within the search radius r = support/2 of p in 3-D or at most 2 pixels away. Every q
+//! with a surface-change score s ≥ min_surface_change_score adds
 //! neg_q = (1 − ½·s·max(1 − f/o, 0))² and pos_q = s (pixel distance < 2) or s·(1 − f), with
 //! f = ‖q − p‖/r, to an 18-cell histogram over the angle of q's direction in p's view frame.
 //! I(p) = min neg · sqrt(max h1·h2·δ(c1, c2)).
 //!
-//! **Exact pruning.** Only values ≥ min_interest_value t matter (smaller ones are never
-//! keypoints and cannot suppress one). Since neg ≤ 1 and h ≤ 1, I ≥ t needs two cells with
-//! h ≥ t², i.e. surface changes with pos ≥ t², which lie within (1 − t²)·r of p in 3-D or in
-//! its 3 × 3 window. The histogram over those "strong" pixels alone, without the connectivity
-//! test, bounds I from above; pixels whose bound is below t get 0 without growing a region.
+//! **Complete** ([`InterestMode::Complete`]) is PCL's `calculateCompleteInterestImage`, region
+//! growing included. Its cost is the region's area per pixel, O(W·H·(r/pixel)²): about 20 s
+//! on the 640 × 480 oracle at support 0.2 m. Exact pruning: only values ≥ min_interest_value
+//! t matter (smaller ones are never keypoints and cannot suppress one). Since neg ≤ 1 and
+//! h ≤ 1, I ≥ t needs two cells with h ≥ t², i.e. surface changes with pos ≥ t², which lie
+//! within (1 − t²)·r of p in 3-D or in its 3 × 3 window; the histogram over those alone,
+//! without the connectivity test, bounds I from above.
+//!
+//! **Ball** ([`InterestMode::Ball`], the default) drops the connectivity test: every usable q
+//! with s ≥ min_surface_change_score within r of p in 3-D, or in p's 3 × 3 window, counts
+//! (q at pixel distance 2 beyond r cannot change the value, since pos ≤ 0 and neg_q = 1
+//! there). PCL's own default, `calculateSparseInterestImage`, does the same in substance: it
+//! judges connectivity once per batch from a batch centre with a 1.5·r region and then scores
+//! the batch's pixels against that candidate list by 3-D distance alone. The two differ from
+//! Complete only where a surface within r of p is not connected to p in the image (across a
+//! veil); on the oracle both keep the ≥ 80 % agreement with PCL (tests/keypoints_narf.rs).
+//! Speed: pixels are processed in 8 × 8 tiles that share one candidate list (one k-d tree
+//! query per tile over the strong pixels); a tile whose histogram of per-tile upper bounds
+//! (pos at the tile's 3-D bounding box distance, cells valid for all of its view frames) stays
+//! below t is skipped whole, exactly as the pruning above. A candidate's histogram cell is
+//! computed once per tile when it is provably the same for all the tile's pixels, else per
+//! pixel; the unit test checks the result equals the brute-force ball value.
 
 use super::NarfParams;
 use super::border::Borders;
@@ -69,24 +86,11 @@ fn cell(x: [f32; 3], y: [f32; 3], d: [f32; 3]) -> usize {
     }
 }
 
-/// sqrt(max over cell pairs of h1·h2·δ).
+/// sqrt(max over cell pairs of h1·h2·δ): the one implementation shared with the NARF-like
+/// detector ([`crate::keypoints::narf_like::angle_change`]), evaluated in f64.
 #[inline]
 fn angle_change(hist: &[f32; 18]) -> f32 {
-    let mut best = 0.0f32;
-    for c1 in 0..17 {
-        if hist[c1] == 0.0 {
-            continue;
-        }
-        for c2 in c1 + 1..18 {
-            if hist[c2] == 0.0 {
-                continue;
-            }
-            let t = 2.0 * (c2 - c1) as f32 / 18.0;
-            let delta = if t <= 1.0 { t } else { 2.0 - t };
-            best = best.max(hist[c1] * hist[c2] * delta);
-        }
-    }
-    best.sqrt()
+    crate::keypoints::narf_like::angle_change(&hist.map(f64::from)) as f32
 }
 
 struct Scratch {
@@ -96,9 +100,28 @@ struct Scratch {
     near: Vec<(f64, u32)>,
 }
 
+/// Which pixels count for a pixel's interest value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum InterestMode {
+    /// Every usable pixel within the search radius in 3-D (or in the 3 × 3 window), without
+    /// PCL's connectivity test. Fast; the default (see the module doc).
+    #[default]
+    Ball,
+    /// PCL's complete interest image: the 8-connected region grown from the pixel.
+    Complete,
+}
+
 /// Interest value of every pixel (0 where skipped, invalid, veil or shadow, or provably below
 /// `min_interest_value`).
 pub fn interest_image(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32> {
+    match p.interest_mode {
+        InterestMode::Ball => interest_image_ball(img, b, p),
+        InterestMode::Complete => interest_image_complete(img, b, p),
+    }
+}
+
+/// PCL's complete interest image with exact pruning (see the module doc).
+fn interest_image_complete(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32> {
     let n = img.len();
     let (w, h) = (img.width() as i32, img.height() as i32);
     let r = 0.5 * p.support_size;
@@ -227,6 +250,250 @@ pub fn interest_image(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32>
             },
         )
         .collect()
+}
+
+/// Side of the square pixel tiles that share one candidate list in the ball variant.
+const TILE: i32 = 8;
+
+/// A strong pixel (usable, score ≥ min_surface_change_score) listed for one tile.
+#[derive(Clone, Copy)]
+struct Cand {
+    x: i32,
+    y: i32,
+    p: [f32; 3],
+    s: f32,
+    /// Histogram cell valid for every pixel of the tile, or `AMBIGUOUS` (computed per pixel).
+    cell: u8,
+    dir: [f32; 3],
+}
+
+const AMBIGUOUS: u8 = u8::MAX;
+
+/// Unit viewing ray of pixel (x, y) of a planar image (the view frame depends on it only).
+#[inline]
+fn ray(img: &RangeImage, x: f32, y: f32) -> [f32; 3] {
+    normalize(img.point_at(x, y, 1.0))
+}
+
+/// The histogram cell of angle θ = atan2(u_y, u_x), as [`cell`] computes it from u.
+#[inline]
+fn cell_of_theta(theta: f32) -> usize {
+    cell(
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [theta.cos(), theta.sin(), 0.0],
+    )
+}
+
+/// The cell of direction `d` for every pixel of a tile whose view frames lie within `eps`
+/// radians (rotation) of the frame (x, y), or `AMBIGUOUS` when it may differ between pixels.
+fn tile_cell(x: [f32; 3], y: [f32; 3], d: [f32; 3], eps: f32) -> u8 {
+    let (ux, uy) = (dot(x, d), dot(y, d));
+    let l = (ux * ux + uy * uy).sqrt();
+    // A frame rotated by ω moves u by at most 2ω (x also turns when z does); generous margin.
+    let du = 4.0 * eps + 1e-4;
+    if l <= 4.0 * du {
+        return AMBIGUOUS;
+    }
+    let dt = (du / l).asin() * 1.5 + 1e-4;
+    let t = uy.atan2(ux);
+    let (a, b) = (t - dt, t + dt);
+    // ψ(θ) is discontinuous or turns at θ ∈ {0, ±π/2, ±π}.
+    use std::f32::consts::{FRAC_PI_2, PI};
+    for k in [-PI, -FRAC_PI_2, 0.0, FRAC_PI_2, PI] {
+        if a <= k + 1e-3 && b >= k - 1e-3 {
+            return AMBIGUOUS;
+        }
+    }
+    let c0 = cell_of_theta(a);
+    if cell_of_theta(b) != c0 || cell_of_theta(t) != c0 || cell(x, y, d) != c0 {
+        return AMBIGUOUS;
+    }
+    c0 as u8
+}
+
+/// Ball variant (see the module doc): every usable strong pixel within r in 3-D, or in the
+/// 3 × 3 window, counts; pixels share per-tile candidate lists and whole tiles whose upper bound
+/// stays below `min_interest_value` are skipped.
+fn interest_image_ball(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32> {
+    let n = img.len();
+    let (w, h) = (img.width() as i32, img.height() as i32);
+    let r = 0.5 * p.support_size;
+    let r2 = r * r;
+    let r_inv = 1.0 / r;
+    let o = p.optimal_distance_to_high_surface_change;
+    let min_sc = p.min_surface_change_score;
+    let t = p.min_interest_value;
+    let usable = |i: usize| img.is_valid(i) && !b.is_veil_or_shadow(i);
+    let strong: Vec<u32> = (0..n as u32)
+        .filter(|&i| usable(i as usize) && b.scores[i as usize] >= min_sc)
+        .collect();
+    let mut out = vec![0.0f32; n];
+    if strong.is_empty() {
+        return out;
+    }
+    let strong_pos: Vec<[f64; 3]> = strong
+        .iter()
+        .map(|&i| img.point(i as usize).map(f64::from))
+        .collect();
+    let Ok(tree) = NeighborIndex::new(&strong_pos) else {
+        return out;
+    };
+    let is_strong = {
+        let mut v = vec![false; n];
+        for &i in &strong {
+            v[i as usize] = true;
+        }
+        v
+    };
+    let (tw, th) = ((w + TILE - 1) / TILE, (h + TILE - 1) / TILE);
+    let tiles: Vec<Vec<(usize, f32)>> = (0..tw * th)
+        .into_par_iter()
+        .map_init(
+            || (crate::search::NeighborBuf::new(), Vec::<Cand>::new()),
+            |(buf, cands), ti| {
+                let (x0, y0) = ((ti % tw) * TILE, (ti / tw) * TILE);
+                let (x1, y1) = ((x0 + TILE).min(w), (y0 + TILE).min(h));
+                let mut lo = [f32::INFINITY; 3];
+                let mut hi = [f32::NEG_INFINITY; 3];
+                let mut any = false;
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        let i = (y * w + x) as usize;
+                        if usable(i) {
+                            any = true;
+                            let q = img.point(i);
+                            for a in 0..3 {
+                                lo[a] = lo[a].min(q[a]);
+                                hi[a] = hi[a].max(q[a]);
+                            }
+                        }
+                    }
+                }
+                if !any {
+                    return Vec::new();
+                }
+                // Frame at the tile centre and the largest rotation to a pixel's frame.
+                let (cxp, cyp) = (0.5 * (x0 + x1 - 1) as f32, 0.5 * (y0 + y1 - 1) as f32);
+                let zc = ray(img, cxp, cyp);
+                let (ax, ay) = view_axes(zc);
+                let mut eps = 0.0f32;
+                for (xx, yy) in [(x0, y0), (x1 - 1, y0), (x0, y1 - 1), (x1 - 1, y1 - 1)] {
+                    let z = ray(img, xx as f32, yy as f32);
+                    eps = eps.max(dot(z, zc).min(1.0).acos());
+                }
+                let box_d2 = |q: [f32; 3]| {
+                    let mut s = 0.0f32;
+                    for a in 0..3 {
+                        let d = (lo[a] - q[a]).max(q[a] - hi[a]).max(0.0);
+                        s += d * d;
+                    }
+                    s
+                };
+                // Candidates: strong pixels within r of the box, plus the window ring.
+                cands.clear();
+                let centre = [0, 1, 2].map(|a| f64::from(0.5 * (lo[a] + hi[a])));
+                let half = (0..3)
+                    .map(|a| f64::from(0.5 * (hi[a] - lo[a])).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                let reach = f64::from(r) + half;
+                tree.search_into(&centre, Search::Radius(reach * (1.0 + 1e-5) + 1e-7), buf);
+                let lim = r2 * (1.0 + 1e-4) + 1e-9;
+                let mut hist = [0.0f32; 18];
+                let mut push = |j: usize, cands: &mut Vec<Cand>, near: bool| {
+                    let q = img.point(j);
+                    let d2b = box_d2(q);
+                    let s = b.scores[j];
+                    let dir = b.directions[j];
+                    let c = tile_cell(ax, ay, dir, eps);
+                    // Upper bound of pos over the tile.
+                    let pos = if near {
+                        s
+                    } else {
+                        s * (1.0 - d2b.sqrt() * r_inv * (1.0 - 1e-5)).max(0.0)
+                    };
+                    if c == AMBIGUOUS {
+                        for v in hist.iter_mut() {
+                            *v = v.max(pos);
+                        }
+                    } else {
+                        hist[c as usize] = hist[c as usize].max(pos);
+                    }
+                    let (x, y) = ((j as i32) % w, (j as i32) / w);
+                    cands.push(Cand {
+                        x,
+                        y,
+                        p: q,
+                        s,
+                        cell: c,
+                        dir,
+                    });
+                };
+                let in_ring = |x: i32, y: i32| x >= x0 - 1 && x <= x1 && y >= y0 - 1 && y <= y1;
+                for &k in &buf.indices {
+                    let j = strong[k] as usize;
+                    let (x, y) = ((j as i32) % w, (j as i32) / w);
+                    if !in_ring(x, y) && box_d2(img.point(j)) <= lim {
+                        push(j, cands, false);
+                    }
+                }
+                // The window ring (Chebyshev ≤ 1 from the tile) counts at any distance.
+                for y in (y0 - 1).max(0)..=y1.min(h - 1) {
+                    for x in (x0 - 1).max(0)..=x1.min(w - 1) {
+                        let j = (y * w + x) as usize;
+                        if is_strong[j] {
+                            push(j, cands, true);
+                        }
+                    }
+                }
+                if cands.is_empty() || angle_change(&hist) < t * (1.0 - 1e-4) {
+                    return Vec::new();
+                }
+                let mut res = Vec::new();
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        let i = (y * w + x) as usize;
+                        if !usable(i) {
+                            continue;
+                        }
+                        let pt = img.point(i);
+                        let (px, py) = view_axes(pt);
+                        let mut hist = [0.0f32; 18];
+                        let mut neg = 1.0f32;
+                        for c in cands.iter() {
+                            let cheb = (c.x - x).abs().max((c.y - y).abs());
+                            let dd = dist2(pt, c.p);
+                            if cheb > 1 && dd > r2 {
+                                continue;
+                            }
+                            let f = dd.sqrt() * r_inv;
+                            let neg_q = (1.0 - 0.5 * c.s * (1.0 - f / o).max(0.0)).powi(2);
+                            let pos = if cheb < 2 { c.s } else { c.s * (1.0 - f) };
+                            let k = if c.cell == AMBIGUOUS {
+                                cell(px, py, c.dir)
+                            } else {
+                                c.cell as usize
+                            };
+                            hist[k] = hist[k].max(pos);
+                            neg = neg.min(neg_q);
+                        }
+                        let v = neg * angle_change(&hist);
+                        if v > 0.0 {
+                            res.push((i, v));
+                        }
+                    }
+                }
+                res
+            },
+        )
+        .collect();
+    for tile in tiles {
+        for (i, v) in tile {
+            out[i] = v;
+        }
+    }
+    out
 }
 
 #[inline]

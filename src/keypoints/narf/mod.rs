@@ -24,6 +24,7 @@ pub mod interest;
 mod range_image;
 
 pub use border::BorderParams;
+pub use interest::InterestMode;
 pub use range_image::{PinholeIntrinsics, RangeImage};
 
 use crate::error::{Error, Result};
@@ -46,6 +47,9 @@ pub struct NarfParams {
     pub max_keypoints: Option<usize>,
     /// Suppress pixels with a strictly larger 8-neighbour (true).
     pub do_non_maximum_suppression: bool,
+    /// Which pixels count for the interest value: [`InterestMode::Ball`] (default, fast) or
+    /// PCL's connected [`InterestMode::Complete`] region.
+    pub interest_mode: InterestMode,
     /// Border extractor parameters.
     pub border: BorderParams,
 }
@@ -60,6 +64,7 @@ impl Default for NarfParams {
             min_distance_between_interest_points: 0.25,
             max_keypoints: None,
             do_non_maximum_suppression: true,
+            interest_mode: InterestMode::Ball,
             border: BorderParams::default(),
         }
     }
