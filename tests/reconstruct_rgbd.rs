@@ -114,10 +114,14 @@ fn too_few_frames_and_bad_parameters_are_typed_errors() {
 }
 
 /// Issue 8 item 5 on the parametric apple and orange, 36 frames: Chamfer-L1 ≤ 1 mm and volume
-/// error ≤ 1 %. Ignored: it does NOT hold yet. Measured (this file's run, loaded machine):
-/// apple +14.8 % volume, Chamfer 3.79 mm, loop error 37°; orange +3.1 %, 1.89 mm, loop error
-/// 28.7° — pairwise ICP slides about the turntable axis on these near-surfaces of revolution,
-/// and the Poisson mesh carries spurious surface (rec→gt mean far above gt→rec).
+/// error ≤ 1 %. Ignored: the volume part does NOT hold yet. Measured 2026-12-17 (default
+/// parameters, axis-constrained registration, loaded machine):
+/// apple Chamfer 0.840 mm, volume −2.83 %, loop error 0.011°, 13.8 s;
+/// orange Chamfer 0.871 mm, volume −3.51 %, loop error 0.006°, 16.2 s.
+/// Registration is no longer the cause: with the exact poses (`PoseMode::Turntable`) the apple
+/// gives the same −2.83 % and 0.840 mm (`diagnose_pose_modes`). What is left is the bottom cap
+/// the camera (20° above the equator, no depth beyond 78° from the view ray) never sees:
+/// Poisson closes it too flat (Hausdorff 6–8 mm, all from that cap).
 #[test]
 #[ignore]
 fn parametric_fruit_36_frames_meet_the_accuracy_criterion() {
@@ -131,4 +135,113 @@ fn parametric_fruit_36_frames_meet_the_accuracy_criterion() {
         }
     }
     assert!(failures.is_empty(), "failing: {failures:?}");
+}
+
+/// Per-frame pose error against the synthetic truth, in the object frame: E = P_est·T_o2c
+/// (identity when exact). Returns (max |rotation about z| °, max off-axis tilt °, max |t| mm).
+fn pose_errors(scan: &TurntableScan, rec: &RgbdReconstruction) -> (f64, f64, f64) {
+    let (mut rz, mut tilt, mut tr) = (0.0f64, 0.0f64, 0.0f64);
+    for (est, truth) in rec.poses.iter().zip(&scan.rgbd_poses) {
+        let e = pomona::registration::compose(est, &truth.object_to_camera);
+        rz = rz.max(e[1][0].atan2(e[0][0]).to_degrees().abs());
+        tilt = tilt.max(e[2][2].clamp(-1.0, 1.0).acos().to_degrees());
+        tr = tr.max((e[0][3].powi(2) + e[1][3].powi(2) + e[2][3].powi(2)).sqrt() * 1e3);
+    }
+    (rz, tilt, tr)
+}
+
+/// The axis-constrained registration (the default pose mode) on the parametric apple, 36
+/// frames, with the turntable angles of every third frame off by 2 × `err` degrees: the poses
+/// match the truth about the axis to within `tol` degrees (off-axis rotation and translation
+/// are exact by construction, since the rig is known). Poisson runs at depth 5 to keep it fast.
+fn axis_registration_matches_the_truth(err: f64, tol: f64) {
+    let fruit = parametric_fruit(FruitKind::Apple, 1, MeshResolution::default());
+    let s = scan(&fruit, 36, 1);
+    let (f, w2c) = frames(&s, err);
+    let mut params = RgbdParams::default();
+    params.poisson.depth = 5;
+    let rec = reconstruct_rgbd(&f, Some(&w2c), &params, &mut |_| {}).unwrap();
+    let (rz, tilt, tr) = pose_errors(&s, &rec);
+    println!(
+        "angle error {err}°: pose error max about-axis {rz:.4}°, off-axis {tilt:.4}°, translation {tr:.4} mm; loop error {:?}",
+        rec.loop_error
+    );
+    // acos near 1 resolves ~1e-6°, hence the off-axis tolerance.
+    assert!(rz < tol && tilt < 1e-4 && tr < 1e-6, "{rz} {tilt} {tr}");
+}
+
+#[test]
+fn axis_registration_recovers_the_true_poses() {
+    axis_registration_matches_the_truth(0.0, 0.05);
+}
+
+/// Diagnosis of the RGB-D path, one pose mode at a time (run with --nocapture): pose error
+/// against the truth, then the merged cloud's distance to the true surface, then the mesh.
+#[test]
+#[ignore]
+fn diagnose_pose_modes() {
+    use pomona::reconstruct::metrics::point_mesh_distances;
+    use pomona::reconstruct::rgbd::PoseMode;
+    let kinds: Vec<FruitKind> = match std::env::var("DIAG_FRUIT").as_deref() {
+        Ok("orange") => vec![FruitKind::Orange],
+        Ok("apple") => vec![FruitKind::Apple],
+        _ => vec![FruitKind::Apple, FruitKind::Orange],
+    };
+    let modes: Vec<PoseMode> = match std::env::var("DIAG_MODE").as_deref() {
+        Ok("free") => vec![PoseMode::Free],
+        Ok("axis") => vec![PoseMode::Axis],
+        Ok("turntable") => vec![PoseMode::Turntable],
+        _ => vec![PoseMode::Turntable, PoseMode::Axis, PoseMode::Free],
+    };
+    let angle_err: f64 = std::env::var("DIAG_ANGLE_ERR")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.0);
+    for kind in kinds {
+        let fruit = parametric_fruit(kind, 1, MeshResolution::default());
+        let s = scan(&fruit, 36, 1);
+        for mode in &modes {
+            let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+            let mut params = RgbdParams {
+                poses: *mode,
+                ..RgbdParams::default()
+            };
+            if let Some(d) = env("DIAG_DEPTH") {
+                params.poisson.depth = d as u32;
+            }
+            if let Some(w) = env("DIAG_PW") {
+                params.poisson.point_weight = w;
+            }
+            if let Some(r) = env("DIAG_DENOISE") {
+                params.denoise_radius = (r > 0.0).then_some(r);
+            }
+            if let Some(s) = env("DIAG_SIGMA") {
+                params.angle_sigma_deg = s;
+            }
+            if let Some(v) = env("DIAG_MERGE_VOXEL") {
+                params.merge_voxel = v;
+            }
+            if let Some(v) = env("DIAG_LARGEST") {
+                params.largest_component = v > 0.0;
+            }
+            let (f, w2c) = frames(&s, angle_err);
+            let t0 = Instant::now();
+            let rec = reconstruct_rgbd(&f, Some(&w2c), &params, &mut |_| {}).unwrap();
+            let secs = t0.elapsed().as_secs_f64();
+            let (rz, tilt, tr) = pose_errors(&s, &rec);
+            let d = point_mesh_distances(&rec.merged.positions, &s.fruit.mesh).unwrap();
+            let mean = d.iter().sum::<f64>() / d.len() as f64;
+            let mut sorted = d.clone();
+            sorted.sort_by(f64::total_cmp);
+            println!(
+                "{} {mode:?}: pose error max about-axis {rz:.3}°, off-axis {tilt:.3}°, translation {tr:.3} mm; merged {} pts → true surface mean {:.4} mm, p95 {:.4} mm, max {:.3} mm",
+                kind.name(),
+                rec.merged.len(),
+                mean * 1e3,
+                sorted[sorted.len() * 95 / 100] * 1e3,
+                sorted[sorted.len() - 1] * 1e3
+            );
+            judge(&format!("{} {mode:?}", kind.name()), &s, &rec, secs);
+        }
+    }
 }

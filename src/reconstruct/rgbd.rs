@@ -8,12 +8,20 @@
 //!    world-to-camera transform W of the rig and the angles θ, T0 = W·R_z(θ_{k−1} − θ_k)·W⁻¹ (the
 //!    axis is the world z axis, as `synth turntable` writes it). Without a rig or an angle the
 //!    guess is the identity.
-//! 3. **Per pair** (in parallel): point-to-plane ICP from T0 at 3v, then at 0.4v; if the
-//!    fitness at 3v is below `min_fitness` (or there is no prior), FPFH-RANSAC (Hybrid(5v, 100),
+//! 3. **Per pair, default ([`PoseMode::Axis`], rig and angles known)**: the relative pose of
+//!    two turntable frames is a rotation about the calibrated axis, so only the angle is
+//!    refined: point-to-plane ICP over that one angle ([`crate::registration::axis_icp`]) from
+//!    T0 at 3v, then at 0.4v, pulled toward the turntable angle with σ = `angle_sigma_deg`.
+//!    The measured angle increments are closed over the full turn (their excess over 360°
+//!    removed in equal parts). Free 6-DOF pairwise ICP slid by up to 4° off the axis and 16 mm
+//!    on the parametric apple (tests/reconstruct_rgbd.rs `diagnose_pose_modes`).
+//!
+//!    **Per pair, [`PoseMode::Free`]** (or no rig/angles): point-to-plane ICP from T0 at 3v,
+//!    then at 0.4v; if the fitness at 3v is below `min_fitness` (or there is no prior), FPFH-RANSAC (Hybrid(5v, 100),
 //!    mutual matching, EdgeLength 0.9 and Distance 1.5v) followed by the same two ICPs, and the
 //!    candidate with the higher fitness at 3v wins (ties: lower rmse).
-//! 4. **Chain and loop closure**: poses P_k = P_{k−1}·T_{k−1←k}. When the frames close a full
-//!    turn, the closing pair (0 → last) gives the loop error E = P_last·T_{last←0}, which should be
+//! 4. **Chain and loop closure** ([`PoseMode::Free`]): poses P_k = P_{k−1}·T_{k−1←k}. When the
+//!    frames close a full turn, the closing pair (0 → last) gives the loop error E = P_last·T_{last←0}, which should be
 //!    the identity; its rotation (axis-angle) and translation are removed in equal fractions
 //!    per step.
 //! 5. **Merge**: every frame's full-resolution points go into the output frame (the object frame
@@ -23,7 +31,9 @@
 //!    normals flipped to agree with the mean view direction: a surface is only ever seen from its
 //!    outer side, so this orients normals outward even in the stalk cavity, where "away from the
 //!    centroid or the axis" fails.
-//! 6. **Poisson** ([`super::poisson`]) on the oriented points: a watertight mesh.
+//!    Optionally (`denoise_radius`) each point is first projected onto its neighbours' plane.
+//! 6. **Poisson** ([`super::poisson`]) on the oriented points: a watertight mesh (optionally
+//!    only its largest connected component).
 //!
 //! [`read_scan_dir`] reads a `synth turntable` folder (or a bare folder of clouds).
 
@@ -53,9 +63,27 @@ pub struct RgbdFrame {
     pub angle_deg: Option<f64>,
 }
 
+/// How the frame poses are found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PoseMode {
+    /// Pairwise 6-DOF registration (turntable guess, FPFH-RANSAC fallback, point-to-plane
+    /// ICP) and loop closure in SE(3). Used whenever the rig or an angle is unknown.
+    Free,
+    /// Pairwise point-to-plane ICP over the one angle about the calibrated turntable axis
+    /// ([`crate::registration::axis_icp`]), from the turntable guess; the angle increments are
+    /// closed over the full turn. Needs the rig and every angle, else falls back to `Free`.
+    #[default]
+    Axis,
+    /// No registration: the poses are the rig and the angles as given (the ceiling a perfect
+    /// registration could reach). Needs the rig and every angle, else falls back to `Free`.
+    Turntable,
+}
+
 /// Parameters of [`reconstruct_rgbd`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct RgbdParams {
+    /// How the frame poses are found.
+    pub poses: PoseMode,
     /// Registration voxel v (metres); ICP runs at 3v then 0.4v, RANSAC at 1.5v.
     pub voxel: f64,
     /// Below this ICP fitness (at 3v) the turntable guess is not trusted and FPFH-RANSAC runs.
@@ -70,6 +98,17 @@ pub struct RgbdParams {
     pub outliers: Option<StatisticalOutlier>,
     /// Spread the loop-closure error when the frames close a full turn.
     pub loop_closure: bool,
+    /// [`PoseMode::Axis`]: standard deviation (degrees) of the turntable angles as given; the
+    /// angle ICP is pulled toward the turntable guess with the weight (0.4v / σ)² per
+    /// correspondence (0 or ∞: no pull).
+    pub angle_sigma_deg: f64,
+    /// Before normals, each merged point is projected onto the plane fitted to its neighbours
+    /// within this radius (metres; at most 60 neighbours): depth noise shrinks while the
+    /// surface stays (None: skip).
+    pub denoise_radius: Option<f64>,
+    /// Keep only the mesh's largest connected component: Poisson on noisy points leaves small
+    /// closed bubbles, which subtract from the volume.
+    pub largest_component: bool,
     /// Poisson parameters.
     pub poisson: PoissonParams,
 }
@@ -79,6 +118,7 @@ impl Default for RgbdParams {
     /// 2σ, Open3D convention), loop closure on, Poisson at its defaults (depth 8).
     fn default() -> Self {
         RgbdParams {
+            poses: PoseMode::default(),
             voxel: 0.002,
             min_fitness: 0.3,
             seed: 0,
@@ -90,6 +130,9 @@ impl Default for RgbdParams {
                 convention: crate::filter::outlier::OutlierConvention::Open3d,
             }),
             loop_closure: true,
+            angle_sigma_deg: 0.5,
+            denoise_radius: None,
+            largest_component: false,
             poisson: PoissonParams::default(),
         }
     }
@@ -445,6 +488,33 @@ pub fn reconstruct_rgbd(
     let n = frames.len();
     let angles: Vec<Option<f64>> = frames.iter().map(|f| f.angle_deg).collect();
     let closing = p.loop_closure && closes_turn(&angles);
+    let known: Option<Vec<f64>> = angles.iter().copied().collect();
+    if let (Some(w), Some(theta), PoseMode::Axis | PoseMode::Turntable) =
+        (world_to_camera, known.as_ref(), p.poses)
+    {
+        let (poses, pairs, loop_error) = if p.poses == PoseMode::Turntable {
+            let poses = theta
+                .iter()
+                .map(|&a| compose(&rot_z(-a), &invert_rigid(w)))
+                .collect();
+            (poses, Vec::new(), None)
+        } else {
+            axis_poses(&prepared, w, theta, closing, p)?
+        };
+        let t_reg = t1.elapsed().as_secs_f64();
+        return finish(
+            frames,
+            Registered {
+                poses,
+                pairs,
+                loop_error,
+                object_frame: true,
+            },
+            p,
+            progress,
+            [t_frames, t_reg],
+        );
+    }
     let mut jobs: Vec<(usize, usize)> = (1..n).map(|k| (k, k - 1)).collect();
     if closing {
         jobs.push((0, n - 1));
@@ -499,26 +569,258 @@ pub fn reconstruct_rgbd(
     };
     let poses: Vec<Transform> = chain.iter().map(|c| compose(&to_output, c)).collect();
     let t_reg = t1.elapsed().as_secs_f64();
+    finish(
+        frames,
+        Registered {
+            poses,
+            pairs,
+            loop_error,
+            object_frame,
+        },
+        p,
+        progress,
+        [t_frames, t_reg],
+    )
+}
 
+/// What registration hands to the merge.
+struct Registered {
+    poses: Vec<Transform>,
+    pairs: Vec<PairReport>,
+    loop_error: Option<(f64, f64)>,
+    object_frame: bool,
+}
+
+/// Merge and Poisson (steps 5 and 6).
+fn finish(
+    frames: &[RgbdFrame],
+    reg: Registered,
+    p: &RgbdParams,
+    progress: &mut dyn FnMut(&str),
+    [t_frames, t_reg]: [f64; 2],
+) -> Result<RgbdReconstruction> {
     progress("merge");
     let t2 = std::time::Instant::now();
-    let merged = merge(frames, &poses, p)?;
+    let merged = merge(frames, &reg.poses, p)?;
     let t_merge = t2.elapsed().as_secs_f64();
 
     progress("poisson");
     let t3 = std::time::Instant::now();
     let normals = merged.normals.as_deref().unwrap_or(&[]);
     let rec = poisson_reconstruct(&merged.positions, normals, &p.poisson)?;
+    let mesh = if p.largest_component {
+        largest_component(rec.mesh)
+    } else {
+        rec.mesh
+    };
     let t_poisson = t3.elapsed().as_secs_f64();
     Ok(RgbdReconstruction {
-        mesh: rec.mesh,
+        mesh,
         merged,
-        poses,
-        pairs,
-        loop_error,
-        object_frame,
+        poses: reg.poses,
+        pairs: reg.pairs,
+        loop_error: reg.loop_error,
+        object_frame: reg.object_frame,
         timings: [t_frames, t_reg, t_merge, t_poisson],
     })
+}
+
+/// The connected component (by shared vertices) with the most faces, compacted.
+fn largest_component(mesh: TriangleMesh) -> TriangleMesh {
+    let nv = mesh.vertices.len();
+    let mut parent: Vec<u32> = (0..nv as u32).collect();
+    fn find(parent: &mut [u32], mut x: u32) -> u32 {
+        while parent[x as usize] != x {
+            let up = parent[parent[x as usize] as usize];
+            parent[x as usize] = up;
+            x = up;
+        }
+        x
+    }
+    for f in &mesh.faces {
+        let a = find(&mut parent, f[0]);
+        for &v in &f[1..] {
+            let b = find(&mut parent, v);
+            if a != b {
+                parent[b as usize] = a;
+            }
+        }
+    }
+    let mut count = vec![0usize; nv];
+    let roots: Vec<u32> = mesh
+        .faces
+        .iter()
+        .map(|f| {
+            let r = find(&mut parent, f[0]);
+            count[r as usize] += 1;
+            r
+        })
+        .collect();
+    let Some(best) = (0..nv).max_by_key(|&r| count[r]) else {
+        return mesh;
+    };
+    if count[best] == mesh.faces.len() {
+        return mesh;
+    }
+    let mut remap = vec![u32::MAX; nv];
+    let mut vertices = Vec::new();
+    let mut faces = Vec::with_capacity(count[best]);
+    for (f, &r) in mesh.faces.iter().zip(&roots) {
+        if r as usize == best {
+            faces.push(f.map(|v| {
+                if remap[v as usize] == u32::MAX {
+                    remap[v as usize] = vertices.len() as u32;
+                    vertices.push(mesh.vertices[v as usize]);
+                }
+                remap[v as usize]
+            }));
+        }
+    }
+    TriangleMesh {
+        vertices,
+        faces,
+        vertex_normals: None,
+        vertex_colors: None,
+    }
+}
+
+/// Projects every point onto the plane fitted (PCA) to its neighbours within `radius`.
+fn denoise(cloud: &mut PointCloud, radius: f64) -> Result<()> {
+    let index = NeighborIndex::new(&cloud.positions)?;
+    let pts = &cloud.positions;
+    let moved = index.map_neighborhoods(pts, Search::Hybrid { radius, max_nn: 60 }, |i, nb| {
+        let q = pts[i];
+        if nb.len() < 5 {
+            return q;
+        }
+        let k = nb.len() as f64;
+        let mut c = [0.0; 3];
+        for &(_, j) in nb {
+            for a in 0..3 {
+                c[a] += pts[j as usize][a] / k;
+            }
+        }
+        let mut cov = nalgebra::Matrix3::<f64>::zeros();
+        for &(_, j) in nb {
+            let d = nalgebra::Vector3::from(std::array::from_fn::<f64, 3, _>(|a| {
+                pts[j as usize][a] - c[a]
+            }));
+            cov += d * d.transpose();
+        }
+        let eig = cov.symmetric_eigen();
+        let (imin, _) = eig
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .unwrap_or((0, &0.0));
+        let n = eig.eigenvectors.column(imin);
+        let off: f64 = (0..3).map(|a| (q[a] - c[a]) * n[a]).sum();
+        std::array::from_fn(|a| q[a] - off * n[a])
+    })?;
+    cloud.positions = moved;
+    Ok(())
+}
+
+/// [`PoseMode::Axis`]: per consecutive pair (and the closing pair on a full turn), coarse
+/// (3v) then fine (0.4v) point-to-plane ICP over the angle about the rig's axis, started from
+/// the turntable guess. Each pair measures the angle increment ψ_t − ψ_s; on a full turn the
+/// increments' excess over 360° is removed in equal parts. Pose k = R_z(−ψ_k)·W⁻¹, with
+/// ψ_0 = θ_0, so the output frame is the object frame.
+fn axis_poses(
+    prepared: &[Prepared],
+    w: &Transform,
+    theta: &[f64],
+    closing: bool,
+    p: &RgbdParams,
+) -> Result<(Vec<Transform>, Vec<PairReport>, Option<(f64, f64)>)> {
+    use crate::registration::{Axis, AxisIcpParams, axis_icp, rotate_vector};
+    let n = prepared.len();
+    let axis = Axis {
+        point: transform_point(w, &[0.0; 3]),
+        direction: rotate_vector(w, &[0.0, 0.0, 1.0]),
+    };
+    let mut jobs: Vec<(usize, usize)> = (1..n).map(|k| (k, k - 1)).collect();
+    if closing {
+        jobs.push((0, n - 1));
+    }
+    let v = p.voxel;
+    let sigma = p.angle_sigma_deg.to_radians();
+    let prior_weight = if sigma > 0.0 && sigma.is_finite() {
+        (0.4 * v / sigma).powi(2)
+    } else {
+        0.0
+    };
+    let measured: Vec<(PairReport, f64)> = jobs
+        .par_iter()
+        .map(|&(s, t)| {
+            let (src, tgt) = (&prepared[s], &prepared[t]);
+            let run = |init: Transform, max_corr: f64| {
+                axis_icp(
+                    &src.positions,
+                    &tgt.positions,
+                    &tgt.normals,
+                    &tgt.index,
+                    &AxisIcpParams {
+                        axis,
+                        max_correspondence_distance: max_corr,
+                        init,
+                        max_iteration: 50,
+                        angle_tolerance: 1e-7,
+                        prior_weight,
+                    },
+                )
+            };
+            let prior = turntable_prior(w, theta[s], theta[t]);
+            let coarse = run(prior, 3.0 * v)?;
+            let fine = run(coarse.result.transformation, 0.4 * v)?;
+            let score = evaluate_registration(
+                &src.positions,
+                &tgt.index,
+                3.0 * v,
+                &fine.result.transformation,
+            )?;
+            let delta = (theta[t] - theta[s]) + (coarse.angle + fine.angle).to_degrees();
+            Ok((
+                PairReport {
+                    source: s,
+                    target: t,
+                    prior_fitness: Some(score.fitness),
+                    ransac_fitness: None,
+                    used_ransac: false,
+                    transformation: fine.result.transformation,
+                    fitness: fine.result.fitness,
+                    inlier_rmse: fine.result.inlier_rmse,
+                },
+                delta,
+            ))
+        })
+        .collect::<Result<_>>()?;
+    // Increment from frame k−1 to frame k: ψ_k − ψ_{k−1} = −Δ(k → k−1).
+    let mut inc: Vec<f64> = measured[..n - 1].iter().map(|(_, d)| -d).collect();
+    let mut loop_error = None;
+    if closing {
+        let close = -measured[n - 1].1;
+        let total: f64 = inc.iter().sum::<f64>() + close;
+        let err = total - 360.0 * (total / 360.0).round();
+        loop_error = Some((err.abs(), 0.0));
+        let share = err / n as f64;
+        for x in inc.iter_mut() {
+            *x -= share;
+        }
+    }
+    let mut psi = Vec::with_capacity(n);
+    psi.push(theta[0]);
+    for k in 1..n {
+        psi.push(psi[k - 1] + inc[k - 1]);
+    }
+    let winv = invert_rigid(w);
+    let poses = psi.iter().map(|&a| compose(&rot_z(-a), &winv)).collect();
+    Ok((
+        poses,
+        measured.into_iter().map(|(r, _)| r).collect(),
+        loop_error,
+    ))
 }
 
 /// Frames → one oriented cloud in the output frame (step 5 of the module documentation).
@@ -572,6 +874,9 @@ fn merge(frames: &[RgbdFrame], poses: &[Transform], p: &RgbdParams) -> Result<Po
             path: PathBuf::from("RGB-D merge"),
             detail: format!("{} points left after filtering", down.len()),
         });
+    }
+    if let Some(r) = p.denoise_radius {
+        denoise(&mut down, r)?;
     }
     let index = NeighborIndex::new(&down.positions)?;
     let views = down.normals.take().unwrap_or_default();

@@ -7,17 +7,20 @@
 //! - [`correspondence`]: nearest-feature matches with the mutual filter;
 //! - [`ransac`]: `registration_ransac_based_on_feature_matching` with the edge-length, distance
 //!   and normal checkers, seeded (ChaCha8) and deterministic although parallel;
-//! - [`refine`]: ICP restarts around the result, keeping the best fixpoint (Open3D's rule).
+//! - [`refine`]: ICP restarts around the result, keeping the best fixpoint (Open3D's rule);
+//! - [`axis_icp`]: point-to-plane ICP over the one angle about a known (turntable) axis.
 //!
 //! Transforms are row-major 4×4 matrices ([`Transform`]) mapping source coordinates into the
 //! target frame.
 
+pub mod axis_icp;
 pub mod correspondence;
 pub mod evaluate;
 pub mod icp;
 pub mod ransac;
 pub mod refine;
 
+pub use axis_icp::{Axis, AxisIcpParams, AxisIcpResult, axis_icp};
 pub use correspondence::{CorrespondenceParams, correspondences_from_features};
 pub use evaluate::evaluate_registration;
 pub use icp::{IcpCriteria, IcpEstimation, IcpParams, registration_icp};
