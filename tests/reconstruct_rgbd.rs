@@ -121,7 +121,9 @@ fn too_few_frames_and_bad_parameters_are_typed_errors() {
 /// Registration is no longer the cause: with the exact poses (`PoseMode::Turntable`) the apple
 /// gives the same −2.83 % and 0.840 mm (`diagnose_pose_modes`). What is left is the bottom cap
 /// the camera (20° above the equator, no depth beyond 78° from the view ray) never sees:
-/// Poisson closes it too flat (Hausdorff 6–8 mm, all from that cap).
+/// Poisson closes it too flat. `diagnose_pose_modes` (depth 7) splits truth→mesh distances
+/// by height: bottom fifth mean 1.89 mm / max 6.32 mm (apple), 2.48 / 8.31 mm (orange); the
+/// other fifths 0.20–0.29 mm mean.
 #[test]
 #[ignore]
 fn parametric_fruit_36_frames_meet_the_accuracy_criterion() {
@@ -241,6 +243,36 @@ fn diagnose_pose_modes() {
                 sorted[sorted.len() * 95 / 100] * 1e3,
                 sorted[sorted.len() - 1] * 1e3
             );
+            // Where the mesh misses the truth: true-surface samples by height band.
+            let gt =
+                pomona::reconstruct::metrics::sample_surface(&s.fruit.mesh, 50_000, 3).unwrap();
+            let dg = point_mesh_distances(&gt, &rec.mesh).unwrap();
+            let (zlo, zhi) = gt
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p[2]), b.max(p[2])));
+            let mut bands = String::new();
+            for b in 0..5 {
+                let (lo, hi) = (
+                    zlo + (zhi - zlo) * b as f64 / 5.0,
+                    zlo + (zhi - zlo) * (b + 1) as f64 / 5.0,
+                );
+                let sel: Vec<f64> = gt
+                    .iter()
+                    .zip(&dg)
+                    .filter(|(p, _)| p[2] >= lo && p[2] <= hi)
+                    .map(|(_, d)| *d)
+                    .collect();
+                let mean = sel.iter().sum::<f64>() / sel.len().max(1) as f64;
+                let max = sel.iter().copied().fold(0.0, f64::max);
+                bands += &format!(
+                    " [{:.0}..{:.0} mm: mean {:.3} max {:.3}]",
+                    lo * 1e3,
+                    hi * 1e3,
+                    mean * 1e3,
+                    max * 1e3
+                );
+            }
+            println!("{} {mode:?}: truth→mesh by height{bands}", kind.name());
             judge(&format!("{} {mode:?}", kind.name()), &s, &rec, secs);
         }
     }
