@@ -319,11 +319,18 @@ fn interest_image_ball(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32
     let n = img.len();
     let (w, h) = (img.width() as i32, img.height() as i32);
     let r = 0.5 * p.support_size;
-    let r2 = r * r;
     let r_inv = 1.0 / r;
     let o = p.optimal_distance_to_high_surface_change;
     let min_sc = p.min_surface_change_score;
     let t = p.min_interest_value;
+    // Exact cut: a q farther than (1 − t²)·r (and outside the 3 × 3 window) has pos < t², so
+    // it cannot be in the best pair of a value ≥ t, and neg_q = 1 beyond o·r.
+    let r_use = if t > 0.0 {
+        r.min(r * (1.0 - t * t).max(o)) * (1.0 + 1e-5)
+    } else {
+        r
+    };
+    let r_use2 = r_use * r_use;
     let usable = |i: usize| img.is_valid(i) && !b.is_veil_or_shadow(i);
     let strong: Vec<u32> = (0..n as u32)
         .filter(|&i| usable(i as usize) && b.scores[i as usize] >= min_sc)
@@ -397,9 +404,9 @@ fn interest_image_ball(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32
                     .map(|a| f64::from(0.5 * (hi[a] - lo[a])).powi(2))
                     .sum::<f64>()
                     .sqrt();
-                let reach = f64::from(r) + half;
+                let reach = f64::from(r_use) + half;
                 tree.search_into(&centre, Search::Radius(reach * (1.0 + 1e-5) + 1e-7), buf);
-                let lim = r2 * (1.0 + 1e-4) + 1e-9;
+                let lim = r_use2 * (1.0 + 1e-4) + 1e-9;
                 let mut hist = [0.0f32; 18];
                 let mut push = |j: usize, cands: &mut Vec<Cand>, near: bool| {
                     let q = img.point(j);
@@ -464,7 +471,7 @@ fn interest_image_ball(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32
                         for c in cands.iter() {
                             let cheb = (c.x - x).abs().max((c.y - y).abs());
                             let dd = dist2(pt, c.p);
-                            if cheb > 1 && dd > r2 {
+                            if cheb > 1 && dd > r_use2 {
                                 continue;
                             }
                             let f = dd.sqrt() * r_inv;
