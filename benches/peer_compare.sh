@@ -8,6 +8,8 @@
 #   SKIP_BENCH=1 bash benches/peer_compare.sh   # reuse the last criterion results
 #   ONLY=issue4 bash benches/peer_compare.sh    # FPFH and region growing only
 #   ONLY=issue2 bash benches/peer_compare.sh    # voxel, SOR, normals only
+#   REPEAT=3 PCL_REPEAT=2 ...                   # peer repetitions (PCL's defaults to REPEAT)
+# CARGO_TARGET_DIR is honoured (criterion results and bench inputs are read from there).
 #
 # FPFH: radius 25 mm (pure radius search, Open3D KDTreeSearchParamRadius) on every point of the
 # 259,847-point Kinect cloud ../shared/oracles/b_rgbgrow/input_finite.ply with normals
@@ -35,6 +37,7 @@ FRAG="$ROOT/../shared/data/real/Open3D/examples/test_data/fragment.pcd"
 BIG="$TGT/bench_data/cloud_1m.ply"
 [[ -f "$BIG" ]] || BIG="$ROOT/target/bench_data/cloud_1m.ply"
 REPEAT=${REPEAT:-5}
+PCL_REPEAT=${PCL_REPEAT:-$REPEAT}   # PCL RegionGrowingRGB takes tens of seconds per run
 # Criterion: short runs (a 259k-point FPFH or region growing takes seconds per iteration).
 CRIT_ARGS=(--noplot --warm-up-time 1 --measurement-time 3 --sample-size 10)
 OUT=$(mktemp -d)
@@ -55,7 +58,7 @@ if [[ "$ONLY" != issue2 ]]; then
     python3 "$PEERS/o3d_fpfh.py" "$FPFH_IN" --radius 0.025 --max-nn 0 --threads 2 --repeat "$REPEAT" \
         | tail -n 1 >"$OUT/fpfh.json"
     pcl_ply2pcd -format 1 "$KINECT" "$OUT/kinect.pcd" >/dev/null 2>&1
-    for _ in $(seq "$REPEAT"); do
+    for _ in $(seq "$PCL_REPEAT"); do
         "$PEERS/pcl_extra/pcl_extra" rgbgrow "$OUT/kinect.pcd" "$OUT/rg_out.pcd" -dist 10 -pcolor 6 \
             -rcolor 5 -k 30 -min 600 | tail -n 1 >>"$OUT/rgbgrow.jsonl"
     done
