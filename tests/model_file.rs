@@ -173,20 +173,40 @@ fn truncated_and_corrupted_files_are_typed_errors() {
     m.save(&path).unwrap();
     let bytes = std::fs::read(&path).unwrap();
     let cut = tmp("cut.json");
-    // Every prefix a few bytes apart: never a panic, always an error naming the file.
-    for len in (0..bytes.len() - 2).step_by(97) {
+    // Every prefix that lacks the closing brace, down to one byte: never a panic, always a
+    // truncation error naming the file. That includes a cut inside a number or a literal
+    // (serde_json calls `1e` at the end an invalid number, not end of input) and a cut of just
+    // the final `}` (the save adds a newline after it, which alone is not content).
+    let end = bytes
+        .iter()
+        .rposition(|b| !b.is_ascii_whitespace())
+        .unwrap()
+        + 1;
+    assert_eq!(bytes[end - 1], b'}');
+    for len in 1..end {
         std::fs::write(&cut.1, &bytes[..len]).unwrap();
         let e = Model::load(&cut.1).unwrap_err();
+        assert!(
+            matches!(e, Error::Truncated { .. }),
+            "prefix of {len} of {end} bytes: {e:?}"
+        );
         assert!(e.to_string().contains("cut.json"), "{len}: {e}");
-        // Cut at a token boundary serde_json reports end of input (Truncated); cut inside a
-        // number ("1e") it reports a syntax error at the last byte (Malformed).
-        if len > 0 {
-            assert!(
-                matches!(e, Error::Truncated { .. } | Error::Malformed { .. }),
-                "prefix of {len} bytes: {e:?}"
-            );
-        }
     }
+    // An empty file is an error as well.
+    std::fs::write(&cut.1, b"").unwrap();
+    let e = Model::load(&cut.1).unwrap_err();
+    assert!(e.to_string().contains("cut.json"), "{e}");
+    // The whole file without its trailing newline is still the same model.
+    std::fs::write(&cut.1, &bytes[..end]).unwrap();
+    assert_eq!(Model::load(&cut.1).unwrap(), m);
+    // A corrupted byte in the middle is a syntax error, not a truncation.
+    let mut bad = bytes.clone();
+    let mid = bytes.iter().position(|&b| b == b':').unwrap();
+    bad[mid] = b'#';
+    std::fs::write(&cut.1, &bad).unwrap();
+    let e = Model::load(&cut.1).unwrap_err();
+    assert!(matches!(e, Error::Malformed { .. }), "{e:?}");
+    assert!(e.to_string().contains("cut.json"), "{e}");
     // Garbage, and valid JSON of the wrong shape.
     for (name, body) in [
         ("garbage.json", &b"\x00\x01not json at all"[..]),
@@ -235,4 +255,27 @@ fn shipped_default_model_loads() {
         m.blocked.is_some(),
         "default model carries the blocked-apple classifier"
     );
+}
+
+#[test]
+fn shipped_model_cut_short_is_a_truncation_error() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.json");
+    let bytes = std::fs::read(&path).unwrap();
+    let end = bytes
+        .iter()
+        .rposition(|b| !b.is_ascii_whitespace())
+        .unwrap()
+        + 1;
+    let (_d, cut) = tmp("default-cut.json");
+    // Without its last byte of content, and at spread-out positions through the whole file.
+    let step = (end / 61).max(1);
+    for len in std::iter::once(end - 1).chain((1..end).step_by(step)) {
+        std::fs::write(&cut, &bytes[..len]).unwrap();
+        let e = Model::load(&cut).unwrap_err();
+        assert!(
+            matches!(e, Error::Truncated { .. }),
+            "prefix of {len} of {end} bytes: {e:?}"
+        );
+        assert!(e.to_string().contains("default-cut.json"), "{e}");
+    }
 }
