@@ -5,9 +5,11 @@
 //! held-out segments.
 
 use pomona::Class;
+use pomona::PointCloud;
 use pomona::error::Error;
 use pomona::features::describe::Descriptor;
 use pomona::pipeline::PipelineParams;
+use pomona::pipeline::model::{BLOCKED_CUE_NAMES, blocked_cues};
 use pomona::pipeline::samples::{
     DatasetKind, SampleOptions, SampleSet, SegmentSource, load_samples,
 };
@@ -101,6 +103,18 @@ fn manifest_samples_follow_trees_and_split() {
             .filter(|s| s.class != Class::Apple)
             .all(|s| s.blocked.is_none())
     );
+    // Apples, and only apples, carry the finite occlusion cues of the blocked-apple model.
+    for s in &set.segments {
+        match (&s.cues, s.class) {
+            (Some(c), Class::Apple) => {
+                assert_eq!(c.len(), BLOCKED_CUE_NAMES.len());
+                assert!(c.iter().all(|v| v.is_finite()), "{c:?}");
+            }
+            (None, Class::Apple) => panic!("an apple without cues"),
+            (Some(_), other) => panic!("a {other:?} segment with cues"),
+            (None, _) => {}
+        }
+    }
     // The manifest file itself names the same dataset.
     let again = load_samples(
         &shipped().join("manifest.json"),
@@ -332,4 +346,58 @@ fn unusable_datasets_are_typed_errors() {
         load_samples(&shipped(), &p, &bad, None),
         Err(Error::InvalidParameter(_))
     ));
+}
+
+/// The near half of a sphere of radius 4 cm centred 1 m in front of the origin, sampled on a
+/// 2 mm grid across the line of sight; with `half`, only the points with x > 0 (an apple whose
+/// left half is hidden).
+fn sphere_cap(half: bool) -> PointCloud {
+    let (r, z0) = (0.04, 1.0);
+    let mut pts = Vec::new();
+    let n = 40;
+    for i in -n..=n {
+        for j in -n..=n {
+            let (x, y) = (i as f64 * r / n as f64, j as f64 * r / n as f64);
+            let h = r * r - x * x - y * y;
+            if h < 0.0 || (half && x <= 0.0) {
+                continue;
+            }
+            pts.push([x, y, z0 - h.sqrt()]);
+        }
+    }
+    PointCloud::from_positions(pts)
+}
+
+#[test]
+fn occlusion_cues_tell_a_whole_apple_from_a_half_hidden_one() {
+    let cue = |name: &str, c: &[f64]| c[BLOCKED_CUE_NAMES.iter().position(|n| *n == name).unwrap()];
+    let full = sphere_cap(false);
+    let half = sphere_cap(true);
+    let cf = blocked_cues(&full, &(0..full.len()).collect::<Vec<_>>());
+    let ch = blocked_cues(&half, &(0..half.len()).collect::<Vec<_>>());
+    // Both fits find the 4 cm sphere.
+    for c in [&cf, &ch] {
+        assert!((cue("sphere_radius", c) - 0.04).abs() < 1e-3, "{c:?}");
+        assert!(cue("sphere_rms_over_radius", c) < 1e-3, "{c:?}");
+        assert!((cue("view_distance", c) - 1.0).abs() < 0.05, "{c:?}");
+    }
+    assert!(cue("sphere_visible_fraction", &cf) > 0.9, "{cf:?}");
+    let vh = cue("sphere_visible_fraction", &ch);
+    assert!((0.4..0.6).contains(&vh), "{ch:?}");
+    // A whole disk is centred and round; the half disk sits 4/(3π) r off centre and is flat.
+    assert!(cue("centroid_offset_over_radius", &cf) < 0.05, "{cf:?}");
+    let off = cue("centroid_offset_over_radius", &ch);
+    assert!(
+        (off - 4.0 / (3.0 * std::f64::consts::PI)).abs() < 0.05,
+        "{ch:?}"
+    );
+    assert!(cue("spread_ratio", &cf) > 0.95, "{cf:?}");
+    assert!(cue("spread_ratio", &ch) < 0.7, "{ch:?}");
+    assert!(cue("ln_points", &cf) > cue("ln_points", &ch));
+    // Degenerate segments still give finite cues.
+    let one = PointCloud::from_positions(vec![[0.0, 0.0, 1.0]]);
+    let c1 = blocked_cues(&one, &[0]);
+    assert_eq!(c1.len(), BLOCKED_CUE_NAMES.len());
+    assert!(c1.iter().all(|v| v.is_finite()), "{c1:?}");
+    assert!(blocked_cues(&one, &[]).iter().all(|v| v.is_finite()));
 }
