@@ -492,28 +492,21 @@ pub fn reconstruct_rgbd(
     if let (Some(w), Some(theta), PoseMode::Axis | PoseMode::Turntable) =
         (world_to_camera, known.as_ref(), p.poses)
     {
-        let (poses, pairs, loop_error) = if p.poses == PoseMode::Turntable {
-            let poses = theta
-                .iter()
-                .map(|&a| compose(&rot_z(-a), &invert_rigid(w)))
-                .collect();
-            (poses, Vec::new(), None)
+        let reg = if p.poses == PoseMode::Turntable {
+            Registered {
+                poses: theta
+                    .iter()
+                    .map(|&a| compose(&rot_z(-a), &invert_rigid(w)))
+                    .collect(),
+                pairs: Vec::new(),
+                loop_error: None,
+                object_frame: true,
+            }
         } else {
             axis_poses(&prepared, w, theta, closing, p)?
         };
         let t_reg = t1.elapsed().as_secs_f64();
-        return finish(
-            frames,
-            Registered {
-                poses,
-                pairs,
-                loop_error,
-                object_frame: true,
-            },
-            p,
-            progress,
-            [t_frames, t_reg],
-        );
+        return finish(frames, reg, p, progress, [t_frames, t_reg]);
     }
     let mut jobs: Vec<(usize, usize)> = (1..n).map(|k| (k, k - 1)).collect();
     if closing {
@@ -733,7 +726,7 @@ fn axis_poses(
     theta: &[f64],
     closing: bool,
     p: &RgbdParams,
-) -> Result<(Vec<Transform>, Vec<PairReport>, Option<(f64, f64)>)> {
+) -> Result<Registered> {
     use crate::registration::{Axis, AxisIcpParams, axis_icp, rotate_vector};
     let n = prepared.len();
     let axis = Axis {
@@ -816,11 +809,12 @@ fn axis_poses(
     }
     let winv = invert_rigid(w);
     let poses = psi.iter().map(|&a| compose(&rot_z(-a), &winv)).collect();
-    Ok((
+    Ok(Registered {
         poses,
-        measured.into_iter().map(|(r, _)| r).collect(),
+        pairs: measured.into_iter().map(|(r, _)| r).collect(),
         loop_error,
-    ))
+        object_frame: true,
+    })
 }
 
 /// Frames → one oriented cloud in the output frame (step 5 of the module documentation).

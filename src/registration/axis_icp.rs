@@ -138,7 +138,7 @@ pub fn axis_icp(
         let lambda = params.prior_weight * pairs.len() as f64;
         jj += lambda;
         jr += lambda * angle;
-        if !(jj > 0.0) {
+        if jj.is_nan() || jj <= 0.0 {
             break;
         }
         let step = -jr / jj;
