@@ -320,3 +320,52 @@ fn fpfh_is_rigidly_invariant() {
     // Edge flips (a feature exactly on a bin edge, or a swap-test tie) may move a few rows.
     assert!(frac >= 0.98, "{frac}");
 }
+
+/// The whole-cloud radius path of `compute_fpfh` (each pair evaluated once for both points)
+/// against the per-query path, bit for bit. Needs no shared data.
+#[test]
+fn fpfh_symmetric_radius_pass_equals_per_point_pass() {
+    // The whole-cloud radius path (each pair once) against the per-query path (all rows
+    // given as a query list), bit for bit, on a noisy patch with duplicated points and
+    // exactly equal normals (swap-test ties), under both conventions.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut pts = Vec::new();
+    let mut nrm = Vec::new();
+    for k in 0..3000 {
+        let (x, y): (f64, f64) = (rng.random_range(0.0..0.2), rng.random_range(0.0..0.2));
+        let z = 0.02 * (20.0 * x).sin() + rng.random_range(-0.002..0.002);
+        let n: [f64; 3] = if k % 5 == 0 {
+            [0.0, 0.0, 1.0]
+        } else {
+            let v: [f64; 3] = [
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                1.0,
+            ];
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            [v[0] / l, v[1] / l, v[2] / l]
+        };
+        pts.push([x, y, z]);
+        nrm.push(n);
+        if k % 97 == 0 {
+            pts.push([x, y, z]);
+            nrm.push(n);
+        }
+    }
+    let idx = NeighborIndex::new(&pts).unwrap();
+    let all: Vec<usize> = (0..pts.len()).collect();
+    for convention in [FpfhConvention::Open3d, FpfhConvention::Pcl] {
+        let params = FpfhParams {
+            search: Search::Radius(0.02),
+            convention,
+            keep_spfh: true,
+        };
+        let sym = compute_fpfh(&pts, &nrm, &idx, &params, None).unwrap();
+        let per = compute_fpfh(&pts, &nrm, &idx, &params, Some(&all)).unwrap();
+        assert!(sym.neighbor_counts.iter().sum::<usize>() > 50 * pts.len());
+        assert_eq!(sym.neighbor_counts, per.neighbor_counts);
+        assert_eq!(sym.spfh, per.spfh, "{convention:?}");
+        assert_eq!(sym.features, per.features, "{convention:?}");
+    }
+}

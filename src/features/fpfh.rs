@@ -233,10 +233,22 @@ const ZERO_BINS: [usize; 3] = [5, FPFH_BINS + 5, 2 * FPFH_BINS + 5];
 /// instead, so the bins are exactly those of the literal path.
 #[inline]
 fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) -> [usize; 3] {
+    pair_bins_fast_sym(p1, n1, p2, n2).0
+}
+
+/// [`pair_bins_fast`], and whether the swapped pair (p2, n2, p1, n1) has the same bins: true
+/// unless the swap test is within its tie band (see [`symmetric_pass`]).
+#[inline(always)]
+fn pair_bins_fast_sym(
+    p1: &[f64; 3],
+    n1: &[f64; 3],
+    p2: &[f64; 3],
+    n2: &[f64; 3],
+) -> ([usize; 3], bool) {
     let mut d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
     let len = dot(&d, &d).sqrt();
     if len == 0.0 {
-        return ZERO_BINS;
+        return (ZERO_BINS, true);
     }
     // a1, a2 within an ulp or two of the literal quotients; a swap-test tie or an f3 near a
     // bin edge goes to the literal path below.
@@ -245,7 +257,7 @@ fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) ->
     let a2 = dot(n2, &d) * inv_len;
     let (b1, b2) = (a1.abs(), a2.abs());
     if (b1 - b2).abs() <= SWAP_BAND {
-        return pair_bins(&pair_features(p1, n1, p2, n2));
+        return (pair_bins(&pair_features(p1, n1, p2, n2)), false);
     }
     let (u, nt, f3) = if b1 < b2 {
         d = [-d[0], -d[1], -d[2]];
@@ -256,7 +268,7 @@ fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) ->
     let v = cross(&d, u);
     let vn = dot(&v, &v).sqrt();
     if vn == 0.0 {
-        return pair_bins(&pair_features(p1, n1, p2, n2));
+        return (pair_bins(&pair_features(p1, n1, p2, n2)), true);
     }
     let inv = 1.0 / vn;
     let v = [v[0] * inv, v[1] * inv, v[2] * inv];
@@ -270,9 +282,9 @@ fn pair_bins_fast(p1: &[f64; 3], n1: &[f64; 3], p2: &[f64; 3], n2: &[f64; 3]) ->
     let (k2, e2) = bin_and_edge(t2, 1e-9);
     let (k3, e3) = bin_and_edge(t3, 1e-9);
     if e1 | e2 | e3 || x.abs().max(y.abs()) < 1e-6 {
-        return pair_bins(&pair_features(p1, n1, p2, n2));
+        return (pair_bins(&pair_features(p1, n1, p2, n2)), true);
     }
-    [k1, FPFH_BINS + k2, 2 * FPFH_BINS + k3]
+    ([k1, FPFH_BINS + k2, 2 * FPFH_BINS + k3], true)
 }
 
 /// Position of the entry that comes first in (sq_dist, index) order: Open3D's "position 0"
@@ -399,6 +411,110 @@ fn check_normal(normals: &[[f64; 3]], row: usize) -> Result<()> {
     }
 }
 
+/// Pass 1 for every point of the cloud under a pure radius search, with each pair evaluated
+/// once.
+///
+/// Radius neighbourhoods are symmetric (j ∈ N(i) ⇔ i ∈ N(j): the squared distance is the same
+/// expression either way round), and outside the swap-test tie band the pair bins are too:
+/// swapping the arguments negates `d`, `a1` and `a2` exactly and flips the swap test, so the
+/// same frame and features are computed bit for bit. Each pair (i, j), i < j, is therefore
+/// binned once and counted for both points; pairs inside the tie band are evaluated in each
+/// direction. Both conventions then count every neighbour j ≠ i: PCL skips i by index, and
+/// when Open3D's position 0 is a duplicate of i rather than i itself, the self pair it counts
+/// instead falls in the same (zero-feature) bins as the skipped duplicate. A bin's value is
+/// `incr` added `count` times from zero, the same sum as the peers' sequence of increments.
+///
+/// Counts are gathered per contiguous block of rows (one array per block, covering rows from
+/// the block's first row on), then merged. Returns the SPFH of every row and the neighbour
+/// lists in row order.
+fn symmetric_pass(
+    positions: &[[f64; 3]],
+    normals: &[[f64; 3]],
+    index: &NeighborIndex,
+    search: Search,
+) -> (Vec<Histogram>, Vec<NbChunk>) {
+    let n = positions.len();
+    let blocks = (2 * rayon::current_num_threads()).clamp(1, n.div_ceil(CHUNK).max(1));
+    let per = n.div_ceil(blocks).div_ceil(CHUNK) * CHUNK;
+    let starts: Vec<usize> = (0..n).step_by(per.max(1)).collect();
+    let parts: Vec<(usize, Vec<[u32; FPFH_DIM]>, Vec<NbChunk>)> = starts
+        .par_iter()
+        .map(|&lo| {
+            let hi = (lo + per).min(n);
+            let mut counts = vec![[0u32; FPFH_DIM]; n - lo];
+            let mut chunks = Vec::with_capacity((hi - lo).div_ceil(CHUNK));
+            let mut buf = NeighborBuf::new();
+            for c0 in (lo..hi).step_by(CHUNK) {
+                let c1 = (c0 + CHUNK).min(hi);
+                let mut ch = NbChunk {
+                    offsets: Vec::with_capacity(c1 - c0 + 1),
+                    idx: Vec::new(),
+                };
+                ch.offsets.push(0);
+                for i in c0..c1 {
+                    index.search_unsorted_into(&positions[i], search, &mut buf);
+                    let (p, nn) = (&positions[i], &normals[i]);
+                    for &j in &buf.indices {
+                        if j <= i {
+                            continue;
+                        }
+                        let (q, nq) = (&positions[j], &normals[j]);
+                        let (bi, sym) = pair_bins_fast_sym(p, nn, q, nq);
+                        let bj = if sym {
+                            bi
+                        } else {
+                            pair_bins_fast(q, nq, p, nn)
+                        };
+                        for b in bi {
+                            counts[i - lo][b] += 1;
+                        }
+                        for b in bj {
+                            counts[j - lo][b] += 1;
+                        }
+                    }
+                    ch.idx.extend(buf.indices.iter().map(|&j| j as u32));
+                    ch.offsets.push(ch.idx.len());
+                }
+                chunks.push(ch);
+            }
+            (lo, counts, chunks)
+        })
+        .collect();
+    let mut sizes = vec![0usize; n];
+    let mut row = 0;
+    for (_, _, chunks) in &parts {
+        for ch in chunks {
+            for w in ch.offsets.windows(2) {
+                sizes[row] = w[1] - w[0];
+                row += 1;
+            }
+        }
+    }
+    let mut spfh = vec![[0.0; FPFH_DIM]; n];
+    spfh.par_iter_mut().enumerate().for_each(|(i, h)| {
+        let m = sizes[i];
+        if m <= 1 {
+            return;
+        }
+        let incr = 100.0 / (m - 1) as f64;
+        for (b, hb) in h.iter_mut().enumerate() {
+            let mut c = 0u32;
+            for (lo, counts, _) in &parts {
+                if i >= *lo {
+                    c += counts[i - lo][b];
+                }
+            }
+            let mut v = 0.0;
+            for _ in 0..c {
+                v += incr;
+            }
+            *hb = v;
+        }
+    });
+    let chunks = parts.into_iter().flat_map(|(_, _, ch)| ch).collect();
+    (spfh, chunks)
+}
+
 /// Computes FPFH descriptors (ALGORITHMS.md §5) for `query` rows (all points when `None`).
 ///
 /// `index` must be built over `positions`; `normals` are used as given (unit length expected,
@@ -467,33 +583,42 @@ pub fn compute_fpfh(
         slot[r] = k as u32;
     }
 
-    // Pass 1: search each query once, compute its SPFH and keep its neighbour list.
-    let mut spfh = vec![[0.0; FPFH_DIM]; nq];
-    let chunks: Vec<NbChunk> = spfh
-        .par_chunks_mut(CHUNK)
-        .zip(rows_q.par_chunks(CHUNK))
-        .map_init(NeighborBuf::new, |buf, (hs, rows)| {
-            let mut ch = NbChunk {
-                offsets: Vec::with_capacity(rows.len() + 1),
-                idx: Vec::new(),
-            };
-            ch.offsets.push(0);
-            for (h, &r) in hs.iter_mut().zip(rows) {
-                index.search_unsorted_into(&positions[r], search, buf);
-                *h = spfh_of(
-                    r,
-                    &buf.indices,
-                    &buf.sq_dists,
-                    positions,
-                    normals,
-                    convention,
-                );
-                ch.idx.extend(buf.indices.iter().map(|&j| j as u32));
-                ch.offsets.push(ch.idx.len());
-            }
-            ch
-        })
-        .collect();
+    // Pass 1: search each query once, compute its SPFH and keep its neighbour list. A pure
+    // radius search over the whole cloud has symmetric neighbourhoods, so each pair is
+    // evaluated once for both of its points (see `symmetric_pass`).
+    let symmetric = query.is_none() && matches!(search, Search::Radius(_));
+    let (spfh, chunks) = if symmetric {
+        symmetric_pass(positions, normals, index, search)
+    } else {
+        let mut spfh = vec![[0.0; FPFH_DIM]; nq];
+        let chunks: Vec<NbChunk> = spfh
+            .par_chunks_mut(CHUNK)
+            .zip(rows_q.par_chunks(CHUNK))
+            .map_init(NeighborBuf::new, |buf, (hs, rows)| {
+                let mut ch = NbChunk {
+                    offsets: Vec::with_capacity(rows.len() + 1),
+                    idx: Vec::new(),
+                };
+                ch.offsets.push(0);
+                for (h, &r) in hs.iter_mut().zip(rows) {
+                    index.search_unsorted_into(&positions[r], search, buf);
+                    *h = spfh_of(
+                        r,
+                        &buf.indices,
+                        &buf.sq_dists,
+                        positions,
+                        normals,
+                        convention,
+                    );
+                    ch.idx.extend(buf.indices.iter().map(|&j| j as u32));
+                    ch.offsets.push(ch.idx.len());
+                }
+                ch
+            })
+            .collect();
+        (spfh, chunks)
+    };
+    let mut spfh = spfh;
 
     // Pass 2: the SPFHs of the queries' other neighbours.
     let mut rows_r: Vec<usize> = Vec::new();
