@@ -509,6 +509,9 @@ pub fn train(
 /// Minimum apples per side (blocked / unblocked) in training for a blocked-apple model.
 const MIN_BLOCKED_PER_CLASS: usize = 5;
 
+/// One apple of the blocked-apple problem: its classifier rows, label and group.
+type AppleRows = (Vec<Vec<f64>>, i32, usize);
+
 type BlockedResult = std::result::Result<(BlockedModel, Option<GaResult>), String>;
 
 fn train_blocked(
@@ -518,7 +521,7 @@ fn train_blocked(
 ) -> Result<BlockedResult> {
     // (rows, label, group) of the apples of a split with occlusion truth.
     let inputs = params.blocked_inputs;
-    let apples = |split: Split| -> Result<Vec<(Vec<Vec<f64>>, i32, usize)>> {
+    let apples = |split: Split| -> Result<Vec<AppleRows>> {
         samples
             .segments
             .iter()
@@ -537,7 +540,7 @@ fn train_blocked(
             .collect()
     };
     let (tr_rows, te_rows) = (apples(Split::Train)?, apples(Split::Test)?);
-    fn as_segs(v: &[(Vec<Vec<f64>>, i32, usize)]) -> Vec<Seg<'_>> {
+    fn as_segs(v: &[AppleRows]) -> Vec<Seg<'_>> {
         v.iter()
             .map(|(rows, label, group)| Seg {
                 rows,
