@@ -120,7 +120,23 @@ fn ycb_partial_views_radius_vs_mesh_sphere() {
     let Some(shared) = common::shared_dir("ycb_partial_views_radius_vs_mesh_sphere") else {
         return;
     };
-    let params = LocateParams::default();
+    // These views carry isotropic N(0, σ) noise (oracles/c_ycb/meta.json), not a depth
+    // sensor's: the noise model of the ray-weighted refit is set accordingly (no growth with
+    // range, lateral = depth noise), and the viewpoint is each view's camera.
+    let params = LocateParams {
+        ray_fit: Some(pomona::fruit::RayNoiseParams {
+            depth_exponent: 0.0,
+            lateral_ratio: 1.0,
+            ..Default::default()
+        }),
+        // The reference is the mesh's best-fit sphere, so fit a sphere, not the apple spheroid.
+        spheroid: None,
+        ..LocateParams::default()
+    };
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(shared.join("oracles/c_ycb/meta.json")).unwrap(),
+    )
+    .unwrap();
     let mut worst: f64 = 0.0;
     let mut within_1mm = 0;
     let mut n = 0;
@@ -137,7 +153,9 @@ fn ycb_partial_views_radius_vs_mesh_sphere() {
                 let path = dir.join(format!("view{view}_noise{noise}mm.ply"));
                 let cloud = pomona::io::read_cloud(&path).unwrap();
                 let all: Vec<usize> = (0..cloud.len()).collect();
-                let fruits = locate_fruits(&cloud.positions, &[all], [0.0; 3], &params).unwrap();
+                let cam = &meta["fruits"][fruit]["views"][format!("view{view}")]["camera"];
+                let viewpoint = [0, 1, 2].map(|k| cam[k].as_f64().unwrap());
+                let fruits = locate_fruits(&cloud.positions, &[all], viewpoint, &params).unwrap();
                 let best = fruits
                     .iter()
                     .max_by_key(|f| f.inliers.len())

@@ -19,6 +19,8 @@
 //! an apple the sensor did not see). Recognition = found / scored, found meaning a fitted centre
 //! within r/2 (ALGORITHMS.md §10.4); errors are means over the found apples.
 
+mod breakdown;
+
 use anyhow::{Context, Result, bail};
 use pomona::fruit::{
     LocateParams, Sphere, cluster_points, color_fruit_points, locate_fruits, match_spheres,
@@ -287,6 +289,40 @@ fn main() -> Result<()> {
     let params = LocateParams::default();
     let mut color = Tally::default();
     let mut oracle = Tally::default();
+    let mut parts = breakdown::Breakdown {
+        estimators: vec![
+            (
+                "before (RANSAC + geometric LM, adaptive shell)".into(),
+                LocateParams {
+                    ray_fit: None,
+                    spheroid: None,
+                    ..params
+                },
+            ),
+            (
+                "ray-weighted sphere".into(),
+                LocateParams {
+                    spheroid: None,
+                    ..params
+                },
+            ),
+            (
+                "ray-weighted spheroid, b/a prior 0.956 ± 0.05 (default)".into(),
+                params,
+            ),
+            (
+                "ray-weighted spheroid, b/a prior 0.90 ± 0.05".into(),
+                LocateParams {
+                    spheroid: Some(pomona::fruit::SpheroidParams {
+                        flatten_prior: (0.90, 0.05),
+                        ..Default::default()
+                    }),
+                    ..params
+                },
+            ),
+        ],
+        ..breakdown::Breakdown::default()
+    };
     let t0 = Instant::now();
     for i in 0..args.scenes {
         let mut p = OrchardParams::from_seed(args.seed + i as u64);
@@ -310,6 +346,7 @@ fn main() -> Result<()> {
         score(&mut color, &scene, &found, args.min_points);
         let floor = truth_method(&scene, &params)?;
         score(&mut oracle, &scene, &floor, args.min_points);
+        parts.add_scene(&scene, args.min_points);
     }
     let mut out = String::new();
     let _ = writeln!(
@@ -323,7 +360,14 @@ fn main() -> Result<()> {
          camera 0.8–2.0 m from the trunk, lighting alternating front/back. Targets (issue 7): \
          position ≤ 3 mm, radius ≤ 1.5 mm, recognition ≥ 97 % in every condition. Mai et al.'s \
          numbers are from a real Kinect in a real orchard, ours from a simulated one: the \
-         comparison is of form, not a like-for-like benchmark.\n",
+         comparison is of form, not a like-for-like benchmark.\n\n\
+         Method (both tables): `pomona::fruit::locate_fruits` with `LocateParams::default()`: \
+         RANSAC spheres (MSAC, τ = 5 mm, r ∈ [25, 60] mm, p = 0.99, seed 0) → geometric LM with \
+         the noise-adaptive shell → sphere refit weighted by the depth-noise model \
+         (σ_d ∝ z², lateral σ = 0.27 σ_d, scale from the residuals' MAD, Huber 2σ̂, rejection \
+         3.5σ̂) → oblate spheroid under the same noise model (flattening prior b/a = 0.956 ± 0.05 \
+         from the YCB apple mesh); the reported radius is the spheroid's equatorial radius. \
+         The colour-threshold table uses no trained model (R − G above Otsu).\n",
         args.scenes,
         args.seed,
         args.min_points,
@@ -341,6 +385,11 @@ fn main() -> Result<()> {
         "Fitting floor: ground-truth apple points (one cluster per apple instance) → RANSAC spheres",
         &oracle,
     );
+    let _ = writeln!(
+        out,
+        "### Error breakdown: the same estimator, one factor at a time (ground-truth apple points)\n"
+    );
+    out.push_str(&parts.markdown());
     if let Some(parent) = args.out.parent() {
         std::fs::create_dir_all(parent)?;
     }

@@ -15,8 +15,11 @@
 //! sphere) and refits over the points within `k`·σ̂ (never less than τ), until that set is
 //! stable.
 
+use rayon::prelude::*;
+
 use super::multi::{FruitSphere, MultiSphereParams, extract_spheres};
 use super::ransac::inliers_of;
+use super::ray_fit::{RayNoiseParams, SpheroidParams, fit_ray_weighted, fit_spheroid_ray_weighted};
 use super::sphere::{Sphere, fit_geometric};
 use super::visibility::{VisibilityParams, visible_fraction};
 use crate::cloud::PointCloud;
@@ -39,6 +42,15 @@ pub struct LocateParams {
     pub blocked_below: f64,
     /// How the visible fraction is estimated.
     pub visibility: VisibilityParams,
+    /// Final refit under the depth sensor's noise model, seen from the viewpoint
+    /// ([`fit_ray_weighted`]); `None` keeps the geometric fit. Default `Some(default)`.
+    pub ray_fit: Option<RayNoiseParams>,
+    /// After the ray-weighted sphere, fit an oblate spheroid under the same noise model
+    /// ([`fit_spheroid_ray_weighted`]) and report its centre and equatorial radius (half the
+    /// caliper diameter) as the fruit's sphere. Needs `ray_fit`. Default
+    /// `Some(SpheroidParams::default())`: apples are oblate, and a sphere fitted to one
+    /// underestimates the caliper radius (by 1.8 mm on the synthetic Fuji shapes).
+    pub spheroid: Option<SpheroidParams>,
 }
 
 impl Default for LocateParams {
@@ -56,6 +68,8 @@ impl Default for LocateParams {
             adaptive_shell: Some(2.5),
             blocked_below: 0.5,
             visibility: VisibilityParams::default(),
+            ray_fit: Some(RayNoiseParams::default()),
+            spheroid: Some(SpheroidParams::default()),
         }
     }
 }
@@ -204,24 +218,57 @@ pub fn locate_fruits(
         )));
     }
     let found = extract_spheres(points, clusters, &params.spheres)?;
+    // Each fruit's refit is independent: in parallel, collected in order (deterministic).
     let fruits = found
         .fruits
-        .into_iter()
+        .into_par_iter()
         .map(|f| {
-            let (sphere, inliers) = match params.adaptive_shell {
-                Some(k) => {
-                    let mut pool: Vec<usize> = f
-                        .clusters
-                        .iter()
-                        .flat_map(|&c| clusters[c].iter().copied())
-                        .collect();
-                    pool.sort_unstable();
-                    pool.dedup();
-                    adaptive_refit(points, &pool, &f, k, &params.spheres)
-                        .unwrap_or((f.sphere, f.inliers.clone()))
-                }
+            let mut pool: Vec<usize> = f
+                .clusters
+                .iter()
+                .flat_map(|&c| clusters[c].iter().copied())
+                .collect();
+            pool.sort_unstable();
+            pool.dedup();
+            let (mut sphere, mut inliers) = match params.adaptive_shell {
+                Some(k) => adaptive_refit(points, &pool, &f, k, &params.spheres)
+                    .unwrap_or((f.sphere, f.inliers.clone())),
                 None => (f.sphere, f.inliers.clone()),
             };
+            if let Some(rp) = &params.ray_fit {
+                let window = inliers_of(
+                    points,
+                    &pool,
+                    &sphere,
+                    (3.0 * params.spheres.ransac.threshold).max(0.4 * sphere.radius),
+                );
+                if let Some(fit) = fit_ray_weighted(points, &window, viewpoint, &sphere, rp)
+                    && params.spheres.ransac.radius_ok(fit.sphere.radius)
+                    && fit.inliers.len() > 4
+                {
+                    sphere = fit.sphere;
+                    inliers = fit.inliers;
+                }
+                if let Some(sp) = &params.spheroid
+                    && let Some((sh, inl)) =
+                        fit_spheroid_ray_weighted(points, &window, viewpoint, &sphere, rp, sp)
+                    && params.spheres.ransac.radius_ok(sh.a)
+                    && inl.len() > 4
+                    && Sphere::center_distance(
+                        &Sphere {
+                            center: sh.center,
+                            radius: sh.a,
+                        },
+                        &sphere,
+                    ) < 0.25 * sphere.radius
+                {
+                    sphere = Sphere {
+                        center: sh.center,
+                        radius: sh.a,
+                    };
+                    inliers = inl;
+                }
+            }
             let vis = visible_fraction(points, &inliers, &sphere, viewpoint, &params.visibility);
             LocatedFruit {
                 sphere,

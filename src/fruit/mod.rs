@@ -15,6 +15,7 @@ pub mod evaluate;
 pub mod locate;
 pub mod multi;
 pub mod ransac;
+pub mod ray_fit;
 pub mod sphere;
 pub mod visibility;
 
@@ -23,6 +24,9 @@ pub use locate::{LocateParams, LocatedFruit, cluster_points, color_fruit_points,
 pub use multi::{FruitSphere, MultiSphereParams, MultiSphereResult, extract_spheres};
 pub use ransac::{
     RansacParams, Score, SphereFit, inliers_of, iterations_for, ransac_sphere, ransac_sphere_subset,
+};
+pub use ray_fit::{
+    RayFit, RayNoiseParams, Spheroid, SpheroidParams, fit_ray_weighted, fit_spheroid_ray_weighted,
 };
 pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
 pub use visibility::{VisibilityParams, visible_fraction};

@@ -1,0 +1,274 @@
+//! Where the fruit-location error comes from (`--breakdown`): the same estimator on inputs that
+//! differ in one factor at a time, against the generator's ground truth.
+//!
+//! For every scored apple (ground-truth instance points) of a scene:
+//! - `sphere, exact`: the apple's returned pixel rays intersected with the true sphere (centre,
+//!   nominal radius): what the estimator does on a perfect sphere seen from this view;
+//! - `sphere + noise`: the same points with the Kinect depth noise σ(z) = σ₁·z² drawn along each
+//!   ray (seeded), the sensor's only effect on a sphere;
+//! - `apple, exact`: the rendered apple surface without noise (ray parameter = true depth): the
+//!   apple's shape (flattened poles, cavity, calyx, ribs, taper, 12 × 24 facets);
+//! - `apple + noise`: the scan itself (what the benchmark scores).
+//!
+//! Also, per apple and independent of the view, the least-squares sphere of its whole smooth
+//! surface (area-weighted samples) against the nominal (equatorial caliper) radius.
+
+use pomona::fruit::{LmParams, LocateParams, Sphere, fit_geometric, locate_fruits};
+use pomona::synth::OrchardScene;
+use pomona::synth::kinect::pixel_dir;
+use pomona::synth::vecmath::{add, dot, gauss, norm, scale, sub};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::fmt::Write as _;
+
+/// Input variants, in table order.
+pub const VARIANTS: [&str; 4] = [
+    "sphere, exact",
+    "sphere + noise",
+    "apple, exact",
+    "apple + noise",
+];
+/// Depth bins (true centre depth z, m).
+pub const BINS: [(f64, f64); 4] = [(0.0, 1.2), (1.2, 1.6), (1.6, 2.0), (2.0, 9.0)];
+
+#[derive(Default, Clone)]
+pub(crate) struct Acc {
+    n: usize,
+    found: usize,
+    pos: f64,
+    along: f64,
+    lat: f64,
+    rad: f64,
+    rad_abs: f64,
+}
+
+impl Acc {
+    fn add(&mut self, r: Option<(f64, f64, f64, f64)>) {
+        self.n += 1;
+        if let Some((p, a, l, dr)) = r {
+            self.found += 1;
+            self.pos += p;
+            self.along += a;
+            self.lat += l;
+            self.rad += dr;
+            self.rad_abs += dr.abs();
+        }
+    }
+}
+
+/// Accumulated breakdown over scenes.
+#[derive(Default, Clone)]
+pub struct Breakdown {
+    /// Estimator names and settings compared.
+    pub estimators: Vec<(String, LocateParams)>,
+    pub(crate) cells: Vec<[[Acc; 4]; 4]>,
+    pub(crate) all: Vec<[Acc; 4]>,
+    pub(crate) full_dr: Vec<f64>,
+    pub(crate) full_dc: Vec<f64>,
+}
+
+/// Ray–sphere first intersection parameter for unit-depth direction `d` (z = 1).
+fn ray_sphere(d: [f64; 3], s: &Sphere) -> Option<f64> {
+    let dd = dot(d, d);
+    let b = dot(d, s.center);
+    let disc = b * b - dd * (dot(s.center, s.center) - s.radius * s.radius);
+    if disc < 0.0 {
+        return None;
+    }
+    let t = (b - disc.sqrt()) / dd;
+    (t > 0.0).then_some(t)
+}
+
+/// Signed errors of `fit` against `truth` (mm): position, along the sensor→centre ray
+/// (negative: towards the sensor), lateral, radius.
+fn errors(fit: &Sphere, truth: &Sphere) -> (f64, f64, f64, f64) {
+    let d = sub(fit.center, truth.center);
+    let u = scale(truth.center, 1.0 / norm(truth.center));
+    let along = dot(d, u);
+    let lat = (dot(d, d) - along * along).max(0.0).sqrt();
+    (
+        norm(d) * 1e3,
+        along * 1e3,
+        lat * 1e3,
+        (fit.radius - truth.radius) * 1e3,
+    )
+}
+
+/// The estimator under test on one apple's points: the largest fruit `locate_fruits` finds in
+/// the single cluster, if its centre is within r/2 of the truth.
+fn estimate(points: &[[f64; 3]], truth: &Sphere, params: &LocateParams) -> Option<Sphere> {
+    let all: Vec<usize> = (0..points.len()).collect();
+    let fruits = locate_fruits(points, &[all], [0.0; 3], params).ok()?;
+    let best = fruits.iter().max_by_key(|f| f.inliers.len())?;
+    (best.sphere.center_distance(truth) < 0.5 * truth.radius).then_some(best.sphere)
+}
+
+impl Breakdown {
+    /// Adds one scene's scored apples (`min_points` as in the benchmark).
+    pub fn add_scene(&mut self, scene: &OrchardScene, min_points: usize) {
+        let ne = self.estimators.len();
+        self.cells.resize(ne, Default::default());
+        self.all.resize(ne, Default::default());
+        let cloud = &scene.cloud;
+        let (Some(labels), Some(inst)) = (&cloud.labels, &cloud.instances) else {
+            return;
+        };
+        let Some(pixel) = cloud.fields.iter().find(|f| f.name == "pixel") else {
+            return;
+        };
+        let kp = &scene.truth.sensor.params;
+        let intr = kp.intrinsics();
+        let w = scene.frame.width;
+        let mut by: std::collections::BTreeMap<i32, Vec<usize>> = Default::default();
+        for i in 0..cloud.len() {
+            if labels[i] == pomona::Class::Apple.id() && inst[i] >= 0 {
+                by.entry(inst[i]).or_default().push(i);
+            }
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(scene.truth.generator.view_seed ^ 0xb7ea_c0de);
+        for a in &scene.truth.apples {
+            if a.points_kept < min_points || a.visible_fraction < 0.1 {
+                continue;
+            }
+            let Some(idx) = by.get(&a.instance) else {
+                continue;
+            };
+            let truth = Sphere {
+                center: a.centre,
+                radius: a.radius,
+            };
+            let z = norm(a.centre);
+            let bin = BINS.iter().position(|b| z >= b.0 && z < b.1).unwrap_or(3);
+            let dirs: Vec<[f64; 3]> = idx
+                .iter()
+                .map(|&i| {
+                    let px = pixel.values[i] as usize;
+                    pixel_dir(intr, (px % w) as f64, (px / w) as f64)
+                })
+                .collect();
+            let sph_exact: Vec<[f64; 3]> = dirs
+                .iter()
+                .filter_map(|&d| ray_sphere(d, &truth).map(|t| scale(d, t)))
+                .collect();
+            let sph_noisy: Vec<[f64; 3]> = dirs
+                .iter()
+                .filter_map(|&d| {
+                    ray_sphere(d, &truth).map(|t| scale(d, t + kp.sigma(t) * gauss(&mut rng)))
+                })
+                .collect();
+            let app_exact: Vec<[f64; 3]> = idx
+                .iter()
+                .zip(&dirs)
+                .map(|(&i, &d)| scale(d, scene.frame.true_depth[pixel.values[i] as usize]))
+                .collect();
+            let app_noisy: Vec<[f64; 3]> = idx.iter().map(|&i| cloud.positions[i]).collect();
+            for (v, pts) in [sph_exact, sph_noisy, app_exact, app_noisy]
+                .iter()
+                .enumerate()
+            {
+                for (k, (_, params)) in self.estimators.iter().enumerate() {
+                    let r = if pts.len() >= 5 {
+                        estimate(pts, &truth, params).map(|s| errors(&s, &truth))
+                    } else {
+                        None
+                    };
+                    self.cells[k][v][bin].add(r);
+                    self.all[k][v].add(r);
+                }
+            }
+            // The whole smooth surface's least-squares sphere (world frame).
+            let apple = &scene.apples[a.instance as usize];
+            let mut surf = Vec::new();
+            let (nt, np) = (90, 180);
+            let mut wts = Vec::new();
+            for i in 0..nt {
+                let th = std::f64::consts::PI * (i as f64 + 0.5) / nt as f64;
+                for j in 0..np {
+                    let ph = std::f64::consts::TAU * (j as f64 + 0.5) / np as f64;
+                    let r = apple.radius_at(th, ph);
+                    let (e1, e2) = pomona::synth::vecmath::basis(apple.axis);
+                    let dir = add(
+                        scale(apple.axis, th.cos()),
+                        add(
+                            scale(e1, th.sin() * ph.cos()),
+                            scale(e2, th.sin() * ph.sin()),
+                        ),
+                    );
+                    surf.push(add(apple.centre, scale(dir, r)));
+                    // Area weight ≈ r² sin θ (ignores the surface slope).
+                    wts.push(((r * r * th.sin()) * 1e6).round().max(1.0) as usize);
+                }
+            }
+            // Weighted LM via repetition would be heavy; subsample proportionally instead.
+            let total: usize = wts.iter().sum();
+            let step = (total / 20_000).max(1);
+            let mut acc = 0usize;
+            let mut pick = Vec::new();
+            for (k, &wt) in wts.iter().enumerate() {
+                acc += wt;
+                while acc >= step {
+                    acc -= step;
+                    pick.push(k);
+                }
+            }
+            let init = Sphere {
+                center: apple.centre,
+                radius: apple.radius,
+            };
+            if let Some(f) = fit_geometric(&surf, &pick, &init, &LmParams::default()) {
+                self.full_dr.push((f.sphere.radius - apple.radius) * 1e3);
+                self.full_dc
+                    .push(norm(sub(f.sphere.center, apple.centre)) * 1e3);
+            }
+        }
+    }
+
+    /// The breakdown as Markdown.
+    pub fn markdown(&self) -> String {
+        let mut o = String::new();
+        let _ = writeln!(
+            o,
+            "| estimator | input | depth z (m) | apples | found | position (mm) | along ray (mm, − = towards sensor) | lateral (mm) | radius signed (mm) | radius abs (mm) |"
+        );
+        let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|");
+        for (k, (est, _)) in self.estimators.iter().enumerate() {
+            for (v, name) in VARIANTS.iter().enumerate() {
+                let rows = self.cells[k][v]
+                    .iter()
+                    .zip(
+                        BINS.iter()
+                            .map(|b| format!("{:.1}–{:.1}", b.0, b.1.min(3.0))),
+                    )
+                    .chain(std::iter::once((&self.all[k][v], "all".to_string())));
+                for (c, bin) in rows {
+                    let f = c.found.max(1) as f64;
+                    let _ = writeln!(
+                        o,
+                        "| {est} | {name} | {bin} | {} | {:.1} % | {:.2} | {:+.2} | {:.2} | {:+.2} | {:.2} |",
+                        c.n,
+                        100.0 * c.found as f64 / c.n.max(1) as f64,
+                        c.pos / f,
+                        c.along / f,
+                        c.lat / f,
+                        c.rad / f,
+                        c.rad_abs / f
+                    );
+                }
+            }
+        }
+        let m = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let _ = writeln!(
+            o,
+            "\nWhole smooth apple surface (area-weighted least-squares sphere, {} apples): radius − nominal {:+.2} mm on average (range {:+.2} to {:+.2}), centre offset {:.2} mm.",
+            self.full_dr.len(),
+            m(&self.full_dr),
+            self.full_dr.iter().copied().fold(f64::INFINITY, f64::min),
+            self.full_dr
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max),
+            m(&self.full_dc)
+        );
+        o
+    }
+}
