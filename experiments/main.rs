@@ -23,7 +23,7 @@ use pomona::pipeline::PipelineParams;
 use pomona::pipeline::evaluate::{
     classified_scene, first_test_scene, load_dataset, score_blocked, score_split,
 };
-use pomona::pipeline::model::Model;
+use pomona::pipeline::model::{BlockedInputs, Model};
 use pomona::pipeline::samples::SampleSet;
 use pomona::pipeline::train::{ClassifierKind, TrainParams, train};
 use pomona::report::{
@@ -154,6 +154,9 @@ impl Ctx {
                 seed,
                 // The blocked-apple model is Table 8's; only the GA-SVM rows report it.
                 blocked: k == ClassifierKind::GaSvm,
+                // Table 8 compares descriptors, so the blocked model reads the descriptor, as
+                // in the paper; Pomona's default (occlusion cues) gets its own row there.
+                blocked_inputs: BlockedInputs::Descriptor,
                 ..TrainParams::default()
             };
             let t = Instant::now();
@@ -488,6 +491,63 @@ fn table8(ctx: &mut Ctx) -> AnyResult<()> {
         }
     }
     let _ = writeln!(s, "| SHOT | {:.2} | — | | | |", paper::TABLE8[2]);
+    // Pomona's default blocked model (`pomona train`): occlusion cues of the segment's points
+    // (sphere-fit visible fraction, size, projected shape) instead of the descriptor.
+    let d = Descriptor::ColorFpfh;
+    let seed = ctx.seed;
+    let samples = &ctx.described(d)?.samples;
+    let params = TrainParams {
+        classifier: ClassifierKind::GaSvm,
+        seed,
+        blocked: true,
+        blocked_inputs: BlockedInputs::Cues,
+        ..TrainParams::default()
+    };
+    eprintln!("training the blocked-apple GA-SVM on occlusion cues");
+    let outcome = train(samples, &pipeline_for(d), &params, None).map_err(|e| e.to_string())?;
+    let cues = score_blocked(&outcome.model, samples, Split::Test, "occlusion cues")
+        .map_err(|e| e.to_string())?
+        .map(|b| evaluate_set(&b, 2))
+        .transpose()
+        .map_err(|e| e.to_string())?;
+    match cues {
+        Some(b) => {
+            let rows = b.confusion.rows();
+            let ap = |i: usize| {
+                b.ranking[i]
+                    .average_precision
+                    .map_or("—".into(), |v| format!("{v:.4}"))
+            };
+            let _ = writeln!(
+                s,
+                "| occlusion cues (Pomona's default, `pomona train`) | — | {} | {}/{} | {} | {} |",
+                pct(&b.report.overall_accuracy),
+                rows[0].iter().sum::<u64>(),
+                rows[1].iter().sum::<u64>(),
+                ap(0),
+                ap(1)
+            );
+            let blocked_right = rows[0][0];
+            let unblocked_right = rows[1][1];
+            let nb = rows[0].iter().sum::<u64>().max(1);
+            let nu = rows[1].iter().sum::<u64>().max(1);
+            let _ = writeln!(
+                s,
+                "\nOcclusion cues: blocked recall {blocked_right}/{nb}, unblocked recall \
+                 {unblocked_right}/{nu}, balanced accuracy {:.2} %. Always answering \
+                 \"unblocked\" would score {:.2} % ({nu}/{}) with balanced accuracy 50 %.",
+                50.0 * (blocked_right as f64 / nb as f64 + unblocked_right as f64 / nu as f64),
+                100.0 * nu as f64 / (nb + nu) as f64,
+                nb + nu
+            );
+        }
+        None => {
+            let _ = writeln!(
+                s,
+                "| occlusion cues (Pomona's default) | — | not trained: too few blocked or unblocked training apples | | | |"
+            );
+        }
+    }
     ctx.write("table8.md", &s)
 }
 

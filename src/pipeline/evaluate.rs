@@ -85,7 +85,11 @@ pub fn score_blocked(
         return Ok(None);
     }
     let feats: Vec<_> = apples.iter().map(|s| s.features.clone()).collect();
-    let Some(preds) = model.classify_blocked_segments(&feats)? else {
+    let cues: Vec<Vec<f64>> = apples
+        .iter()
+        .map(|s| s.cues.clone().unwrap_or_default())
+        .collect();
+    let Some(preds) = model.classify_blocked_with_cues(&feats, &cues)? else {
         return Ok(None);
     };
     // BLOCKED_LABELS = [0 = blocked, 1 = unblocked]: index 0 is blocked.

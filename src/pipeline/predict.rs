@@ -271,7 +271,9 @@ pub fn predict_scene(
                     Error::InvalidInput("the model returned fewer predictions than segments".into())
                 })?;
                 let blocked = if p.class == Class::Apple {
-                    model.classify_blocked(f)?.map(|b| b.blocked)
+                    model
+                        .classify_blocked_at(&scene_cloud, seg, f)?
+                        .map(|b| b.blocked)
                 } else {
                     None
                 };
