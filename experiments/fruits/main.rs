@@ -94,6 +94,7 @@ struct Args {
     min_points: usize,
     out: PathBuf,
     model: Option<PathBuf>,
+    breakdown_scenes: usize,
 }
 
 fn parse_args() -> Result<Args> {
@@ -103,6 +104,7 @@ fn parse_args() -> Result<Args> {
         min_points: 30,
         out: PathBuf::from("experiments/results/fruits.md"),
         model: Some(PathBuf::from("models/default.json")),
+        breakdown_scenes: 4,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -114,8 +116,9 @@ fn parse_args() -> Result<Args> {
             "--out" | "-o" => a.out = PathBuf::from(val()?),
             "--model" => a.model = Some(PathBuf::from(val()?)),
             "--no-model" => a.model = None,
+            "--breakdown-scenes" => a.breakdown_scenes = val()?.parse()?,
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B)"
             ),
         }
     }
@@ -346,7 +349,11 @@ fn main() -> Result<()> {
         score(&mut color, &scene, &found, args.min_points);
         let floor = truth_method(&scene, &params)?;
         score(&mut oracle, &scene, &floor, args.min_points);
-        parts.add_scene(&scene, args.min_points);
+        // The breakdown fits every apple with four estimators on four inputs: on the first
+        // scenes only, to keep the whole experiment within its time budget.
+        if i < args.breakdown_scenes {
+            parts.add_scene(&scene, args.min_points);
+        }
     }
     let mut out = String::new();
     let _ = writeln!(
@@ -355,7 +362,7 @@ fn main() -> Result<()> {
     );
     let _ = writeln!(
         out,
-        "Written by `cargo run --release --example fruits -- --scenes {} --seed {} --min-points {}` \
+        "Written by `cargo run --release --example fruits -- --scenes {} --seed {} --min-points {} --breakdown-scenes {}` \
          ({:.0} s). Scenes: `pomona::synth` orchard views, seeds {}..{}, Kinect v2 noise model, \
          camera 0.8–2.0 m from the trunk, lighting alternating front/back. Targets (issue 7): \
          position ≤ 3 mm, radius ≤ 1.5 mm, recognition ≥ 97 % in every condition. Mai et al.'s \
@@ -371,6 +378,7 @@ fn main() -> Result<()> {
         args.scenes,
         args.seed,
         args.min_points,
+        args.breakdown_scenes,
         t0.elapsed().as_secs_f64(),
         args.seed,
         args.seed + args.scenes as u64,
@@ -387,7 +395,8 @@ fn main() -> Result<()> {
     );
     let _ = writeln!(
         out,
-        "### Error breakdown: the same estimator, one factor at a time (ground-truth apple points)\n"
+        "### Error breakdown: the same estimator, one factor at a time (ground-truth apple points, first {} scenes)\n",
+        args.breakdown_scenes.min(args.scenes)
     );
     out.push_str(&parts.markdown());
     if let Some(parent) = args.out.parent() {
