@@ -1,8 +1,8 @@
 //! `pomona predict` run as a real process with the default model (`models/default.json`):
 //! on the shipped demo scene (labels and colours written back for every input point, a JSON
-//! summary, the per-stage timings), on a millimetre copy of it (units detected), and — ignored
-//! by default, because it reads every real cloud of ../shared/data/real — on all of those, where
-//! it must finish and report even when there is no apple.
+//! summary, the per-stage timings), on a millimetre copy of it (units detected), and on every
+//! real cloud of ../shared/data/real, where it must finish and report even when there is no
+//! apple.
 
 mod common;
 
@@ -122,9 +122,8 @@ fn predict_demo_scene_metres_and_millimetres() {
 }
 
 /// Every real cloud of ../shared/data/real (PLY, PCD, XYZ, TXT): predict finishes and writes its
-/// summary. Ignored by default (minutes); run with `--ignored`.
+/// summary (97 clouds in 23 s on an idle 2-core machine).
 #[test]
-#[ignore]
 fn predict_every_real_cloud() {
     let Some(shared) = common::shared_dir("predict_every_real_cloud") else {
         return;
