@@ -442,11 +442,12 @@ pub fn fit_spheroid_ray_weighted(
             m[2] + delta[5] * e1[2] + delta[6] * e2[2],
         ];
         m = unit(nm)?;
-        if !(a > 0.0) {
+        // Also rejects NaN.
+        if a.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         b = (b + delta[4]).clamp(shape.flatten_bounds.0 * a, shape.flatten_bounds.1 * a);
-        if !(b > 0.0) {
+        if b.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         lambda = (lambda * 0.3).max(1e-9);

@@ -286,7 +286,7 @@ pub fn preprocess_scene_indexed(
     let metric = units.to_metres(cloud);
     let chain = PreprocessParams {
         normals: None,
-        ..params.preprocess.clone()
+        ..params.preprocess
     };
     let (mut out, mut report) = preprocess(&metric, &chain)?;
     let t = std::time::Instant::now();
