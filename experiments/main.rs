@@ -446,6 +446,33 @@ fn table7(ctx: &mut Ctx) -> AnyResult<()> {
     ctx.write("table7.md", &s)
 }
 
+/// One row of Table 8: accuracy, test apples per side and AP per side of a blocked-apple model,
+/// or why there is none.
+fn blocked_row(s: &mut String, name: &str, paper: &str, b: Option<&SetMetrics>) {
+    let Some(b) = b else {
+        let _ = writeln!(
+            s,
+            "| {name} | {paper} | not trained: too few blocked or unblocked training apples | | | |"
+        );
+        return;
+    };
+    let rows = b.confusion.rows();
+    let ap = |i: usize| {
+        b.ranking[i]
+            .average_precision
+            .map_or("—".into(), |v| format!("{v:.4}"))
+    };
+    let _ = writeln!(
+        s,
+        "| {name} | {paper} | {} | {}/{} | {} | {} |",
+        pct(&b.report.overall_accuracy),
+        rows[0].iter().sum::<u64>(),
+        rows[1].iter().sum::<u64>(),
+        ap(0),
+        ap(1)
+    );
+}
+
 fn table8(ctx: &mut Ctx) -> AnyResult<()> {
     descriptor_runs(ctx)?;
     let mut s = ctx.header(
@@ -462,33 +489,12 @@ fn table8(ctx: &mut Ctx) -> AnyResult<()> {
     for d in Descriptor::ALL {
         let run = &ctx.runs[&(d.name(), ClassifierKind::GaSvm.name())];
         let p = paper::TABLE8[paper_col(d)];
-        match &run.blocked {
-            Some(b) => {
-                let rows = b.confusion.rows();
-                let ap = |i: usize| {
-                    b.ranking[i]
-                        .average_precision
-                        .map_or("—".into(), |v| format!("{v:.4}"))
-                };
-                let _ = writeln!(
-                    s,
-                    "| {} | {p:.2} | {} | {}/{} | {} | {} |",
-                    descriptor_label(d),
-                    pct(&b.report.overall_accuracy),
-                    rows[0].iter().sum::<u64>(),
-                    rows[1].iter().sum::<u64>(),
-                    ap(0),
-                    ap(1)
-                );
-            }
-            None => {
-                let _ = writeln!(
-                    s,
-                    "| {} | {p:.2} | not trained: too few blocked or unblocked training apples | | | |",
-                    descriptor_label(d)
-                );
-            }
-        }
+        blocked_row(
+            &mut s,
+            descriptor_label(d),
+            &format!("{p:.2}"),
+            run.blocked.as_ref(),
+        );
     }
     let _ = writeln!(s, "| SHOT | {:.2} | — | | | |", paper::TABLE8[2]);
     // Pomona's default blocked model (`pomona train`): occlusion cues of the segment's points
@@ -510,43 +516,27 @@ fn table8(ctx: &mut Ctx) -> AnyResult<()> {
         .map(|b| evaluate_set(&b, 2))
         .transpose()
         .map_err(|e| e.to_string())?;
-    match cues {
-        Some(b) => {
-            let rows = b.confusion.rows();
-            let ap = |i: usize| {
-                b.ranking[i]
-                    .average_precision
-                    .map_or("—".into(), |v| format!("{v:.4}"))
-            };
-            let _ = writeln!(
-                s,
-                "| occlusion cues (Pomona's default, `pomona train`) | — | {} | {}/{} | {} | {} |",
-                pct(&b.report.overall_accuracy),
-                rows[0].iter().sum::<u64>(),
-                rows[1].iter().sum::<u64>(),
-                ap(0),
-                ap(1)
-            );
-            let blocked_right = rows[0][0];
-            let unblocked_right = rows[1][1];
-            let nb = rows[0].iter().sum::<u64>().max(1);
-            let nu = rows[1].iter().sum::<u64>().max(1);
-            let _ = writeln!(
-                s,
-                "\nOcclusion cues: blocked recall {blocked_right}/{nb}, unblocked recall \
-                 {unblocked_right}/{nu}, balanced accuracy {:.2} %. Always answering \
-                 \"unblocked\" would score {:.2} % ({nu}/{}) with balanced accuracy 50 %.",
-                50.0 * (blocked_right as f64 / nb as f64 + unblocked_right as f64 / nu as f64),
-                100.0 * nu as f64 / (nb + nu) as f64,
-                nb + nu
-            );
-        }
-        None => {
-            let _ = writeln!(
-                s,
-                "| occlusion cues (Pomona's default) | — | not trained: too few blocked or unblocked training apples | | | |"
-            );
-        }
+    blocked_row(
+        &mut s,
+        "occlusion cues (Pomona's default, `pomona train`)",
+        "—",
+        cues.as_ref(),
+    );
+    if let Some(b) = &cues {
+        let rows = b.confusion.rows();
+        let blocked_right = rows[0][0];
+        let unblocked_right = rows[1][1];
+        let nb = rows[0].iter().sum::<u64>().max(1);
+        let nu = rows[1].iter().sum::<u64>().max(1);
+        let _ = writeln!(
+            s,
+            "\nOcclusion cues: blocked recall {blocked_right}/{nb}, unblocked recall \
+             {unblocked_right}/{nu}, balanced accuracy {:.2} %. Always answering \
+             \"unblocked\" would score {:.2} % ({nu}/{}) with balanced accuracy 50 %.",
+            50.0 * (blocked_right as f64 / nb as f64 + unblocked_right as f64 / nu as f64),
+            100.0 * nu as f64 / (nb + nu) as f64,
+            nb + nu
+        );
     }
     ctx.write("table8.md", &s)
 }

@@ -157,14 +157,26 @@ pub fn preprocess_with_progress<F: FnMut(&'static str)>(
         on_stage("normals");
         let t = Instant::now();
         let index = NeighborIndex::from_cloud(&out)?;
-        let undefined = estimate_normals_in_place(&mut out, &index, np)?;
-        report.stages.push(StageReport {
-            name: "normals",
-            n_in: out.len(),
-            n_out: out.len(),
-            seconds: t.elapsed().as_secs_f64(),
-            detail: format!("{}: {undefined} undefined", np.search),
-        });
+        report.stages.push(normals_stage(&mut out, &index, np, t)?);
     }
     Ok((out, report))
+}
+
+/// The normals stage of a preprocessing chain on an index the caller built (and may reuse):
+/// estimates `cloud`'s normals in place and reports the stage, timed from `started` so that the
+/// index build counts.
+pub fn normals_stage(
+    cloud: &mut PointCloud,
+    index: &NeighborIndex,
+    np: &NormalParams,
+    started: Instant,
+) -> Result<StageReport> {
+    let undefined = estimate_normals_in_place(cloud, index, np)?;
+    Ok(StageReport {
+        name: "normals",
+        n_in: cloud.len(),
+        n_out: cloud.len(),
+        seconds: started.elapsed().as_secs_f64(),
+        detail: format!("{}: {undefined} undefined", np.search),
+    })
 }

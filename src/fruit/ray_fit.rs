@@ -101,19 +101,16 @@ fn residuals(
         .collect()
 }
 
-/// Fits a sphere to `points[idx]` seen from `viewpoint`, starting from `init`, under the noise
-/// model of [`RayNoiseParams`] (see the module documentation). `None` with fewer than 5 points,
-/// a point at the viewpoint, or a non-finite result.
-pub fn fit_ray_weighted(
+/// A unit viewing direction and the range along it.
+type Ray = ([f64; 3], f64);
+
+/// `points[idx]` relative to `viewpoint`, with each one's unit viewing ray and range: the frame
+/// both ray-weighted fits work in. `None` when a point sits at the viewpoint or is not finite.
+fn viewed_points(
     points: &[[f64; 3]],
     idx: &[usize],
     viewpoint: [f64; 3],
-    init: &Sphere,
-    params: &RayNoiseParams,
-) -> Option<RayFit> {
-    if idx.len() < 5 || !init.is_finite() || idx.iter().any(|&i| i >= points.len()) {
-        return None;
-    }
+) -> Option<(Vec<[f64; 3]>, Vec<Ray>)> {
     let pts: Vec<[f64; 3]> = idx
         .iter()
         .map(|&i| {
@@ -133,6 +130,23 @@ pub fn fit_ray_weighted(
         }
         rays.push(([q[0] / rho, q[1] / rho, q[2] / rho], rho));
     }
+    Some((pts, rays))
+}
+
+/// Fits a sphere to `points[idx]` seen from `viewpoint`, starting from `init`, under the noise
+/// model of [`RayNoiseParams`] (see the module documentation). `None` with fewer than 5 points,
+/// a point at the viewpoint, or a non-finite result.
+pub fn fit_ray_weighted(
+    points: &[[f64; 3]],
+    idx: &[usize],
+    viewpoint: [f64; 3],
+    init: &Sphere,
+    params: &RayNoiseParams,
+) -> Option<RayFit> {
+    if idx.len() < 5 || !init.is_finite() || idx.iter().any(|&i| i >= points.len()) {
+        return None;
+    }
+    let (pts, rays) = viewed_points(points, idx, viewpoint)?;
     let mut x = Vector4::new(
         init.center[0] - viewpoint[0],
         init.center[1] - viewpoint[1],
@@ -309,25 +323,7 @@ pub fn fit_spheroid_ray_weighted(
     if idx.len() < 8 || !init.is_finite() || idx.iter().any(|&i| i >= points.len()) {
         return None;
     }
-    let pts: Vec<[f64; 3]> = idx
-        .iter()
-        .map(|&i| {
-            let p = points[i];
-            [
-                p[0] - viewpoint[0],
-                p[1] - viewpoint[1],
-                p[2] - viewpoint[2],
-            ]
-        })
-        .collect();
-    let mut rays = Vec::with_capacity(pts.len());
-    for q in &pts {
-        let rho = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
-        if !(rho > 1e-9 && rho.is_finite()) {
-            return None;
-        }
-        rays.push(([q[0] / rho, q[1] / rho, q[2] / rho], rho));
-    }
+    let (pts, rays) = viewed_points(points, idx, viewpoint)?;
     let k0 = shape.flatten_prior.0;
     let mut c = [
         init.center[0] - viewpoint[0],

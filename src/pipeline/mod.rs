@@ -23,10 +23,9 @@ use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::features::describe::DescribeParams;
 use crate::filter::{
-    PassThrough, PreprocessParams, PreprocessReport, StageReport, StatisticalOutlier, VoxelGrid,
-    preprocess,
+    PassThrough, PreprocessParams, PreprocessReport, StatisticalOutlier, VoxelGrid, preprocess,
 };
-use crate::normals::{NormalParams, estimate_normals_in_place};
+use crate::normals::NormalParams;
 use crate::search::NeighborIndex;
 use crate::segment::{
     AbsorbParams, ColorRegionGrowingParams, ColorThresholdParams, EuclideanParams,
@@ -292,14 +291,9 @@ pub fn preprocess_scene_indexed(
     let t = std::time::Instant::now();
     let index = NeighborIndex::from_cloud(&out)?;
     if let Some(np) = &params.preprocess.normals {
-        let undefined = estimate_normals_in_place(&mut out, &index, np)?;
-        report.stages.push(StageReport {
-            name: "normals",
-            n_in: out.len(),
-            n_out: out.len(),
-            seconds: t.elapsed().as_secs_f64(),
-            detail: format!("{}: {undefined} undefined", np.search),
-        });
+        report
+            .stages
+            .push(crate::filter::normals_stage(&mut out, &index, np, t)?);
     }
     Ok((out, index, units, report))
 }
