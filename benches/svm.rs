@@ -34,9 +34,17 @@ fn npy_rows(path: &Path) -> Option<Vec<Vec<f64>>> {
     Some(v.chunks_exact(d).map(|c| c.to_vec()).collect())
 }
 
+/// An integer array stored as int64 or int32 (the oracle's labels and indices are int32).
 fn npy_i64(path: &Path) -> Option<Vec<i64>> {
     let bytes = std::fs::read(path).ok()?;
-    npyz::NpyFile::new(&bytes[..]).ok()?.into_vec::<i64>().ok()
+    if let Ok(v) = npyz::NpyFile::new(&bytes[..]).ok()?.into_vec::<i64>() {
+        return Some(v);
+    }
+    let v = npyz::NpyFile::new(&bytes[..])
+        .ok()?
+        .into_vec::<i32>()
+        .ok()?;
+    Some(v.into_iter().map(i64::from).collect())
 }
 
 /// The oracle's scaled training rows and labels, when ../shared is present.
