@@ -271,9 +271,11 @@ pub fn predict_scene(
                     Error::InvalidInput("the model returned fewer predictions than segments".into())
                 })?;
                 let blocked = if p.class == Class::Apple {
-                    model
-                        .classify_blocked_at(&scene_cloud, seg, f)?
-                        .map(|b| b.blocked)
+                    // A cue-based blocked model was trained on whole ground-truth apples; the
+                    // region-grown segments here are fragments whose cues it misreads (21 of 28
+                    // demo fruits called blocked at 57-100 % visible), so only a descriptor
+                    // model answers here and fruits otherwise use their visible fraction.
+                    model.classify_blocked(f)?.map(|b| b.blocked)
                 } else {
                     None
                 };
