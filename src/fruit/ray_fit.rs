@@ -101,6 +101,18 @@ fn residuals(
         .collect()
 }
 
+/// Huber weight of a residual `t` noise-sigmas long, zero beyond the rejection bound: the
+/// robust loss both ray-weighted fits share.
+fn robust_weight(t: f64, params: &RayNoiseParams) -> f64 {
+    if t > params.reject {
+        0.0
+    } else if t > params.huber {
+        params.huber / t
+    } else {
+        1.0
+    }
+}
+
 /// A unit viewing direction and the range along it.
 type Ray = ([f64; 3], f64);
 
@@ -166,14 +178,7 @@ pub fn fit_ray_weighted(
         let mut jtj = Matrix4::<f64>::zeros();
         let mut jte = Vector4::<f64>::zeros();
         for ((e, s, n), zi) in res.iter().zip(z.iter_mut()) {
-            let t = (*zi / sigma).abs();
-            let w_rob = if t > params.reject {
-                0.0
-            } else if t > params.huber {
-                params.huber / t
-            } else {
-                1.0
-            };
+            let w_rob = robust_weight((*zi / sigma).abs(), params);
             if w_rob == 0.0 {
                 continue;
             }
@@ -380,14 +385,7 @@ pub fn fit_spheroid_ray_weighted(
         let mut jte = nalgebra::SVector::<f64, 7>::zeros();
         let mut cost = 0.0;
         for (q, (e, s)) in pts.iter().zip(&res) {
-            let t = (e / s / sigma).abs();
-            let w_rob = if t > params.reject {
-                0.0
-            } else if t > params.huber {
-                params.huber / t
-            } else {
-                1.0
-            };
+            let w_rob = robust_weight((e / s / sigma).abs(), params);
             if w_rob == 0.0 {
                 continue;
             }
