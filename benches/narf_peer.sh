@@ -10,7 +10,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
-PCL="$ROOT/../shared/peers/pcl_extra/pcl_extra"
+# PCL_EXTRA overrides the binary (../shared is read-only on some machines: build a copy elsewhere).
+PCL="${PCL_EXTRA:-$ROOT/../shared/peers/pcl_extra/pcl_extra}"
 DEPTH="$ROOT/../shared/oracles/b_narf/depth.npy"
 REPEAT=${REPEAT:-3}
 OUT=$(mktemp -d)

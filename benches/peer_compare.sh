@@ -59,7 +59,7 @@ if [[ "$ONLY" != issue2 ]]; then
         | tail -n 1 >"$OUT/fpfh.json"
     pcl_ply2pcd -format 1 "$KINECT" "$OUT/kinect.pcd" >/dev/null 2>&1
     for _ in $(seq "$PCL_REPEAT"); do
-        "$PEERS/pcl_extra/pcl_extra" rgbgrow "$OUT/kinect.pcd" "$OUT/rg_out.pcd" -dist 10 -pcolor 6 \
+        "${PCL_EXTRA:-$PEERS/pcl_extra/pcl_extra}" rgbgrow "$OUT/kinect.pcd" "$OUT/rg_out.pcd" -dist 10 -pcolor 6 \
             -rcolor 5 -k 30 -min 600 | tail -n 1 >>"$OUT/rgbgrow.jsonl"
     done
     echo "load after the peer runs: $(cut -d' ' -f1-3 /proc/loadavg)"
