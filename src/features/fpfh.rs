@@ -575,6 +575,18 @@ pub fn compute_fpfh(
     }
     let convention = params.convention;
     let nq = rows_q.len();
+    // SPFH of row `r` from a fresh search (its neighbours are left in `buf`).
+    let spfh_at = |r: usize, buf: &mut NeighborBuf| {
+        index.search_unsorted_into(&positions[r], search, buf);
+        spfh_of(
+            r,
+            &buf.indices,
+            &buf.sq_dists,
+            positions,
+            normals,
+            convention,
+        )
+    };
 
     // Slot of every row whose SPFH is needed: queries first, then their other neighbours.
     const NONE: u32 = u32::MAX;
@@ -601,15 +613,7 @@ pub fn compute_fpfh(
                 };
                 ch.offsets.push(0);
                 for (h, &r) in hs.iter_mut().zip(rows) {
-                    index.search_unsorted_into(&positions[r], search, buf);
-                    *h = spfh_of(
-                        r,
-                        &buf.indices,
-                        &buf.sq_dists,
-                        positions,
-                        normals,
-                        convention,
-                    );
+                    *h = spfh_at(r, buf);
                     ch.idx.extend(buf.indices.iter().map(|&j| j as u32));
                     ch.offsets.push(ch.idx.len());
                 }
@@ -641,15 +645,7 @@ pub fn compute_fpfh(
             .zip(rows_r.par_chunks(CHUNK))
             .for_each_init(NeighborBuf::new, |buf, (hs, rows)| {
                 for (h, &r) in hs.iter_mut().zip(rows) {
-                    index.search_unsorted_into(&positions[r], search, buf);
-                    *h = spfh_of(
-                        r,
-                        &buf.indices,
-                        &buf.sq_dists,
-                        positions,
-                        normals,
-                        convention,
-                    );
+                    *h = spfh_at(r, buf);
                 }
             });
         spfh.extend_from_slice(&extra);

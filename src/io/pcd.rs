@@ -1250,27 +1250,19 @@ fn put(buf: &mut Vec<u8>, type_char: char, size: usize, src: &Src, i: usize) {
     }
 }
 
-fn fmt_f64(s: &mut String, v: f64) {
+/// Writes `v` the way PCL's ASCII writer does: plain decimals in a sane range, exponent otherwise,
+/// and `nan` / `inf` spelled out. Generic so that f32 fields keep their shortest f32 spelling.
+fn fmt_float<T>(s: &mut String, v: T)
+where
+    T: Copy + Into<f64> + std::fmt::Display + std::fmt::LowerExp,
+{
     use std::fmt::Write as _;
-    let a = v.abs();
-    let _ = if v.is_nan() {
+    let x: f64 = v.into();
+    let a = x.abs();
+    let _ = if x.is_nan() {
         write!(s, "nan")
-    } else if v.is_infinite() {
-        write!(s, "{}", if v > 0.0 { "inf" } else { "-inf" })
-    } else if a == 0.0 || (1e-5..1e7).contains(&a) {
-        write!(s, "{v}")
-    } else {
-        write!(s, "{v:e}")
-    };
-}
-
-fn fmt_f32(s: &mut String, v: f32) {
-    use std::fmt::Write as _;
-    let a = v.abs();
-    let _ = if v.is_nan() {
-        write!(s, "nan")
-    } else if v.is_infinite() {
-        write!(s, "{}", if v > 0.0 { "inf" } else { "-inf" })
+    } else if x.is_infinite() {
+        write!(s, "{}", if x > 0.0 { "inf" } else { "-inf" })
     } else if a == 0.0 || (1e-5..1e7).contains(&a) {
         write!(s, "{v}")
     } else {
@@ -1342,7 +1334,7 @@ pub fn write_cloud_with(
     head.push_str(&format!("WIDTH {width}\nHEIGHT {height}\nVIEWPOINT"));
     for v in vp.iter().chain(&q) {
         head.push(' ');
-        fmt_f64(&mut head, *v);
+        fmt_float(&mut head, *v);
     }
     let data = match opts.encoding {
         PcdEncoding::Ascii => "ascii",
@@ -1368,8 +1360,8 @@ pub fn write_cloud_with(
                             (Src::Packed(v), _, _) => {
                                 s.push_str(&v.get(i).copied().unwrap_or(0).to_string())
                             }
-                            (_, 'F', 4) => fmt_f32(&mut s, src.f64_at(i) as f32),
-                            (_, 'F', _) => fmt_f64(&mut s, src.f64_at(i)),
+                            (_, 'F', 4) => fmt_float(&mut s, src.f64_at(i) as f32),
+                            (_, 'F', _) => fmt_float(&mut s, src.f64_at(i)),
                             _ => s.push_str(&(src.f64_at(i) as i64).to_string()),
                         }
                     }

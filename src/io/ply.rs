@@ -417,6 +417,23 @@ struct Decoded {
     list: Option<ListData>,
 }
 
+impl Decoded {
+    /// Empty buffers for `elem`, reserved for `cap` rows (callers bound `cap` by the bytes left,
+    /// so a header that lies about its counts cannot make us allocate).
+    fn with_capacity(elem: &Element, cap: usize, list_prop: Option<usize>) -> Decoded {
+        let columns = elem
+            .properties
+            .iter()
+            .map(|p| match p.ty {
+                PropType::Scalar(_) => Vec::with_capacity(cap),
+                PropType::List { .. } => Vec::new(),
+            })
+            .collect();
+        let list = list_prop.map(|_| (Vec::with_capacity(cap * 3), Vec::with_capacity(cap)));
+        Decoded { columns, list }
+    }
+}
+
 /// Reads one binary scalar at `pos`; `None` when the body ends first.
 #[inline]
 fn read_bin(body: &[u8], pos: usize, kind: ScalarKind, big: bool) -> Option<f64> {
@@ -563,15 +580,10 @@ impl BinBody<'_> {
         }
         // Rows with lists: walk them. Capacity is bounded by the room check above.
         let cap = if keep { elem.count } else { 0 };
-        let mut columns: Vec<Vec<f64>> = elem
-            .properties
-            .iter()
-            .map(|p| match p.ty {
-                PropType::Scalar(_) => Vec::with_capacity(cap),
-                PropType::List { .. } => Vec::new(),
-            })
-            .collect();
-        let mut list = list_prop.map(|_| (Vec::with_capacity(cap * 3), Vec::with_capacity(cap)));
+        let Decoded {
+            mut columns,
+            mut list,
+        } = Decoded::with_capacity(elem, cap, list_prop);
         for row in 0..elem.count {
             for (j, p) in elem.properties.iter().enumerate() {
                 match p.ty {
@@ -711,15 +723,10 @@ impl<'a> AsciiBody<'a> {
         // Each value takes at least two bytes (a digit and a separator): cap reservations.
         let room = self.body.len().saturating_sub(self.pos) / 2 / elem.properties.len().max(1) + 1;
         let cap = if keep { elem.count.min(room) } else { 0 };
-        let mut columns: Vec<Vec<f64>> = elem
-            .properties
-            .iter()
-            .map(|p| match p.ty {
-                PropType::Scalar(_) => Vec::with_capacity(cap),
-                PropType::List { .. } => Vec::new(),
-            })
-            .collect();
-        let mut list = list_prop.map(|_| (Vec::with_capacity(cap * 3), Vec::with_capacity(cap)));
+        let Decoded {
+            mut columns,
+            mut list,
+        } = Decoded::with_capacity(elem, cap, list_prop);
         for row in 0..elem.count {
             for (j, p) in elem.properties.iter().enumerate() {
                 match p.ty {
