@@ -90,6 +90,20 @@ impl PointCloud {
         }
     }
 
+    /// A cloud with positions and 8-bit RGB colours (stored as [0, 1] floats, as every reader
+    /// does), for building small clouds in code. Colours past the last position are ignored;
+    /// missing ones are black.
+    pub fn from_rgb8(positions: Vec<[f64; 3]>, colors: &[[u8; 3]]) -> Self {
+        let colors = (0..positions.len())
+            .map(|i| colors.get(i).copied().unwrap_or([0; 3]).map(color_from_u8))
+            .collect();
+        PointCloud {
+            positions,
+            colors: Some(colors),
+            ..Default::default()
+        }
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.positions.len()

@@ -273,15 +273,10 @@ mod tests {
 
     #[test]
     fn colour_gate_blocks_edges_between_unlike_points() {
-        let mut c = PointCloud::from_positions(line(10, 0.005));
         let cols: Vec<[u8; 3]> = (0..10)
             .map(|i| if i < 5 { [200, 30, 30] } else { [30, 200, 30] })
             .collect();
-        c.colors = Some(
-            cols.iter()
-                .map(|c| c.map(crate::cloud::color_from_u8))
-                .collect(),
-        );
+        let c = PointCloud::from_rgb8(line(10, 0.005), &cols);
         let idx = NeighborIndex::from_cloud(&c).unwrap();
         let labels: Vec<i32> = (0..10).map(|i| if i == 0 { 0 } else { -1 }).collect();
         let seg = Segmentation::from_labels(labels).unwrap();

@@ -206,13 +206,7 @@ mod tests {
     use super::*;
 
     fn cloud(pts: Vec<[f64; 3]>, cols: Vec<[u8; 3]>) -> PointCloud {
-        let mut c = PointCloud::from_positions(pts);
-        c.colors = Some(
-            cols.iter()
-                .map(|c| c.map(crate::cloud::color_from_u8))
-                .collect(),
-        );
-        c
+        PointCloud::from_rgb8(pts, &cols)
     }
 
     fn blob(centre: [f64; 3], n: usize) -> Vec<[f64; 3]> {

@@ -188,7 +188,6 @@ pub fn color_threshold(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cloud::color_from_u8;
 
     #[test]
     fn otsu_falls_between_two_modes() {
@@ -211,7 +210,6 @@ mod tests {
 
     #[test]
     fn red_and_green_points_are_separated_exactly() {
-        let mut c = PointCloud::from_positions(vec![[0.0; 3]; 200]);
         let cols: Vec<[u8; 3]> = (0..200)
             .map(|i| {
                 let j = (i % 7) as u8;
@@ -222,7 +220,7 @@ mod tests {
                 }
             })
             .collect();
-        c.colors = Some(cols.iter().map(|c| c.map(color_from_u8)).collect());
+        let c = PointCloud::from_rgb8(vec![[0.0; 3]; 200], &cols);
         let r = color_threshold(&c, &Default::default()).unwrap();
         let want: Vec<usize> = (0..200).filter(|i| i % 3 == 0).collect();
         assert_eq!(r.fruit, want);
