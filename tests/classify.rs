@@ -469,15 +469,18 @@ fn training_budget_gives_grouped_stratified_subsets_and_validates_on_whole_folds
     let folds = grouped_stratified_folds(&toy.labels, Some(&toy.groups), 5, 7).unwrap();
     let full = CvContext::new(&toy.rows, &toy.labels, Some(&toy.groups), &folds, None, 7).unwrap();
     let budget = 200;
-    let cut = CvContext::new(
-        &toy.rows,
-        &toy.labels,
-        Some(&toy.groups),
-        &folds,
-        Some(budget),
-        7,
-    )
-    .unwrap();
+    let budgeted = || {
+        CvContext::new(
+            &toy.rows,
+            &toy.labels,
+            Some(&toy.groups),
+            &folds,
+            Some(budget),
+            7,
+        )
+        .unwrap()
+    };
+    let cut = budgeted();
     eprintln!(
         "n = {}: training sizes without budget {:?}, with budget {budget}: {:?}",
         toy.rows.len(),
@@ -521,15 +524,7 @@ fn training_budget_gives_grouped_stratified_subsets_and_validates_on_whole_folds
     assert!((fast.accuracy - slow.accuracy).abs() <= 0.005);
     assert_eq!(fast, reference);
     // Deterministic for a seed.
-    let again = CvContext::new(
-        &toy.rows,
-        &toy.labels,
-        Some(&toy.groups),
-        &folds,
-        Some(budget),
-        7,
-    )
-    .unwrap();
+    let again = budgeted();
     assert_eq!(again.train_sizes(), cut.train_sizes());
     assert_eq!(again.fitness(&p).unwrap(), cut.fitness(&p).unwrap());
 }

@@ -50,6 +50,15 @@ fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
 
 /// Trains C = 8, γ = 0.05 at tolerance `eps` with `backend` and returns (model, binary decision
 /// values, labels).
+/// Test predictions that differ from LIBSVM's.
+fn mismatches(labels: &[i32], want: &[i64]) -> usize {
+    labels
+        .iter()
+        .zip(want)
+        .filter(|(a, b)| i64::from(**a) != **b)
+        .count()
+}
+
 fn train(o: &Oracle, eps: f64, backend: SvmBackend) -> (SvmModel, Vec<f64>, Vec<i32>) {
     let params = SvmParams {
         c: 8.0,
@@ -82,11 +91,7 @@ fn decision_values_match_libsvm_tight_tolerance_to_1e_3_with_identical_predictio
     for backend in [SvmBackend::Native, SvmBackend::Linfa] {
         let (model, dec, labels) = train(&o, 1e-7, backend);
         let diff = max_abs_diff(&dec, &want);
-        let mismatches = labels
-            .iter()
-            .zip(&pred)
-            .filter(|(a, b)| **a as i64 != **b)
-            .count();
+        let mismatches = mismatches(&labels, &pred);
         eprintln!(
             "tight (-e 1e-7) {backend:?}: max |dec - libsvm| = {diff:.3e}, nSV = {} {:?}, rho = {:.9}, \
          prediction mismatches = {mismatches}",
@@ -119,11 +124,7 @@ fn default_tolerance_matches_libsvm_within_the_oracles_bounds() {
         let (model, dec, labels) = train(&o, 1e-3, backend);
         let diff = max_abs_diff(&dec, &want);
         let diff_tight = max_abs_diff(&dec, &want_tight);
-        let mismatches = labels
-            .iter()
-            .zip(&pred)
-            .filter(|(a, b)| **a as i64 != **b)
-            .count();
+        let mismatches = mismatches(&labels, &pred);
         eprintln!(
             "default (-e 1e-3) {backend:?}: max |dec - libsvm| = {diff:.3e}, vs tight libsvm = {diff_tight:.3e}, \
          nSV = {} {:?}, mismatches = {mismatches}",
