@@ -35,6 +35,7 @@ pub mod report;
 pub mod search;
 pub mod segment;
 pub mod synth;
+pub mod vec3;
 
 pub use class::Class;
 pub use cloud::PointCloud;

@@ -15,6 +15,7 @@
 //! triplets in any case).
 
 use crate::error::{Error, Result};
+use crate::vec3::{dot, norm, sub};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -142,24 +143,9 @@ impl Grid {
 }
 
 #[inline]
-fn norm(v: [f64; 3]) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
-#[inline]
 fn unit(v: [f64; 3]) -> [f64; 3] {
     let l = norm(v);
     [v[0] / l, v[1] / l, v[2] / l]
-}
-
-#[inline]
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-#[inline]
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
 /// Index of `round(x·63)` in 0..64, or `None` outside.

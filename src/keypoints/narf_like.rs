@@ -25,22 +25,10 @@ use crate::error::Result;
 use crate::normals::eigen3::sym_eigen3;
 use crate::normals::{NormalParams, Orientation, estimate_normals};
 use crate::search::{NeighborIndex, Search};
+use crate::vec3::{cross, dot, sub};
 
 type V3 = [f64; 3];
 
-fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn cross(a: V3, b: V3) -> V3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
 fn normalize(a: V3) -> Option<V3> {
     let l = dot(a, a).sqrt();
     (l > 0.0 && l.is_finite()).then(|| a.map(|v| v / l))

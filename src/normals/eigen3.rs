@@ -7,6 +7,8 @@
 //! from cross products of rows, the middle one inside the orthogonal complement, and the last as
 //! a cross product. Implemented here from the paper's mathematics.
 
+use crate::vec3::{cross, dot};
+
 /// Eigen-pairs of a symmetric 3×3 matrix, eigenvalues ascending (λ0 ≤ λ1 ≤ λ2).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SymEigen3 {
@@ -15,20 +17,6 @@ pub struct SymEigen3 {
     /// Unit eigenvectors, `vectors[i]` for `values[i]`; signs are arbitrary. All zero for the
     /// zero matrix.
     pub vectors: [[f64; 3]; 3],
-}
-
-#[inline]
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-#[inline]
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
 }
 
 #[inline]

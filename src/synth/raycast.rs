@@ -18,6 +18,8 @@
 //! Intersection is Möller–Trumbore in f64; both faces of a triangle are hit (leaves are seen from
 //! both sides). Results are exact up to rounding and independent of thread count or order.
 
+use crate::vec3::{cross, dot, sub};
+
 /// A triangle as three vertices.
 pub type Triangle = [[f64; 3]; 3];
 
@@ -489,25 +491,6 @@ pub fn intersect(tri: &Triangle, r: &Ray, t_min: f64, t_max: f64) -> Option<(f64
     }
     let t = dot(e2, q) * inv;
     (t > t_min && t < t_max).then_some((t, u, v))
-}
-
-#[inline]
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-#[inline]
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-#[inline]
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
 }
 
 #[cfg(test)]
