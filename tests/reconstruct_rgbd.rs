@@ -6,11 +6,14 @@
 mod common;
 
 use pomona::reconstruct::metrics::{mesh_distances, mesh_stats};
-use pomona::reconstruct::rgbd::{RgbdFrame, RgbdParams, RgbdReconstruction, reconstruct_rgbd};
+use pomona::reconstruct::rgbd::{
+    FrameSilhouette, RgbdFrame, RgbdParams, RgbdReconstruction, reconstruct_rgbd,
+};
+use pomona::reconstruct::silhouette::KeyParams;
 use pomona::registration::Transform;
 use pomona::synth::turntable::{
     FruitKind, FruitModel, Intrinsics, MeshResolution, TurntableParams, TurntableScan,
-    parametric_fruit, synthesize, world_to_camera,
+    fruit_from_obj, parametric_fruit, synthesize, world_to_camera,
 };
 use std::time::Instant;
 
@@ -26,17 +29,41 @@ fn scan(fruit: &FruitModel, views: usize, seed: u64) -> TurntableScan {
     synthesize(fruit, &params).unwrap()
 }
 
+/// The scan's RGB-D frames, each with its silhouette keyed from the frame's colour image.
 fn frames(scan: &TurntableScan, angle_error_deg: f64) -> (Vec<RgbdFrame>, Transform) {
+    let k = scan.params.rgbd.intrinsics;
     let f = scan
         .clouds
         .iter()
         .zip(&scan.rgbd_poses)
-        .map(|(c, p)| RgbdFrame {
+        .zip(&scan.rgbd_color)
+        .map(|((c, p), rgb)| RgbdFrame {
             cloud: c.clone(),
             angle_deg: Some(p.angle_deg + angle_error_deg * (p.index % 3) as f64),
+            silhouette: Some(
+                FrameSilhouette::from_color(
+                    rgb,
+                    k.width as usize,
+                    k.height as usize,
+                    k.matrix(),
+                    &KeyParams::default(),
+                )
+                .unwrap(),
+            ),
         })
         .collect();
     (f, world_to_camera(&scan.params.rgbd))
+}
+
+/// The YCB fruit `name` (../shared/data/real/ycb/NAME/textured.obj) with its texture.
+fn ycb(shared: &std::path::Path, name: &str) -> FruitModel {
+    let obj = shared.join("data/real/ycb").join(name).join("textured.obj");
+    let bytes = std::fs::read(&obj).unwrap();
+    let model = pomona::io::obj::read_obj(&obj, &bytes).unwrap();
+    let texture = model
+        .diffuse_texture()
+        .map(|t| pomona::io::obj::read_texture(t).unwrap());
+    fruit_from_obj(&model, texture, name).unwrap()
 }
 
 #[allow(dead_code)]
@@ -52,14 +79,25 @@ fn judge(name: &str, scan: &TurntableScan, rec: &RgbdReconstruction, secs: f64) 
     let verr = 100.0 * (st.volume - scan.volume) / scan.volume;
     let ransac = rec.pairs.iter().filter(|p| p.used_ransac).count();
     println!(
-        "{name}: {} frames, {:.2} s (frames {:.2}, registration {:.2}, merge {:.2}, Poisson {:.2}); merged {} points; mesh {} v {} f watertight {}; volume {:.3} cm³ vs {:.3} ({verr:+.3} %); Chamfer-L1 {:.4} mm (rec→gt {:.4}, gt→rec {:.4}), Hausdorff {:.3} mm, HD95 {:.3} mm; loop error {:?}; RANSAC kept on {ransac} pairs",
+        "{name}: {} frames, {:.2} s (frames {:.2}, registration {:.2}, merge {:.2}, hull {:.2}, Poisson {:.2}); merged {} points, hull {}; mesh {} v {} f watertight {}; volume {:.3} cm³ vs {:.3} ({verr:+.3} %); Chamfer-L1 {:.4} mm (rec→gt {:.4}, gt→rec {:.4}), Hausdorff {:.3} mm, HD95 {:.3} mm; loop error {:?}; RANSAC kept on {ransac} pairs",
         rec.poses.len(),
         secs,
         rec.timings[0],
         rec.timings[1],
         rec.timings[2],
         rec.timings[3],
+        rec.timings[4],
         rec.merged.len(),
+        rec.hull
+            .as_ref()
+            .map(|h| format!(
+                "{:.3} cm³ ({:+.3} % vs truth), {} of {} vertices added",
+                h.hull_volume * 1e6,
+                100.0 * (h.hull_volume - scan.volume) / scan.volume,
+                h.added,
+                h.hull_vertices
+            ))
+            .unwrap_or_else(|| "off".into()),
         st.vertices,
         st.faces,
         st.watertight,
@@ -113,30 +151,110 @@ fn too_few_frames_and_bad_parameters_are_typed_errors() {
     assert!(matches!(r, Err(pomona::Error::InvalidInput(_))), "{r:?}");
 }
 
-/// Issue 8 item 5 on the parametric apple and orange, 36 frames: Chamfer-L1 ≤ 1 mm and volume
-/// error ≤ 1 %. Ignored: the volume part does NOT hold yet. Measured 2026-12-17 (default
-/// parameters, axis-constrained registration, loaded machine):
-/// apple Chamfer 0.840 mm, volume −2.83 %, loop error 0.011°, 13.8 s;
-/// orange Chamfer 0.871 mm, volume −3.51 %, loop error 0.006°, 16.2 s.
-/// Registration is no longer the cause: with the exact poses (`PoseMode::Turntable`) the apple
-/// gives the same −2.83 % and 0.840 mm (`diagnose_pose_modes`). What is left is the bottom cap
-/// the camera (20° above the equator, no depth beyond 78° from the view ray) never sees:
-/// Poisson closes it too flat. `diagnose_pose_modes` (depth 7) splits truth→mesh distances
-/// by height: bottom fifth mean 1.89 mm / max 6.32 mm (apple), 2.48 / 8.31 mm (orange); the
-/// other fifths 0.20–0.29 mm mean.
+/// The fruits of issue 8 item 5: the parametric apple and orange, and the YCB apple and orange
+/// (../shared/data/real/ycb) when ../shared is present (a skip notice otherwise).
+fn accuracy_fruits(test: &str) -> Vec<(String, FruitModel)> {
+    let mut fruits: Vec<(String, FruitModel)> = [FruitKind::Apple, FruitKind::Orange]
+        .into_iter()
+        .map(|k| {
+            (
+                format!("parametric {}", k.name()),
+                parametric_fruit(k, 1, MeshResolution::default()),
+            )
+        })
+        .collect();
+    if let Some(shared) = common::shared_dir(test) {
+        for n in ["plastic_apple", "plastic_orange"] {
+            fruits.push((format!("YCB {n}"), ycb(&shared, n)));
+        }
+    }
+    fruits
+}
+
+/// Issue 8 item 5, 36 frames with the default parameters (axis-constrained registration, hull
+/// fill of the unseen bottom cap, Poisson depth 8): Chamfer-L1 ≤ 1 mm and volume error ≤ 1 %
+/// against the true mesh, and the whole path within item 7's 30 s.
+///
+/// Ignored: the volume part does NOT hold. Measured 2026-12-17 (loaded machine, the Poisson of
+/// the working tree then; see the commit message for the figures): Chamfer 0.52–0.73 mm on all
+/// four fruits, volume +0.97 % (parametric orange), +1.77 % (parametric apple), +1.88 % (YCB
+/// orange), +2.97 % (YCB apple). The hull fill closes the unseen bottom cap (YCB orange, lowest
+/// eighth of the height: −2.42 % of the volume without it, +0.18 % with it); what is left is
+/// an outward offset of the seen surface (+1.6 to +1.7 % summed over the seen heights, from
+/// Poisson: the merged points sit +0.03 mm outside the truth on average) and, on the YCB
+/// apple, its calyx basin, which no camera above the equator sees (the hull bridges it: +0.93 %).
+/// `fast_hull_fill_closes_the_unseen_bottom` is the CI variant.
 #[test]
 #[ignore]
-fn parametric_fruit_36_frames_meet_the_accuracy_criterion() {
+fn fruit_36_frames_meet_the_accuracy_criterion() {
     let mut failures = Vec::new();
-    for kind in [FruitKind::Apple, FruitKind::Orange] {
-        let fruit = parametric_fruit(kind, 1, MeshResolution::default());
+    for (name, fruit) in accuracy_fruits("fruit_36_frames_meet_the_accuracy_criterion") {
         let s = scan(&fruit, 36, 1);
-        let f = run(kind.name(), &s, 0.0, &RgbdParams::default());
+        let f = run(&name, &s, 0.0, &RgbdParams::default());
         if f.chamfer_mm > 1.0 || f.volume_err_pct.abs() > 1.0 || f.secs > 30.0 {
-            failures.push(kind.name());
+            failures.push(name);
         }
     }
     assert!(failures.is_empty(), "failing: {failures:?}");
+}
+
+/// Mean distance (m) from true-surface samples in the lowest fifth of the fruit's height (the
+/// cap the RGB-D camera, 20° above the equator, never sees) to the mesh.
+fn bottom_fifth_mean(scan: &TurntableScan, rec: &RgbdReconstruction) -> f64 {
+    use pomona::reconstruct::metrics::{point_mesh_distances, sample_surface};
+    let gt = sample_surface(&scan.fruit.mesh, 20_000, 3).unwrap();
+    let (zlo, zhi) = gt
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p[2]), b.max(p[2])));
+    let low: Vec<[f64; 3]> = gt
+        .into_iter()
+        .filter(|p| p[2] <= zlo + 0.2 * (zhi - zlo))
+        .collect();
+    let d = point_mesh_distances(&low, &rec.mesh).unwrap();
+    d.iter().sum::<f64>() / d.len() as f64
+}
+
+/// CI variant of the accuracy test (parametric orange, 36 frames, Poisson depth 7): with the
+/// hull fill the mesh meets the true bottom cap far more closely than Poisson's own closure,
+/// the volume error shrinks, and the Chamfer mean stays within 1 mm.
+#[test]
+fn fast_hull_fill_closes_the_unseen_bottom() {
+    let fruit = parametric_fruit(FruitKind::Orange, 1, MeshResolution::default());
+    let s = scan(&fruit, 36, 1);
+    let (f, w2c) = frames(&s, 0.0);
+    let mut params = RgbdParams::default();
+    params.poisson.depth = 7;
+    let mut out = Vec::new();
+    for hull in [false, true] {
+        let p = RgbdParams {
+            hull: if hull { params.hull.clone() } else { None },
+            ..params.clone()
+        };
+        let t0 = Instant::now();
+        let rec = reconstruct_rgbd(&f, Some(&w2c), &p, &mut |_| {}).unwrap();
+        let fig = judge(
+            &format!("orange, hull {hull}"),
+            &s,
+            &rec,
+            t0.elapsed().as_secs_f64(),
+        );
+        assert_eq!(rec.hull.is_some(), hull);
+        let bottom = bottom_fifth_mean(&s, &rec);
+        println!(
+            "hull {hull}: bottom fifth truth→mesh mean {:.3} mm",
+            bottom * 1e3
+        );
+        out.push((bottom, fig));
+    }
+    let (off, on) = (&out[0], &out[1]);
+    assert!(on.0 < 0.5 * off.0, "bottom {} vs {}", on.0, off.0);
+    assert!(
+        on.1.volume_err_pct.abs() < off.1.volume_err_pct.abs(),
+        "volume error {} vs {}",
+        on.1.volume_err_pct,
+        off.1.volume_err_pct
+    );
+    assert!(on.1.chamfer_mm < 1.0, "{}", on.1.chamfer_mm);
 }
 
 /// Per-frame pose error against the synthetic truth, in the object frame: E = P_est·T_o2c
@@ -184,10 +302,17 @@ fn axis_registration_recovers_the_true_poses() {
 fn diagnose_pose_modes() {
     use pomona::reconstruct::metrics::point_mesh_distances;
     use pomona::reconstruct::rgbd::PoseMode;
-    let kinds: Vec<FruitKind> = match std::env::var("DIAG_FRUIT").as_deref() {
-        Ok("orange") => vec![FruitKind::Orange],
-        Ok("apple") => vec![FruitKind::Apple],
-        _ => vec![FruitKind::Apple, FruitKind::Orange],
+    let param = |k: FruitKind| {
+        (
+            k.name().to_string(),
+            parametric_fruit(k, 1, MeshResolution::default()),
+        )
+    };
+    let fruits: Vec<(String, FruitModel)> = match std::env::var("DIAG_FRUIT").as_deref() {
+        Ok("orange") => vec![param(FruitKind::Orange)],
+        Ok("apple") => vec![param(FruitKind::Apple)],
+        Ok("ycb") => accuracy_fruits("diagnose_pose_modes").split_off(2),
+        _ => vec![param(FruitKind::Apple), param(FruitKind::Orange)],
     };
     let modes: Vec<PoseMode> = match std::env::var("DIAG_MODE").as_deref() {
         Ok("free") => vec![PoseMode::Free],
@@ -199,8 +324,7 @@ fn diagnose_pose_modes() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(0.0);
-    for kind in kinds {
-        let fruit = parametric_fruit(kind, 1, MeshResolution::default());
+    for (name, fruit) in fruits {
         let s = scan(&fruit, 36, 1);
         for mode in &modes {
             let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
@@ -226,6 +350,21 @@ fn diagnose_pose_modes() {
             if let Some(v) = env("DIAG_LARGEST") {
                 params.largest_component = v > 0.0;
             }
+            if env("DIAG_HULL") == Some(0.0) {
+                params.hull = None;
+            }
+            if let Some(v) = env("DIAG_ND") {
+                params.poisson.normal_degree = v as u32;
+            }
+            if let Some(v) = env("DIAG_SPN") {
+                params.poisson.samples_per_node = v;
+            }
+            if let Some(v) = env("DIAG_WDO") {
+                params.poisson.weight_depth_offset = v as u32;
+            }
+            if env("DIAG_LINEAR") == Some(1.0) {
+                params.poisson.edge_fit = pomona::reconstruct::poisson::EdgeFit::Linear;
+            }
             let (f, w2c) = frames(&s, angle_err);
             let t0 = Instant::now();
             let rec = reconstruct_rgbd(&f, Some(&w2c), &params, &mut |_| {}).unwrap();
@@ -236,8 +375,7 @@ fn diagnose_pose_modes() {
             let mut sorted = d.clone();
             sorted.sort_by(f64::total_cmp);
             println!(
-                "{} {mode:?}: pose error max about-axis {rz:.3}°, off-axis {tilt:.3}°, translation {tr:.3} mm; merged {} pts → true surface mean {:.4} mm, p95 {:.4} mm, max {:.3} mm",
-                kind.name(),
+                "{name} {mode:?}: pose error max about-axis {rz:.3}°, off-axis {tilt:.3}°, translation {tr:.3} mm; merged {} pts → true surface mean {:.4} mm, p95 {:.4} mm, max {:.3} mm",
                 rec.merged.len(),
                 mean * 1e3,
                 sorted[sorted.len() * 95 / 100] * 1e3,
@@ -272,8 +410,19 @@ fn diagnose_pose_modes() {
                     max * 1e3
                 );
             }
-            println!("{} {mode:?}: truth→mesh by height{bands}", kind.name());
-            judge(&format!("{} {mode:?}", kind.name()), &s, &rec, secs);
+            println!("{name} {mode:?}: truth→mesh by height{bands}");
+            // DIAG_SAVE=DIR writes the mesh, the true mesh and the merged cloud for inspection.
+            if let Ok(dir) = std::env::var("DIAG_SAVE") {
+                let stem = format!("{name}_{mode:?}").replace(' ', "_");
+                let dir = std::path::Path::new(&dir);
+                std::fs::create_dir_all(dir).unwrap();
+                pomona::io::write_mesh(&dir.join(format!("{stem}_mesh.ply")), &rec.mesh).unwrap();
+                pomona::io::write_mesh(&dir.join(format!("{stem}_truth.ply")), &s.fruit.mesh)
+                    .unwrap();
+                pomona::io::write_cloud(&dir.join(format!("{stem}_merged.ply")), &rec.merged)
+                    .unwrap();
+            }
+            judge(&format!("{name} {mode:?}"), &s, &rec, secs);
         }
     }
 }

@@ -87,6 +87,10 @@ struct RgbdArgs {
     /// Seed of the RANSAC fallback.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Do not fill the surface the depth never saw from the colour silhouettes' visual hull
+    /// (Poisson alone then closes it, too flat).
+    #[arg(long)]
+    no_hull: bool,
 }
 
 /// Runs `pomona reconstruct`.
@@ -97,15 +101,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-fn render_png(mesh: &pomona::TriangleMesh, out: &Path) -> anyhow::Result<PathBuf> {
-    write_render(mesh, &out.with_extension("png"))
-}
-
-fn write_render(mesh: &pomona::TriangleMesh, png: &Path) -> anyhow::Result<PathBuf> {
-    let png = png.to_path_buf();
+/// Renders the mesh ([`render_mesh`], default view) into a PNG file.
+fn write_render(mesh: &pomona::TriangleMesh, png: &Path) -> anyhow::Result<()> {
     let p = RenderParams::default();
     let px = render_mesh(mesh, &p);
-    pomona::atomic::write_atomic(&png, |w| {
+    pomona::atomic::write_atomic(png, |w| {
         use image::ImageEncoder;
         image::codecs::png::PngEncoder::new(w)
             .write_image(
@@ -114,9 +114,9 @@ fn write_render(mesh: &pomona::TriangleMesh, png: &Path) -> anyhow::Result<PathB
                 p.height as u32,
                 image::ExtendedColorType::Rgb8,
             )
-            .map_err(|e| pomona::Error::io(&png, std::io::Error::other(e)))
+            .map_err(|e| pomona::Error::io(png, std::io::Error::other(e)))
     })?;
-    Ok(png)
+    Ok(())
 }
 
 fn carve_cmd(a: &SilArgs, xml: &Path, imgs: &[input::RgbImage], t0: Instant) -> anyhow::Result<()> {
@@ -149,8 +149,6 @@ fn carve_cmd(a: &SilArgs, xml: &Path, imgs: &[input::RgbImage], t0: Instant) -> 
     )?;
     let mesh = hull.mesh();
     let t_rec = t1.elapsed();
-    pomona::io::write_mesh(&a.output, &mesh)?;
-    let st = mesh_stats(&mesh);
     println!(
         "visual hull: {} images, {} matrices, grid {:?} step {:.4}, {} nodes kept",
         imgs.len(),
@@ -159,28 +157,15 @@ fn carve_cmd(a: &SilArgs, xml: &Path, imgs: &[input::RgbImage], t0: Instant) -> 
         hull.step,
         hull.count()
     );
-    println!(
-        "mesh {}: {} vertices, {} faces, watertight {}, χ = {}",
-        a.output.display(),
-        st.vertices,
-        st.faces,
-        st.watertight,
-        st.euler
-    );
-    println!(
-        "volume {:.6e}, area {:.6e} (units of the projection matrices)",
-        st.volume, st.area
-    );
-    println!(
-        "time: masks + carve + mesh {:.3} s, total {:.3} s",
-        t_rec.as_secs_f64(),
-        t0.elapsed().as_secs_f64()
-    );
-    if !a.no_render {
-        let png = render_png(&mesh, &a.output)?;
-        println!("render {}", png.display());
-    }
-    Ok(())
+    finish_mesh(&MeshOut {
+        output: &a.output,
+        mesh: &mesh,
+        units: "units of the projection matrices",
+        true_volume: None,
+        stages: format!("masks + carve + mesh {:.3} s", t_rec.as_secs_f64()),
+        t0,
+        render: (!a.no_render).then(|| a.output.with_extension("png")),
+    })
 }
 
 fn silhouettes(a: SilArgs) -> anyhow::Result<()> {
@@ -235,8 +220,6 @@ fn silhouettes(a: SilArgs) -> anyhow::Result<()> {
     let rec = silhouettes_to_mesh(&views, w, h, &params)
         .with_context(|| format!("reconstructing from {}", a.dir.display()))?;
     let t_rec = t1.elapsed();
-    pomona::io::write_mesh(&a.output, &rec.mesh)?;
-    let st = mesh_stats(&rec.mesh);
     println!(
         "silhouettes: {} images {}×{}, background hue {:.1}° (mean), axis row {:.2} px (tilt {:.4}), turning {}",
         imgs.len(),
@@ -251,37 +234,19 @@ fn silhouettes(a: SilArgs) -> anyhow::Result<()> {
             "clockwise"
         }
     );
-    println!(
-        "mesh {}: {} vertices, {} faces, watertight {}, χ = {}",
-        a.output.display(),
-        st.vertices,
-        st.faces,
-        st.watertight,
-        st.euler
-    );
-    println!(
-        "volume {:.6e}, area {:.6e} (units of the camera: m³/m² with a turntable.json or --distance){}",
-        st.volume,
-        st.area,
-        cam.as_ref()
-            .and_then(|c| c.true_volume)
-            .map(|v| format!(
-                "; true volume {v:.6e} ({:+.2} %)",
-                100.0 * (st.volume - v) / v
-            ))
-            .unwrap_or_default()
-    );
-    println!(
-        "time: read {:.3} s, masks + sections + mesh {:.3} s, total {:.3} s",
-        t_read.as_secs_f64(),
-        t_rec.as_secs_f64(),
-        t0.elapsed().as_secs_f64()
-    );
-    if !a.no_render {
-        let png = render_png(&rec.mesh, &a.output)?;
-        println!("render {}", png.display());
-    }
-    Ok(())
+    finish_mesh(&MeshOut {
+        output: &a.output,
+        mesh: &rec.mesh,
+        units: "units of the camera: m³/m² with a turntable.json or --distance",
+        true_volume: cam.as_ref().and_then(|c| c.true_volume),
+        stages: format!(
+            "read {:.3} s, masks + sections + mesh {:.3} s",
+            t_read.as_secs_f64(),
+            t_rec.as_secs_f64()
+        ),
+        t0,
+        render: (!a.no_render).then(|| a.output.with_extension("png")),
+    })
 }
 
 fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
@@ -292,6 +257,7 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
     let params = RgbdParams {
         voxel: a.voxel,
         seed: a.seed,
+        hull: (!a.no_hull).then(pomona::reconstruct::rgbd::HullFill::default),
         poisson: pomona::reconstruct::PoissonParams {
             depth: a.depth,
             ..Default::default()
@@ -307,8 +273,6 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
     )
     .with_context(|| format!("reconstructing from {}", a.dir.display()))?;
     bar.finish_and_clear();
-    pomona::io::write_mesh(&a.output, &rec.mesh)?;
-    let st = mesh_stats(&rec.mesh);
     let ransac = rec.pairs.iter().filter(|p| p.used_ransac).count();
     let worst = rec
         .pairs
@@ -337,19 +301,74 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
             "first camera"
         }
     );
+    match (&rec.hull, &scan.silhouette_note) {
+        (Some(h), _) => println!(
+            "hull fill: visual hull of the colour silhouettes {:.6e} m³, {} of its {} vertices unseen by the depth added to Poisson",
+            h.hull_volume, h.added, h.hull_vertices
+        ),
+        (None, Some(note)) => println!("hull fill: off ({note})"),
+        (None, None) => println!("hull fill: off"),
+    }
+    finish_mesh(&MeshOut {
+        output: &a.output,
+        mesh: &rec.mesh,
+        units: "m³, m²",
+        true_volume: scan.true_volume,
+        stages: format!(
+            "read {:.3} s, frames {:.3} s, registration {:.3} s, merge {:.3} s, hull {:.3} s, Poisson {:.3} s",
+            t_read.as_secs_f64(),
+            rec.timings[0],
+            rec.timings[1],
+            rec.timings[2],
+            rec.timings[3],
+            rec.timings[4],
+        ),
+        t0,
+        render: (!a.no_render).then(|| {
+            a.render
+                .clone()
+                .unwrap_or_else(|| a.output.with_extension("png"))
+        }),
+    })
+}
+
+/// A reconstructed mesh to write and report ([`finish_mesh`]).
+struct MeshOut<'a> {
+    /// Where the mesh goes (.ply, .obj or .stl).
+    output: &'a Path,
+    /// The mesh.
+    mesh: &'a pomona::TriangleMesh,
+    /// The units of the volume and area, as printed beside them.
+    units: &'a str,
+    /// The true volume, when the scan knows it (the error is printed too).
+    true_volume: Option<f64>,
+    /// The time taken per stage, already formatted; the total is appended.
+    stages: String,
+    /// When the command started (for the total).
+    t0: Instant,
+    /// Where the PNG render goes; `None` = no render.
+    render: Option<PathBuf>,
+}
+
+/// The ending every `reconstruct` subcommand shares: writes the mesh, prints its vertex and
+/// face counts, watertightness, volume, area and the time taken, and writes the PNG render.
+fn finish_mesh(m: &MeshOut) -> anyhow::Result<()> {
+    pomona::io::write_mesh(m.output, m.mesh)?;
+    let st = mesh_stats(m.mesh);
     println!(
         "mesh {}: {} vertices, {} faces, watertight {}, χ = {}",
-        a.output.display(),
+        m.output.display(),
         st.vertices,
         st.faces,
         st.watertight,
         st.euler
     );
     println!(
-        "volume {:.6e} m³, area {:.6e} m²{}",
+        "volume {:.6e}, area {:.6e} ({}){}",
         st.volume,
         st.area,
-        scan.true_volume
+        m.units,
+        m.true_volume
             .map(|v| format!(
                 "; true volume {v:.6e} ({:+.2} %)",
                 100.0 * (st.volume - v) / v
@@ -357,19 +376,12 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
             .unwrap_or_default()
     );
     println!(
-        "time: read {:.3} s, frames {:.3} s, registration {:.3} s, merge {:.3} s, Poisson {:.3} s, total {:.3} s",
-        t_read.as_secs_f64(),
-        rec.timings[0],
-        rec.timings[1],
-        rec.timings[2],
-        rec.timings[3],
-        t0.elapsed().as_secs_f64()
+        "time: {}, total {:.3} s",
+        m.stages,
+        m.t0.elapsed().as_secs_f64()
     );
-    if !a.no_render {
-        let png = match &a.render {
-            Some(p) => write_render(&rec.mesh, p)?,
-            None => render_png(&rec.mesh, &a.output)?,
-        };
+    if let Some(png) = &m.render {
+        write_render(m.mesh, png)?;
         println!("render {}", png.display());
     }
     Ok(())

@@ -32,7 +32,15 @@
 //!    outer side, so this orients normals outward even in the stalk cavity, where "away from the
 //!    centroid or the axis" fails.
 //!    Optionally (`denoise_radius`) each point is first projected onto its neighbours' plane.
-//! 6. **Poisson** ([`super::poisson`]) on the oriented points: a watertight mesh (optionally
+//! 6. **Hull fill** ([`HullFill`], when every frame carries its silhouette): a camera above the
+//!    equator never sees the bottom cap (depth drops out beyond 78° from the view ray), and
+//!    Poisson closes an unseen region smoothly but too flat. The visual hull of the colour
+//!    silhouettes under the registered poses contains the fruit; its vertices that no frame's
+//!    depth saw are added to the samples with the hull's outward normals. Measured on the YCB
+//!    orange (36 frames, tests/reconstruct_rgbd.rs `diagnose_pose_modes`): the lowest eighth of
+//!    the height is −2.42 % of the volume without the fill, +0.18 % with it. The hull cannot
+//!    see concavities: the YCB apple's calyx basin (bottom) is bridged (+0.93 % there).
+//! 7. **Poisson** ([`super::poisson`]) on the oriented points: a watertight mesh (optionally
 //!    only its largest connected component).
 //!
 //! [`read_scan_dir`] reads a `synth turntable` folder (or a bare folder of clouds).
@@ -45,6 +53,8 @@ use crate::filter::outlier::{StatisticalOutlier, statistical_outlier_removal};
 use crate::filter::voxel::{VoxelGrid, voxel_grid};
 use crate::mesh::TriangleMesh;
 use crate::normals::{NormalFill, NormalParams, Orientation, estimate_normals};
+use crate::reconstruct::silhouette::{KeyParams, Mask, key_image};
+use crate::reconstruct::visual_hull::{HullParams, Projection, hull_level_set};
 use crate::registration::{
     Checker, IDENTITY, IcpEstimation, IcpParams, RansacCriteria, RansacInput, RansacParams,
     RegistrationResult, Transform, compose, evaluate_registration, registration_icp,
@@ -54,13 +64,76 @@ use crate::search::{NeighborIndex, Search};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
-/// One RGB-D frame: a partial cloud in its camera's frame and, when known, the turntable angle.
+/// One RGB-D frame: a partial cloud in its camera's frame and, when known, the turntable angle
+/// and the fruit's silhouette in the frame's registered colour image.
 #[derive(Debug, Clone)]
 pub struct RgbdFrame {
     /// Points in the camera frame (metres); the camera centre is the origin.
     pub cloud: PointCloud,
     /// Turntable angle of this frame in degrees (counter-clockwise about the axis), if known.
     pub angle_deg: Option<f64>,
+    /// The fruit's silhouette in this frame's colour image, if known: with every frame's, the
+    /// visual hull closes the surface no depth reading saw ([`HullFill`]).
+    pub silhouette: Option<FrameSilhouette>,
+}
+
+/// The fruit's silhouette in one frame's colour image (registered to the depth) and that
+/// camera's intrinsics. The colour key sees the whole outline, where depth drops out at
+/// grazing angles, so the visual hull of these masks contains the fruit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameSilhouette {
+    /// Foreground mask, the size of the colour image.
+    pub mask: Mask,
+    /// Camera matrix K (pixels; pixel centres at integer coordinates, as the depth cloud's
+    /// back-projection uses).
+    pub k: [[f64; 3]; 3],
+}
+
+impl FrameSilhouette {
+    /// Keys an 8-bit RGB colour image (row-major) against its chroma-key screen
+    /// ([`crate::reconstruct::silhouette::key_image`]).
+    ///
+    /// Errors: a buffer of the wrong size, or a border that is neither a screen nor dark.
+    pub fn from_color(
+        rgb: &[u8],
+        width: usize,
+        height: usize,
+        k: [[f64; 3]; 3],
+        key: &KeyParams,
+    ) -> Result<FrameSilhouette> {
+        Ok(FrameSilhouette {
+            mask: key_image(rgb, width, height, key)?.mask,
+            k,
+        })
+    }
+}
+
+/// Closing the surface no depth reading saw (the bottom cap below a camera looking down) with
+/// the visual hull of the frames' silhouettes, instead of leaving it to Poisson's smooth
+/// extrapolation, which flattens it.
+///
+/// The hull is the level-set hull of [`crate::reconstruct::visual_hull::hull_level_set`] under
+/// the registered poses. A hull vertex x is *seen* by frame k when k's depth at the pixel of x
+/// reaches x (depth ≥ z_k(x) − `seen_tolerance`): the camera then saw the surface there or saw
+/// through x. Only the vertices no frame saw are added to the Poisson samples, with the hull's
+/// outward normals; everywhere else the depth alone decides. The hull contains the fruit, so
+/// the fill can only err outward, by the hull's excess over the unseen cap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HullFill {
+    /// Grid cells along the longest side of the hull's box.
+    pub resolution: usize,
+    /// Depth tolerance of the seen test (metres; about 2.5σ of the depth noise at 0.35 m).
+    pub seen_tolerance: f64,
+}
+
+impl Default for HullFill {
+    /// 128 cells, 3 mm.
+    fn default() -> Self {
+        HullFill {
+            resolution: 128,
+            seen_tolerance: 0.003,
+        }
+    }
 }
 
 /// How the frame poses are found.
@@ -106,16 +179,21 @@ pub struct RgbdParams {
     /// within this radius (metres; at most 60 neighbours): depth noise shrinks while the
     /// surface stays (None: skip).
     pub denoise_radius: Option<f64>,
-    /// Keep only the mesh's largest connected component: Poisson on noisy points leaves small
-    /// closed bubbles, which subtract from the volume.
+    /// Keep only the mesh's largest connected component: Poisson on noisy points leaves
+    /// thousands of small closed bubbles (on the YCB orange: 3855 of them, net −0.004 cm³).
+    /// The main component itself stays rough (area well above the truth, many handles).
     pub largest_component: bool,
+    /// Fill the surface no depth reading saw from the visual hull of the frames' silhouettes,
+    /// when every frame carries one (None: Poisson alone closes it).
+    pub hull: Option<HullFill>,
     /// Poisson parameters.
     pub poisson: PoissonParams,
 }
 
 impl Default for RgbdParams {
     /// v = 2 mm, fitness 0.3, seed 0, merge voxel 1 mm, normals within 4 mm, SOR (k 20,
-    /// 2σ, Open3D convention), loop closure on, Poisson at its defaults (depth 8).
+    /// 2σ, Open3D convention), loop closure on, hull fill on (when the frames carry
+    /// silhouettes), largest component only, Poisson at its defaults (depth 8).
     fn default() -> Self {
         RgbdParams {
             poses: PoseMode::default(),
@@ -132,7 +210,8 @@ impl Default for RgbdParams {
             loop_closure: true,
             angle_sigma_deg: 0.5,
             denoise_radius: None,
-            largest_component: false,
+            largest_component: true,
+            hull: Some(HullFill::default()),
             poisson: PoissonParams::default(),
         }
     }
@@ -164,8 +243,11 @@ pub struct PairReport {
 pub struct RgbdReconstruction {
     /// The closed mesh, in the output frame.
     pub mesh: TriangleMesh,
-    /// The merged, filtered, oriented cloud given to Poisson.
+    /// The merged, filtered, oriented cloud of the depth readings (Poisson also gets the
+    /// hull samples, when there are any).
     pub merged: PointCloud,
+    /// The hull fill, when it ran.
+    pub hull: Option<HullReport>,
     /// Per frame, camera → output frame.
     pub poses: Vec<Transform>,
     /// Per consecutive pair (and the closing pair last, when there is one).
@@ -174,8 +256,19 @@ pub struct RgbdReconstruction {
     pub loop_error: Option<(f64, f64)>,
     /// True when the output frame is the turntable's object frame (rig and angle 0 known).
     pub object_frame: bool,
-    /// Seconds spent per stage: frames, registration, merge, Poisson.
-    pub timings: [f64; 4],
+    /// Seconds spent per stage: frames, registration, merge, hull fill, Poisson.
+    pub timings: [f64; 5],
+}
+
+/// What the hull fill did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HullReport {
+    /// Volume of the level-set visual hull (m³): an upper bound on the fruit's.
+    pub hull_volume: f64,
+    /// Vertices of the hull mesh.
+    pub hull_vertices: usize,
+    /// Hull vertices no frame saw, added to the Poisson samples.
+    pub added: usize,
 }
 
 /// Inverse of a rigid transform.
@@ -597,10 +690,33 @@ fn finish(
     let merged = merge(frames, &reg.poses, p)?;
     let t_merge = t2.elapsed().as_secs_f64();
 
+    let silhouettes: Option<Vec<&FrameSilhouette>> =
+        frames.iter().map(|f| f.silhouette.as_ref()).collect();
+    let t_hull = std::time::Instant::now();
+    let (positions, normals, hull) = match (&p.hull, silhouettes) {
+        (Some(fill), Some(sil)) => {
+            progress("hull");
+            let (hp, hn, report) = hull_fill(frames, &sil, &reg.poses, &merged, fill)?;
+            let mut pos = merged.positions.clone();
+            let mut nor = merged.normals.clone().unwrap_or_default();
+            pos.extend(hp);
+            nor.extend(hn);
+            (Some(pos), Some(nor), Some(report))
+        }
+        _ => (None, None, None),
+    };
+    let t_hull = t_hull.elapsed().as_secs_f64();
+
     progress("poisson");
     let t3 = std::time::Instant::now();
-    let normals = merged.normals.as_deref().unwrap_or(&[]);
-    let rec = poisson_reconstruct(&merged.positions, normals, &p.poisson)?;
+    let rec = poisson_reconstruct(
+        positions.as_deref().unwrap_or(&merged.positions),
+        normals
+            .as_deref()
+            .unwrap_or(merged.normals.as_deref().unwrap_or(&[])),
+        &p.poisson,
+    )?;
+    drop((positions, normals));
     let mesh = if p.largest_component {
         largest_component(rec.mesh)
     } else {
@@ -610,12 +726,152 @@ fn finish(
     Ok(RgbdReconstruction {
         mesh,
         merged,
+        hull,
         poses: reg.poses,
         pairs: reg.pairs,
         loop_error: reg.loop_error,
         object_frame: reg.object_frame,
-        timings: [t_frames, t_reg, t_merge, t_poisson],
+        timings: [t_frames, t_reg, t_merge, t_hull, t_poisson],
     })
+}
+
+/// Area-weighted unit vertex normals of a mesh.
+fn vertex_normals(m: &TriangleMesh) -> Vec<[f64; 3]> {
+    let mut n = vec![[0.0; 3]; m.vertices.len()];
+    for f in &m.faces {
+        let [a, b, c] = f.map(|i| m.vertices[i as usize]);
+        let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let w = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+        let fn_ = [
+            u[1] * w[2] - u[2] * w[1],
+            u[2] * w[0] - u[0] * w[2],
+            u[0] * w[1] - u[1] * w[0],
+        ];
+        for &i in f {
+            for a in 0..3 {
+                n[i as usize][a] += fn_[a];
+            }
+        }
+    }
+    n.into_iter()
+        .map(|v| {
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            if l > 0.0 { v.map(|x| x / l) } else { v }
+        })
+        .collect()
+}
+
+/// Per frame, the depth (camera z) of its cloud at every pixel of the silhouette's image
+/// (NaN = no reading), by projecting the cloud's points back with K.
+fn depth_image(cloud: &PointCloud, sil: &FrameSilhouette) -> Vec<f64> {
+    let (w, h) = (sil.mask.width, sil.mask.height);
+    let k = &sil.k;
+    let mut d = vec![f64::NAN; w * h];
+    for q in &cloud.positions {
+        if !(q.iter().all(|v| v.is_finite()) && q[2] > 0.0) {
+            continue;
+        }
+        let u = (k[0][0] * q[0] + k[0][1] * q[1]) / q[2] + k[0][2];
+        let v = k[1][1] * q[1] / q[2] + k[1][2];
+        let (ui, vi) = ((u + 0.5).floor(), (v + 0.5).floor());
+        if ui < 0.0 || vi < 0.0 || ui >= w as f64 || vi >= h as f64 {
+            continue;
+        }
+        let i = vi as usize * w + ui as usize;
+        if d[i].is_nan() || q[2] < d[i] {
+            d[i] = q[2];
+        }
+    }
+    d
+}
+
+/// Positions and outward normals of the hull vertices no depth reading saw, and the report.
+type HullSamples = (Vec<[f64; 3]>, Vec<[f64; 3]>, HullReport);
+
+/// [`HullFill`]: the visual hull under the registered poses, and the hull vertices (with
+/// outward normals) that no frame's depth saw.
+fn hull_fill(
+    frames: &[RgbdFrame],
+    sil: &[&FrameSilhouette],
+    poses: &[Transform],
+    merged: &PointCloud,
+    fill: &HullFill,
+) -> Result<HullSamples> {
+    if !(fill.seen_tolerance.is_finite() && fill.seen_tolerance >= 0.0) {
+        return Err(Error::InvalidParameter(format!(
+            "RGB-D hull fill: seen_tolerance must be finite and >= 0, got {}",
+            fill.seen_tolerance
+        )));
+    }
+    // Object → camera k, and P_k = K·[R | t].
+    let to_cam: Vec<Transform> = poses.iter().map(invert_rigid).collect();
+    let cams: Vec<Projection> = sil
+        .iter()
+        .zip(&to_cam)
+        .map(|(s, t)| {
+            std::array::from_fn(|i| {
+                std::array::from_fn(|j| (0..3).map(|m| s.k[i][m] * t[m][j]).sum())
+            })
+        })
+        .collect();
+    let masks: Vec<Mask> = sil.iter().map(|s| s.mask.clone()).collect();
+    // The box: the merged cloud's bounds, padded by a quarter of its largest extent on every
+    // side (the unseen cap lies beyond the seen points).
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for q in &merged.positions {
+        for a in 0..3 {
+            lo[a] = lo[a].min(q[a]);
+            hi[a] = hi[a].max(q[a]);
+        }
+    }
+    let pad = 0.25 * (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
+    let hull = hull_level_set(
+        &masks,
+        &cams,
+        &HullParams {
+            resolution: fill.resolution,
+            bbox: Some((lo.map(|x| x - pad), hi.map(|x| x + pad))),
+        },
+    )?;
+    drop(masks);
+    let normals = vertex_normals(&hull);
+    let depths: Vec<Vec<f64>> = frames
+        .par_iter()
+        .zip(sil)
+        .map(|(f, s)| depth_image(&f.cloud, s))
+        .collect();
+    let tol = fill.seen_tolerance;
+    let unseen: Vec<usize> = (0..hull.vertices.len())
+        .into_par_iter()
+        .filter(|&i| {
+            let x = hull.vertices[i];
+            !sil.iter().zip(&to_cam).zip(&depths).any(|((s, t), d)| {
+                let c = transform_point(t, &x);
+                if c[2] <= 0.0 {
+                    return false;
+                }
+                let u = (s.k[0][0] * c[0] + s.k[0][1] * c[1]) / c[2] + s.k[0][2];
+                let v = s.k[1][1] * c[1] / c[2] + s.k[1][2];
+                let (ui, vi) = ((u + 0.5).floor(), (v + 0.5).floor());
+                let (w, h) = (s.mask.width, s.mask.height);
+                if ui < 0.0 || vi < 0.0 || ui >= w as f64 || vi >= h as f64 {
+                    return false;
+                }
+                let z = d[vi as usize * w + ui as usize];
+                z >= c[2] - tol
+            })
+        })
+        .collect();
+    let report = HullReport {
+        hull_volume: hull.volume(),
+        hull_vertices: hull.vertices.len(),
+        added: unseen.len(),
+    };
+    Ok((
+        unseen.iter().map(|&i| hull.vertices[i]).collect(),
+        unseen.iter().map(|&i| normals[i]).collect(),
+        report,
+    ))
 }
 
 /// The connected component (by shared vertices) with the most faces, compacted.
@@ -912,6 +1168,9 @@ pub struct ScanDir {
     pub true_volume: Option<f64>,
     /// The cloud files read, in order.
     pub files: Vec<PathBuf>,
+    /// Why the frames carry no silhouettes, when they do not (no colour images listed, or one
+    /// that could not be keyed): the hull fill is then off.
+    pub silhouette_note: Option<String>,
 }
 
 fn json_err(path: &Path, detail: String) -> Error {
@@ -967,9 +1226,21 @@ pub fn read_scan_dir(dir: &Path) -> Result<ScanDir> {
         let list = rgbd["frames"]
             .as_array()
             .ok_or_else(|| json_err(&json_path, "rgbd.frames is not a list".into()))?;
+        let kmat = json_k(&rgbd["camera"]["k"]);
         let mut frames = Vec::with_capacity(list.len());
         let mut files = Vec::with_capacity(list.len());
+        let mut colors = Vec::with_capacity(list.len());
         for (k, f) in list.iter().enumerate() {
+            colors.push(
+                f["files"]
+                    .as_array()
+                    .and_then(|a| {
+                        a.iter()
+                            .filter_map(serde_json::Value::as_str)
+                            .find(|s| s.contains("color") && s.ends_with(".png"))
+                    })
+                    .map(|s| dir.join(s)),
+            );
             let angle = f["angle_deg"].as_f64();
             let name = f["files"]
                 .as_array()
@@ -986,6 +1257,7 @@ pub fn read_scan_dir(dir: &Path) -> Result<ScanDir> {
             frames.push(RgbdFrame {
                 cloud,
                 angle_deg: angle,
+                silhouette: None,
             });
             files.push(path);
         }
@@ -995,11 +1267,21 @@ pub fn read_scan_dir(dir: &Path) -> Result<ScanDir> {
                 detail: "no RGB-D frames listed".into(),
             });
         }
+        let silhouette_note = match attach_silhouettes(&mut frames, &colors, kmat) {
+            Ok(()) => None,
+            Err(note) => {
+                for f in &mut frames {
+                    f.silhouette = None;
+                }
+                Some(note)
+            }
+        };
         return Ok(ScanDir {
             frames,
             world_to_camera: Some(w2c),
             true_volume: v["true_volume_m3"].as_f64(),
             files,
+            silhouette_note,
         });
     }
     let sub = dir.join("rgbd");
@@ -1026,6 +1308,7 @@ pub fn read_scan_dir(dir: &Path) -> Result<ScanDir> {
             crate::io::read_cloud(p).map(|cloud| RgbdFrame {
                 cloud,
                 angle_deg: None,
+                silhouette: None,
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -1034,7 +1317,48 @@ pub fn read_scan_dir(dir: &Path) -> Result<ScanDir> {
         world_to_camera: None,
         true_volume: None,
         files: paths,
+        silhouette_note: Some("no turntable.json (no camera matrix)".into()),
     })
+}
+
+/// The camera matrix K from `turntable.json`, if it is a 3×3 matrix of numbers.
+fn json_k(v: &serde_json::Value) -> Option<[[f64; 3]; 3]> {
+    let mut k = [[0.0; 3]; 3];
+    for (i, row) in k.iter_mut().enumerate() {
+        for (j, x) in row.iter_mut().enumerate() {
+            *x = v.get(i)?.get(j)?.as_f64()?;
+        }
+    }
+    Some(k)
+}
+
+/// Keys every frame's colour image into its silhouette (in parallel); on the first failure,
+/// the reason (the frames then carry none).
+fn attach_silhouettes(
+    frames: &mut [RgbdFrame],
+    colors: &[Option<PathBuf>],
+    k: Option<[[f64; 3]; 3]>,
+) -> std::result::Result<(), String> {
+    let k = k.ok_or("turntable.json gives no rgbd.camera.k")?;
+    let sil: Vec<FrameSilhouette> = colors
+        .par_iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let c = c
+                .as_ref()
+                .ok_or_else(|| format!("RGB-D frame {i} lists no colour image"))?;
+            let img = image::open(c)
+                .map_err(|e| format!("{}: {e}", c.display()))?
+                .to_rgb8();
+            let (w, h) = (img.width() as usize, img.height() as usize);
+            FrameSilhouette::from_color(img.as_raw(), w, h, k, &KeyParams::default())
+                .map_err(|e| format!("{}: not keyed ({e})", c.display()))
+        })
+        .collect::<std::result::Result<_, String>>()?;
+    for (f, s) in frames.iter_mut().zip(sil) {
+        f.silhouette = Some(s);
+    }
+    Ok(())
 }
 
 #[cfg(test)]
