@@ -5,7 +5,11 @@
 //! Oracle: the generator's per-point class and instance labels (carried through the voxel grid
 //! by majority). The assertions are properties any sound segmentation must have on these scenes:
 //! the R−G + Euclidean pipeline of seed 001 yields segments that are mostly apple and finds most
-//! apples; the seed-002 colour growing keeps apple segments pure; every method is deterministic.
+//! apples; the seed-002 colour growing keeps apple segments pure; PCL's RegionGrowingRGB with
+//! the tutorial's parameters (minimum cluster 600 points, region merging) misses no apple but
+//! puts most apples in a segment with another one, and a minimum cluster size of 50 splits them
+//! better; every method is deterministic. A control checks the scorer on partitions whose scores
+//! are known: the ground truth itself and the ground truth with two apples merged.
 
 use pomona::filter::{VoxelGrid, voxel_grid};
 use pomona::search::NeighborIndex;
@@ -65,8 +69,8 @@ fn synthetic_scenes_apple_purity_over_under_segmentation() {
         };
         let t = Instant::now();
         let pcl50 = region_growing_rgb(&cloud, &index, &p50).unwrap();
-        let s = score_instances(&pcl50.segmentation.labels, &gl, &gi, &sp).unwrap();
-        row("pcl-rgb (min 50)", &s, t.elapsed().as_secs_f64());
+        let s_pcl50 = score_instances(&pcl50.segmentation.labels, &gl, &gi, &sp).unwrap();
+        row("pcl-rgb (min 50)", &s_pcl50, t.elapsed().as_secs_f64());
 
         let t = Instant::now();
         let rgb =
@@ -97,6 +101,24 @@ fn synthetic_scenes_apple_purity_over_under_segmentation() {
 
         // Properties.
         assert!(s_rg.n_instances > 0, "seed {seed}: scene without apples");
+        // Measured (seeds 1, 2, 3): tutorial under-segmented 0.988, 0.804, 0.727, missed 0;
+        // minimum cluster 50: under-segmented 0.790, 0.393, 0.273.
+        assert!(
+            s_pcl.under_segmented >= 0.5,
+            "seed {seed}: pcl-rgb (tutorial) under-segments only {:.3} of apples",
+            s_pcl.under_segmented
+        );
+        assert!(
+            s_pcl.missed <= 0.05,
+            "seed {seed}: pcl-rgb (tutorial) misses {:.3} of apples",
+            s_pcl.missed
+        );
+        assert!(
+            s_pcl50.under_segmented < s_pcl.under_segmented,
+            "seed {seed}: pcl-rgb min 50 under-segments {:.3}, tutorial {:.3}",
+            s_pcl50.under_segmented,
+            s_pcl.under_segmented
+        );
         assert!(
             s_rg.apple_class_purity >= 0.75,
             "seed {seed}: R−G+Euclidean segments only {:.3} apple",
@@ -118,6 +140,66 @@ fn synthetic_scenes_apple_purity_over_under_segmentation() {
         assert_eq!(again, rgb);
         let again = region_growing_rgb(&cloud, &index, &RegionGrowingRgbParams::default()).unwrap();
         assert_eq!(again, pcl);
-        let _ = s_pcl;
     }
+}
+
+/// The scorer on partitions with known scores (seed-1 scene, 5 mm voxels, every instance
+/// scored): the ground-truth partition (each apple instance one segment, each other class one
+/// segment, apple-class points without an instance unassigned) has purity 1 and no over-, under-segmentation or misses; merging the two largest
+/// apples into one segment makes exactly those two under-segmented and lowers the purity.
+#[test]
+fn scorer_control_ground_truth_and_two_merged_apples() {
+    let scene = orchard::generate(&OrchardParams::from_seed(1)).unwrap();
+    let cloud = voxel_grid(&scene.cloud, &VoxelGrid::new(0.005)).unwrap();
+    let gl = cloud.labels.clone().unwrap();
+    let gi = cloud.instances.clone().unwrap();
+    let sp = ScoreParams {
+        min_instance_points: 1,
+        ..Default::default()
+    };
+    let apple = |i: usize| gl[i] == sp.apple_label && gi[i] >= 0;
+    let max_inst = gi.iter().copied().max().unwrap_or(0).max(0);
+    let truth: Vec<i32> = (0..cloud.len())
+        .map(|i| {
+            if apple(i) {
+                gi[i]
+            } else if gl[i] == sp.apple_label {
+                -1 // apple class without an instance: unassigned
+            } else {
+                max_inst + 1 + gl[i].max(0)
+            }
+        })
+        .collect();
+    let s = score_instances(&truth, &gl, &gi, &sp).unwrap();
+    println!("ground truth: {s:?}");
+    assert!(s.n_instances >= 2, "need two apples, got {}", s.n_instances);
+    assert_eq!(s.apple_purity, 1.0);
+    assert_eq!(s.apple_class_purity, 1.0);
+    assert_eq!(s.over_segmented, 0.0);
+    assert_eq!(s.under_segmented, 0.0);
+    assert_eq!(s.missed, 0.0);
+    assert_eq!(s.mean_coverage, 1.0);
+
+    // The two largest apple instances.
+    let mut size = std::collections::BTreeMap::<i32, usize>::new();
+    for i in (0..cloud.len()).filter(|&i| apple(i)) {
+        *size.entry(gi[i]).or_default() += 1;
+    }
+    let mut by_size: Vec<(usize, i32)> = size.iter().map(|(&g, &c)| (c, g)).collect();
+    by_size.sort_unstable_by(|a, b| b.cmp(a));
+    let (a, b) = (by_size[0].1, by_size[1].1);
+    let merged: Vec<i32> = truth.iter().map(|&l| if l == b { a } else { l }).collect();
+    let m = score_instances(&merged, &gl, &gi, &sp).unwrap();
+    println!("apples {a} and {b} merged: {m:?}");
+    let two = 2.0 / m.n_instances as f64;
+    assert!(
+        (m.under_segmented - two).abs() < 1e-12,
+        "under-segmented {} for two merged apples of {}",
+        m.under_segmented,
+        m.n_instances
+    );
+    assert!(m.under_segmented > 0.0);
+    assert!(m.apple_purity < 1.0, "purity {}", m.apple_purity);
+    assert_eq!(m.over_segmented, 0.0);
+    assert_eq!(m.missed, 0.0);
 }
