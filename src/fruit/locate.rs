@@ -7,6 +7,13 @@
 //! `pipeline::fruits` module). Clustering is PCL's Euclidean cluster extraction (§3.4) over the
 //! fruit points only, with its own neighbour index (the fruit points are a small part of a scan).
 //!
+//! Every sphere the extraction proposes must pass a line-of-sight test against the whole scan
+//! ([`LocateParams::see_through`], [`SightIndex`]): a fruit is solid, so the sensor cannot
+//! have seen points behind its front surface. On a colour-thresholded orchard scan most
+//! candidate spheres are fitted to leaves and twigs and fail it. A cluster that merged an apple
+//! with leaves is large, so the §10.4 rule n_min = 0.2·|cluster| is capped
+//! ([`MultiSphereParams::min_inlier_fraction_cap`], 40 here) or the apple is never extracted.
+//!
 //! After RANSAC, each fruit is refitted once more with a noise-adaptive shell
 //! ([`LocateParams::adaptive_shell`]): the RANSAC threshold τ suits a sensor whose noise is
 //! below τ, but a Kinect's depth noise grows with the square of the range (σ ≈ 6 mm at 2 m), and
@@ -17,11 +24,11 @@
 
 use rayon::prelude::*;
 
-use super::multi::{FruitSphere, MultiSphereParams, extract_spheres};
+use super::multi::{FruitSphere, MultiSphereParams, extract_spheres_with};
 use super::ransac::inliers_of;
 use super::ray_fit::{RayNoiseParams, SpheroidParams, fit_ray_weighted, fit_spheroid_ray_weighted};
 use super::sphere::{Sphere, fit_geometric};
-use super::visibility::{VisibilityParams, visible_fraction};
+use super::visibility::{SeeThroughParams, SightIndex, VisibilityParams, visible_fraction};
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::search::NeighborIndex;
@@ -51,6 +58,12 @@ pub struct LocateParams {
     /// `Some(SpheroidParams::default())`: apples are oblate, and a sphere fitted to one
     /// underestimates the caliper radius (by 1.8 mm on the synthetic Fuji shapes).
     pub spheroid: Option<SpheroidParams>,
+    /// Line-of-sight test of every extracted sphere against all the scan points
+    /// ([`SightIndex`]): a fruit is solid, so no point can have been seen behind its front
+    /// surface. Rejects spheres fitted to leaves, twigs and concave patches. Valid for a scan
+    /// from the one `viewpoint` given to [`locate_fruits`] (a depth image); set `None` for a
+    /// cloud merged from several viewpoints. Default `Some(default)`.
+    pub see_through: Option<SeeThroughParams>,
 }
 
 impl Default for LocateParams {
@@ -58,6 +71,7 @@ impl Default for LocateParams {
         LocateParams {
             spheres: MultiSphereParams {
                 min_inliers: 20,
+                min_inlier_fraction_cap: 40,
                 ..MultiSphereParams::default()
             },
             clusters: EuclideanParams {
@@ -70,6 +84,7 @@ impl Default for LocateParams {
             visibility: VisibilityParams::default(),
             ray_fit: Some(RayNoiseParams::default()),
             spheroid: Some(SpheroidParams::default()),
+            see_through: Some(SeeThroughParams::default()),
         }
     }
 }
@@ -217,7 +232,16 @@ pub fn locate_fruits(
             "adaptive_shell must be positive, got {k}"
         )));
     }
-    let found = extract_spheres(points, clusters, &params.spheres)?;
+    let found = match &params.see_through {
+        Some(st) => {
+            st.validate()?;
+            let sight = SightIndex::new(points, viewpoint, st.cell);
+            extract_spheres_with(points, clusters, &params.spheres, &|s, n| {
+                sight.accepts(s, n, st)
+            })?
+        }
+        None => extract_spheres_with(points, clusters, &params.spheres, &|_, _| true)?,
+    };
     // Each fruit's refit is independent: in parallel, collected in order (deterministic).
     let fruits = found
         .fruits

@@ -21,7 +21,10 @@ pub mod visibility;
 
 pub use evaluate::{AppleMatch, match_spheres};
 pub use locate::{LocateParams, LocatedFruit, cluster_points, color_fruit_points, locate_fruits};
-pub use multi::{FruitSphere, MultiSphereParams, MultiSphereResult, extract_spheres};
+pub use multi::{
+    AcceptSphere, FruitSphere, MultiSphereParams, MultiSphereResult, extract_spheres,
+    extract_spheres_with,
+};
 pub use ransac::{
     RansacParams, Score, SphereFit, inliers_of, iterations_for, ransac_sphere, ransac_sphere_subset,
 };
@@ -29,4 +32,4 @@ pub use ray_fit::{
     RayFit, RayNoiseParams, Spheroid, SpheroidParams, fit_ray_weighted, fit_spheroid_ray_weighted,
 };
 pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
-pub use visibility::{VisibilityParams, visible_fraction};
+pub use visibility::{SeeThroughParams, SightIndex, VisibilityParams, visible_fraction};

@@ -26,6 +26,11 @@ pub struct MultiSphereParams {
     pub min_inliers: usize,
     /// Minimum inlier count as a fraction of the cluster size. Default 0.2.
     pub min_inlier_fraction: f64,
+    /// The fraction rule asks for at most this many inliers (`usize::MAX`: no cap, §10.4). A
+    /// cluster that merged an apple with leaves or other apples is large, and 0.2 of it can
+    /// exceed the apple's own point count, so the apple is never extracted. Default
+    /// `usize::MAX`.
+    pub min_inlier_fraction_cap: usize,
     /// At most this many spheres per cluster (M_max). Default 20.
     pub max_spheres_per_cluster: usize,
     /// Support removed after each sphere: points within this many τ of it. Default 2.
@@ -41,6 +46,7 @@ impl Default for MultiSphereParams {
             ransac: RansacParams::default(),
             min_inliers: 50,
             min_inlier_fraction: 0.2,
+            min_inlier_fraction_cap: usize::MAX,
             max_spheres_per_cluster: 20,
             removal_factor: 2.0,
             merge_factor: 0.5,
@@ -110,16 +116,24 @@ impl MultiSphereParams {
     }
 }
 
+/// A test every extracted sphere must pass (sphere, inlier count) to be kept as a fruit; a
+/// rejected sphere's support shell is still removed, so the extraction goes on past it.
+pub type AcceptSphere<'a> = &'a (dyn Fn(&Sphere, usize) -> bool + Sync);
+
 /// Iterative extraction inside one cluster.
 fn extract_cluster(
     points: &[[f64; 3]],
     cluster_index: usize,
     cluster: &[usize],
     params: &MultiSphereParams,
+    accept: AcceptSphere<'_>,
 ) -> Result<Vec<FruitSphere>> {
     let n_min = params
         .min_inliers
-        .max((params.min_inlier_fraction * cluster.len() as f64).ceil() as usize)
+        .max(
+            ((params.min_inlier_fraction * cluster.len() as f64).ceil() as usize)
+                .min(params.min_inlier_fraction_cap),
+        )
         .max(5);
     let mut remaining: Vec<usize> = cluster.to_vec();
     let mut found = Vec::new();
@@ -148,6 +162,9 @@ fn extract_cluster(
         let mut remove = shell;
         remove.sort_unstable();
         remaining.retain(|i| remove.binary_search(i).is_err());
+        if !accept(&sphere, inliers.len()) {
+            continue;
+        }
         found.push(FruitSphere {
             sphere,
             inliers,
@@ -234,13 +251,33 @@ pub fn extract_spheres(
     clusters: &[Vec<usize>],
     params: &MultiSphereParams,
 ) -> Result<MultiSphereResult> {
+    extract_spheres_with(points, clusters, params, &|_, _| true)
+}
+
+/// [`extract_spheres`] keeping only the spheres that pass `accept` (called with the RANSAC
+/// sphere and its inlier count, before the merge). Rejected spheres still take their support
+/// shell out of the cluster and count as an extraction round.
+pub fn extract_spheres_with(
+    points: &[[f64; 3]],
+    clusters: &[Vec<usize>],
+    params: &MultiSphereParams,
+    accept: AcceptSphere<'_>,
+) -> Result<MultiSphereResult> {
     params.validate()?;
-    let per_cluster: Vec<Vec<FruitSphere>> = clusters
+    // Largest clusters first, so that rayon does not leave the biggest one for last.
+    let mut by_size: Vec<usize> = (0..clusters.len()).collect();
+    by_size.sort_by_key(|&c| std::cmp::Reverse(clusters[c].len()));
+    let mut per_cluster: Vec<(usize, Vec<FruitSphere>)> = by_size
         .par_iter()
-        .enumerate()
-        .map(|(ci, c)| extract_cluster(points, ci, c, params))
+        .map(|&ci| {
+            Ok((
+                ci,
+                extract_cluster(points, ci, &clusters[ci], params, accept)?,
+            ))
+        })
         .collect::<Result<_>>()?;
-    let fruits: Vec<FruitSphere> = per_cluster.into_iter().flatten().collect();
+    per_cluster.sort_by_key(|(ci, _)| *ci);
+    let fruits: Vec<FruitSphere> = per_cluster.into_iter().flat_map(|(_, f)| f).collect();
     let (fruits, merges) = merge_split_fruits(points, fruits, params);
     Ok(MultiSphereResult { fruits, merges })
 }

@@ -121,6 +121,227 @@ pub fn visible_fraction(
     covered.iter().filter(|&&b| b).count() as f64 / covered.len() as f64
 }
 
+/// Settings of the line-of-sight test ([`SightIndex::seen_through`]): a fitted fruit is solid,
+/// so the sensor cannot have seen any point *behind* its front surface along a ray that crosses
+/// it. A sphere fitted to leaves, twigs or a concave patch has scan points inside or behind it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeeThroughParams {
+    /// The tested ball's radius as a fraction of the fruit's radius. It keeps the fruit's limb
+    /// (grazing dropout, flying pixels, a few millimetres of fit error) out of the test.
+    /// Default 0.5 (0.7 also rejected true apples whose RANSAC sphere is off by a few mm, on
+    /// the colour path of the fruits experiment's first two scenes).
+    pub shrink: f64,
+    /// Depth tolerance (metres) beyond the tested ball's entry point before a point counts as
+    /// seen through the fruit (the fruit's own noisy points lie in front of it). Default 0.01.
+    pub margin: f64,
+    /// A fruit is rejected when more than `max_fraction` × its inlier count (and more than
+    /// `min_allowed`) points were seen through it. Default 0.05.
+    pub max_fraction: f64,
+    /// Points seen through a fruit that are always tolerated (stray flying pixels). Default 3.
+    pub min_allowed: usize,
+    /// Angular cell size (radians) of the index. Default 0.005 (5 mm at 1 m).
+    pub cell: f64,
+}
+
+impl Default for SeeThroughParams {
+    fn default() -> Self {
+        SeeThroughParams {
+            shrink: 0.5,
+            margin: 0.01,
+            max_fraction: 0.05,
+            min_allowed: 3,
+            cell: 0.005,
+        }
+    }
+}
+
+impl SeeThroughParams {
+    /// Checks every parameter's domain.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        let ok = self.shrink > 0.0
+            && self.shrink <= 1.0
+            && self.margin.is_finite()
+            && self.margin >= 0.0
+            && self.max_fraction.is_finite()
+            && self.max_fraction >= 0.0
+            && self.cell.is_finite()
+            && self.cell > 1e-5;
+        if ok {
+            Ok(())
+        } else {
+            Err(crate::error::Error::InvalidParameter(format!(
+                "see-through test: shrink in (0, 1], margin and max_fraction >= 0, cell > 1e-5 rad; got {self:?}"
+            )))
+        }
+    }
+}
+
+/// Every point of a single-viewpoint scan binned by its viewing direction (azimuth about the
+/// viewing axis +z, elevation), so that the points whose rays cross a given sphere are found
+/// without scanning the cloud. Built once per scan; queries are read-only (shareable across
+/// threads). Only meaningful for a scan taken from one viewpoint (a depth image, a synthetic
+/// view); a merged multi-view cloud has points behind every fruit.
+#[derive(Debug, Clone)]
+pub struct SightIndex<'a> {
+    points: &'a [[f64; 3]],
+    viewpoint: [f64; 3],
+    cell: f64,
+    az0: f64,
+    el0: f64,
+    n_az: usize,
+    n_el: usize,
+    /// CSR offsets into `order`, one per cell plus one.
+    start: Vec<u32>,
+    order: Vec<u32>,
+}
+
+fn direction(p: &[f64; 3], v: [f64; 3]) -> Option<(f64, f64)> {
+    let d = [p[0] - v[0], p[1] - v[1], p[2] - v[2]];
+    let n = dot(d, d).sqrt();
+    (n > 0.0 && n.is_finite()).then(|| (d[0].atan2(d[2]), (d[1] / n).clamp(-1.0, 1.0).asin()))
+}
+
+impl<'a> SightIndex<'a> {
+    /// Bins every finite point of `points` seen from `viewpoint` into cells of `cell` radians.
+    pub fn new(points: &'a [[f64; 3]], viewpoint: [f64; 3], cell: f64) -> SightIndex<'a> {
+        let cell = if cell.is_finite() && cell > 1e-5 {
+            cell
+        } else {
+            0.005
+        };
+        let dirs: Vec<Option<(f64, f64)>> =
+            points.iter().map(|p| direction(p, viewpoint)).collect();
+        let (mut az0, mut az1, mut el0, mut el1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for &(a, e) in dirs.iter().flatten() {
+            az0 = az0.min(a);
+            az1 = az1.max(a);
+            el0 = el0.min(e);
+            el1 = el1.max(e);
+        }
+        if az0 > az1 {
+            return SightIndex {
+                points,
+                viewpoint,
+                cell,
+                az0: 0.0,
+                el0: 0.0,
+                n_az: 0,
+                n_el: 0,
+                start: vec![0],
+                order: Vec::new(),
+            };
+        }
+        let n_az = ((az1 - az0) / cell) as usize + 1;
+        let n_el = ((el1 - el0) / cell) as usize + 1;
+        let cell_of = |a: f64, e: f64| {
+            let i = (((a - az0) / cell) as usize).min(n_az - 1);
+            let j = (((e - el0) / cell) as usize).min(n_el - 1);
+            j * n_az + i
+        };
+        let mut start = vec![0u32; n_az * n_el + 1];
+        for &(a, e) in dirs.iter().flatten() {
+            start[cell_of(a, e) + 1] += 1;
+        }
+        for k in 1..start.len() {
+            start[k] += start[k - 1];
+        }
+        let mut fill = start.clone();
+        let mut order = vec![0u32; start[start.len() - 1] as usize];
+        for (i, d) in dirs.iter().enumerate() {
+            if let Some((a, e)) = d {
+                let c = cell_of(*a, *e);
+                order[fill[c] as usize] = i as u32;
+                fill[c] += 1;
+            }
+        }
+        SightIndex {
+            points,
+            viewpoint,
+            cell,
+            az0,
+            el0,
+            n_az,
+            n_el,
+            start,
+            order,
+        }
+    }
+
+    /// How many scan points lie behind the front surface of the ball (centre `sphere.center`,
+    /// radius `shrink`·`sphere.radius`) by more than `margin`, along their own viewing ray: points
+    /// the sensor could not have seen if the fruit were there. 0 when the viewpoint is inside.
+    pub fn seen_through(&self, sphere: &Sphere, shrink: f64, margin: f64) -> usize {
+        let v = self.viewpoint;
+        let c = [
+            sphere.center[0] - v[0],
+            sphere.center[1] - v[1],
+            sphere.center[2] - v[2],
+        ];
+        let rs = shrink * sphere.radius;
+        let dist2 = dot(c, c);
+        if self.n_az == 0 || !(rs > 0.0) || dist2 <= rs * rs || !dist2.is_finite() {
+            return 0;
+        }
+        let dist = dist2.sqrt();
+        let Some((ca, ce)) = direction(&sphere.center, v) else {
+            return 0;
+        };
+        let alpha = (rs / dist).asin();
+        let e_lo = ce - alpha;
+        let e_hi = ce + alpha;
+        let cos_min = e_lo.abs().max(e_hi.abs()).min(1.5).cos().max(0.05);
+        let half_az = (alpha / cos_min).min(std::f64::consts::PI);
+        let bin = |x: f64, x0: f64, n: usize| -> usize {
+            let k = ((x - x0) / self.cell).floor();
+            if k > 0.0 { (k as usize).min(n - 1) } else { 0 }
+        };
+        let (i0, i1) = (
+            bin(ca - half_az, self.az0, self.n_az),
+            bin(ca + half_az, self.az0, self.n_az),
+        );
+        let (j0, j1) = (
+            bin(e_lo, self.el0, self.n_el),
+            bin(e_hi, self.el0, self.n_el),
+        );
+        let mut count = 0;
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                let k = j * self.n_az + i;
+                for &q in &self.order[self.start[k] as usize..self.start[k + 1] as usize] {
+                    let p = &self.points[q as usize];
+                    let d = [p[0] - v[0], p[1] - v[1], p[2] - v[2]];
+                    let len = dot(d, d).sqrt();
+                    if len <= 0.0 {
+                        continue;
+                    }
+                    let t_ca = dot(d, c) / len;
+                    if t_ca <= 0.0 {
+                        continue;
+                    }
+                    let h2 = dist2 - t_ca * t_ca;
+                    if h2 >= rs * rs {
+                        continue;
+                    }
+                    let t_in = t_ca - (rs * rs - h2).sqrt();
+                    if len > t_in + margin {
+                        count += 1;
+                    }
+                }
+            }
+        }
+        count
+    }
+
+    /// True when the fruit passes the line-of-sight test of `params` with `inliers` supporting
+    /// points.
+    pub fn accepts(&self, sphere: &Sphere, inliers: usize, params: &SeeThroughParams) -> bool {
+        let allowed = (params.max_fraction * inliers as f64)
+            .floor()
+            .max(params.min_allowed as f64) as usize;
+        self.seen_through(sphere, params.shrink, params.margin) <= allowed
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -167,5 +388,38 @@ mod tests {
         assert_eq!(visible_fraction(&half, &[], &s, [0.0; 3], &p), 0.0);
         // Viewpoint inside the sphere.
         assert_eq!(visible_fraction(&half, &idx, &s, [0.0, 0.0, 1.0], &p), 0.0);
+    }
+
+    #[test]
+    fn points_behind_a_fruit_are_seen_through() {
+        let s = Sphere {
+            center: [0.0, 0.0, 1.0],
+            radius: 0.04,
+        };
+        let mut pts = hemisphere(&s, |_, _| true);
+        let own = pts.len();
+        // A leaf in front of the fruit and a wall far beside it are allowed.
+        pts.push([0.0, 0.0, 0.9]);
+        pts.push([0.2, 0.0, 1.5]);
+        let idx = SightIndex::new(&pts, [0.0; 3], 0.005);
+        let p = SeeThroughParams::default();
+        assert_eq!(idx.seen_through(&s, p.shrink, p.margin), 0);
+        assert!(idx.accepts(&s, own, &p));
+        // A wall straight behind it could not have been seen: 25 points through the fruit.
+        for a in 0..5 {
+            for b in 0..5 {
+                pts.push([(a as f64 - 2.0) * 0.005, (b as f64 - 2.0) * 0.005, 1.3]);
+            }
+        }
+        let idx = SightIndex::new(&pts, [0.0; 3], 0.005);
+        assert_eq!(idx.seen_through(&s, p.shrink, p.margin), 25);
+        assert!(!idx.accepts(&s, 100, &p));
+        // The far (concave) side of a sphere fitted to a patch is behind its front surface.
+        let back: Vec<[f64; 3]> = hemisphere(&s, |_, _| true)
+            .iter()
+            .map(|q| [q[0], q[1], 2.0 * s.center[2] - q[2]])
+            .collect();
+        let idx = SightIndex::new(&back, [0.0; 3], 0.005);
+        assert!(idx.seen_through(&s, p.shrink, p.margin) > back.len() / 3);
     }
 }
