@@ -120,19 +120,6 @@ fn ycb_partial_views_radius_vs_mesh_sphere() {
     let Some(shared) = common::shared_dir("ycb_partial_views_radius_vs_mesh_sphere") else {
         return;
     };
-    // These views carry isotropic N(0, σ) noise (oracles/c_ycb/meta.json), not a depth
-    // sensor's: the noise model of the ray-weighted refit is set accordingly (no growth with
-    // range, lateral = depth noise), and the viewpoint is each view's camera.
-    let params = LocateParams {
-        ray_fit: Some(pomona::fruit::RayNoiseParams {
-            depth_exponent: 0.0,
-            lateral_ratio: 1.0,
-            ..Default::default()
-        }),
-        // The reference is the mesh's best-fit sphere, so fit a sphere, not the apple spheroid.
-        spheroid: None,
-        ..LocateParams::default()
-    };
     let meta: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(shared.join("oracles/c_ycb/meta.json")).unwrap(),
     )
@@ -155,6 +142,29 @@ fn ycb_partial_views_radius_vs_mesh_sphere() {
                 let all: Vec<usize> = (0..cloud.len()).collect();
                 let cam = &meta["fruits"][fruit]["views"][format!("view{view}")]["camera"];
                 let viewpoint = [0, 1, 2].map(|k| cam[k].as_f64().unwrap());
+                // These views carry isotropic N(0, σ) noise (oracles/c_ycb/meta.json), not a
+                // depth sensor's: the noise model of the ray-weighted refit is set accordingly.
+                // With no growth with range (σ_d = 1), the lateral σ_l = ratio·ρ equals σ_d at
+                // the view's range ρ when ratio = 1/ρ (ρ varies by ±10 % across the fruit).
+                let np = cloud.len().max(1) as f64;
+                let rho = (0..3)
+                    .map(|k| {
+                        let m = cloud.positions.iter().map(|p| p[k]).sum::<f64>() / np;
+                        (m - viewpoint[k]).powi(2)
+                    })
+                    .sum::<f64>()
+                    .sqrt();
+                let params = LocateParams {
+                    ray_fit: Some(pomona::fruit::RayNoiseParams {
+                        depth_exponent: 0.0,
+                        lateral_ratio: 1.0 / rho,
+                        ..Default::default()
+                    }),
+                    // The reference is the mesh's best-fit sphere, so fit a sphere, not the
+                    // apple spheroid.
+                    spheroid: None,
+                    ..LocateParams::default()
+                };
                 let fruits = locate_fruits(&cloud.positions, &[all], viewpoint, &params).unwrap();
                 let best = fruits
                     .iter()
@@ -175,4 +185,66 @@ fn ycb_partial_views_radius_vs_mesh_sphere() {
     }
     eprintln!("{within_1mm}/{n} views within 1 mm; worst {worst:.2} mm");
     assert!(worst <= 2.5, "worst radius error {worst} mm");
+}
+
+/// Shared-gated measurement (`--ignored --nocapture`): the YCB radius errors of
+/// [`ycb_partial_views_radius_vs_mesh_sphere`] with the one-sided rejection of points inside
+/// the sphere at 3.5 (symmetric, the default), 2.5 and 2.0 σ̂.
+#[test]
+#[ignore]
+fn ycb_radius_vs_reject_inside() {
+    let Some(shared) = common::shared_dir("ycb_radius_vs_reject_inside") else {
+        return;
+    };
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(shared.join("oracles/c_ycb/meta.json")).unwrap(),
+    )
+    .unwrap();
+    for inside in [3.5, 2.5, 2.0] {
+        let mut line = String::new();
+        let (mut worst, mut ok) = (0.0f64, 0);
+        for fruit in ["apple", "orange"] {
+            let dir = shared.join("oracles/c_ycb").join(fruit);
+            let gt: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(dir.join("mesh_gt.json")).unwrap())
+                    .unwrap();
+            let gt_r = gt["lsq_sphere_area_weighted"]["geometric"]["radius"]
+                .as_f64()
+                .unwrap();
+            for view in 0..3 {
+                for noise in 1..=2 {
+                    let path = dir.join(format!("view{view}_noise{noise}mm.ply"));
+                    let cloud = pomona::io::read_cloud(&path).unwrap();
+                    let all: Vec<usize> = (0..cloud.len()).collect();
+                    let cam = &meta["fruits"][fruit]["views"][format!("view{view}")]["camera"];
+                    let vp = [0, 1, 2].map(|k| cam[k].as_f64().unwrap());
+                    let np = cloud.len().max(1) as f64;
+                    let rho = (0..3)
+                        .map(|k| {
+                            let m = cloud.positions.iter().map(|p| p[k]).sum::<f64>() / np;
+                            (m - vp[k]).powi(2)
+                        })
+                        .sum::<f64>()
+                        .sqrt();
+                    let params = LocateParams {
+                        ray_fit: Some(pomona::fruit::RayNoiseParams {
+                            depth_exponent: 0.0,
+                            lateral_ratio: 1.0 / rho,
+                            reject_inside: inside,
+                            ..Default::default()
+                        }),
+                        spheroid: None,
+                        ..LocateParams::default()
+                    };
+                    let fr = locate_fruits(&cloud.positions, &[all], vp, &params).unwrap();
+                    let b = fr.iter().max_by_key(|f| f.inliers.len()).expect("a fruit");
+                    let dr = (b.sphere.radius - gt_r) * 1e3;
+                    worst = worst.max(dr.abs());
+                    ok += usize::from(dr.abs() <= 1.0);
+                    line += &format!(" {dr:+.2}");
+                }
+            }
+        }
+        eprintln!("reject inside {inside}: {ok}/12 within 1 mm, worst {worst:.2} mm |{line}");
+    }
 }

@@ -11,15 +11,22 @@
 //! result is biased (measured in `experiments/fruits`: centre 4–8 mm towards the sensor, radius
 //! 3–5 mm small at 1.6–3 m on exact spheres with simulated noise).
 //!
-//! The fit here is the first-order maximum-likelihood (gradient-weighted, "Sampson") estimator:
-//! the orthogonal residual e_i = ‖p_i − c‖ − r has variance s_i² = σ_d²(n·u)² + σ_l²(1 − (n·u)²),
-//! with n the sphere normal at p_i and u the unit ray from the viewpoint. The scale σ₁ is not
-//! taken from a data sheet but estimated from the residuals (1.4826·MAD of e_i / s_i); only the
-//! *form* of the noise model (exponent γ, lateral-to-depth ratio) is a sensor parameter.
-//! Iteratively reweighted least squares: each round fixes the noise weights and Huber weights
-//! at the current sphere and solves the weighted problem by Gauss–Newton with a radius
-//! prior (optional); points beyond `reject`·σ̂ normalised residual get weight 0 (leaves and
-//! flying pixels in the same cluster).
+//! The fit here is the maximum-likelihood estimator under that noise: each point's residual is
+//! the Mahalanobis distance (σ_d along its pixel ray, σ_l across) from the point to the nearest
+//! point of the surface ([`RayResidual::Exact`], the default). On the cap that is the range error
+//! along the ray, linear in the noise, so the noise averages out; the first-order ("Sampson")
+//! residual ([`RayResidual::FirstOrder`]: e_i = ‖p_i − c‖ − r over its standard deviation
+//! s_i = √(σ_d²(n·u)² + σ_l²(1 − (n·u)²)), n the sphere normal at p_i, u the unit ray) adds a
+//! one-signed δ²·sin²θ/(2r) for a range error δ at incidence θ, and stays biased (measured in
+//! `tests/fit_bias.rs` on exact spheres under Kinect v2 noise at 1.8 m: centre −2.46 mm along
+//! the ray, radius −1.46 mm first-order; −0.45 / −0.20 mm exact). The scale σ₁ is not taken
+//! from a data sheet but estimated from the residuals (1.4826·MAD of the normalised residuals);
+//! only the *form* of the noise model (exponent γ, lateral-to-depth ratio) is a sensor
+//! parameter. Iteratively reweighted least squares: each round fixes the Huber weights at the
+//! current shape and takes a Gauss–Newton step (the exact residual's gradient is the one at
+//! the fixed nearest point, by the envelope theorem), with an optional radius prior; points
+//! beyond `reject`·σ̂ normalised residual get weight 0 (leaves and flying pixels in the same
+//! cluster).
 
 use super::sphere::Sphere;
 use nalgebra::{Matrix4, Vector4};
@@ -39,10 +46,16 @@ pub struct RayNoiseParams {
     pub huber: f64,
     /// Points whose normalised residual exceeds this many σ̂ get weight 0. Default 3.5.
     pub reject: f64,
+    /// Points *inside* the surface by more than this many σ̂ get weight 0 (and are not
+    /// inliers): a one-sided bound for fruit whose stalk cavity and calyx dip below the
+    /// convex shape. Default 3.5 (= `reject`, symmetric).
+    pub reject_inside: f64,
     /// IRLS rounds at most. Default 12.
     pub rounds: usize,
     /// Optional Gaussian radius prior (mean r₀, standard deviation σ_r), metres.
     pub radius_prior: Option<(f64, f64)>,
+    /// The sphere fit's residual. Default [`RayResidual::Exact`].
+    pub residual: RayResidual,
 }
 
 impl Default for RayNoiseParams {
@@ -52,8 +65,10 @@ impl Default for RayNoiseParams {
             lateral_ratio: 0.27,
             huber: 2.0,
             reject: 3.5,
+            reject_inside: 3.5,
             rounds: 12,
             radius_prior: None,
+            residual: RayResidual::Exact,
         }
     }
 }
@@ -65,7 +80,8 @@ pub struct RayFit {
     pub sphere: Sphere,
     /// Estimated depth noise at 1 m, σ̂₁ (metres).
     pub sigma_at_1m: f64,
-    /// Indices (into the points) with normalised residual below `reject`·σ̂, ascending.
+    /// Indices (into the points) with normalised residual within the rejection bounds
+    /// (`reject`·σ̂ outside, `reject_inside`·σ̂ inside), ascending.
     pub inliers: Vec<usize>,
 }
 
@@ -77,40 +93,186 @@ fn median(v: &mut [f64]) -> Option<f64> {
     Some(*v.select_nth_unstable_by(mid, f64::total_cmp).1)
 }
 
-/// Per-point (residual e, noise shape s/σ₁, unit normal n) at sphere `x` = (c, r).
-fn residuals(
-    pts: &[[f64; 3]],
-    rays: &[([f64; 3], f64)],
-    x: &Vector4<f64>,
-    p: &RayNoiseParams,
-) -> Vec<(f64, f64, [f64; 3])> {
-    pts.iter()
-        .zip(rays)
-        .map(|(q, (u, rho))| {
-            let d = [q[0] - x[0], q[1] - x[1], q[2] - x[2]];
-            let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-12);
-            let n = [d[0] / dist, d[1] / dist, d[2] / dist];
-            let cos = n[0] * u[0] + n[1] * u[1] + n[2] * u[2];
-            let sd = rho.powf(p.depth_exponent);
-            let sl = p.lateral_ratio * rho;
-            let s = (sd * sd * cos * cos + sl * sl * (1.0 - cos * cos))
-                .sqrt()
-                .max(1e-12);
-            (dist - x[3], s, n)
-        })
-        .collect()
+/// How [`fit_ray_weighted`] measures a point's misfit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RayResidual {
+    /// First-order (Sampson): the radial residual ‖p − c‖ − r divided by the noise projected
+    /// on the radial normal. Cheap, but a range error δ on a point seen at incidence θ adds
+    /// δ²·sin²θ/(2r) to it, a one-signed term that near the limb is as large as the noise
+    /// itself at 2 m, so the noise no longer averages out.
+    FirstOrder,
+    /// Exact: the Mahalanobis distance, under the anisotropic noise (σ_d along the pixel ray,
+    /// σ_l across it), from the point to the nearest point of the sphere. On the cap it is the
+    /// range error along the ray (linear in the noise, so unbiased); near the limb it bends
+    /// over to the lateral miss distance, so rays that graze or miss the current sphere keep
+    /// a continuous residual. Found per point as the distance to an ellipse in the plane of
+    /// the ray and the centre.
+    Exact,
 }
 
-/// Huber weight of a residual `t` noise-sigmas long, zero beyond the rejection bound: the
-/// robust loss both ray-weighted fits share.
-fn robust_weight(t: f64, params: &RayNoiseParams) -> f64 {
-    if t > params.reject {
+/// Distance from (y0, y1) ≥ 0 to the ellipse x0²/e0² + x1²/e1² = 1 with e0 ≥ e1 > 0, and the
+/// nearest point (Eberly, "Distance from a point to an ellipse"), the root found by Newton's
+/// method from the left (the secular function is convex and decreasing there, so the iterates
+/// rise monotonically to the root).
+fn point_ellipse(e0: f64, e1: f64, y0: f64, y1: f64) -> (f64, f64, f64) {
+    if y1 > 0.0 {
+        if y0 > 0.0 {
+            let (z0, z1) = (y0 / e0, y1 / e1);
+            let g = z0 * z0 + z1 * z1 - 1.0;
+            if g == 0.0 {
+                return (0.0, y0, y1);
+            }
+            let r0 = (e0 / e1) * (e0 / e1);
+            let n0 = r0 * z0;
+            let hi = if g < 0.0 { 0.0 } else { n0.hypot(z1) - 1.0 };
+            let mut s = z1 - 1.0;
+            for _ in 0..80 {
+                let (a, b) = (n0 / (s + r0), z1 / (s + 1.0));
+                let f = a * a + b * b - 1.0;
+                if f <= 0.0 {
+                    break;
+                }
+                let df = -2.0 * (a * a / (s + r0) + b * b / (s + 1.0));
+                let next = (s - f / df).min(hi);
+                // Also stops on NaN.
+                if next.partial_cmp(&s) != Some(std::cmp::Ordering::Greater) {
+                    break;
+                }
+                let done = next - s <= 1e-13 * (1.0 + s.abs());
+                s = next;
+                if done {
+                    break;
+                }
+            }
+            let x0 = r0 * y0 / (s + r0);
+            let x1 = y1 / (s + 1.0);
+            ((x0 - y0).hypot(x1 - y1), x0, x1)
+        } else {
+            (((y1 - e1).abs()), 0.0, e1)
+        }
+    } else {
+        let (num, den) = (e0 * y0, e0 * e0 - e1 * e1);
+        if num < den {
+            let t = num / den;
+            let (x0, x1) = (e0 * t, e1 * (1.0 - t * t).max(0.0).sqrt());
+            ((x0 - y0).hypot(x1), x0, x1)
+        } else {
+            ((y0 - e0).abs(), e0, 0.0)
+        }
+    }
+}
+
+/// The signed Mahalanobis distance (negative inside) from the point `q` to the sphere (`c`,
+/// `r`) under noise `sd` along the unit direction `u` and `sl` across it, with the nearest
+/// surface point's unit normal and that point relative to `c`. All three lie in the plane of
+/// the line (q, u) and the centre, where the sphere is an ellipse once the noise is whitened.
+#[inline]
+fn sphere_distance(
+    q: &[f64; 3],
+    u: &[f64; 3],
+    sd: f64,
+    sl: f64,
+    c: &[f64; 3],
+    r: f64,
+) -> (f64, [f64; 3], [f64; 3]) {
+    // Axis X from the centre towards the line (−ê), axis Y along u. The point sits at
+    // (d, q·u − c·u) from the centre.
+    let w = [c[0] - q[0], c[1] - q[1], c[2] - q[2]];
+    let wa = w[0] * u[0] + w[1] * u[1] + w[2] * u[2];
+    let cp = [w[0] - wa * u[0], w[1] - wa * u[1], w[2] - wa * u[2]];
+    let d = (cp[0] * cp[0] + cp[1] * cp[1] + cp[2] * cp[2]).sqrt();
+    let e = if d > 1e-12 * r.max(1e-12) {
+        [cp[0] / d, cp[1] / d, cp[2] / d]
+    } else {
+        perp_basis(*u).0
+    };
+    let yy = -wa;
+    // Normalised coordinates: the sphere is the ellipse with semi-axes r/σ_l, r/σ_d.
+    let (ax, ay) = (r / sl, r / sd);
+    let (px, py) = (d / sl, yy.abs() / sd);
+    let (dist, fx, fy) = if ax >= ay {
+        point_ellipse(ax, ay, px, py)
+    } else {
+        let (dd, f1, f0) = point_ellipse(ay, ax, py, px);
+        (dd, f0, f1)
+    };
+    let inside = (px / ax).powi(2) + (py / ay).powi(2) < 1.0;
+    // Foot point back in metres, relative to the centre, and its normal.
+    let (xs, ys) = (fx * sl, fy.copysign(yy) * sd);
+    let foot = [
+        -xs * e[0] + ys * u[0],
+        -xs * e[1] + ys * u[1],
+        -xs * e[2] + ys * u[2],
+    ];
+    let mn = (foot[0] * foot[0] + foot[1] * foot[1] + foot[2] * foot[2])
+        .sqrt()
+        .max(1e-300);
+    let m = [foot[0] / mn, foot[1] / mn, foot[2] / mn];
+    (if inside { -dist } else { dist }, m, foot)
+}
+
+/// The noise σ_d along the ray and σ_l across it of a point at range `rho` (units of σ₁).
+#[inline]
+fn noise_at(rho: f64, p: &RayNoiseParams) -> (f64, f64) {
+    let sd = rho.powf(p.depth_exponent).max(1e-12);
+    (sd, (p.lateral_ratio * rho).max(1e-6 * sd))
+}
+
+/// Per point: the normalised residual (units of σ₁) and its Jacobian with respect to
+/// `x` = (c, r), for the point `q` (relative to the viewpoint) on the unit ray `u` at range
+/// `rho`.
+#[inline]
+fn residual(
+    q: &[f64; 3],
+    u: &[f64; 3],
+    rho: f64,
+    x: &Vector4<f64>,
+    p: &RayNoiseParams,
+) -> (f64, Vector4<f64>) {
+    let (sd, sl) = noise_at(rho, p);
+    // Noise of a residual measured along the unit normal n: √(σ_d²(n·u)² + σ_l²(1 − (n·u)²)).
+    let shape = |n: &[f64; 3]| {
+        let cos = n[0] * u[0] + n[1] * u[1] + n[2] * u[2];
+        (sd * sd * cos * cos + sl * sl * (1.0 - cos * cos))
+            .sqrt()
+            .max(1e-12)
+    };
+    let jac = |n: &[f64; 3], s: f64| Vector4::new(-n[0] / s, -n[1] / s, -n[2] / s, -1.0 / s);
+    let c = [x[0], x[1], x[2]];
+    let r = x[3];
+    match p.residual {
+        RayResidual::FirstOrder => {
+            let d = [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
+            let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-12);
+            let n = [d[0] / dist, d[1] / dist, d[2] / dist];
+            let s = shape(&n);
+            ((dist - r) / s, jac(&n, s))
+        }
+        RayResidual::Exact => {
+            let (z, m, _) = sphere_distance(q, u, sd, sl, &c, r);
+            // Envelope theorem: the distance's gradient is the one at the fixed foot point,
+            // −[m, 1]/√(mᵀΣm).
+            (z, jac(&m, shape(&m)))
+        }
+    }
+}
+
+/// Huber weight of a signed residual `z` noise-sigmas long (negative inside), zero beyond the
+/// rejection bounds: the robust loss both ray-weighted fits share.
+fn robust_weight(z: f64, params: &RayNoiseParams) -> f64 {
+    let t = z.abs();
+    if !kept(z, params) {
         0.0
     } else if t > params.huber {
         params.huber / t
     } else {
         1.0
     }
+}
+
+/// Whether a signed normalised residual `z` (units of σ̂) lies within the rejection bounds.
+fn kept(z: f64, params: &RayNoiseParams) -> bool {
+    z < params.reject && z > -params.reject_inside
 }
 
 /// A unit viewing direction and the range along it.
@@ -165,11 +327,16 @@ pub fn fit_ray_weighted(
         init.center[2] - viewpoint[2],
         init.radius,
     );
+    let eval = |x: &Vector4<f64>| -> Vec<(f64, Vector4<f64>)> {
+        pts.iter()
+            .zip(&rays)
+            .map(|(q, (u, rho))| residual(q, u, *rho, x, params))
+            .collect()
+    };
     let mut sigma = f64::NAN;
     for _round in 0..params.rounds.max(1) {
-        let res = residuals(&pts, &rays, &x, params);
-        let mut z: Vec<f64> = res.iter().map(|(e, s, _)| e / s).collect();
-        let mut zabs: Vec<f64> = z.iter().map(|v| v.abs()).collect();
+        let res = eval(&x);
+        let mut zabs: Vec<f64> = res.iter().map(|(z, _)| z.abs()).collect();
         sigma = 1.4826 * median(&mut zabs)?;
         if !(sigma > 0.0 && sigma.is_finite()) {
             break;
@@ -177,25 +344,27 @@ pub fn fit_ray_weighted(
         // Weighted Gauss–Newton step with weights fixed at the current sphere.
         let mut jtj = Matrix4::<f64>::zeros();
         let mut jte = Vector4::<f64>::zeros();
-        for ((e, s, n), zi) in res.iter().zip(z.iter_mut()) {
-            let w_rob = robust_weight((*zi / sigma).abs(), params);
-            if w_rob == 0.0 {
+        for (z, j) in &res {
+            let w = robust_weight(z / sigma, params);
+            if w == 0.0 {
                 continue;
             }
-            let w = w_rob / (s * s);
-            // J = ∂e/∂(c, r) = [−n, −1].
-            let j = Vector4::new(-n[0], -n[1], -n[2], -1.0);
             jtj += w * j * j.transpose();
-            jte += w * j * *e;
+            jte += w * j * *z;
         }
         if let Some((r0, sr)) = params.radius_prior {
             // The prior in the same units as the data term: residual (r − r₀)/σ_r against
-            // data residuals e/(σ̂·s).
+            // data residuals z/σ̂.
             let w = 1.0 / (sr * sr) * (sigma * sigma);
             jtj[(3, 3)] += w;
             jte[3] += w * (x[3] - r0);
         }
-        let delta = jtj.cholesky()?.solve(&(-jte));
+        let mut delta = jtj.cholesky()?.solve(&(-jte));
+        // A step may not shrink the radius below a tenth of itself (the exact residual is
+        // strongly curved where rays graze the sphere).
+        if x[3] + delta[3] < 0.1 * x[3] {
+            delta *= 0.9 * x[3] / (-delta[3]);
+        }
         x += delta;
         if !x.iter().all(|v| v.is_finite()) || x[3] <= 0.0 {
             return None;
@@ -204,15 +373,14 @@ pub fn fit_ray_weighted(
             break;
         }
     }
-    let res = residuals(&pts, &rays, &x, params);
+    let res = eval(&x);
     let sigma_ok = sigma.is_finite() && sigma > 0.0;
-    let inliers: Vec<usize> = idx
+    let mut inliers: Vec<usize> = idx
         .iter()
         .zip(&res)
-        .filter(|(_, (e, s, _))| !sigma_ok || (e / s).abs() < params.reject * sigma)
+        .filter(|(_, (z, _))| !sigma_ok || kept(z / sigma, params))
         .map(|(&i, _)| i)
         .collect();
-    let mut inliers = inliers;
     inliers.sort_unstable();
     let sphere = Sphere {
         center: [
@@ -256,6 +424,15 @@ pub struct SpheroidParams {
     /// Starting axis (unit, in the cloud's frame): fruit hang, so "up". Default `[0, −1, 0]`,
     /// the camera convention of depth sensors (y down in the image).
     pub up: [f64; 3],
+    /// Optional Gaussian prior on the axis' tilt from `up` (standard deviation, radians; sign
+    /// free). Without it, noise on a nearly round view can turn the axis towards the sensor,
+    /// and a flattened shape along the ray then moves the centre towards the sensor by up to
+    /// a − b: on exact spheres under Kinect v2 noise at 1.8 m (`tests/fit_bias.rs`) the centre
+    /// lands 1.5 mm towards the sensor without it, 0.35 mm with `Some(0.5)`. Default `None`:
+    /// on the synthetic orchard apples, whose axes point at their spur, `Some(0.5)` measured
+    /// worse (ground-truth apple points of scenes 0–3, 240 apples: mean position error
+    /// 4.89 mm against 4.66 mm without).
+    pub axis_prior: Option<f64>,
 }
 
 impl Default for SpheroidParams {
@@ -264,6 +441,7 @@ impl Default for SpheroidParams {
             flatten_prior: (0.956, 0.05),
             flatten_bounds: (0.75, 1.0),
             up: [0.0, -1.0, 0.0],
+            axis_prior: None,
         }
     }
 }
@@ -311,12 +489,63 @@ fn spheroid_residual(q: &[f64; 3], c: [f64; 3], a: f64, b: f64, m: [f64; 3]) -> 
     (f / gn, [g[0] / gn, g[1] / gn, g[2] / gn])
 }
 
+/// The implicit spheroid F(x) = |x⊥|²/a² + h²/b² − 1 (h = (x − c)·m) at `x` and its gradient.
+#[inline]
+fn spheroid_implicit(x: &[f64; 3], c: [f64; 3], a: f64, b: f64, m: [f64; 3]) -> (f64, [f64; 3]) {
+    let d = [x[0] - c[0], x[1] - c[1], x[2] - c[2]];
+    let h = d[0] * m[0] + d[1] * m[1] + d[2] * m[2];
+    let p = [d[0] - h * m[0], d[1] - h * m[1], d[2] - h * m[2]];
+    let (ia, ib) = (1.0 / (a * a), 1.0 / (b * b));
+    let f = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) * ia + h * h * ib - 1.0;
+    let g = [
+        2.0 * (p[0] * ia + h * m[0] * ib),
+        2.0 * (p[1] * ia + h * m[1] * ib),
+        2.0 * (p[2] * ia + h * m[2] * ib),
+    ];
+    (f, g)
+}
+
+/// The signed Mahalanobis distance from `q` (noise `sd` along the unit ray `u`, `sl` across)
+/// to the spheroid (c, a, b, m), and the nearest surface point. The stretch x ↦ c + S(x − c),
+/// S = I + (a/b − 1)·m mᵀ, maps the spheroid onto the sphere of radius a and the noise to
+/// σ_l²·S Sᵀ + (σ_d² − σ_l²)·(Su)(Su)ᵀ; the lateral part is taken as σ_l²·I (S Sᵀ differs from
+/// I by (a/b)² − 1 along the axis only, about 10 % of the small lateral variance at b/a =
+/// 0.95), which leaves the depth-along-the-ray structure [`sphere_distance`] solves exactly.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn spheroid_distance(
+    q: &[f64; 3],
+    u: &[f64; 3],
+    sd: f64,
+    sl: f64,
+    c: [f64; 3],
+    a: f64,
+    b: f64,
+    m: [f64; 3],
+) -> (f64, [f64; 3]) {
+    let stretch = |v: [f64; 3], k: f64| {
+        let h = (k - 1.0) * (v[0] * m[0] + v[1] * m[1] + v[2] * m[2]);
+        [v[0] + h * m[0], v[1] + h * m[1], v[2] + h * m[2]]
+    };
+    let k = a / b;
+    let dq = stretch([q[0] - c[0], q[1] - c[1], q[2] - c[2]], k);
+    let qs = [c[0] + dq[0], c[1] + dq[1], c[2] + dq[2]];
+    let us = stretch(*u, k);
+    let g = (us[0] * us[0] + us[1] * us[1] + us[2] * us[2]).sqrt();
+    let us = [us[0] / g, us[1] / g, us[2] / g];
+    let sds = (sl * sl + (sd * sd - sl * sl) * g * g).max(1e-24).sqrt();
+    let (z, _, foot) = sphere_distance(&qs, &us, sds, sl, &c, a);
+    let f = stretch(foot, 1.0 / k);
+    (z, [c[0] + f[0], c[1] + f[1], c[2] + f[2]])
+}
+
 /// Fits an oblate spheroid to `points[idx]` seen from `viewpoint`, starting from the sphere
 /// `init` (a = b = r would leave the axis undefined, so the start is b/a at the prior mean,
 /// volume-preserving, about `shape.up`), with the noise model and robust loss of `params`.
 /// Seven unknowns (centre, a, b, two axis angles re-linearised each round), Gauss–Newton with
-/// numerical derivatives, Levenberg damping, IRLS weights as in [`fit_ray_weighted`], and the
-/// flattening prior of `shape`. `None` on too few points or a failed solve.
+/// numerical derivatives (of the residual, or with the exact residual of the implicit surface
+/// at the fixed nearest point), Levenberg damping, IRLS weights as in [`fit_ray_weighted`], and
+/// the flattening and axis priors of `shape`. `None` on too few points or a failed solve.
 pub fn fit_spheroid_ray_weighted(
     points: &[[f64; 3]],
     idx: &[usize],
@@ -337,7 +566,8 @@ pub fn fit_spheroid_ray_weighted(
     ];
     let mut a = init.radius / k0.cbrt();
     let mut b = a * k0;
-    let mut m = unit(shape.up)?;
+    let up = unit(shape.up)?;
+    let mut m = up;
     let mut sigma = f64::NAN;
     let noise_shape = |n: [f64; 3], u: &[f64; 3], rho: f64| {
         let cos = n[0] * u[0] + n[1] * u[1] + n[2] * u[2];
@@ -347,62 +577,104 @@ pub fn fit_spheroid_ray_weighted(
             .sqrt()
             .max(1e-12)
     };
+    // The normalised residual of every point at the current shape (units of σ₁).
+    let residuals = |c: [f64; 3], a: f64, b: f64, m: [f64; 3]| -> Vec<f64> {
+        pts.iter()
+            .zip(&rays)
+            .map(|(q, (u, rho))| match params.residual {
+                RayResidual::FirstOrder => {
+                    let (e, n) = spheroid_residual(q, c, a, b, m);
+                    e / noise_shape(n, u, *rho)
+                }
+                RayResidual::Exact => {
+                    let (sd, sl) = noise_at(*rho, params);
+                    spheroid_distance(q, u, sd, sl, c, a, b, m).0
+                }
+            })
+            .collect()
+    };
     let mut lambda = 1e-3;
     for _round in 0..(2 * params.rounds).max(1) {
-        let res: Vec<(f64, f64)> = pts
-            .iter()
-            .zip(&rays)
-            .map(|(q, (u, rho))| {
-                let (e, n) = spheroid_residual(q, c, a, b, m);
-                (e, noise_shape(n, u, *rho))
-            })
-            .collect();
-        let mut zabs: Vec<f64> = res.iter().map(|(e, s)| (e / s).abs()).collect();
-        sigma = 1.4826 * median(&mut zabs)?;
-        if !(sigma > 0.0 && sigma.is_finite()) {
-            break;
-        }
         let (e1, e2) = perp_basis(m);
         // Parameter vector: dc (3), da, db, dα, dβ with m' = normalize(m + α e1 + β e2).
-        let eval = |dx: &[f64; 7], q: &[f64; 3]| {
+        let moved = |dx: &[f64; 7]| {
             let mm = [
                 m[0] + dx[5] * e1[0] + dx[6] * e2[0],
                 m[1] + dx[5] * e1[1] + dx[6] * e2[1],
                 m[2] + dx[5] * e1[2] + dx[6] * e2[2],
             ];
-            let mm = unit(mm).unwrap_or(m);
-            spheroid_residual(
-                q,
+            (
                 [c[0] + dx[0], c[1] + dx[1], c[2] + dx[2]],
                 a + dx[3],
                 b + dx[4],
-                mm,
+                unit(mm).unwrap_or(m),
             )
-            .0
         };
         let hstep = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-5, 1e-5];
-        let mut jtj = nalgebra::SMatrix::<f64, 7, 7>::zeros();
-        let mut jte = nalgebra::SVector::<f64, 7>::zeros();
-        let mut cost = 0.0;
-        for (q, (e, s)) in pts.iter().zip(&res) {
-            let w_rob = robust_weight((e / s / sigma).abs(), params);
-            if w_rob == 0.0 {
-                continue;
-            }
-            let w = w_rob / (s * s);
+        // Central differences of f(x) with respect to the 7 parameters, at a fixed point x.
+        let grad = |f: &dyn Fn([f64; 3], f64, f64, [f64; 3]) -> f64| {
             let mut j = nalgebra::SVector::<f64, 7>::zeros();
             for k in 0..7 {
                 let mut dp = [0.0; 7];
                 let mut dm = [0.0; 7];
                 dp[k] = hstep[k];
                 dm[k] = -hstep[k];
-                j[k] = (eval(&dp, q) - eval(&dm, q)) / (2.0 * hstep[k]);
+                let (cp, ap, bp, mp) = moved(&dp);
+                let (cm, am, bm, mm) = moved(&dm);
+                j[k] = (f(cp, ap, bp, mp) - f(cm, am, bm, mm)) / (2.0 * hstep[k]);
             }
-            jtj += w * j * j.transpose();
-            jte += w * j * *e;
-            cost += w * e * e;
+            j
+        };
+        // Per point: the normalised residual z and (exact residual) the nearest surface point.
+        let res: Vec<(f64, [f64; 3])> = pts
+            .iter()
+            .zip(&rays)
+            .map(|(q, (u, rho))| match params.residual {
+                RayResidual::FirstOrder => {
+                    let (e, n) = spheroid_residual(q, c, a, b, m);
+                    (e / noise_shape(n, u, *rho), [0.0; 3])
+                }
+                RayResidual::Exact => {
+                    let (sd, sl) = noise_at(*rho, params);
+                    spheroid_distance(q, u, sd, sl, c, a, b, m)
+                }
+            })
+            .collect();
+        let mut zabs: Vec<f64> = res.iter().map(|(z, _)| z.abs()).collect();
+        sigma = 1.4826 * median(&mut zabs)?;
+        if !(sigma > 0.0 && sigma.is_finite()) {
+            break;
         }
-        let _ = cost;
+        let mut jtj = nalgebra::SMatrix::<f64, 7, 7>::zeros();
+        let mut jte = nalgebra::SVector::<f64, 7>::zeros();
+        for ((q, (u, rho)), (z, foot)) in pts.iter().zip(&rays).zip(&res) {
+            let w = robust_weight(z / sigma, params);
+            if w == 0.0 {
+                continue;
+            }
+            // The gradient of z with respect to the parameters.
+            let j = match params.residual {
+                RayResidual::FirstOrder => {
+                    let (_, n) = spheroid_residual(q, c, a, b, m);
+                    grad(&|cc, aa, bb, mm| spheroid_residual(q, cc, aa, bb, mm).0)
+                        / noise_shape(n, u, *rho)
+                }
+                RayResidual::Exact => {
+                    // Envelope theorem: at the fixed nearest point x*, ∂z/∂θ =
+                    // (∂F/∂θ)/√(∇Fᵀ Σ ∇F) for the implicit surface F = 0 (F > 0 outside).
+                    let (sd, sl) = noise_at(*rho, params);
+                    let (_, g) = spheroid_implicit(foot, c, a, b, m);
+                    let gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+                    let gu = g[0] * u[0] + g[1] * u[1] + g[2] * u[2];
+                    let s = (sl * sl * gg + (sd * sd - sl * sl) * gu * gu)
+                        .sqrt()
+                        .max(1e-300);
+                    grad(&|cc, aa, bb, mm| spheroid_implicit(foot, cc, aa, bb, mm).0) / s
+                }
+            };
+            jtj += w * j * j.transpose();
+            jte += w * j * *z;
+        }
         // Priors, in the data term's units (× σ̂²).
         let s2 = sigma * sigma;
         let (km, ks) = shape.flatten_prior;
@@ -414,6 +686,22 @@ pub fn fit_spheroid_ray_weighted(
             j[4] = 1.0 / (ks * a);
             jtj += s2 * j * j.transpose();
             jte += s2 * j * r;
+        }
+        if let Some(sa) = shape.axis_prior {
+            // The axis' offset from `up` in the tangent plane (e1, e2) of m, where the step
+            // (dα, dβ) moves it: residuals (dα − t₁, dβ − t₂)/σ_a, t = the components of up.
+            let s = if up[0] * m[0] + up[1] * m[1] + up[2] * m[2] < 0.0 {
+                -1.0
+            } else {
+                1.0
+            };
+            let t1 = s * (up[0] * e1[0] + up[1] * e1[1] + up[2] * e1[2]);
+            let t2 = s * (up[0] * e2[0] + up[1] * e2[1] + up[2] * e2[2]);
+            let w = s2 / (sa * sa);
+            jtj[(5, 5)] += w;
+            jtj[(6, 6)] += w;
+            jte[5] -= w * t1;
+            jte[6] -= w * t2;
         }
         if let Some((r0, sr)) = params.radius_prior {
             let w = s2 / (sr * sr);
@@ -452,11 +740,8 @@ pub fn fit_spheroid_ray_weighted(
     let sigma_ok = sigma.is_finite() && sigma > 0.0;
     let mut inliers: Vec<usize> = idx
         .iter()
-        .zip(pts.iter().zip(&rays))
-        .filter(|(_, (q, (u, rho)))| {
-            let (e, n) = spheroid_residual(q, c, a, b, m);
-            !sigma_ok || (e / noise_shape(n, u, *rho)).abs() < params.reject * sigma
-        })
+        .zip(residuals(c, a, b, m))
+        .filter(|(_, z)| !sigma_ok || kept(z / sigma, params))
         .map(|(&i, _)| i)
         .collect();
     inliers.sort_unstable();
