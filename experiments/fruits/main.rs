@@ -7,10 +7,16 @@
 //!
 //! Scenes: `pomona::synth` orchard views (Kinect v2 model, depth noise σ = 1.5 mm·z², flying
 //! pixels, grazing dropout), camera 0.8–2.0 m from the trunk, half front-lit and half back-lit
-//! (alternating), test seeds 0..N (the parameters were chosen on other seeds, 1000+, with
-//! `--seed 1000`). Each scene is located with the colour-threshold method (Mai's own: R − G
-//! above Otsu, Euclidean clusters, RANSAC spheres) and, when the default model is available
-//! (`--model`, default `models/default.json`), with the classifier's apple points.
+//! (alternating), test seeds from `--seed` upwards (the parameters were chosen on other seeds,
+//! 1000+, with `--seed 1000`). A seed whose tree is in the training dataset of the model
+//! (`datasets/orchard-small/manifest.json`) is skipped, so no table is scored on a tree the
+//! classifier was trained on. Each scene is located three ways:
+//! - **model**: what `pomona fruits SCAN --model M` runs (`pipeline::fruits::find_fruits`:
+//!   classifier predict → apple points → Euclidean clusters → spheres), with `--model`
+//!   (default `models/default.json`; `--no-model` leaves this table out);
+//! - **colour threshold**: Mai's own segmentation (R − G above Otsu, Euclidean clusters,
+//!   RANSAC spheres), no trained model;
+//! - **fitting floor**: the ground-truth apple points, one cluster per apple instance.
 //!
 //! Rows, as in Mai's Table 1: front-lit and back-lit views (all scored apples of those views);
 //! occluded < 50 % and > 50 % (all views, by the ground-truth visible fraction). A ground-truth
@@ -18,6 +24,14 @@
 //! 10 % of its silhouette visible; the others are counted but not scored (no method can locate
 //! an apple the sensor did not see). Recognition = found / scored, found meaning a fitted centre
 //! within r/2 (ALGORITHMS.md §10.4); errors are means over the found apples.
+//!
+//! **Depth rule.** The issue's benchmark is "Kinect noise at 0.8–2.0 m": the main table of each
+//! method scores the apples whose true centre depth (sensor-frame z) lies in [0.8, 2.0] m. The
+//! scenes put the camera 0.8–2.0 m from the *trunk*, so apples range about 0.5–3 m; the others
+//! are scored in a separate table below it, never dropped. Matching is done once against every
+//! seen apple (any depth, scored or not); a sphere matched to a seen but unscored apple is
+//! neither a hit nor a false positive, and an unmatched sphere is a false positive of the table
+//! its own centre depth falls in.
 
 mod breakdown;
 
@@ -25,11 +39,14 @@ use anyhow::{Context, Result, bail};
 use pomona::fruit::{
     LocateParams, Sphere, cluster_points, color_fruit_points, locate_fruits, match_spheres,
 };
+use pomona::pipeline::fruits::{FruitMethod, FruitOptions, find_fruits};
+use pomona::pipeline::model::Model;
 use pomona::segment::ColorThresholdParams;
 use pomona::synth::kinect::Lighting;
-use pomona::synth::{OrchardParams, generate};
+use pomona::synth::{Manifest, OrchardParams, generate};
+use std::collections::BTreeSet;
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Mai et al. 2015 Table 1 (ALGORITHMS.md §10.4): recognition %, position error mm, radius
@@ -40,6 +57,13 @@ const MAI: [(&str, f64, f64, f64); 4] = [
     ("Occluded < 50 %", 92.7, 6.4, 4.3),
     ("Occluded > 50 %", 87.4, 9.1, 4.6),
 ];
+
+/// The issue's depth range (true centre depth z, metres) of the main tables.
+const DEPTH_RANGE: [f64; 2] = [0.8, 2.0];
+
+fn in_range(z: f64) -> bool {
+    (DEPTH_RANGE[0]..=DEPTH_RANGE[1]).contains(&z)
+}
 
 #[derive(Default, Clone)]
 struct Row {
@@ -75,16 +99,28 @@ impl Row {
     }
 }
 
+/// The rows of one depth class (in the issue's range, or outside it).
 #[derive(Default, Clone)]
-struct Tally {
+struct Part {
     rows: [Row; 4],
-    false_positives: usize,
+    /// Fitted spheres whose centre lies in this depth class.
     fruits: usize,
-    unscored: usize,
+    /// Of those, matched to no seen apple.
+    false_positives: usize,
     blocked_right: usize,
     blocked_total: usize,
     vis_abs_err: Vec<f64>,
-    sphere_ms: Vec<f64>,
+}
+
+#[derive(Default, Clone)]
+struct Tally {
+    near: Part,
+    far: Part,
+    /// Spheres matched to a seen apple that is not scored (too few points or < 10 % visible).
+    matched_unscored: usize,
+    unscored: usize,
+    stage_ms: Vec<f64>,
+    predict_ms: Vec<f64>,
     points: Vec<usize>,
 }
 
@@ -125,9 +161,16 @@ fn parse_args() -> Result<Args> {
     Ok(a)
 }
 
-/// One method's fruits in a scene: (fitted spheres, estimated visible fractions, blocked flags,
-/// sphere-stage milliseconds).
-type Found = (Vec<Sphere>, Vec<f64>, Vec<bool>, f64);
+/// One method's fruits in a scene.
+struct Found {
+    spheres: Vec<Sphere>,
+    visible: Vec<f64>,
+    blocked: Vec<bool>,
+    /// Fruit stage: fruit points → clusters → spheres (ms).
+    stage_ms: f64,
+    /// Classifier prediction before it (model method), ms.
+    predict_ms: Option<f64>,
+}
 
 fn color_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> Result<Found> {
     let t = Instant::now();
@@ -136,12 +179,42 @@ fn color_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> R
     let clusters = cluster_points(pts, &rows, &params.clusters)?;
     let fruits = locate_fruits(pts, &clusters, [0.0; 3], params)?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
-    Ok((
-        fruits.iter().map(|f| f.sphere).collect(),
-        fruits.iter().map(|f| f.visible_fraction).collect(),
-        fruits.iter().map(|f| f.blocked).collect(),
-        ms,
-    ))
+    Ok(Found {
+        spheres: fruits.iter().map(|f| f.sphere).collect(),
+        visible: fruits.iter().map(|f| f.visible_fraction).collect(),
+        blocked: fruits.iter().map(|f| f.blocked).collect(),
+        stage_ms: ms,
+        predict_ms: None,
+    })
+}
+
+/// The path `pomona fruits SCAN --model M` runs: classifier prediction, then the fruit stage on
+/// the apple-labelled input points. The blocked flag is the one the CLI reports.
+fn model_method(
+    scene: &pomona::synth::OrchardScene,
+    model: &Model,
+    params: &LocateParams,
+) -> Result<Found> {
+    let opts = FruitOptions {
+        method: FruitMethod::Model,
+        locate: *params,
+        ..FruitOptions::default()
+    };
+    let fs = find_fruits(&scene.cloud, Some(model), &opts)?;
+    let secs = |name: &str| -> f64 {
+        fs.timings
+            .iter()
+            .filter(|t| t.stage == name)
+            .map(|t| t.seconds)
+            .sum()
+    };
+    Ok(Found {
+        spheres: fs.located.iter().map(|f| f.sphere).collect(),
+        visible: fs.fruits.iter().map(|f| f.visible_fraction).collect(),
+        blocked: fs.fruits.iter().map(|f| f.blocked).collect(),
+        stage_ms: secs("spheres") * 1e3,
+        predict_ms: Some(secs("fruit points") * 1e3),
+    })
 }
 
 /// The fitting floor: spheres fitted to the ground-truth apple points (instance ids), one
@@ -164,41 +237,61 @@ fn truth_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> R
         .collect();
     let fruits = locate_fruits(&cloud.positions, &clusters, [0.0; 3], params)?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
-    Ok((
-        fruits.iter().map(|f| f.sphere).collect(),
-        fruits.iter().map(|f| f.visible_fraction).collect(),
-        fruits.iter().map(|f| f.blocked).collect(),
-        ms,
-    ))
+    Ok(Found {
+        spheres: fruits.iter().map(|f| f.sphere).collect(),
+        visible: fruits.iter().map(|f| f.visible_fraction).collect(),
+        blocked: fruits.iter().map(|f| f.blocked).collect(),
+        stage_ms: ms,
+        predict_ms: None,
+    })
 }
 
 fn score(tally: &mut Tally, scene: &pomona::synth::OrchardScene, found: &Found, min_points: usize) {
-    let (spheres, vis, blocked, ms) = found;
     let lighting = scene.truth.sensor.light.lighting;
+    // Every seen apple takes part in the matching; only the scored ones enter the rows.
     let mut truth = Vec::new();
     let mut meta = Vec::new();
     for a in &scene.truth.apples {
-        if a.points_kept < min_points || a.visible_fraction < 0.1 {
-            if a.points_kept > 0 {
-                tally.unscored += 1;
-            }
+        if a.points_kept == 0 {
             continue;
+        }
+        let scored = a.points_kept >= min_points && a.visible_fraction >= 0.1;
+        if !scored {
+            tally.unscored += 1;
         }
         truth.push(Sphere {
             center: a.centre,
             radius: a.radius,
         });
-        meta.push((a.visible_fraction, a.blocked));
+        meta.push((scored, a.visible_fraction, a.blocked, a.centre[2]));
     }
-    let (matches, fp) = match_spheres(spheres, &truth);
-    tally.false_positives += fp;
-    tally.fruits += spheres.len();
-    tally.sphere_ms.push(*ms);
+    let (matches, _) = match_spheres(&found.spheres, &truth);
+    let mut used = vec![false; found.spheres.len()];
+    for m in &matches {
+        if let Some(f) = m.fruit {
+            used[f] = true;
+        }
+    }
+    for (s, &u) in found.spheres.iter().zip(&used) {
+        let part = if in_range(s.center[2]) {
+            &mut tally.near
+        } else {
+            &mut tally.far
+        };
+        part.fruits += 1;
+        if !u {
+            part.false_positives += 1;
+        }
+    }
+    tally.stage_ms.push(found.stage_ms);
+    if let Some(ms) = found.predict_ms {
+        tally.predict_ms.push(ms);
+    }
     tally.points.push(scene.cloud.len());
     if std::env::var_os("H5_DIAG").is_some() {
         for (m, t) in matches.iter().zip(&truth) {
             if let Some(f) = m.fruit {
-                let s = &spheres[f];
+                let s = &found.spheres[f];
                 let d = [
                     s.center[0] - t.center[0],
                     s.center[1] - t.center[1],
@@ -219,78 +312,149 @@ fn score(tally: &mut Tally, scene: &pomona::synth::OrchardScene, found: &Found, 
             }
         }
     }
-    for (m, &(vf, is_blocked)) in matches.iter().zip(&meta) {
-        let found = m
+    for (m, &(scored, vf, is_blocked, z)) in matches.iter().zip(&meta) {
+        if !scored {
+            if m.fruit.is_some() {
+                tally.matched_unscored += 1;
+            }
+            continue;
+        }
+        let part = if in_range(z) {
+            &mut tally.near
+        } else {
+            &mut tally.far
+        };
+        let hit = m
             .fruit
             .map(|_| (m.position_error * 1e3, m.radius_error.abs() * 1e3));
         let light_row = if lighting == Lighting::FrontLit { 0 } else { 1 };
-        tally.rows[light_row].add(found);
-        tally.rows[if is_blocked { 3 } else { 2 }].add(found);
+        part.rows[light_row].add(hit);
+        part.rows[if is_blocked { 3 } else { 2 }].add(hit);
         if let Some(f) = m.fruit {
-            tally.blocked_total += 1;
-            if blocked[f] == is_blocked {
-                tally.blocked_right += 1;
+            part.blocked_total += 1;
+            if found.blocked[f] == is_blocked {
+                part.blocked_right += 1;
             }
-            tally.vis_abs_err.push((vis[f] - vf).abs());
+            part.vis_abs_err.push((found.visible[f] - vf).abs());
         }
     }
+}
+
+fn part_table(out: &mut String, p: &Part) {
+    let _ = writeln!(
+        out,
+        "| Condition | Mai recognition | Mai position (mm) | Mai radius (mm) | apples scored | ours recognition | ours position mean / median (mm) | ours radius mean / median (mm) |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+    for (row, (label, mr, mp, mrad)) in p.rows.iter().zip(MAI) {
+        if row.scored == 0 {
+            let _ = writeln!(
+                out,
+                "| {label} | {mr:.1} % | {mp:.1} | {mrad:.1} | 0 | – | – | – |"
+            );
+            continue;
+        }
+        let errors = |v: &[f64]| {
+            if v.is_empty() {
+                "–".to_string()
+            } else {
+                format!("{:.2} / {:.2}", Row::mean(v), Row::median(v))
+            }
+        };
+        let _ = writeln!(
+            out,
+            "| {label} | {mr:.1} % | {mp:.1} | {mrad:.1} | {} | {:.1} % ({}/{}) | {} | {} |",
+            row.scored,
+            row.rate(),
+            row.found,
+            row.scored,
+            errors(&row.pos),
+            errors(&row.rad),
+        );
+    }
+    let found: usize = p.rows[..2].iter().map(|r| r.found).sum();
+    let scored: usize = p.rows[..2].iter().map(|r| r.scored).sum();
+    let _ = writeln!(
+        out,
+        "\nAll conditions: {:.1} % ({found}/{scored}). Fitted spheres with centre in this depth class {}, \
+         false positives {} ({:.1} % of them). Blocked flag right on {}/{} found apples ({:.1} %); \
+         mean |estimated − true visible fraction| {:.3}.\n",
+        100.0 * found as f64 / scored.max(1) as f64,
+        p.fruits,
+        p.false_positives,
+        100.0 * p.false_positives as f64 / p.fruits.max(1) as f64,
+        p.blocked_right,
+        p.blocked_total,
+        100.0 * p.blocked_right as f64 / p.blocked_total.max(1) as f64,
+        Row::mean(&p.vis_abs_err)
+    );
 }
 
 fn table(out: &mut String, name: &str, t: &Tally) {
     let _ = writeln!(out, "### {name}\n");
     let _ = writeln!(
         out,
-        "| Condition | Mai recognition | Mai position (mm) | Mai radius (mm) | apples scored | ours recognition | ours position mean / median (mm) | ours radius mean / median (mm) |"
+        "**Apples with centre depth {}–{} m** (the issue's range):\n",
+        DEPTH_RANGE[0], DEPTH_RANGE[1]
     );
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
-    for (row, (label, mr, mp, mrad)) in t.rows.iter().zip(MAI) {
-        let _ = writeln!(
-            out,
-            "| {label} | {mr:.1} % | {mp:.1} | {mrad:.1} | {} | {:.1} % ({}/{}) | {:.2} / {:.2} | {:.2} / {:.2} |",
-            row.scored,
-            row.rate(),
-            row.found,
-            row.scored,
-            Row::mean(&row.pos),
-            Row::median(&row.pos),
-            Row::mean(&row.rad),
-            Row::median(&row.rad),
-        );
-    }
-    let all_found: usize = t.rows[..2].iter().map(|r| r.found).sum();
+    part_table(out, &t.near);
     let _ = writeln!(
         out,
-        "\nFitted spheres {}, matched {all_found}, false positives {} ({:.1} % of the spheres). \
-         Apples with returned points but not scored (fewer than the minimum points or < 10 % visible): {}.",
-        t.fruits,
-        t.false_positives,
-        100.0 * t.false_positives as f64 / t.fruits.max(1) as f64,
-        t.unscored
+        "**Extra: apples outside {}–{} m** (centre depth < {} m or > {} m; not part of the target):\n",
+        DEPTH_RANGE[0], DEPTH_RANGE[1], DEPTH_RANGE[0], DEPTH_RANGE[1]
     );
+    part_table(out, &t.far);
     let _ = writeln!(
         out,
-        "Blocked flag (visible fraction < 0.5) right on {}/{} found apples ({:.1} %); mean |estimated − true visible fraction| {:.3}.",
-        t.blocked_right,
-        t.blocked_total,
-        100.0 * t.blocked_right as f64 / t.blocked_total.max(1) as f64,
-        Row::mean(&t.vis_abs_err)
+        "Seen apples not scored (fewer than the minimum points or < 10 % visible): {}; spheres matched to one of them (neither hit nor false positive): {}.",
+        t.unscored, t.matched_unscored
     );
-    let mut ms = t.sphere_ms.clone();
+    let mut ms = t.stage_ms.clone();
     ms.sort_by(f64::total_cmp);
     let _ = writeln!(
         out,
-        "Fruit stage per scene (fruit points → clusters → spheres): median {:.1} ms, max {:.1} ms, on scenes of {}–{} points.\n",
+        "Fruit stage per scene (fruit points → clusters → spheres, all threads, inside this run): median {:.1} ms, max {:.1} ms, on scenes of {}–{} points.",
         Row::median(&ms),
         ms.last().copied().unwrap_or(f64::NAN),
         t.points.iter().min().unwrap_or(&0),
         t.points.iter().max().unwrap_or(&0)
     );
+    if !t.predict_ms.is_empty() {
+        let _ = writeln!(
+            out,
+            "Classifier prediction before it (preprocess → segment → describe → classify → absorb → map): median {:.0} ms per scene.",
+            Row::median(&t.predict_ms)
+        );
+    }
+    let _ = writeln!(out);
+}
+
+/// Tree seeds of the training dataset recorded in the model (its manifest), if readable.
+fn training_trees(model: &Model) -> Result<BTreeSet<u64>> {
+    let dir = Path::new(&model.training.dataset);
+    let path = dir.join("manifest.json");
+    let bytes = std::fs::read(&path)
+        .with_context(|| format!("reading the model's training manifest {}", path.display()))?;
+    let m: Manifest =
+        serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))?;
+    Ok(m.scenes.iter().map(|s| s.tree_seed).collect())
 }
 
 fn main() -> Result<()> {
     let args = parse_args()?;
     let params = LocateParams::default();
+    let model = match &args.model {
+        Some(p) => {
+            Some(Model::load(p).with_context(|| format!("loading the model {}", p.display()))?)
+        }
+        None => None,
+    };
+    let train_trees = match &model {
+        Some(m) => training_trees(m)?,
+        None => BTreeSet::new(),
+    };
     let mut color = Tally::default();
+    let mut classifier = Tally::default();
     let mut oracle = Tally::default();
     let mut parts = breakdown::Breakdown {
         estimators: vec![
@@ -327,8 +491,19 @@ fn main() -> Result<()> {
         ..breakdown::Breakdown::default()
     };
     let t0 = Instant::now();
-    for i in 0..args.scenes {
-        let mut p = OrchardParams::from_seed(args.seed + i as u64);
+    let mut seeds = Vec::new();
+    let mut skipped = Vec::new();
+    let mut seed = args.seed;
+    while seeds.len() < args.scenes {
+        if train_trees.contains(&OrchardParams::from_seed(seed).tree_seed) {
+            skipped.push(seed);
+        } else {
+            seeds.push(seed);
+        }
+        seed += 1;
+    }
+    for (i, &seed) in seeds.iter().enumerate() {
+        let mut p = OrchardParams::from_seed(seed);
         p.view.lighting = Some(if i % 2 == 0 {
             Lighting::FrontLit
         } else {
@@ -336,17 +511,24 @@ fn main() -> Result<()> {
         });
         let scene = generate(&p)?;
         let found = color_method(&scene, &params)?;
+        let by_model = match &model {
+            Some(m) => Some(model_method(&scene, m, &params)?),
+            None => None,
+        };
         eprintln!(
-            "scene {i} (seed {}): {} points, {} lit, {:.2} m, {} apples in truth, {} spheres ({:.1} ms)",
-            args.seed + i as u64,
+            "scene {i} (seed {seed}): {} points, {} lit, {:.2} m, {} apples in truth, {} colour spheres ({:.1} ms), {} model spheres",
             scene.cloud.len(),
             scene.truth.sensor.light.lighting.name(),
             scene.truth.sensor.distance,
             scene.truth.apples.len(),
-            found.0.len(),
-            found.3
+            found.spheres.len(),
+            found.stage_ms,
+            by_model.as_ref().map_or(0, |f| f.spheres.len()),
         );
         score(&mut color, &scene, &found, args.min_points);
+        if let Some(f) = &by_model {
+            score(&mut classifier, &scene, f, args.min_points);
+        }
         let floor = truth_method(&scene, &params)?;
         score(&mut oracle, &scene, &floor, args.min_points);
         // The breakdown fits every apple with four estimators on four inputs: on the first
@@ -360,32 +542,72 @@ fn main() -> Result<()> {
         out,
         "# Fruit location: Mai et al. 2015 Table 1 on the synthetic orchard\n"
     );
+    let model_flag = match &args.model {
+        Some(p) => format!(" --model {}", p.display()),
+        None => " --no-model".into(),
+    };
+    let skipped_text = if skipped.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " (seed{} {} skipped: its tree is in the model's training dataset)",
+            if skipped.len() > 1 { "s" } else { "" },
+            skipped
+                .iter()
+                .map(u64::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
     let _ = writeln!(
         out,
-        "Written by `cargo run --release --example fruits -- --scenes {} --seed {} --min-points {} --breakdown-scenes {}` \
-         ({:.0} s). Scenes: `pomona::synth` orchard views, seeds {}..{}, Kinect v2 noise model, \
+        "Written by `cargo run --release --example fruits -- --scenes {} --seed {} --min-points {} --breakdown-scenes {}{model_flag}` \
+         ({:.0} s). Scenes: `pomona::synth` orchard views, seeds {}{skipped_text}, Kinect v2 noise model, \
          camera 0.8–2.0 m from the trunk, lighting alternating front/back. Targets (issue 7): \
-         position ≤ 3 mm, radius ≤ 1.5 mm, recognition ≥ 97 % in every condition. Mai et al.'s \
-         numbers are from a real Kinect in a real orchard, ours from a simulated one: the \
-         comparison is of form, not a like-for-like benchmark.\n\n\
-         Method (both tables): `pomona::fruit::locate_fruits` with `LocateParams::default()`: \
-         RANSAC spheres (MSAC, τ = 5 mm, r ∈ [25, 60] mm, p = 0.99, seed 0) → geometric LM with \
+         position ≤ 3 mm, radius ≤ 1.5 mm, recognition ≥ 97 % in every condition, \"with Kinect \
+         noise at 0.8–2.0 m\". Mai et al.'s numbers are from a real Kinect in a real orchard, ours \
+         from a simulated one: the comparison is of form, not a like-for-like benchmark.\n\n\
+         **Depth rule.** The camera stands 0.8–2.0 m from the trunk, so the apples lie about \
+         0.5–3 m from it. Each method's main table scores the apples whose true centre depth \
+         (sensor-frame z) lies in [0.8, 2.0] m; a second table scores all the others. Matching \
+         (a fitted centre within r/2, one to one, nearest first) is done once against every seen \
+         apple; a sphere matched to a seen but unscored apple is neither a hit nor a false \
+         positive; an unmatched sphere is a false positive of the table its own centre depth falls \
+         in.\n\n\
+         Method (every table): `pomona::fruit::locate_fruits` with `LocateParams::default()`: \
+         RANSAC spheres (MSAC, τ = 5 mm, r ∈ [25, 60] mm, p = 0.99, seed 0; n_min = \
+         max(20, min(0.2·|cluster|, 40))), each kept only if it passes the line-of-sight test \
+         (at most max(3, 0.05·inliers) scan points seen behind the front surface of a ball of \
+         0.5 r, 10 mm margin) → geometric LM with \
          the noise-adaptive shell → sphere refit weighted by the depth-noise model \
          (σ_d ∝ z², lateral σ = 0.27 σ_d, scale from the residuals' MAD, Huber 2σ̂, rejection \
          3.5σ̂) → oblate spheroid under the same noise model (flattening prior b/a = 0.956 ± 0.05 \
          from the YCB apple mesh); the reported radius is the spheroid's equatorial radius. \
-         The colour-threshold table uses no trained model (R − G above Otsu).\n",
+         The tables differ only in which points are fruit.\n",
         args.scenes,
         args.seed,
         args.min_points,
         args.breakdown_scenes,
         t0.elapsed().as_secs_f64(),
-        args.seed,
-        args.seed + args.scenes as u64,
+        seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
     );
+    if let Some(p) = &args.model {
+        table(
+            &mut out,
+            &format!(
+                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres",
+                p.display()
+            ),
+            &classifier,
+        );
+    }
     table(
         &mut out,
-        "Colour threshold (R − G, Otsu) → Euclidean clusters → RANSAC spheres",
+        "Colour threshold (R − G, Otsu; no trained model) → Euclidean clusters → RANSAC spheres",
         &color,
     );
     table(
@@ -393,12 +615,14 @@ fn main() -> Result<()> {
         "Fitting floor: ground-truth apple points (one cluster per apple instance) → RANSAC spheres",
         &oracle,
     );
-    let _ = writeln!(
-        out,
-        "### Error breakdown: the same estimator, one factor at a time (ground-truth apple points, first {} scenes)\n",
-        args.breakdown_scenes.min(args.scenes)
-    );
-    out.push_str(&parts.markdown());
+    if args.breakdown_scenes > 0 {
+        let _ = writeln!(
+            out,
+            "### Error breakdown: the same estimator, one factor at a time (ground-truth apple points, first {} scenes)\n",
+            args.breakdown_scenes.min(args.scenes)
+        );
+        out.push_str(&parts.markdown());
+    }
     if let Some(parent) = args.out.parent() {
         std::fs::create_dir_all(parent)?;
     }
