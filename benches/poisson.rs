@@ -1,5 +1,5 @@
 //! Poisson speed against Open3D (issue 8 item 7): our screened Poisson at depth 8 and Open3D
-//! 0.20's `create_from_point_cloud_poisson` (depth 8, all threads) on the same oriented points,
+//! 0.20's `create_from_point_cloud_poisson` (depth 8, 2 threads) on the same oriented points,
 //! in the same sitting, and their ratio.
 //!
 //! Input: 190,000 seeded area-weighted samples of the YCB plastic apple
@@ -82,7 +82,14 @@ fn main() {
     let out = Command::new("python3")
         .arg(&script)
         .arg(&ply)
-        .args(["--depth", "8", "--repeat", &repeat.to_string()])
+        .args([
+            "--depth",
+            "8",
+            "--threads",
+            "2",
+            "--repeat",
+            &repeat.to_string(),
+        ])
         .output();
     match out {
         Ok(o) if o.status.success() => {

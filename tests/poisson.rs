@@ -264,8 +264,11 @@ fn bad_input_is_a_typed_error() {
 }
 
 /// The oracle apple (c3): Open3D 0.20 depth 8 on `full_sample.ply`. Our depth-8 mesh must be at
-/// least as close to the true YCB mesh as Open3D's, by the same sampled Chamfer-L1 and
-/// Hausdorff (same sample counts and seeds for both), and watertight with the volume within 1 %.
+/// least as close to the true YCB mesh as Open3D's (`poisson_depth8.ply`), each measured the same
+/// way here: the exact mean distance from 100k seeded samples of the mesh to the true surface
+/// (the oracle's `mean_poisson_samples_to_true_m`, Open3D 0.015 mm), the exact mean distance from
+/// the mesh's vertices to the true surface, the exact and sampled Hausdorff distances, the sampled
+/// Chamfer-L1 and the volume error; and watertight.
 #[test]
 fn oracle_apple_depth8_at_least_as_close_to_the_true_mesh_as_open3d() {
     let Some(shared) = common::shared_dir("oracle_apple_depth8") else {
@@ -315,10 +318,37 @@ fn oracle_apple_depth8_at_least_as_close_to_the_true_mesh_as_open3d() {
     );
     report("ours", &ours.mesh, &d_ours, &e_ours);
     report("Open3D", &o3d, &d_o3d, &e_o3d);
-    // What holds (measured 2026-12-17): volume error, exact Hausdorff and sampled Hausdorff no
-    // worse than Open3D's, and the sampled Chamfer (dominated by the 100k-sample spacing,
-    // 0.22 mm, for both) within 1 %. What does not: the exact mean surface distance, ours
-    // 0.021 mm against Open3D's 0.015 mm, so it is printed, not asserted.
+    // Vertices → true surface (exact), for both meshes.
+    let vertex_mean = |m: &TriangleMesh| {
+        let d = pomona::reconstruct::metrics::point_mesh_distances(&m.vertices, &truth).unwrap();
+        d.iter().sum::<f64>() / d.len() as f64
+    };
+    let (vm_ours, vm_o3d) = (vertex_mean(&ours.mesh), vertex_mean(&o3d));
+    println!(
+        "apple D8 exact mean vertex→true: ours {:.4} mm, Open3D {:.4} mm",
+        vm_ours * 1e3,
+        vm_o3d * 1e3
+    );
+    // The sampled Chamfer is dominated by the 100k-sample spacing (0.22 mm for both), hence the
+    // 1 % allowance; every other figure must be no worse than Open3D's.
+    assert!(
+        e_ours.mean_ab <= e_o3d.mean_ab,
+        "exact mean mesh→true: ours {} mm, Open3D {} mm",
+        e_ours.mean_ab * 1e3,
+        e_o3d.mean_ab * 1e3
+    );
+    assert!(
+        e_ours.mean_ba <= e_o3d.mean_ba,
+        "exact mean true→mesh: ours {} mm, Open3D {} mm",
+        e_ours.mean_ba * 1e3,
+        e_o3d.mean_ba * 1e3
+    );
+    assert!(
+        vm_ours <= vm_o3d,
+        "exact mean vertex→true: ours {} mm, Open3D {} mm",
+        vm_ours * 1e3,
+        vm_o3d * 1e3
+    );
     assert!((st.volume - v_true).abs() <= (o3d.volume() - v_true).abs());
     assert!(e_ours.hausdorff <= e_o3d.hausdorff, "exact Hausdorff");
     assert!(d_ours.hausdorff <= d_o3d.hausdorff, "sampled Hausdorff");
@@ -328,8 +358,11 @@ fn oracle_apple_depth8_at_least_as_close_to_the_true_mesh_as_open3d() {
     );
 }
 
-/// The screening weight's effect on the oracle apple (exact mean distance to the true mesh),
-/// for the report: `cargo test --release --test poisson -- --ignored --nocapture`.
+/// Parameter sweep on the oracle apple (exact mean distance to the true mesh), for the report:
+/// `POISSON_SWEEP="8,4,10,8;8,2,10,8,1" cargo test --release --test poisson -- --ignored
+/// --nocapture sweep`. Each `;`-separated item is `depth,point_weight,area_neighbors,cg_iterations`
+/// optionally followed by `,normal_degree,samples_per_node,weight_depth_offset,hermite(0|1)`;
+/// omitted fields keep [`PoissonParams::default`].
 #[test]
 #[ignore]
 fn oracle_apple_point_weight_sweep() {
@@ -343,26 +376,35 @@ fn oracle_apple_point_weight_sweep() {
         .unwrap()
         .welded_by_position()
         .0;
-    for (alpha, band, iters) in [
-        (2.0, 4, 8),
-        (4.0, 4, 8),
-        (8.0, 4, 8),
-        (16.0, 4, 8),
-        (4.0, 0, 8),
-        (4.0, 4, 32),
-    ] {
+    let spec = std::env::var("POISSON_SWEEP").unwrap_or_else(|_| "8,4,10,8;8,2,10,8".into());
+    for item in spec.split(';') {
+        let v: Vec<f64> = item
+            .split(',')
+            .map(|x| x.trim().parse().expect("POISSON_SWEEP: numbers"))
+            .collect();
+        let d = PoissonParams::default();
+        let get = |i: usize, def: f64| v.get(i).copied().unwrap_or(def);
         let p = PoissonParams {
-            point_weight: alpha,
-            band_cells: band,
-            cg_iterations: iters,
-            ..PoissonParams::default()
+            depth: get(0, f64::from(d.depth)) as u32,
+            point_weight: get(1, d.point_weight),
+            area_neighbors: get(2, d.area_neighbors as f64) as usize,
+            cg_iterations: get(3, f64::from(d.cg_iterations)) as u32,
+            normal_degree: get(4, f64::from(d.normal_degree)) as u32,
+            samples_per_node: get(5, d.samples_per_node),
+            weight_depth_offset: get(6, f64::from(d.weight_depth_offset)) as u32,
+            edge_fit: if get(7, 1.0) != 0.0 {
+                pomona::reconstruct::poisson::EdgeFit::Hermite
+            } else {
+                pomona::reconstruct::poisson::EdgeFit::Linear
+            },
+            ..d
         };
         let t = Instant::now();
         let r = poisson_reconstruct(&cloud.positions, &normals, &p).unwrap();
         let dt = t.elapsed().as_secs_f64();
         let e = mesh_surface_distances(&r.mesh, &truth, 100_000, 78).unwrap();
         println!(
-            "alpha {alpha} band {band} iters {iters}: {dt:.2} s, V {:+.4} %, exact mean {:.4} / {:.4} mm, exact Hausdorff {:.4} mm, residual {:.2e}",
+            "{item}: {dt:.2} s, V {:+.4} %, exact mean {:.4} / {:.4} mm, exact Hausdorff {:.4} mm, residual {:.2e}",
             100.0 * (r.mesh.volume() - truth.volume()) / truth.volume(),
             e.mean_ab * 1e3,
             e.mean_ba * 1e3,
@@ -374,7 +416,7 @@ fn oracle_apple_point_weight_sweep() {
 
 /// Issue 8 item 7, same sitting as Open3D (also `cargo bench --bench poisson`): 190,000 seeded
 /// samples of the YCB apple with true face normals, our depth 8 against
-/// `../shared/peers/o3d_poisson.py --depth 8` (all threads) on the same PLY.
+/// `../shared/peers/o3d_poisson.py --depth 8 --threads 2` on the same PLY.
 /// `cargo test --release --test poisson -- --ignored --nocapture speed_190k`.
 #[test]
 #[ignore]
@@ -422,21 +464,21 @@ fn speed_190k_depth8_vs_open3d() {
     times.sort_by(f64::total_cmp);
     let e = mesh_surface_distances(&r.mesh, &truth, 100_000, 78).unwrap();
     println!(
-        "pomona D8 on {} points: median {:.3} s of {times:?} ({:?}); {} v, watertight {}, V {:+.4} %, exact mean {:.4} mm, exact Hausdorff {:.4} mm",
+        "pomona D8 on {} points: median {:.3} s of {times:?} ({:?}); {} v, watertight {}, V {:+.4} %, exact mean mesh→true {:.4} mm, exact Hausdorff {:.4} mm",
         back.positions.len(),
         times[1],
         r.timings,
         r.mesh.vertices.len(),
         r.mesh.topology().is_watertight(),
         100.0 * (r.mesh.volume() - truth.volume()) / truth.volume(),
-        e.chamfer_l1 * 1e3,
+        e.mean_ab * 1e3,
         e.hausdorff * 1e3
     );
     let out_mesh = dir.path().join("o3d.ply");
     let out = std::process::Command::new("python3")
         .arg(shared.join("peers/o3d_poisson.py"))
         .arg(&ply)
-        .args(["--depth", "8", "--repeat", "3", "--out"])
+        .args(["--depth", "8", "--threads", "2", "--repeat", "3", "--out"])
         .arg(&out_mesh)
         .output()
         .unwrap();
@@ -445,10 +487,10 @@ fn speed_190k_depth8_vs_open3d() {
     if let Ok(m) = pomona::io::read_mesh(&out_mesh) {
         let eo = mesh_surface_distances(&m, &truth, 100_000, 78).unwrap();
         println!(
-            "open3d D8 mesh: {} v, V {:+.4} %, exact mean {:.4} mm, exact Hausdorff {:.4} mm",
+            "open3d D8 mesh: {} v, V {:+.4} %, exact mean mesh→true {:.4} mm, exact Hausdorff {:.4} mm",
             m.vertices.len(),
             100.0 * (m.volume() - truth.volume()) / truth.volume(),
-            eo.chamfer_l1 * 1e3,
+            eo.mean_ab * 1e3,
             eo.hausdorff * 1e3
         );
     }

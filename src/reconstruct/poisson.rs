@@ -7,14 +7,16 @@
 //! neighbours) and A/N is the mean area per sample, both in unit-cube coordinates.
 //!
 //! Discretisation at depth d (2^d cells per axis, nodes on cell corners): χ is trilinear in the
-//! node values; V is splatted (trilinear) onto the staggered grid of cell edges, so that the
-//! system is DᵀD x = DᵀV with D the forward-difference gradient (the 7-point Laplacian and a
-//! consistent divergence), plus the screening PᵀP of the trilinear sample weights. The system
-//! is solved coarse-to-fine (cascadic multigrid): exactly at `base_depth`, then a few
+//! node values; V is splatted onto the staggered grid of cell edges with a B-spline kernel
+//! (quadratic by default, as PoissonRecon's `NORMAL_DEGREE`) whose width grows where samples are
+//! sparse (`samples_per_node`), so that the system is DᵀD x = DᵀV with D the forward-difference
+//! gradient (the 7-point Laplacian and a consistent divergence), plus the screening PᵀP of the
+//! trilinear sample weights (summed per cell on levels whose cells hold several samples). The
+//! system is solved coarse-to-fine (cascadic multigrid): exactly at `base_depth`, then a few
 //! Jacobi-preconditioned conjugate-gradient iterations per finer level, each level started from
 //! the trilinear prolongation of the one below. The iso-value is the mean of χ at the samples,
-//! and the surface comes from table-free marching cubes ([`super::marching_cubes`]): watertight
-//! and oriented outward by construction.
+//! and the surface comes from table-free marching cubes ([`super::marching_cubes`], Hermite edge
+//! fit by default): watertight and oriented outward by construction.
 //!
 //! Convention: normals must point **outward**. Flipped normals give an inside-out surface (its
 //! signed volume is negative), which is how a caller can detect them.
@@ -25,7 +27,8 @@ use crate::search::{NeighborIndex, Search};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::marching_cubes::marching_cubes;
+pub use super::marching_cubes::EdgeFit;
+use super::marching_cubes::marching_cubes_fit;
 
 /// Parameters of [`poisson_reconstruct`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -50,6 +53,20 @@ pub struct PoissonParams {
     /// Above `base_depth`, each level updates only the nodes within this many nodes of a cell
     /// holding a sample; the rest keep the prolonged coarser solution (0 = the whole grid).
     pub band_cells: u32,
+    /// B-spline degree of the kernel that splats each normal into the vector field: 1 =
+    /// trilinear (tent), 2 = quadratic (PoissonRecon's and Open3D's `NORMAL_DEGREE`).
+    pub normal_degree: u32,
+    /// Density adaptivity of the normal kernel (PoissonRecon's `samples_per_node`, Open3D 1.5):
+    /// a sample of area share a is splatted with a kernel of width max(h, √(samples_per_node·a)),
+    /// so that sparse samples still give a smooth field. 0 = always one cell h.
+    pub samples_per_node: f64,
+    /// Relative sample weights (area shares) from a kernel density estimate this many levels
+    /// below `depth` (PoissonRecon: 2), scaled so that they sum to the k-nearest-neighbour total
+    /// area; 0 = each sample's own k-nearest-neighbour area (noisier).
+    pub weight_depth_offset: u32,
+    /// Vertex placement on the grid edges ([`EdgeFit::Hermite`] = Open3D's default non-linear
+    /// fit, `linear_fit=False`).
+    pub edge_fit: EdgeFit,
 }
 
 impl Default for PoissonParams {
@@ -63,6 +80,10 @@ impl Default for PoissonParams {
             base_depth: 5,
             area_neighbors: 10,
             band_cells: 4,
+            normal_degree: 2,
+            samples_per_node: 1.5,
+            weight_depth_offset: 2,
+            edge_fit: EdgeFit::Hermite,
         }
     }
 }
@@ -96,6 +117,16 @@ pub struct PoissonTimings {
     pub solve: f64,
     /// Iso-value, marching cubes, densities and trimming.
     pub extract: f64,
+    /// Part of `solve`: building the levels (splatting, screening data, bands).
+    pub levels: f64,
+    /// Part of `solve`: prolongation of each level's solution to the next.
+    pub prolong: f64,
+    /// Part of `solve`: conjugate-gradient iterations, all levels.
+    pub cg: f64,
+    /// Part of `extract`: marching cubes.
+    pub marching_cubes: f64,
+    /// Part of `extract`: vertex densities.
+    pub densities: f64,
 }
 
 /// Screened Poisson surface from oriented points (normals pointing outward).
@@ -122,13 +153,20 @@ pub fn poisson_reconstruct(
     let mut prev: Option<Level> = None;
     let mut residual = 0.0;
     let mut active = 0;
+    let mut tm = PoissonTimings::default();
+    let clock = std::time::Instant::now;
     for d in base..=depth {
         let band = (d > base && params.band_cells > 0).then_some(params.band_cells as usize);
-        let level = Level::new(d, &samples, params.point_weight, kappa, band);
+        let t = clock();
+        let level = Level::new(d, &samples, params, kappa, band);
+        tm.levels += t.elapsed().as_secs_f64();
+        let t = clock();
         let mut sol = match &prev {
             None => vec![0f32; level.len()],
             Some(coarse) => prolong(&x, coarse, &level),
         };
+        tm.prolong += t.elapsed().as_secs_f64();
+        let t = clock();
         let iters = if d == base {
             2000
         } else {
@@ -138,6 +176,7 @@ pub fn poisson_reconstruct(
         };
         let tol = if d == base { 1e-7 } else { 1e-5 };
         residual = level.solve(&mut sol, iters, tol);
+        tm.cg += t.elapsed().as_secs_f64();
         active = level.active();
         x = sol;
         prev = Some(level);
@@ -145,7 +184,9 @@ pub fn poisson_reconstruct(
     let level = prev.ok_or_else(|| Error::InvalidParameter("depth must be ≥ 1".into()))?;
     let t_solve = t0.elapsed().as_secs_f64() - t_setup;
     let iso = samples.mean_value(&level, &x);
-    let grid = marching_cubes(&x, [level.m; 3], iso as f32);
+    let t = clock();
+    let grid = marching_cubes_fit(&x, [level.m; 3], iso as f32, params.edge_fit);
+    tm.marching_cubes = t.elapsed().as_secs_f64();
     drop(x);
     let h = level.h;
     let vertices: Vec<[f64; 3]> = grid
@@ -153,7 +194,9 @@ pub fn poisson_reconstruct(
         .par_iter()
         .map(|g| frame.to_world([g[0] * h, g[1] * h, g[2] * h]))
         .collect();
+    let t = clock();
     let densities = samples.vertex_densities(&grid.vertices, depth);
+    tm.densities = t.elapsed().as_secs_f64();
     let mut mesh = TriangleMesh {
         vertices,
         faces: grid.faces,
@@ -175,6 +218,7 @@ pub fn poisson_reconstruct(
             setup: t_setup,
             solve: t_solve,
             extract: t_extract,
+            ..tm
         },
     })
 }
@@ -216,6 +260,18 @@ fn validate(points: &[[f64; 3]], normals: &[[f64; 3]], p: &PoissonParams) -> Res
     {
         return Err(Error::InvalidParameter(format!(
             "density_trim_quantile {q} outside [0, 1)"
+        )));
+    }
+    if !(1..=2).contains(&p.normal_degree) {
+        return Err(Error::InvalidParameter(format!(
+            "Poisson normal_degree {} must be 1 or 2",
+            p.normal_degree
+        )));
+    }
+    if !(p.samples_per_node.is_finite() && p.samples_per_node >= 0.0) {
+        return Err(Error::InvalidParameter(format!(
+            "Poisson samples_per_node {} must be finite and ≥ 0",
+            p.samples_per_node
         )));
     }
     if p.area_neighbors < 2 {
@@ -314,7 +370,17 @@ impl Samples {
                 v.map(|c| c / l)
             })
             .collect();
-        let area: Vec<f64> = order.iter().map(|&i| area[i]).collect();
+        let mut area: Vec<f64> = order.iter().map(|&i| area[i]).collect();
+        let pos: Vec<[f64; 3]> = pos;
+        let wd = p.depth.saturating_sub(p.weight_depth_offset);
+        if p.weight_depth_offset > 0 && wd >= 1 {
+            let rho = kernel_density(&pos, wd as usize);
+            let total: f64 = area.iter().sum();
+            let inv: f64 = rho.iter().map(|r| 1.0 / r).sum();
+            for (a, r) in area.iter_mut().zip(&rho) {
+                *a = total / inv / r;
+            }
+        }
         let mean_area = area.iter().sum::<f64>() / area.len() as f64;
         Ok(Self {
             pos,
@@ -385,6 +451,91 @@ impl Samples {
     }
 }
 
+/// Kernel density of the samples at each sample: a quadratic B-spline of one cell at depth `d`
+/// (PoissonRecon's `WEIGHT_DEGREE` 2 estimator), splatted and read back. Always > 0 (every
+/// sample sees its own kernel).
+fn kernel_density(pos: &[[f64; 3]], d: usize) -> Vec<f64> {
+    let n = 1usize << d;
+    let m = n + 1;
+    let taps = |p: &[f64; 3]| -> [[(usize, f64); 3]; 3] {
+        std::array::from_fn(|a| {
+            let g = p[a] * n as f64;
+            let c = g.round().clamp(0.0, n as f64);
+            let dl = g - c;
+            let w = [
+                0.5 * (0.5 - dl).powi(2),
+                0.75 - dl * dl,
+                0.5 * (0.5 + dl).powi(2),
+            ];
+            let c = c as usize;
+            // Taps outside the grid get weight 0 (index clamped, never read with weight).
+            std::array::from_fn(|t| {
+                let i = (c + t).wrapping_sub(1);
+                if i < m { (i, w[t]) } else { (0, 0.0) }
+            })
+        })
+    };
+    let mut grid = vec![0f64; m * m * m];
+    for p in pos {
+        let t = taps(p);
+        for &(k, wk) in &t[2] {
+            for &(j, wj) in &t[1] {
+                for &(i, wi) in &t[0] {
+                    grid[(k * m + j) * m + i] += wk * wj * wi;
+                }
+            }
+        }
+    }
+    pos.par_iter()
+        .map(|p| {
+            let t = taps(p);
+            let mut v = 0.0;
+            for &(k, wk) in &t[2] {
+                for &(j, wj) in &t[1] {
+                    for &(i, wi) in &t[0] {
+                        v += wk * wj * wi * grid[(k * m + j) * m + i];
+                    }
+                }
+            }
+            v.max(1e-300)
+        })
+        .collect()
+}
+
+/// The 1-D taps of a B-spline kernel of `degree` (1 tent, 2 quadratic) and width `w` (grid
+/// units, ≥ 1) centred at grid coordinate `g`, on nodes 0..len, normalised to sum 1.
+fn spline_taps(g: f64, w: f64, degree: u32, len: usize, out: &mut Vec<(usize, f64)>) {
+    out.clear();
+    let support = if degree == 1 { w } else { 1.5 * w };
+    let lo = (g - support).ceil().max(0.0) as usize;
+    let hi = ((g + support).floor() as isize).min(len as isize - 1);
+    let mut sum = 0.0;
+    let mut i = lo as isize;
+    while i <= hi {
+        let x = ((i as f64 - g) / w).abs();
+        let v = if degree == 1 {
+            1.0 - x
+        } else if x < 0.5 {
+            0.75 - x * x
+        } else {
+            0.5 * (1.5 - x).powi(2)
+        };
+        if v > 0.0 {
+            out.push((i as usize, v));
+            sum += v;
+        }
+        i += 1;
+    }
+    if sum > 0.0 {
+        for t in out.iter_mut() {
+            t.1 /= sum;
+        }
+    } else {
+        // Degenerate (g outside the grid): the nearest node takes it all.
+        out.push((g.round().clamp(0.0, (len - 1) as f64) as usize, 1.0));
+    }
+}
+
 /// Lower node index and fractions of unit-cube point `u` on a grid of `n` cells per axis.
 fn trilinear(u: &[f64; 3], n: usize) -> (usize, [f64; 3]) {
     let m = n + 1;
@@ -411,7 +562,6 @@ fn weight(f: &[f64; 3], c: usize) -> f64 {
 /// One grid of the cascade: the right-hand side, the Jacobi diagonal, the screening data and
 /// the active node segments the solver touches.
 struct Level {
-    n: usize,
     m: usize,
     h: f64,
     rhs: Vec<f32>,
@@ -421,8 +571,8 @@ struct Level {
     /// Per sample: lower node and trilinear fractions at this level.
     sbase: Vec<u32>,
     sfrac: Vec<[f32; 3]>,
-    /// Sample ranges per lower-node z layer (layer k: `layer_start[k]..layer_start[k+1]`).
-    layer_start: Vec<usize>,
+    /// The screening term PᵀP, per sample or per occupied cell (see [`Screening`]).
+    screening: Screening,
     /// Disjoint, sorted runs `start..end` of node indices (along x) the solver updates; all
     /// other nodes keep their value (boundary nodes 0, nodes outside the band the prolonged
     /// coarse solution).
@@ -451,7 +601,8 @@ impl SharedMut {
 }
 
 impl Level {
-    fn new(d: usize, s: &Samples, alpha: f64, kappa: f64, band: Option<usize>) -> Self {
+    fn new(d: usize, s: &Samples, params: &PoissonParams, kappa: f64, band: Option<usize>) -> Self {
+        let alpha = params.point_weight;
         let n = 1usize << d;
         let m = n + 1;
         let mm = m * m;
@@ -465,39 +616,44 @@ impl Level {
             sbase.push(b as u32);
             sfrac.push(f.map(|v| v as f32));
         }
-        let mut layer_start = vec![0usize; m + 1];
-        for &b in &sbase {
-            layer_start[b as usize / mm + 1] += 1;
-        }
-        for k in 0..m {
-            layer_start[k + 1] += layer_start[k];
-        }
+        let screening = Screening::new(&sbase, &sfrac, n);
         let mut rhs = vec![0f32; m * mm];
         let mut diag = vec![6f32; m * mm];
         let inv_h2 = 1.0 / (h * h);
         let step = [1usize, m, mm];
+        let mut taps: [Vec<(usize, f64)>; 3] = Default::default();
         for (si, p) in s.pos.iter().enumerate() {
             // Divergence of the staggered normal field: edge e (lower node i, axis a) carries
-            // V_e = a_s·(−n_a)·T_e/h³; b_i += h·(V_{i−e_a} − V_i).
+            // V_e = a_s·(−n_a)·K_e/h³ (K the normalised kernel weight of the edge centre);
+            // b_i += h·(V_{i−e_a} − V_i).
             let an = s.area[si] * inv_h2;
+            let w = if params.samples_per_node > 0.0 {
+                ((params.samples_per_node * s.area[si]).sqrt() * n as f64).max(1.0)
+            } else {
+                1.0
+            };
             for a in 0..3 {
-                let mut base = [0usize; 3];
-                let mut f = [0f64; 3];
-                for b in 0..3 {
-                    let len = if b == a { n } else { n + 1 };
-                    let g = p[b] * n as f64 - if b == a { 0.5 } else { 0.0 };
-                    let g = g.clamp(0.0, (len - 1) as f64);
-                    let i = (g.floor() as usize).min(len - 2);
-                    base[b] = i;
-                    f[b] = g - i as f64;
+                for (b, tb) in taps.iter_mut().enumerate() {
+                    // Edge centres along their own axis (n of them), nodes along the others.
+                    let (len, g) = if b == a {
+                        (n, p[b] * n as f64 - 0.5)
+                    } else {
+                        (n + 1, p[b] * n as f64)
+                    };
+                    spline_taps(g, w, params.normal_degree, len, tb);
                 }
                 let v = an * s.nrm[si][a];
-                let origin = base[2] * mm + base[1] * m + base[0];
-                for c in 0..8 {
-                    let t = (weight(&f, c) * v) as f32;
-                    let node = origin + corner(c, m);
-                    rhs[node] += t;
-                    rhs[node + step[a]] -= t;
+                for &(k, wk) in &taps[2] {
+                    for &(j, wj) in &taps[1] {
+                        let row = k * mm + j * m;
+                        let vkj = v * wk * wj;
+                        for &(i, wi) in &taps[0] {
+                            let t = (vkj * wi) as f32;
+                            let node = row + i;
+                            rhs[node] += t;
+                            rhs[node + step[a]] -= t;
+                        }
+                    }
                 }
             }
             let (b, w) = trilinear(p, n);
@@ -530,7 +686,6 @@ impl Level {
             Some(b) => band_segments(&sbase, n, b),
         };
         Self {
-            n,
             m,
             h,
             rhs,
@@ -538,7 +693,7 @@ impl Level {
             screen,
             sbase,
             sfrac,
-            layer_start,
+            screening,
             segments,
         }
     }
@@ -594,13 +749,14 @@ impl Level {
     }
 
     /// y += screen·PᵀP·x on interior nodes; returns screen·‖P x‖² restricted likewise.
-    /// Samples whose lower node lies in layer k touch layers k and k+1, so even and odd layers
-    /// are processed in two parallel passes over disjoint two-layer chunks.
+    /// A sample or cell whose lower node lies in layer k touches layers k and k+1, so even and
+    /// odd layers are processed in two parallel passes over disjoint two-layer chunks.
     fn add_screening(&self, x: &[f32], y: &mut [f32]) -> f64 {
         let m = self.m;
         let mm = m * m;
-        let n = self.n;
         let scr = self.screen;
+        let sc = &self.screening;
+        let corners: [usize; 8] = std::array::from_fn(|c| corner(c, m));
         let mut total = 0.0;
         for parity in 0..2 {
             let (_, tail) = y.split_at_mut(parity * mm);
@@ -613,29 +769,32 @@ impl Level {
                         return 0.0;
                     }
                     let off = k * mm;
-                    let mut acc = 0.0;
-                    for s in self.layer_start[k]..self.layer_start[k + 1] {
-                        let b = self.sbase[s] as usize;
-                        let f = self.sfrac[s].map(f64::from);
-                        let mut w = [0f64; 8];
-                        let mut chi = 0.0;
-                        for (cn, wc) in w.iter_mut().enumerate() {
-                            let idx = b + corner(cn, m);
-                            let (i, j, kk) = (idx % m, (idx / m) % m, idx / mm);
-                            if i > 0 && j > 0 && kk > 0 && i < n && j < n && kk < n {
-                                *wc = weight(&f, cn);
-                                chi += *wc * f64::from(x[idx]);
+                    let mut acc = 0f64;
+                    for u in sc.layer_start[k]..sc.layer_start[k + 1] {
+                        let b = sc.base[u] as usize;
+                        let xs: [f32; 8] = std::array::from_fn(|c| x[b + corners[c]]);
+                        match &sc.terms {
+                            ScreenTerms::Samples(w) => {
+                                let w = &w[u];
+                                let chi: f32 = (0..8).map(|c| w[c] * xs[c]).sum();
+                                acc += f64::from(chi) * f64::from(chi);
+                                let t = scr as f32 * chi;
+                                for c in 0..8 {
+                                    chunk[b + corners[c] - off] += t * w[c];
+                                }
                             }
-                        }
-                        acc += scr * chi * chi;
-                        for (cn, wc) in w.iter().enumerate() {
-                            if *wc != 0.0 {
-                                let idx = b + corner(cn, m) - off;
-                                chunk[idx] += (scr * chi * wc) as f32;
+                            ScreenTerms::Cells(mat) => {
+                                let mat = &mat[u];
+                                for r in 0..8 {
+                                    let row = &mat[8 * r..8 * r + 8];
+                                    let v: f32 = (0..8).map(|c| row[c] * xs[c]).sum();
+                                    acc += f64::from(v) * f64::from(xs[r]);
+                                    chunk[b + corners[r] - off] += scr as f32 * v;
+                                }
                             }
                         }
                     }
-                    acc
+                    scr * acc
                 })
                 .sum::<f64>();
         }
@@ -713,6 +872,101 @@ impl Level {
             });
         }
         rnorm / bnorm
+    }
+}
+
+/// The screening operator PᵀP of one level (P: the trilinear weights of each sample on its
+/// cell's 8 corner nodes, 0 on boundary nodes), stored per sample (rank-one terms) or, when the
+/// cells hold several samples each, summed per occupied cell into one 8×8 matrix: the coarse
+/// levels then cost one matrix per cell instead of one term per sample in every CG iteration.
+struct Screening {
+    /// Per unit (sample or cell): its lower node index, in ascending z layer.
+    base: Vec<u32>,
+    /// Units per lower-node z layer (layer k: `layer_start[k]..layer_start[k+1]`).
+    layer_start: Vec<usize>,
+    terms: ScreenTerms,
+}
+
+/// The per-unit data of [`Screening`].
+enum ScreenTerms {
+    /// Per sample: its 8 corner weights.
+    Samples(Vec<[f32; 8]>),
+    /// Per occupied cell: Σ over its samples of w·wᵀ (row-major 8×8).
+    Cells(Vec<[f32; 64]>),
+}
+
+impl Screening {
+    /// Samples (lower nodes `sbase`, fractions `sfrac`, sorted by z layer) on a grid of `n`
+    /// cells per axis. Cells are used when they hold at least 4 samples on average.
+    fn new(sbase: &[u32], sfrac: &[[f32; 3]], n: usize) -> Self {
+        let m = n + 1;
+        let mm = m * m;
+        let weights = |s: usize| -> [f64; 8] {
+            let b = sbase[s] as usize;
+            let f = sfrac[s].map(f64::from);
+            std::array::from_fn(|c| {
+                let idx = b + corner(c, m);
+                let (i, j, k) = (idx % m, (idx / m) % m, idx / mm);
+                if i > 0 && j > 0 && k > 0 && i < n && j < n && k < n {
+                    weight(&f, c)
+                } else {
+                    0.0
+                }
+            })
+        };
+        let mut order: Vec<u32> = (0..sbase.len() as u32).collect();
+        order.par_sort_unstable_by_key(|&s| sbase[s as usize]);
+        let mut groups: Vec<(usize, usize)> = Vec::new();
+        let mut a = 0;
+        while a < order.len() {
+            let key = sbase[order[a] as usize];
+            let mut b = a + 1;
+            while b < order.len() && sbase[order[b] as usize] == key {
+                b += 1;
+            }
+            groups.push((a, b));
+            a = b;
+        }
+        let (base, terms) = if sbase.len() >= 4 * groups.len() {
+            let base: Vec<u32> = groups
+                .iter()
+                .map(|&(a, _)| sbase[order[a] as usize])
+                .collect();
+            let mats: Vec<[f32; 64]> = groups
+                .par_iter()
+                .map(|&(a, b)| {
+                    let mut acc = [0f64; 64];
+                    for &s in &order[a..b] {
+                        let w = weights(s as usize);
+                        for r in 0..8 {
+                            for c in 0..8 {
+                                acc[8 * r + c] += w[r] * w[c];
+                            }
+                        }
+                    }
+                    acc.map(|v| v as f32)
+                })
+                .collect();
+            (base, ScreenTerms::Cells(mats))
+        } else {
+            let w = (0..sbase.len())
+                .into_par_iter()
+                .map(|s| weights(s).map(|v| v as f32))
+                .collect();
+            (sbase.to_vec(), ScreenTerms::Samples(w))
+        };
+        let mut layer_start = vec![0usize; m + 1];
+        for &b in &base {
+            layer_start[b as usize / mm + 1] += 1;
+        }
+        for k in 0..m {
+            layer_start[k + 1] += layer_start[k];
+        }
+        Self {
+            base,
+            layer_start,
+            terms,
+        }
     }
 }
 
@@ -797,41 +1051,58 @@ fn band_segments(sbase: &[u32], n: usize, band: usize) -> Vec<(usize, usize)> {
 }
 
 /// Trilinear prolongation of a coarse solution onto the next finer level (exact for the
-/// piecewise-trilinear function it represents).
+/// piecewise-trilinear function it represents), as three separable 1-D passes (x, y, z).
 fn prolong(x: &[f32], coarse: &Level, fine: &Level) -> Vec<f32> {
     let mc = coarse.m;
     let mf = fine.m;
-    let mut out = vec![0f32; fine.len()];
-    out.par_chunks_mut(mf * mf)
-        .enumerate()
-        .for_each(|(k, slab)| {
-            let taps = |i: usize| -> [(usize, f32); 2] {
-                if i.is_multiple_of(2) {
-                    [(i / 2, 1.0), (i / 2, 0.0)]
-                } else {
-                    [(i / 2, 0.5), (i / 2 + 1, 0.5)]
-                }
+    debug_assert_eq!(mf, 2 * mc - 1);
+    // One fine line from a coarse line (values at stride 1).
+    let up = |src: &[f32], dst: &mut [f32]| {
+        for (i, d) in dst.iter_mut().enumerate() {
+            *d = if i % 2 == 0 {
+                src[i / 2]
+            } else {
+                0.5 * (src[i / 2] + src[i / 2 + 1])
             };
-            let tk = taps(k);
-            for j in 0..mf {
-                let tj = taps(j);
-                for i in 0..mf {
-                    let ti = taps(i);
-                    let mut v = 0f32;
-                    for &(kk, wk) in &tk {
-                        for &(jj, wj) in &tj {
-                            for &(ii, wi) in &ti {
-                                let w = wk * wj * wi;
-                                if w != 0.0 {
-                                    v += w * x[(kk * mc + jj) * mc + ii];
-                                }
-                            }
-                        }
+        }
+    };
+    // x: (k, j) coarse rows → fine rows.
+    let mut ax = vec![0f32; mc * mc * mf];
+    ax.par_chunks_mut(mf)
+        .zip(x.par_chunks(mc))
+        .for_each(|(d, s)| up(s, d));
+    // y: per coarse k, the slab of mc rows (length mf) → mf rows.
+    let mut ay = vec![0f32; mc * mf * mf];
+    ay.par_chunks_mut(mf * mf)
+        .zip(ax.par_chunks(mc * mf))
+        .for_each(|(d, s)| {
+            for (j, row) in d.chunks_mut(mf).enumerate() {
+                let r0 = &s[(j / 2) * mf..(j / 2 + 1) * mf];
+                if j % 2 == 0 {
+                    row.copy_from_slice(r0);
+                } else {
+                    let r1 = &s[(j / 2 + 1) * mf..(j / 2 + 2) * mf];
+                    for ((o, &u), &v) in row.iter_mut().zip(r0).zip(r1) {
+                        *o = 0.5 * (u + v);
                     }
-                    slab[j * mf + i] = v;
                 }
             }
         });
+    drop(ax);
+    // z: fine slab k from coarse slabs k/2 (and k/2 + 1).
+    let slab = mf * mf;
+    let mut out = vec![0f32; mf * slab];
+    out.par_chunks_mut(slab).enumerate().for_each(|(k, d)| {
+        let s0 = &ay[(k / 2) * slab..(k / 2 + 1) * slab];
+        if k % 2 == 0 {
+            d.copy_from_slice(s0);
+        } else {
+            let s1 = &ay[(k / 2 + 1) * slab..(k / 2 + 2) * slab];
+            for ((o, &u), &v) in d.iter_mut().zip(s0).zip(s1) {
+                *o = 0.5 * (u + v);
+            }
+        }
+    });
     out
 }
 
