@@ -4,10 +4,26 @@
 
 use pomona::synth::kinect::Lighting;
 use pomona::synth::{OrchardParams, generate};
-use std::process::Command;
+use std::path::Path;
+use std::process::{Command, Output};
 
-fn pomona() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_pomona"))
+/// `pomona fruits SCAN --method color-threshold -o OUT [extra…]`, run to completion; stdout
+/// and stderr are echoed so a failure shows what the binary said.
+fn fruits_color(scan: &Path, out: &Path, extra: &[&std::ffi::OsStr]) -> Output {
+    let o = Command::new(env!("CARGO_BIN_EXE_pomona"))
+        .arg("fruits")
+        .arg(scan)
+        .args(["--method", "color-threshold", "-o"])
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap();
+    eprintln!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
 }
 
 #[test]
@@ -21,21 +37,7 @@ fn fruits_color_threshold_json_csv_and_mesh() {
     pomona::io::write_cloud(&scan, &scene.cloud).unwrap();
     let json = dir.path().join("fruits.json");
     let mesh = dir.path().join("spheres.ply");
-    let out = pomona()
-        .args([
-            "fruits",
-            scan.to_str().unwrap(),
-            "--method",
-            "color-threshold",
-            "-o",
-        ])
-        .arg(&json)
-        .arg("--mesh")
-        .arg(&mesh)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let out = fruits_color(&scan, &json, &["--mesh".as_ref(), mesh.as_os_str()]);
     assert!(out.status.success());
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -54,34 +56,14 @@ fn fruits_color_threshold_json_csv_and_mesh() {
     assert_eq!(m.vertices.len(), fruits.len() * 13 * 24);
 
     let csv = dir.path().join("fruits.csv");
-    let out = pomona()
-        .args([
-            "fruits",
-            scan.to_str().unwrap(),
-            "--method",
-            "color-threshold",
-            "-o",
-        ])
-        .arg(&csv)
-        .output()
-        .unwrap();
+    let out = fruits_color(&scan, &csv, &[]);
     assert!(out.status.success());
     let text = std::fs::read_to_string(&csv).unwrap();
     assert!(text.starts_with("id,center_x,center_y,center_z,radius,diameter,inliers,rms"));
     assert_eq!(text.lines().count(), fruits.len() + 1);
 
     let bad = dir.path().join("fruits.txt");
-    let out = pomona()
-        .args([
-            "fruits",
-            scan.to_str().unwrap(),
-            "--method",
-            "color-threshold",
-            "-o",
-        ])
-        .arg(&bad)
-        .output()
-        .unwrap();
+    let out = fruits_color(&scan, &bad, &[]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains(".json or .csv"));
     assert!(!bad.exists());
