@@ -90,33 +90,81 @@ fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
+/// (mean, eigenvalues ascending, eigenvectors) of [`pca`].
+type Pca = ([f64; 3], [f64; 3], [[f64; 3]; 3]);
+
 /// PCA of f32 samples (mean-centred, 1/n): (mean, eigenvalues ascending, eigenvectors).
-fn pca(samples: &[[f32; 3]]) -> ([f64; 3], [f64; 3], [[f64; 3]; 3]) {
-    let n = samples.len() as f64;
-    let mut m = [0.0f64; 3];
-    for s in samples {
+/// One pass in f64 over the samples shifted by `origin` (a point near them, so the
+/// second-moment formula loses no precision).
+fn pca<'a>(samples: impl Iterator<Item = &'a [f32; 3]>, origin: [f32; 3]) -> Option<Pca> {
+    let o = origin.map(f64::from);
+    let mut n = 0usize;
+    let mut s = [0.0f64; 3];
+    let mut ss = [0.0f64; 6];
+    for q in samples {
+        let d = [
+            f64::from(q[0]) - o[0],
+            f64::from(q[1]) - o[1],
+            f64::from(q[2]) - o[2],
+        ];
+        n += 1;
         for a in 0..3 {
-            m[a] += s[a] as f64;
+            s[a] += d[a];
         }
+        ss[0] += d[0] * d[0];
+        ss[1] += d[0] * d[1];
+        ss[2] += d[0] * d[2];
+        ss[3] += d[1] * d[1];
+        ss[4] += d[1] * d[2];
+        ss[5] += d[2] * d[2];
     }
-    m = m.map(|v| v / n);
-    let mut c = [[0.0f64; 3]; 3];
-    for s in samples {
-        let d = [s[0] as f64 - m[0], s[1] as f64 - m[1], s[2] as f64 - m[2]];
-        for a in 0..3 {
-            for b in a..3 {
-                c[a][b] += d[a] * d[b];
+    if n < 3 {
+        return None;
+    }
+    let inv = 1.0 / n as f64;
+    let m = s.map(|v| v * inv);
+    let c01 = ss[1] * inv - m[0] * m[1];
+    let c02 = ss[2] * inv - m[0] * m[2];
+    let c12 = ss[4] * inv - m[1] * m[2];
+    let c = [
+        [ss[0] * inv - m[0] * m[0], c01, c02],
+        [c01, ss[3] * inv - m[1] * m[1], c12],
+        [c02, c12, ss[5] * inv - m[2] * m[2]],
+    ];
+    let e = sym_eigen3(&c);
+    Some(([m[0] + o[0], m[1] + o[1], m[2] + o[2]], e.values, e.vectors))
+}
+
+/// The k-th smallest (1-based) of `v`, k ≤ v.len().
+fn kth_smallest(v: &mut [f32], k: usize) -> f32 {
+    if k <= 16 {
+        // Insertion into a sorted prefix of the k smallest seen.
+        let mut best = [f32::INFINITY; 16];
+        for &x in v.iter() {
+            if x < best[k - 1] {
+                let mut j = k - 1;
+                while j > 0 && best[j - 1] > x {
+                    best[j] = best[j - 1];
+                    j -= 1;
+                }
+                best[j] = x;
             }
         }
-    }
-    for a in 0..3 {
-        for b in a..3 {
-            c[a][b] /= n;
-            c[b][a] = c[a][b];
+        if best[k - 1].is_finite() || v.iter().all(|x| !x.is_nan()) {
+            return best[k - 1];
         }
     }
-    let e = sym_eigen3(&c);
-    (m, e.values, e.vectors)
+    let kth = k - 1;
+    v.select_nth_unstable_by(kth, |a, b| a.total_cmp(b));
+    v[kth]
+}
+
+/// Reused buffers of [`Ctx::local_surface`].
+#[derive(Default)]
+struct LocalBuf {
+    d2: Vec<f32>,
+    pts: Vec<[f32; 3]>,
+    sel: Vec<f32>,
 }
 
 struct Ctx<'a> {
@@ -149,47 +197,39 @@ impl Ctx<'_> {
     }
 
     /// Local plane of pixel (x, y) (PCL `getSurfaceInformation`).
-    fn local_surface(
-        &self,
-        x: i32,
-        y: i32,
-        radius: i32,
-        buf: &mut Vec<(f32, [f32; 3])>,
-    ) -> Option<Local> {
+    fn local_surface(&self, x: i32, y: i32, radius: i32, buf: &mut LocalBuf) -> Option<Local> {
         let p = self.img.point(self.idx(x, y));
-        buf.clear();
-        for y2 in y - radius..=y + radius {
-            for x2 in x - radius..=x + radius {
-                if self.valid(x2, y2) {
-                    let q = self.img.point(self.idx(x2, y2));
-                    buf.push((d2(p, q), q));
+        buf.d2.clear();
+        buf.pts.clear();
+        for y2 in (y - radius).max(0)..=(y + radius).min(self.h - 1) {
+            let row = y2 * self.w;
+            for x2 in (x - radius).max(0)..=(x + radius).min(self.w - 1) {
+                let i = (row + x2) as usize;
+                if self.img.is_valid(i) {
+                    let q = self.img.point(i);
+                    buf.d2.push(d2(p, q));
+                    buf.pts.push(q);
                 }
             }
         }
-        if buf.is_empty() {
+        if buf.pts.is_empty() {
             return None;
         }
         let step = (radius / 2).max(1);
         let k = (((radius / step) + 1) * ((radius / step) + 1)) as usize;
-        // The k-th smallest distance (a selection; the sample order does not matter to PCA).
-        let kth = k.min(buf.len()) - 1;
-        buf.select_nth_unstable_by(kth, |a, b| a.0.total_cmp(&b.0));
-        let max_nb_d2 = buf[kth].0;
+        // The k-th smallest distance (the sample order does not matter to PCA).
+        buf.sel.clear();
+        buf.sel.extend_from_slice(&buf.d2);
+        let max_nb_d2 = kth_smallest(&mut buf.sel, k.min(buf.pts.len()));
         let lim = 4.0 * max_nb_d2;
-        let mut arr = [[0.0f32; 3]; 64];
-        let mut cnt = 0;
-        for e in buf.iter().filter(|e| e.0 <= lim) {
-            if cnt == arr.len() {
-                break;
-            }
-            arr[cnt] = e.1;
-            cnt += 1;
-        }
-        let samples = &arr[..cnt];
-        if samples.len() < 3 {
-            return None;
-        }
-        let (mean, _, vecs) = pca(samples);
+        let (mean, _, vecs) = pca(
+            buf.pts
+                .iter()
+                .zip(&buf.d2)
+                .filter(|e| *e.1 <= lim)
+                .map(|e| e.0),
+            p,
+        )?;
         let v = vecs[0];
         let mut n = [v[0] as f32, v[1] as f32, v[2] as f32];
         if !n.iter().all(|c| c.is_finite()) || dot(n, n) == 0.0 {
@@ -286,7 +326,7 @@ pub fn extract(img: &RangeImage, p: &BorderParams) -> Borders {
     let surface: Vec<Option<Local>> = (0..h)
         .into_par_iter()
         .flat_map_iter(|y| {
-            let mut buf = Vec::new();
+            let mut buf = LocalBuf::default();
             let ctx = &ctx;
             (0..w)
                 .map(move |x| {
@@ -564,10 +604,9 @@ pub fn extract(img: &RangeImage, p: &BorderParams) -> Borders {
                     }
                 }
             }
-            if cnt < 3 {
+            let Some((_, vals, vecs)) = pca(arr[..cnt].iter(), [0.0; 3]) else {
                 return none;
-            }
-            let (_, vals, vecs) = pca(&arr[..cnt]);
+            };
             let mag = vals[2].max(0.0).sqrt() as f32;
             let v = vecs[2];
             let dir = [v[0] as f32, v[1] as f32, v[2] as f32];

@@ -23,12 +23,12 @@
 //! the batch's pixels against that candidate list by 3-D distance alone. The two differ from
 //! Complete only where a surface within r of p is not connected to p in the image (across a
 //! veil); on the oracle both keep the ≥ 80 % agreement with PCL (tests/keypoints_narf.rs).
-//! Speed: pixels are processed in 8 × 8 tiles that share one candidate list (one k-d tree
-//! query per tile over the strong pixels); a tile whose histogram of per-tile upper bounds
-//! (pos at the tile's 3-D bounding box distance, cells valid for all of its view frames) stays
-//! below t is skipped whole, exactly as the pruning above. A candidate's histogram cell is
-//! computed once per tile when it is provably the same for all the tile's pixels, else per
-//! pixel; the unit test checks the result equals the brute-force ball value.
+//! Speed: candidates are cut to their *reach* (where they can still change a value at or
+//! above min_interest_value), pixels are processed in 16 × 16 tiles that share one k-d tree
+//! query, split into quadrants down to 2 × 2 pixels, each skipped whole when an upper bound of
+//! its interest values stays below the threshold (see `interest_image_ball`); values below
+//! the threshold are returned as 0. The unit test checks the result equals the brute-force
+//! ball value at and above the threshold.
 
 use super::NarfParams;
 use super::border::Borders;
@@ -68,9 +68,20 @@ fn view_axes(p: [f32; 3]) -> ([f32; 3], [f32; 3]) {
 /// Histogram cell (0..18) of direction `d` in the frame (x, y) (PCL `nkdGetDirectionAngle`).
 #[inline]
 fn cell(x: [f32; 3], y: [f32; 3], d: [f32; 3]) -> usize {
+    cell_of_cos(cos_in_frame(x, y, d))
+}
+
+/// cos of the angle of `d`'s (x, y) components in the frame (NaN when both are 0).
+#[inline]
+fn cos_in_frame(x: [f32; 3], y: [f32; 3], d: [f32; 3]) -> f32 {
     let (ux, uy) = (dot(x, d), dot(y, d));
     let l = (ux * ux + uy * uy).sqrt();
-    let c = (ux / l).clamp(-1.0, 1.0);
+    (ux / l).clamp(-1.0, 1.0)
+}
+
+/// The cell of PCL's angle ½·wrap(2·acos(c)), evaluated as PCL does (f32 `acos`).
+#[inline]
+fn cell_of_cos(c: f32) -> usize {
     let two = 2.0 * c.acos();
     let wrapped = if two >= std::f32::consts::PI {
         two - 2.0 * std::f32::consts::PI
@@ -83,6 +94,42 @@ fn cell(x: [f32; 3], y: [f32; 3], d: [f32; 3]) -> usize {
         0
     } else {
         (v.max(0.0) as usize).min(17)
+    }
+}
+
+/// acos by Abramowitz & Stegun 4.4.46 (absolute error ≤ 2·10⁻⁸ rad in exact arithmetic,
+/// a few 10⁻⁷ in f32), several times cheaper than libm's `acosf`.
+#[inline]
+#[allow(clippy::excessive_precision)] // the published coefficients
+fn acos_approx(c: f32) -> f32 {
+    let a = c.abs();
+    let poly = ((((((-0.001_262_491_1 * a + 0.006_670_090_1) * a - 0.017_088_125_6) * a
+        + 0.030_891_881)
+        * a
+        - 0.050_174_304_6)
+        * a
+        + 0.088_978_987_4)
+        * a
+        - 0.214_598_801_6)
+        * a
+        + 1.570_796_305;
+    let r = (1.0 - a).max(0.0).sqrt() * poly;
+    if c < 0.0 { std::f32::consts::PI - r } else { r }
+}
+
+/// [`cell`] without libm's `acos`: the cell is ⌊acos(c)·18/π⌋ + 9 (mod 18), read from the
+/// approximation unless that lies within 10⁻³ of a cell boundary (≈ 1.7·10⁻⁴ rad, far above
+/// the approximation and rounding errors); there, and for NaN, [`cell_of_cos`] decides. So the
+/// result is always [`cell`]'s.
+#[inline]
+fn cell_fast(x: [f32; 3], y: [f32; 3], d: [f32; 3]) -> usize {
+    let c = cos_in_frame(x, y, d);
+    let m = acos_approx(c) * (18.0 / std::f32::consts::PI);
+    let f = m - m.floor();
+    if f > 1e-3 && f < 1.0 - 1e-3 {
+        (m as usize + 9) % 18
+    } else {
+        cell_of_cos(c)
     }
 }
 
@@ -252,17 +299,24 @@ fn interest_image_complete(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec
         .collect()
 }
 
-/// Side of the square pixel tiles that share one candidate list in the ball variant.
-const TILE: i32 = 8;
+/// Side of the square pixel tiles that share one k-d tree query in the ball variant; each tile
+/// is then split into quadrants down to [`LEAF`] (see [`interest_image_ball`]).
+const TILE: i32 = 16;
 
-/// A strong pixel (usable, score ≥ min_surface_change_score) listed for one tile.
+/// Blocks of at most this side are evaluated pixel by pixel.
+const LEAF: i32 = 2;
+
+/// A strong pixel (usable, score ≥ min_surface_change_score) listed for one block.
 #[derive(Clone, Copy)]
 struct Cand {
-    x: i32,
-    y: i32,
     p: [f32; 3],
     s: f32,
-    /// Histogram cell valid for every pixel of the tile, or `AMBIGUOUS` (computed per pixel).
+    /// Squared 3-D distance beyond which it cannot change a value ≥ min_interest_value
+    /// (outside the 3 × 3 window).
+    reach2: f32,
+    x: i32,
+    y: i32,
+    /// Histogram cell valid for every pixel of the block, or `AMBIGUOUS` (computed per pixel).
     cell: u8,
     dir: [f32; 3],
 }
@@ -275,62 +329,301 @@ fn ray(img: &RangeImage, x: f32, y: f32) -> [f32; 3] {
     normalize(img.point_at(x, y, 1.0))
 }
 
-/// The histogram cell of angle θ = atan2(u_y, u_x), as [`cell`] computes it from u.
-#[inline]
-fn cell_of_theta(theta: f32) -> usize {
-    cell(
-        [1.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0],
-        [theta.cos(), theta.sin(), 0.0],
-    )
+/// A rectangle of pixels `[x0, x1) × [y0, y1)` with the 3-D bounding box of its usable pixels
+/// and the view frame at its centre.
+struct Block {
+    x0: i32,
+    y0: i32,
+    x1: i32,
+    y1: i32,
+    lo: [f32; 3],
+    hi: [f32; 3],
+    /// View-frame x and y axes at the block's centre ray.
+    ax: [f32; 3],
+    ay: [f32; 3],
+    /// Bound on ‖(x_p·d, y_p·d) − (x_c·d, y_c·d)‖ over the block's pixels p and unit d.
+    delta: f32,
 }
 
-/// The cell of direction `d` for every pixel of a tile whose view frames lie within `eps`
-/// radians (rotation) of the frame (x, y), or `AMBIGUOUS` when it may differ between pixels.
-fn tile_cell(x: [f32; 3], y: [f32; 3], d: [f32; 3], eps: f32) -> u8 {
-    let (ux, uy) = (dot(x, d), dot(y, d));
-    let l = (ux * ux + uy * uy).sqrt();
-    // A frame rotated by ω moves u by at most 2ω (x also turns when z does); generous margin.
-    let du = 4.0 * eps + 1e-4;
-    if l <= 4.0 * du {
-        return AMBIGUOUS;
+impl Block {
+    /// The block, or `None` when it holds no usable pixel.
+    fn new(
+        img: &RangeImage,
+        usable: &impl Fn(usize) -> bool,
+        (x0, y0, x1, y1): (i32, i32, i32, i32),
+    ) -> Option<Block> {
+        let w = img.width() as i32;
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        let mut any = false;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let i = (y * w + x) as usize;
+                if usable(i) {
+                    any = true;
+                    let q = img.point(i);
+                    for a in 0..3 {
+                        lo[a] = lo[a].min(q[a]);
+                        hi[a] = hi[a].max(q[a]);
+                    }
+                }
+            }
+        }
+        if !any {
+            return None;
+        }
+        // The frame's x axis depends on the pixel column only (it is horizontal, at the ray's
+        // azimuth), so ‖Δx‖ is largest at an extreme column; the angle between rays is largest
+        // at a corner (the rays within an angle of the centre ray meet the image plane in a
+        // convex set). y = z × x, so ‖Δy‖ ≤ ‖Δz‖ + ‖Δx‖.
+        let (cxp, cyp) = (0.5 * (x0 + x1 - 1) as f32, 0.5 * (y0 + y1 - 1) as f32);
+        let zc = ray(img, cxp, cyp);
+        let (ax, ay) = view_axes(zc);
+        let (mut dx, mut dz) = (0.0f32, 0.0f32);
+        for (xx, yy) in [(x0, y0), (x1 - 1, y0), (x0, y1 - 1), (x1 - 1, y1 - 1)] {
+            let z = ray(img, xx as f32, yy as f32);
+            let (bx, _) = view_axes(z);
+            dx = dx.max(dist2(bx, ax).sqrt());
+            dz = dz.max(dist2(z, zc).sqrt());
+        }
+        let dy = dz + dx;
+        let delta = (dx * dx + dy * dy).sqrt() * (1.0 + 1e-3) + 1e-5;
+        Some(Block {
+            x0,
+            y0,
+            x1,
+            y1,
+            lo,
+            hi,
+            ax,
+            ay,
+            delta,
+        })
     }
-    let dt = (du / l).asin() * 1.5 + 1e-4;
-    let t = uy.atan2(ux);
-    let (a, b) = (t - dt, t + dt);
-    // ψ(θ) is discontinuous or turns at θ ∈ {0, ±π/2, ±π}.
-    use std::f32::consts::{FRAC_PI_2, PI};
-    for k in [-PI, -FRAC_PI_2, 0.0, FRAC_PI_2, PI] {
-        if a <= k + 1e-3 && b >= k - 1e-3 {
+
+    /// Squared distance from `q` to the box (0 inside).
+    #[inline]
+    fn near_d2(&self, q: [f32; 3]) -> f32 {
+        let mut s = 0.0f32;
+        for a in 0..3 {
+            let d = (self.lo[a] - q[a]).max(q[a] - self.hi[a]).max(0.0);
+            s += d * d;
+        }
+        s
+    }
+
+    /// Squared distance from `q` to the farthest corner of the box.
+    #[inline]
+    fn far_d2(&self, q: [f32; 3]) -> f32 {
+        let mut s = 0.0f32;
+        for a in 0..3 {
+            let d = (q[a] - self.lo[a]).abs().max((self.hi[a] - q[a]).abs());
+            s += d * d;
+        }
+        s
+    }
+
+    /// True when pixel (x, y) lies in the block's 3 × 3 window ring (Chebyshev ≤ 1 of a pixel).
+    #[inline]
+    fn in_ring(&self, x: i32, y: i32) -> bool {
+        x >= self.x0 - 1 && x <= self.x1 && y >= self.y0 - 1 && y <= self.y1
+    }
+
+    /// The cell of direction `d` for every pixel of the block, or `AMBIGUOUS` when it may
+    /// differ between them. The (x, y) components u of `d` move by at most `delta` over the
+    /// block, so their angle θ moves by at most asin(delta/‖u‖); the cell is a function of
+    /// |θ| = acos(u_x/‖u‖) with boundaries every 10° (the one at 0 is not a boundary).
+    fn cell_of(&self, d: [f32; 3]) -> u8 {
+        let (ux, uy) = (dot(self.ax, d), dot(self.ay, d));
+        let l = (ux * ux + uy * uy).sqrt();
+        if l.is_nan() || l <= 2.0 * self.delta {
             return AMBIGUOUS;
         }
+        // asin(x) ≤ x·(1 + x²/4) for 0 ≤ x ≤ ½; the approximations' errors (< 10⁻⁶ rad) are
+        // far inside the 10⁻⁴ rad margin.
+        let x = self.delta / l;
+        let dt = x * (1.0 + 0.25 * x * x) + 1e-4;
+        let alpha = acos_approx((ux / l).clamp(-1.0, 1.0));
+        let k = 18.0 / std::f32::consts::PI;
+        let m_hi = (alpha + dt) * k + 1e-3;
+        let m_lo = ((alpha - dt) * k - 1e-3).max(0.0);
+        if m_hi >= 18.0 || m_lo.floor() != m_hi.floor() {
+            return AMBIGUOUS;
+        }
+        let c = (m_lo as usize + 9) % 18;
+        if cell_fast(self.ax, self.ay, d) != c {
+            return AMBIGUOUS;
+        }
+        c as u8
     }
-    let c0 = cell_of_theta(a);
-    if cell_of_theta(b) != c0 || cell_of_theta(t) != c0 || cell(x, y, d) != c0 {
-        return AMBIGUOUS;
+}
+
+/// Constants of one interest image.
+struct BallCtx {
+    r_inv: f32,
+    o: f32,
+    t: f32,
+}
+
+impl BallCtx {
+    /// Keeps the candidates of `parent` that can count for a pixel of `blk` (in its window
+    /// ring, or within their reach of its box), gives each the block's cell where provable, and
+    /// returns an upper bound of the interest value over the block's pixels: the angle change
+    /// of the histogram of per-candidate maxima of pos (s at the box distance; every cell when
+    /// ambiguous) times the neg of the candidates that count for every pixel, taken at the far
+    /// corner.
+    fn refine(&self, parent: &[Cand], blk: &Block, out: &mut Vec<Cand>) -> f32 {
+        out.clear();
+        let mut hist = [0.0f32; 18];
+        let mut neg = 1.0f32;
+        for c in parent {
+            let ring = blk.in_ring(c.x, c.y);
+            let d2 = blk.near_d2(c.p);
+            if !ring && d2 > c.reach2 {
+                continue;
+            }
+            let cell = if c.cell == AMBIGUOUS {
+                blk.cell_of(c.dir)
+            } else {
+                c.cell
+            };
+            let pos = if ring {
+                c.s
+            } else {
+                c.s * (1.0 - d2.sqrt() * self.r_inv * (1.0 - 1e-5)).max(0.0)
+            };
+            if cell == AMBIGUOUS {
+                for v in hist.iter_mut() {
+                    *v = v.max(pos);
+                }
+            } else {
+                hist[cell as usize] = hist[cell as usize].max(pos);
+            }
+            let far2 = blk.far_d2(c.p);
+            if far2 <= c.reach2 * (1.0 - 1e-4) {
+                let f = far2.sqrt() * self.r_inv * (1.0 + 1e-5);
+                neg = neg.min((1.0 - 0.5 * c.s * (1.0 - f / self.o).max(0.0)).powi(2));
+            }
+            out.push(Cand { cell, ..*c });
+        }
+        if out.is_empty() {
+            return 0.0;
+        }
+        neg * angle_change(&hist)
     }
-    c0 as u8
+
+    /// Splits `blk` into quadrants down to [`LEAF`], skipping those whose bound stays below t,
+    /// and appends the values ≥ t of the leaf pixels to `res`. `levels[k]` is scratch.
+    fn descend(
+        &self,
+        img: &RangeImage,
+        usable: &impl Fn(usize) -> bool,
+        blk: &Block,
+        cands: &[Cand],
+        levels: &mut [Vec<Cand>],
+        res: &mut Vec<(usize, f32)>,
+    ) {
+        let (bw, bh) = (blk.x1 - blk.x0, blk.y1 - blk.y0);
+        if bw.max(bh) <= LEAF {
+            self.pixels(img, usable, blk, cands, res);
+            return;
+        }
+        let Some((mine, rest)) = levels.split_first_mut() else {
+            self.pixels(img, usable, blk, cands, res);
+            return;
+        };
+        let (mx, my) = (blk.x0 + (bw + 1) / 2, blk.y0 + (bh + 1) / 2);
+        for (x0, x1) in [(blk.x0, mx), (mx, blk.x1)] {
+            for (y0, y1) in [(blk.y0, my), (my, blk.y1)] {
+                if x0 >= x1 || y0 >= y1 {
+                    continue;
+                }
+                let Some(sub) = Block::new(img, usable, (x0, y0, x1, y1)) else {
+                    continue;
+                };
+                if self.refine(cands, &sub, mine) < self.t * (1.0 - 1e-4) {
+                    continue;
+                }
+                let list = std::mem::take(mine);
+                self.descend(img, usable, &sub, &list, rest, res);
+                *mine = list;
+            }
+        }
+    }
+
+    /// Exact ball interest values of the block's usable pixels from its candidates.
+    fn pixels(
+        &self,
+        img: &RangeImage,
+        usable: &impl Fn(usize) -> bool,
+        blk: &Block,
+        cands: &[Cand],
+        res: &mut Vec<(usize, f32)>,
+    ) {
+        let w = img.width() as i32;
+        for y in blk.y0..blk.y1 {
+            for x in blk.x0..blk.x1 {
+                let i = (y * w + x) as usize;
+                if !usable(i) {
+                    continue;
+                }
+                let pt = img.point(i);
+                let (px, py) = view_axes(pt);
+                let mut hist = [0.0f32; 18];
+                let mut neg = 1.0f32;
+                for c in cands {
+                    let cheb = (c.x - x).abs().max((c.y - y).abs());
+                    let dd = dist2(pt, c.p);
+                    let near = cheb <= 1;
+                    if !near && dd > c.reach2 {
+                        continue;
+                    }
+                    let f = dd.sqrt() * self.r_inv;
+                    let neg_q = (1.0 - 0.5 * c.s * (1.0 - f / self.o).max(0.0)).powi(2);
+                    let pos = if near { c.s } else { c.s * (1.0 - f) };
+                    let k = if c.cell == AMBIGUOUS {
+                        cell_fast(px, py, c.dir)
+                    } else {
+                        c.cell as usize
+                    };
+                    hist[k] = hist[k].max(pos);
+                    neg = neg.min(neg_q);
+                }
+                let v = neg * angle_change(&hist);
+                if v >= self.t && v > 0.0 {
+                    res.push((i, v));
+                }
+            }
+        }
+    }
 }
 
 /// Ball variant (see the module doc): every usable strong pixel within r in 3-D, or in the
-/// 3 × 3 window, counts; pixels share per-tile candidate lists and whole tiles whose upper bound
-/// stays below `min_interest_value` are skipped.
+/// 3 × 3 window, counts; values below `min_interest_value` t are returned as 0.
+///
+/// Exact pruning. A value ≥ t needs two cells with h ≥ t² (h, δ and neg are ≤ 1), so a
+/// candidate q of score s matters only through pos ≥ t², i.e. within (1 − t²/s)·r, or through
+/// neg_q < 1, i.e. within o·r: beyond max(1 − t²/s, o)·r (its *reach*) it is dropped, which
+/// leaves every value ≥ t unchanged and lowers no value below t to ≥ t. Pixels are processed
+/// in tiles that share one k-d tree query over the strong pixels; a tile is split into
+/// quadrants down to 2 × 2 pixels, each with its own candidate list and an upper bound of the
+/// interest value (pos at the box distance, neg at the far corner, cells that are provably the
+/// same for all of its view frames), and a block whose bound stays below t is skipped whole.
+/// The unit test checks the result equals the brute-force ball value at and above t.
 fn interest_image_ball(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32> {
     let n = img.len();
     let (w, h) = (img.width() as i32, img.height() as i32);
     let r = 0.5 * p.support_size;
-    let r_inv = 1.0 / r;
     let o = p.optimal_distance_to_high_surface_change;
     let min_sc = p.min_surface_change_score;
     let t = p.min_interest_value;
-    // Exact cut: a q farther than (1 − t²)·r (and outside the 3 × 3 window) has pos < t², so
-    // it cannot be in the best pair of a value ≥ t, and neg_q = 1 beyond o·r.
-    let r_use = if t > 0.0 {
-        r.min(r * (1.0 - t * t).max(o)) * (1.0 + 1e-5)
-    } else {
-        r
+    let reach = |s: f32| {
+        if t > 0.0 {
+            r * (1.0 - t * t / s).max(o).min(1.0) * (1.0 + 1e-5)
+        } else {
+            r
+        }
     };
-    let r_use2 = r_use * r_use;
     let usable = |i: usize| img.is_valid(i) && !b.is_veil_or_shadow(i);
     let strong: Vec<u32> = (0..n as u32)
         .filter(|&i| usable(i as usize) && b.scores[i as usize] >= min_sc)
@@ -339,6 +632,23 @@ fn interest_image_ball(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32
     if strong.is_empty() {
         return out;
     }
+    let cand_of = |j: usize| {
+        let s = b.scores[j];
+        Cand {
+            p: img.point(j),
+            s,
+            reach2: reach(s).powi(2),
+            x: (j as i32) % w,
+            y: (j as i32) / w,
+            cell: AMBIGUOUS,
+            dir: b.directions[j],
+        }
+    };
+    let reach2: Vec<f32> = strong
+        .iter()
+        .map(|&j| reach(b.scores[j as usize]).powi(2))
+        .collect();
+    let max_reach = reach2.iter().copied().fold(0.0f32, f32::max).sqrt();
     let strong_pos: Vec<[f64; 3]> = strong
         .iter()
         .map(|&i| img.point(i as usize).map(f64::from))
@@ -353,144 +663,59 @@ fn interest_image_ball(img: &RangeImage, b: &Borders, p: &NarfParams) -> Vec<f32
         }
         v
     };
+    let ctx = BallCtx {
+        r_inv: 1.0 / r,
+        o,
+        t,
+    };
+    let depth = (TILE / LEAF).max(1).ilog2() as usize + 1;
     let (tw, th) = ((w + TILE - 1) / TILE, (h + TILE - 1) / TILE);
     let tiles: Vec<Vec<(usize, f32)>> = (0..tw * th)
         .into_par_iter()
         .map_init(
-            || (crate::search::NeighborBuf::new(), Vec::<Cand>::new()),
-            |(buf, cands), ti| {
+            || {
+                (
+                    crate::search::NeighborBuf::new(),
+                    Vec::<Cand>::new(),
+                    vec![Vec::<Cand>::new(); depth + 1],
+                )
+            },
+            |(buf, raw, levels), ti| {
                 let (x0, y0) = ((ti % tw) * TILE, (ti / tw) * TILE);
                 let (x1, y1) = ((x0 + TILE).min(w), (y0 + TILE).min(h));
-                let mut lo = [f32::INFINITY; 3];
-                let mut hi = [f32::NEG_INFINITY; 3];
-                let mut any = false;
-                for y in y0..y1 {
-                    for x in x0..x1 {
-                        let i = (y * w + x) as usize;
-                        if usable(i) {
-                            any = true;
-                            let q = img.point(i);
-                            for a in 0..3 {
-                                lo[a] = lo[a].min(q[a]);
-                                hi[a] = hi[a].max(q[a]);
-                            }
-                        }
-                    }
-                }
-                if !any {
+                let Some(blk) = Block::new(img, &usable, (x0, y0, x1, y1)) else {
                     return Vec::new();
-                }
-                // Frame at the tile centre and the largest rotation to a pixel's frame.
-                let (cxp, cyp) = (0.5 * (x0 + x1 - 1) as f32, 0.5 * (y0 + y1 - 1) as f32);
-                let zc = ray(img, cxp, cyp);
-                let (ax, ay) = view_axes(zc);
-                let mut eps = 0.0f32;
-                for (xx, yy) in [(x0, y0), (x1 - 1, y0), (x0, y1 - 1), (x1 - 1, y1 - 1)] {
-                    let z = ray(img, xx as f32, yy as f32);
-                    eps = eps.max(dot(z, zc).min(1.0).acos());
-                }
-                let box_d2 = |q: [f32; 3]| {
-                    let mut s = 0.0f32;
-                    for a in 0..3 {
-                        let d = (lo[a] - q[a]).max(q[a] - hi[a]).max(0.0);
-                        s += d * d;
-                    }
-                    s
                 };
-                // Candidates: strong pixels within r of the box, plus the window ring.
-                cands.clear();
-                let centre = [0, 1, 2].map(|a| f64::from(0.5 * (lo[a] + hi[a])));
+                // Candidates: strong pixels within their reach of the box, plus the ring.
+                let centre = [0, 1, 2].map(|a| f64::from(0.5 * (blk.lo[a] + blk.hi[a])));
                 let half = (0..3)
-                    .map(|a| f64::from(0.5 * (hi[a] - lo[a])).powi(2))
+                    .map(|a| f64::from(0.5 * (blk.hi[a] - blk.lo[a])).powi(2))
                     .sum::<f64>()
                     .sqrt();
-                let reach = f64::from(r_use) + half;
-                tree.search_into(&centre, Search::Radius(reach * (1.0 + 1e-5) + 1e-7), buf);
-                let lim = r_use2 * (1.0 + 1e-4) + 1e-9;
-                let mut hist = [0.0f32; 18];
-                let mut push = |j: usize, cands: &mut Vec<Cand>, near: bool| {
-                    let q = img.point(j);
-                    let d2b = box_d2(q);
-                    let s = b.scores[j];
-                    let dir = b.directions[j];
-                    let c = tile_cell(ax, ay, dir, eps);
-                    // Upper bound of pos over the tile.
-                    let pos = if near {
-                        s
-                    } else {
-                        s * (1.0 - d2b.sqrt() * r_inv * (1.0 - 1e-5)).max(0.0)
-                    };
-                    if c == AMBIGUOUS {
-                        for v in hist.iter_mut() {
-                            *v = v.max(pos);
-                        }
-                    } else {
-                        hist[c as usize] = hist[c as usize].max(pos);
-                    }
-                    let (x, y) = ((j as i32) % w, (j as i32) / w);
-                    cands.push(Cand {
-                        x,
-                        y,
-                        p: q,
-                        s,
-                        cell: c,
-                        dir,
-                    });
-                };
-                let in_ring = |x: i32, y: i32| x >= x0 - 1 && x <= x1 && y >= y0 - 1 && y <= y1;
+                let q = (f64::from(max_reach) + half) * (1.0 + 1e-5) + 1e-7;
+                tree.search_unsorted_into(&centre, Search::Radius(q), buf);
+                raw.clear();
                 for &k in &buf.indices {
                     let j = strong[k] as usize;
                     let (x, y) = ((j as i32) % w, (j as i32) / w);
-                    if !in_ring(x, y) && box_d2(img.point(j)) <= lim {
-                        push(j, cands, false);
+                    if !blk.in_ring(x, y) && blk.near_d2(img.point(j)) <= reach2[k] {
+                        raw.push(cand_of(j));
                     }
                 }
-                // The window ring (Chebyshev ≤ 1 from the tile) counts at any distance.
                 for y in (y0 - 1).max(0)..=y1.min(h - 1) {
                     for x in (x0 - 1).max(0)..=x1.min(w - 1) {
                         let j = (y * w + x) as usize;
                         if is_strong[j] {
-                            push(j, cands, true);
+                            raw.push(cand_of(j));
                         }
                     }
                 }
-                if cands.is_empty() || angle_change(&hist) < t * (1.0 - 1e-4) {
+                let (top, rest) = levels.split_first_mut().expect("depth ≥ 1");
+                if ctx.refine(raw, &blk, top) < t * (1.0 - 1e-4) {
                     return Vec::new();
                 }
                 let mut res = Vec::new();
-                for y in y0..y1 {
-                    for x in x0..x1 {
-                        let i = (y * w + x) as usize;
-                        if !usable(i) {
-                            continue;
-                        }
-                        let pt = img.point(i);
-                        let (px, py) = view_axes(pt);
-                        let mut hist = [0.0f32; 18];
-                        let mut neg = 1.0f32;
-                        for c in cands.iter() {
-                            let cheb = (c.x - x).abs().max((c.y - y).abs());
-                            let dd = dist2(pt, c.p);
-                            if cheb > 1 && dd > r_use2 {
-                                continue;
-                            }
-                            let f = dd.sqrt() * r_inv;
-                            let neg_q = (1.0 - 0.5 * c.s * (1.0 - f / o).max(0.0)).powi(2);
-                            let pos = if cheb < 2 { c.s } else { c.s * (1.0 - f) };
-                            let k = if c.cell == AMBIGUOUS {
-                                cell(px, py, c.dir)
-                            } else {
-                                c.cell as usize
-                            };
-                            hist[k] = hist[k].max(pos);
-                            neg = neg.min(neg_q);
-                        }
-                        let v = neg * angle_change(&hist);
-                        if v > 0.0 {
-                            res.push((i, v));
-                        }
-                    }
-                }
+                ctx.descend(img, &usable, &blk, top, rest, &mut res);
                 res
             },
         )
