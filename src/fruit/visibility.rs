@@ -279,7 +279,7 @@ impl<'a> SightIndex<'a> {
         ];
         let rs = shrink * sphere.radius;
         let dist2 = dot(c, c);
-        if self.n_az == 0 || !(rs > 0.0) || dist2 <= rs * rs || !dist2.is_finite() {
+        if self.n_az == 0 || rs.is_nan() || rs <= 0.0 || dist2 <= rs * rs || !dist2.is_finite() {
             return 0;
         }
         let dist = dist2.sqrt();
@@ -419,7 +419,11 @@ mod tests {
             .iter()
             .map(|q| [q[0], q[1], 2.0 * s.center[2] - q[2]])
             .collect();
+        // The points are uniform in projected position, so about shrink² (a quarter) of them
+        // fall in the cone of the shrunk ball, all behind its front: the patch is rejected.
         let idx = SightIndex::new(&back, [0.0; 3], 0.005);
-        assert!(idx.seen_through(&s, p.shrink, p.margin) > back.len() / 3);
+        let n = idx.seen_through(&s, p.shrink, p.margin);
+        assert!(n > back.len() / 5, "{n} of {}", back.len());
+        assert!(!idx.accepts(&s, back.len(), &p));
     }
 }

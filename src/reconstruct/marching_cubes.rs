@@ -442,11 +442,21 @@ mod tests {
     }
 
     #[test]
-    fn hermite_fit_is_exact_for_cubics_and_closer_on_a_sphere() {
-        // A cubic along the edge is reproduced exactly: f(x) = (x − 0.3)·(1 + x²/4) at x = −1..2.
+    fn hermite_fit_is_exact_for_quadratics_and_closer_on_a_sphere() {
+        // Central differences are exact slopes for a quadratic, so the Hermite cubic reproduces
+        // it and finds its root: f(x) = (x − 0.3)(x + 2) sampled at x = −1..2.
+        let f = |x: f64| (x - 0.3) * (x + 2.0);
+        let t = hermite_root(f(0.0), f(1.0), Some(f(-1.0)), Some(f(2.0))).unwrap();
+        assert!((t - 0.3).abs() < 1e-9, "{t}");
+        // On a cubic the slopes are only approximate: the root is still closer than the linear
+        // fit's. f(x) = (x − 0.3)·(1 + x²/4): linear gives 0.255, Hermite about 0.278.
         let f = |x: f64| (x - 0.3) * (1.0 + 0.25 * x * x);
         let t = hermite_root(f(0.0), f(1.0), Some(f(-1.0)), Some(f(2.0))).unwrap();
-        assert!((t - 0.3).abs() < 0.02, "{t}");
+        let linear = f(0.0) / (f(0.0) - f(1.0));
+        assert!(
+            (t - 0.3).abs() < 0.6 * (linear - 0.3).abs(),
+            "{t} vs {linear}"
+        );
         // On a sampled signed distance the Hermite vertices lie closer to the sphere.
         let (r, c) = (6.3, [9.2, 9.7, 10.1]);
         let g = sphere_grid(20, r, c);
