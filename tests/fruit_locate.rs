@@ -111,6 +111,83 @@ fn color_threshold_path_finds_apples() {
     assert!(found > 0);
 }
 
+/// One YCB partial view (../shared/oracles/c_ycb): its cloud, camera centre, mean range and
+/// the mesh's area-weighted least-squares sphere radius.
+struct YcbView {
+    name: String,
+    cloud: pomona::cloud::PointCloud,
+    viewpoint: [f64; 3],
+    range: f64,
+    mesh_radius: f64,
+}
+
+/// The 12 YCB partial views: apple, orange × 3 views × 2 noise levels.
+fn ycb_views(shared: &std::path::Path) -> Vec<YcbView> {
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(shared.join("oracles/c_ycb/meta.json")).unwrap(),
+    )
+    .unwrap();
+    let mut out = Vec::new();
+    for fruit in ["apple", "orange"] {
+        let dir = shared.join("oracles/c_ycb").join(fruit);
+        let gt: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("mesh_gt.json")).unwrap())
+                .unwrap();
+        let mesh_radius = gt["lsq_sphere_area_weighted"]["geometric"]["radius"]
+            .as_f64()
+            .unwrap();
+        for view in 0..3 {
+            for noise in 1..=2 {
+                let path = dir.join(format!("view{view}_noise{noise}mm.ply"));
+                let cloud = pomona::io::read_cloud(&path).unwrap();
+                let cam = &meta["fruits"][fruit]["views"][format!("view{view}")]["camera"];
+                let viewpoint = [0, 1, 2].map(|k| cam[k].as_f64().unwrap());
+                let np = cloud.len().max(1) as f64;
+                let range = (0..3)
+                    .map(|k| {
+                        let m = cloud.positions.iter().map(|p| p[k]).sum::<f64>() / np;
+                        (m - viewpoint[k]).powi(2)
+                    })
+                    .sum::<f64>()
+                    .sqrt();
+                out.push(YcbView {
+                    name: format!("{fruit} view{view} noise{noise}mm"),
+                    cloud,
+                    viewpoint,
+                    range,
+                    mesh_radius,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// The located fruit with the most inliers on a YCB view, fitted as a sphere (the reference is
+/// the mesh's best-fit sphere, not the apple spheroid). These views carry isotropic N(0, σ)
+/// noise (oracles/c_ycb/meta.json), not a depth sensor's, so the ray-weighted refit's noise
+/// model is set accordingly: with no growth with range (σ_d = 1), the lateral σ_l = ratio·ρ
+/// equals σ_d at the view's range ρ when ratio = 1/ρ (ρ varies by ±10 % across the fruit).
+/// `reject_inside` is the one-sided rejection bound for points inside the sphere.
+fn ycb_fit(v: &YcbView, reject_inside: f64) -> pomona::fruit::LocatedFruit {
+    let all: Vec<usize> = (0..v.cloud.len()).collect();
+    let params = LocateParams {
+        ray_fit: Some(pomona::fruit::RayNoiseParams {
+            depth_exponent: 0.0,
+            lateral_ratio: 1.0 / v.range,
+            reject_inside,
+            ..Default::default()
+        }),
+        spheroid: None,
+        ..LocateParams::default()
+    };
+    let fruits = locate_fruits(&v.cloud.positions, &[all], v.viewpoint, &params).unwrap();
+    fruits
+        .into_iter()
+        .max_by_key(|f| f.inliers.len())
+        .expect("a fruit")
+}
+
 /// Shared-gated: on the 12 YCB partial views (apple, orange × 3 views × 2 noise levels), the
 /// located fruit's radius against the mesh's area-weighted least-squares sphere. Issue 7 asks
 /// for 1 mm; the test prints every view and asserts the bar the measurement supports (see the
@@ -120,70 +197,28 @@ fn ycb_partial_views_radius_vs_mesh_sphere() {
     let Some(shared) = common::shared_dir("ycb_partial_views_radius_vs_mesh_sphere") else {
         return;
     };
-    let meta: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(shared.join("oracles/c_ycb/meta.json")).unwrap(),
-    )
-    .unwrap();
+    let views = ycb_views(&shared);
+    let default_inside = pomona::fruit::RayNoiseParams::default().reject_inside;
     let mut worst: f64 = 0.0;
     let mut within_1mm = 0;
-    let mut n = 0;
-    for fruit in ["apple", "orange"] {
-        let dir = shared.join("oracles/c_ycb").join(fruit);
-        let gt: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("mesh_gt.json")).unwrap())
-                .unwrap();
-        let gt_r = gt["lsq_sphere_area_weighted"]["geometric"]["radius"]
-            .as_f64()
-            .unwrap();
-        for view in 0..3 {
-            for noise in 1..=2 {
-                let path = dir.join(format!("view{view}_noise{noise}mm.ply"));
-                let cloud = pomona::io::read_cloud(&path).unwrap();
-                let all: Vec<usize> = (0..cloud.len()).collect();
-                let cam = &meta["fruits"][fruit]["views"][format!("view{view}")]["camera"];
-                let viewpoint = [0, 1, 2].map(|k| cam[k].as_f64().unwrap());
-                // These views carry isotropic N(0, σ) noise (oracles/c_ycb/meta.json), not a
-                // depth sensor's: the noise model of the ray-weighted refit is set accordingly.
-                // With no growth with range (σ_d = 1), the lateral σ_l = ratio·ρ equals σ_d at
-                // the view's range ρ when ratio = 1/ρ (ρ varies by ±10 % across the fruit).
-                let np = cloud.len().max(1) as f64;
-                let rho = (0..3)
-                    .map(|k| {
-                        let m = cloud.positions.iter().map(|p| p[k]).sum::<f64>() / np;
-                        (m - viewpoint[k]).powi(2)
-                    })
-                    .sum::<f64>()
-                    .sqrt();
-                let params = LocateParams {
-                    ray_fit: Some(pomona::fruit::RayNoiseParams {
-                        depth_exponent: 0.0,
-                        lateral_ratio: 1.0 / rho,
-                        ..Default::default()
-                    }),
-                    // The reference is the mesh's best-fit sphere, so fit a sphere, not the
-                    // apple spheroid.
-                    spheroid: None,
-                    ..LocateParams::default()
-                };
-                let fruits = locate_fruits(&cloud.positions, &[all], viewpoint, &params).unwrap();
-                let best = fruits
-                    .iter()
-                    .max_by_key(|f| f.inliers.len())
-                    .expect("a fruit");
-                let dr = (best.sphere.radius - gt_r) * 1e3;
-                eprintln!(
-                    "{fruit} view{view} noise{noise}mm: r {:.2} mm vs mesh {:.2} mm: {dr:+.2} mm ({} inliers)",
-                    best.sphere.radius * 1e3,
-                    gt_r * 1e3,
-                    best.inliers.len()
-                );
-                worst = worst.max(dr.abs());
-                within_1mm += usize::from(dr.abs() <= 1.0);
-                n += 1;
-            }
-        }
+    for v in &views {
+        let best = ycb_fit(v, default_inside);
+        let dr = (best.sphere.radius - v.mesh_radius) * 1e3;
+        eprintln!(
+            "{}: r {:.2} mm vs mesh {:.2} mm: {dr:+.2} mm ({} inliers)",
+            v.name,
+            best.sphere.radius * 1e3,
+            v.mesh_radius * 1e3,
+            best.inliers.len()
+        );
+        worst = worst.max(dr.abs());
+        within_1mm += usize::from(dr.abs() <= 1.0);
     }
-    eprintln!("{within_1mm}/{n} views within 1 mm; worst {worst:.2} mm");
+    eprintln!(
+        "{within_1mm}/{} views within 1 mm; worst {worst:.2} mm",
+        views.len()
+    );
+    assert_eq!(views.len(), 12);
     assert!(worst <= 2.5, "worst radius error {worst} mm");
 }
 
@@ -196,54 +231,16 @@ fn ycb_radius_vs_reject_inside() {
     let Some(shared) = common::shared_dir("ycb_radius_vs_reject_inside") else {
         return;
     };
-    let meta: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(shared.join("oracles/c_ycb/meta.json")).unwrap(),
-    )
-    .unwrap();
+    let views = ycb_views(&shared);
     for inside in [3.5, 2.5, 2.0] {
         let mut line = String::new();
         let (mut worst, mut ok) = (0.0f64, 0);
-        for fruit in ["apple", "orange"] {
-            let dir = shared.join("oracles/c_ycb").join(fruit);
-            let gt: serde_json::Value =
-                serde_json::from_str(&std::fs::read_to_string(dir.join("mesh_gt.json")).unwrap())
-                    .unwrap();
-            let gt_r = gt["lsq_sphere_area_weighted"]["geometric"]["radius"]
-                .as_f64()
-                .unwrap();
-            for view in 0..3 {
-                for noise in 1..=2 {
-                    let path = dir.join(format!("view{view}_noise{noise}mm.ply"));
-                    let cloud = pomona::io::read_cloud(&path).unwrap();
-                    let all: Vec<usize> = (0..cloud.len()).collect();
-                    let cam = &meta["fruits"][fruit]["views"][format!("view{view}")]["camera"];
-                    let vp = [0, 1, 2].map(|k| cam[k].as_f64().unwrap());
-                    let np = cloud.len().max(1) as f64;
-                    let rho = (0..3)
-                        .map(|k| {
-                            let m = cloud.positions.iter().map(|p| p[k]).sum::<f64>() / np;
-                            (m - vp[k]).powi(2)
-                        })
-                        .sum::<f64>()
-                        .sqrt();
-                    let params = LocateParams {
-                        ray_fit: Some(pomona::fruit::RayNoiseParams {
-                            depth_exponent: 0.0,
-                            lateral_ratio: 1.0 / rho,
-                            reject_inside: inside,
-                            ..Default::default()
-                        }),
-                        spheroid: None,
-                        ..LocateParams::default()
-                    };
-                    let fr = locate_fruits(&cloud.positions, &[all], vp, &params).unwrap();
-                    let b = fr.iter().max_by_key(|f| f.inliers.len()).expect("a fruit");
-                    let dr = (b.sphere.radius - gt_r) * 1e3;
-                    worst = worst.max(dr.abs());
-                    ok += usize::from(dr.abs() <= 1.0);
-                    line += &format!(" {dr:+.2}");
-                }
-            }
+        for v in &views {
+            let b = ycb_fit(v, inside);
+            let dr = (b.sphere.radius - v.mesh_radius) * 1e3;
+            worst = worst.max(dr.abs());
+            ok += usize::from(dr.abs() <= 1.0);
+            line += &format!(" {dr:+.2}");
         }
         eprintln!("reject inside {inside}: {ok}/12 within 1 mm, worst {worst:.2} mm |{line}");
     }

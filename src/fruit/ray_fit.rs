@@ -475,16 +475,7 @@ fn perp_basis(m: [f64; 3]) -> ([f64; 3], [f64; 3]) {
 /// centre c, radii (a, b) and axis m.
 #[inline]
 fn spheroid_residual(q: &[f64; 3], c: [f64; 3], a: f64, b: f64, m: [f64; 3]) -> (f64, [f64; 3]) {
-    let d = [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
-    let h = d[0] * m[0] + d[1] * m[1] + d[2] * m[2];
-    let p = [d[0] - h * m[0], d[1] - h * m[1], d[2] - h * m[2]];
-    let (ia, ib) = (1.0 / (a * a), 1.0 / (b * b));
-    let f = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) * ia + h * h * ib - 1.0;
-    let g = [
-        2.0 * (p[0] * ia + h * m[0] * ib),
-        2.0 * (p[1] * ia + h * m[1] * ib),
-        2.0 * (p[2] * ia + h * m[2] * ib),
-    ];
+    let (f, g) = spheroid_implicit(q, c, a, b, m);
     let gn = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt().max(1e-12);
     (f / gn, [g[0] / gn, g[1] / gn, g[2] / gn])
 }
