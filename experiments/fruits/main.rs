@@ -172,20 +172,26 @@ struct Found {
     predict_ms: Option<f64>,
 }
 
+impl Found {
+    /// Located fruits of a method without a classifier stage, timed from `t`.
+    fn located(fruits: &[pomona::fruit::LocatedFruit], t: Instant) -> Found {
+        Found {
+            spheres: fruits.iter().map(|f| f.sphere).collect(),
+            visible: fruits.iter().map(|f| f.visible_fraction).collect(),
+            blocked: fruits.iter().map(|f| f.blocked).collect(),
+            stage_ms: t.elapsed().as_secs_f64() * 1e3,
+            predict_ms: None,
+        }
+    }
+}
+
 fn color_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> Result<Found> {
     let t = Instant::now();
     let (rows, _) = color_fruit_points(&scene.cloud, &ColorThresholdParams::default())?;
     let pts = &scene.cloud.positions;
     let clusters = cluster_points(pts, &rows, &params.clusters)?;
     let fruits = locate_fruits(pts, &clusters, [0.0; 3], params)?;
-    let ms = t.elapsed().as_secs_f64() * 1e3;
-    Ok(Found {
-        spheres: fruits.iter().map(|f| f.sphere).collect(),
-        visible: fruits.iter().map(|f| f.visible_fraction).collect(),
-        blocked: fruits.iter().map(|f| f.blocked).collect(),
-        stage_ms: ms,
-        predict_ms: None,
-    })
+    Ok(Found::located(&fruits, t))
 }
 
 /// The path `pomona fruits SCAN --model M` runs: classifier prediction, then the fruit stage on
@@ -236,14 +242,7 @@ fn truth_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> R
         .filter(|c| c.len() >= params.clusters.min_size)
         .collect();
     let fruits = locate_fruits(&cloud.positions, &clusters, [0.0; 3], params)?;
-    let ms = t.elapsed().as_secs_f64() * 1e3;
-    Ok(Found {
-        spheres: fruits.iter().map(|f| f.sphere).collect(),
-        visible: fruits.iter().map(|f| f.visible_fraction).collect(),
-        blocked: fruits.iter().map(|f| f.blocked).collect(),
-        stage_ms: ms,
-        predict_ms: None,
-    })
+    Ok(Found::located(&fruits, t))
 }
 
 fn score(tally: &mut Tally, scene: &pomona::synth::OrchardScene, found: &Found, min_points: usize) {
