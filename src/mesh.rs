@@ -62,6 +62,36 @@ impl TriangleMesh {
         ])
     }
 
+    /// Area-weighted unit vertex normals: each face adds (v1 − v0) × (v2 − v0) to its three
+    /// corners. Outward for a counter-clockwise closed mesh, as Poisson samples and PLY normals
+    /// want. Faces with an out-of-range index are skipped; a vertex with no face gets +z.
+    pub fn area_weighted_normals(&self) -> Vec<[f64; 3]> {
+        use crate::vec3::{cross, dot, sub};
+        let mut n = vec![[0.0; 3]; self.vertices.len()];
+        for f in &self.faces {
+            let Some([a, b, c]) = self.corners(f) else {
+                continue;
+            };
+            let fn_ = cross(sub(b, a), sub(c, a));
+            for &i in f {
+                let v = &mut n[i as usize];
+                v[0] += fn_[0];
+                v[1] += fn_[1];
+                v[2] += fn_[2];
+            }
+        }
+        n.into_iter()
+            .map(|a| {
+                let l = dot(a, a).sqrt();
+                if l > 0.0 {
+                    [a[0] / l, a[1] / l, a[2] / l]
+                } else {
+                    [0.0, 0.0, 1.0]
+                }
+            })
+            .collect()
+    }
+
     /// Surface area A = ½·Σ‖(v1−v0) × (v2−v0)‖ (ALGORITHMS.md §12.4). Faces with an
     /// out-of-range index are skipped.
     pub fn area(&self) -> f64 {

@@ -735,32 +735,6 @@ fn finish(
     })
 }
 
-/// Area-weighted unit vertex normals of a mesh.
-fn vertex_normals(m: &TriangleMesh) -> Vec<[f64; 3]> {
-    let mut n = vec![[0.0; 3]; m.vertices.len()];
-    for f in &m.faces {
-        let [a, b, c] = f.map(|i| m.vertices[i as usize]);
-        let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-        let w = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-        let fn_ = [
-            u[1] * w[2] - u[2] * w[1],
-            u[2] * w[0] - u[0] * w[2],
-            u[0] * w[1] - u[1] * w[0],
-        ];
-        for &i in f {
-            for a in 0..3 {
-                n[i as usize][a] += fn_[a];
-            }
-        }
-    }
-    n.into_iter()
-        .map(|v| {
-            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-            if l > 0.0 { v.map(|x| x / l) } else { v }
-        })
-        .collect()
-}
-
 /// Per frame, the depth (camera z) of its cloud at every pixel of the silhouette's image
 /// (NaN = no reading), by projecting the cloud's points back with K.
 fn depth_image(cloud: &PointCloud, sil: &FrameSilhouette) -> Vec<f64> {
@@ -834,7 +808,7 @@ fn hull_fill(
         },
     )?;
     drop(masks);
-    let normals = vertex_normals(&hull);
+    let normals = hull.area_weighted_normals();
     let depths: Vec<Vec<f64>> = frames
         .par_iter()
         .zip(sil)

@@ -186,28 +186,6 @@ fn normalize(a: [f64; 3]) -> [f64; 3] {
     }
 }
 
-/// Area-weighted unit vertex normals of a mesh (faces with bad indices are skipped).
-fn vertex_normals(vertices: &[[f64; 3]], faces: &[[u32; 3]]) -> Vec<[f64; 3]> {
-    let mut n = vec![[0.0; 3]; vertices.len()];
-    for f in faces {
-        let (Some(a), Some(b), Some(c)) = (
-            vertices.get(f[0] as usize),
-            vertices.get(f[1] as usize),
-            vertices.get(f[2] as usize),
-        ) else {
-            continue;
-        };
-        let fn_ = cross(sub(*b, *a), sub(*c, *a));
-        for &i in f {
-            let v = &mut n[i as usize];
-            v[0] += fn_[0];
-            v[1] += fn_[1];
-            v[2] += fn_[2];
-        }
-    }
-    n.into_iter().map(normalize).collect()
-}
-
 /// A closed latitude–longitude mesh of the star-shaped surface `r(direction)`.
 /// `extra_rings` are polar angles added to the uniform rings (for fine detail such as a stalk).
 fn radial_mesh(
@@ -257,7 +235,7 @@ fn radial_mesh(
         vertex_colors: None,
     };
     orient_outward(&mut mesh);
-    mesh.vertex_normals = Some(vertex_normals(&mesh.vertices, &mesh.faces));
+    mesh.vertex_normals = Some(mesh.area_weighted_normals());
     mesh
 }
 
@@ -417,7 +395,7 @@ pub fn fruit_from_obj(
     }
     let flipped = mesh.volume() < 0.0;
     orient_outward(&mut mesh);
-    mesh.vertex_normals = Some(vertex_normals(&mesh.vertices, &mesh.faces));
+    mesh.vertex_normals = Some(mesh.area_weighted_normals());
     let mut render_faces = Vec::with_capacity(model.triangles.len());
     let mut corner_uv = Vec::with_capacity(model.triangles.len());
     let mut all_uv = true;
