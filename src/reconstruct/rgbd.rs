@@ -31,7 +31,9 @@
 //!    normals flipped to agree with the mean view direction: a surface is only ever seen from its
 //!    outer side, so this orients normals outward even in the stalk cavity, where "away from the
 //!    centroid or the axis" fails.
-//!    Optionally (`denoise_radius`) each point is first projected onto its neighbours' plane.
+//!    First (`denoise_radius`, 8 mm by default) each point is projected onto the quadric
+//!    fitted to its neighbours (moving least squares): the merged shell is as thick as the
+//!    depth noise, and Poisson on it gives a surface full of small handles.
 //! 6. **Hull fill** ([`HullFill`], when every frame carries its silhouette): a camera above the
 //!    equator never sees the bottom cap (depth drops out beyond 78° from the view ray), and
 //!    Poisson closes an unseen region smoothly but too flat. The visual hull of the colour
@@ -175,13 +177,14 @@ pub struct RgbdParams {
     /// angle ICP is pulled toward the turntable guess with the weight (0.4v / σ)² per
     /// correspondence (0 or ∞: no pull).
     pub angle_sigma_deg: f64,
-    /// Before normals, each merged point is projected onto the plane fitted to its neighbours
-    /// within this radius (metres; at most 60 neighbours): depth noise shrinks while the
-    /// surface stays (None: skip).
+    /// Before normals, each merged point is projected onto the quadric fitted (moving least
+    /// squares) to its neighbours within this radius (metres; at most 400 neighbours): the
+    /// merged shell is as thick as the depth noise, and Poisson on it gives a rough surface
+    /// full of handles (parametric apple, 36 frames: area +85 %, χ = −1470 without; χ = 2 and
+    /// the area within 1 % at 8 mm). None: skip.
     pub denoise_radius: Option<f64>,
     /// Keep only the mesh's largest connected component: Poisson on noisy points leaves
-    /// thousands of small closed bubbles (on the YCB orange: 3855 of them, net −0.004 cm³).
-    /// The main component itself stays rough (area well above the truth, many handles).
+    /// small closed bubbles (without the denoising, 3855 of them on the YCB orange).
     pub largest_component: bool,
     /// Fill the surface no depth reading saw from the visual hull of the frames' silhouettes,
     /// when every frame carries one (None: Poisson alone closes it).
@@ -192,8 +195,8 @@ pub struct RgbdParams {
 
 impl Default for RgbdParams {
     /// v = 2 mm, fitness 0.3, seed 0, merge voxel 1 mm, normals within 4 mm, SOR (k 20,
-    /// 2σ, Open3D convention), loop closure on, hull fill on (when the frames carry
-    /// silhouettes), largest component only, Poisson at its defaults (depth 8).
+    /// 2σ, Open3D convention), MLS denoising within 8 mm, loop closure on, hull fill on (when
+    /// the frames carry silhouettes), largest component only, Poisson at its defaults (depth 8).
     fn default() -> Self {
         RgbdParams {
             poses: PoseMode::default(),
@@ -209,7 +212,7 @@ impl Default for RgbdParams {
             }),
             loop_closure: true,
             angle_sigma_deg: 0.5,
-            denoise_radius: None,
+            denoise_radius: Some(0.008),
             largest_component: true,
             hull: Some(HullFill::default()),
             poisson: PoissonParams::default(),
@@ -907,42 +910,90 @@ fn largest_component(mesh: TriangleMesh) -> TriangleMesh {
     }
 }
 
-/// Projects every point onto the plane fitted (PCA) to its neighbours within `radius`.
+/// Moving-least-squares projection (quadric): every point is moved onto the height field
+/// w = a₀ + a₁u + a₂v + a₃u² + a₄uv + a₅v², fitted by weighted least squares, (1 − d²/r²)²,
+/// to all its neighbours within `radius` (at most 400) in the frame of their PCA plane.
+///
+/// Why a quadric and a radius rather than a plane and k neighbours: the merged shell is as
+/// thick as the depth noise (σ ≈ 1.2 mm at 0.35 m), and the k nearest neighbours of a point
+/// lie mostly on its own side of the shell, so a k-NN plane keeps half the noise; a plane
+/// through the centroid of a curved patch also sits inside the surface by about r²/(4R),
+/// which the quadric removes.
 fn denoise(cloud: &mut PointCloud, radius: f64) -> Result<()> {
     let index = NeighborIndex::new(&cloud.positions)?;
     let pts = &cloud.positions;
-    let moved = index.map_neighborhoods(pts, Search::Hybrid { radius, max_nn: 60 }, |i, nb| {
-        let q = pts[i];
-        if nb.len() < 5 {
-            return q;
-        }
-        let k = nb.len() as f64;
-        let mut c = [0.0; 3];
-        for &(_, j) in nb {
-            for a in 0..3 {
-                c[a] += pts[j as usize][a] / k;
-            }
-        }
-        let mut cov = nalgebra::Matrix3::<f64>::zeros();
-        for &(_, j) in nb {
-            let d = nalgebra::Vector3::from(std::array::from_fn::<f64, 3, _>(|a| {
-                pts[j as usize][a] - c[a]
-            }));
-            cov += d * d.transpose();
-        }
-        let eig = cov.symmetric_eigen();
-        let (imin, _) = eig
-            .eigenvalues
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1.total_cmp(b.1))
-            .unwrap_or((0, &0.0));
-        let n = eig.eigenvectors.column(imin);
-        let off: f64 = (0..3).map(|a| (q[a] - c[a]) * n[a]).sum();
-        std::array::from_fn(|a| q[a] - off * n[a])
-    })?;
+    let r2 = radius * radius;
+    let moved = index.map_neighborhoods(
+        pts,
+        Search::Hybrid {
+            radius,
+            max_nn: 400,
+        },
+        |i, nb| mls_project(pts, i, nb, r2),
+    )?;
     cloud.positions = moved;
     Ok(())
+}
+
+/// [`denoise`] for one point: its projection onto the weighted quadric of its neighbours
+/// `nb` ((squared distance, index) pairs within √r2); the point itself when the fit is
+/// degenerate (fewer than 10 neighbours or a singular system).
+fn mls_project(pts: &[[f64; 3]], i: usize, nb: &[(f64, u32)], r2: f64) -> [f64; 3] {
+    use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
+    let q = pts[i];
+    if nb.len() < 10 {
+        return q;
+    }
+    let r = r2.sqrt();
+    let weight = |d2: f64| {
+        let t = 1.0 - d2 / r2;
+        if t > 0.0 { t * t } else { 0.0 }
+    };
+    let mut wsum = 0.0;
+    let mut c = [0.0; 3];
+    for &(d2, j) in nb {
+        let w = weight(d2);
+        wsum += w;
+        for a in 0..3 {
+            c[a] += w * pts[j as usize][a];
+        }
+    }
+    if wsum <= 0.0 {
+        return q;
+    }
+    let c = Vector3::from(c.map(|x| x / wsum));
+    let mut cov = Matrix3::<f64>::zeros();
+    for &(d2, j) in nb {
+        let d = Vector3::from(pts[j as usize]) - c;
+        cov += weight(d2) * d * d.transpose();
+    }
+    let eig = cov.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let n: Vector3<f64> = eig.eigenvectors.column(order[0]).into();
+    let t1: Vector3<f64> = eig.eigenvectors.column(order[2]).into();
+    let t2 = n.cross(&t1);
+    let mut ata = Matrix6::<f64>::zeros();
+    let mut atb = Vector6::<f64>::zeros();
+    for &(d2, j) in nb {
+        let d = Vector3::from(pts[j as usize]) - c;
+        let (u, v, h) = (d.dot(&t1) / r, d.dot(&t2) / r, d.dot(&n));
+        let row = Vector6::new(1.0, u, v, u * u, u * v, v * v);
+        let w = weight(d2);
+        ata += w * row * row.transpose();
+        atb += w * h * row;
+    }
+    let Some(a) = ata.cholesky().map(|ch| ch.solve(&atb)) else {
+        return q;
+    };
+    let d = Vector3::from(q) - c;
+    let (u, v) = (d.dot(&t1) / r, d.dot(&t2) / r);
+    let h = a[0] + a[1] * u + a[2] * v + a[3] * u * u + a[4] * u * v + a[5] * v * v;
+    if !h.is_finite() || h.abs() > r {
+        return q;
+    }
+    let p = c + (u * r) * t1 + (v * r) * t2 + h * n;
+    [p[0], p[1], p[2]]
 }
 
 /// [`PoseMode::Axis`]: per consecutive pair (and the closing pair on a full turn), coarse
