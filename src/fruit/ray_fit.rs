@@ -31,6 +31,13 @@
 use super::sphere::Sphere;
 use nalgebra::{Matrix4, Vector4};
 
+/// Both ray-weighted fits stop once a Gauss–Newton step is shorter than this (metres; radians
+/// for the spheroid's axis angles, i.e. 4 nm at a 40 mm radius). The IRLS iteration converges
+/// linearly, each step about a sixth of the previous one on the orchard apples, so what is
+/// left after the stop is well below a micrometre, a thousandth of the errors reported; a
+/// tighter value only buys rounds.
+const STEP_TOL: f64 = 1e-7;
+
 /// The sensor's noise model and the robust loss of [`fit_ray_weighted`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RayNoiseParams {
@@ -219,17 +226,16 @@ fn noise_at(rho: f64, p: &RayNoiseParams) -> (f64, f64) {
 }
 
 /// Per point: the normalised residual (units of σ₁) and its Jacobian with respect to
-/// `x` = (c, r), for the point `q` (relative to the viewpoint) on the unit ray `u` at range
-/// `rho`.
+/// `x` = (c, r), for the point `q` (relative to the viewpoint) on the unit ray `u` with the
+/// noise (σ_d, σ_l) of its range ([`noise_at`]).
 #[inline]
 fn residual(
     q: &[f64; 3],
     u: &[f64; 3],
-    rho: f64,
+    (sd, sl): (f64, f64),
     x: &Vector4<f64>,
     p: &RayNoiseParams,
 ) -> (f64, Vector4<f64>) {
-    let (sd, sl) = noise_at(rho, p);
     // Noise of a residual measured along the unit normal n: √(σ_d²(n·u)² + σ_l²(1 − (n·u)²)).
     let shape = |n: &[f64; 3]| {
         let cos = n[0] * u[0] + n[1] * u[1] + n[2] * u[2];
@@ -321,6 +327,7 @@ pub fn fit_ray_weighted(
         return None;
     }
     let (pts, rays) = viewed_points(points, idx, viewpoint)?;
+    let noise: Vec<(f64, f64)> = rays.iter().map(|r| noise_at(r.1, params)).collect();
     let mut x = Vector4::new(
         init.center[0] - viewpoint[0],
         init.center[1] - viewpoint[1],
@@ -330,7 +337,8 @@ pub fn fit_ray_weighted(
     let eval = |x: &Vector4<f64>| -> Vec<(f64, Vector4<f64>)> {
         pts.iter()
             .zip(&rays)
-            .map(|(q, (u, rho))| residual(q, u, *rho, x, params))
+            .zip(&noise)
+            .map(|((q, (u, _)), n)| residual(q, u, *n, x, params))
             .collect()
     };
     let mut sigma = f64::NAN;
@@ -369,7 +377,7 @@ pub fn fit_ray_weighted(
         if !x.iter().all(|v| v.is_finite()) || x[3] <= 0.0 {
             return None;
         }
-        if delta.norm() < 1e-9 {
+        if delta.norm() < STEP_TOL {
             break;
         }
     }
@@ -496,6 +504,40 @@ fn spheroid_implicit(x: &[f64; 3], c: [f64; 3], a: f64, b: f64, m: [f64; 3]) -> 
     (f, g)
 }
 
+/// The gradient of the implicit spheroid F (see [`spheroid_implicit`]) at the fixed point `x`
+/// with respect to the seven fit parameters (centre, a, b, and the axis angles α, β of
+/// m' = normalize(m + α·e1 + β·e2) at α = β = 0, `e1`, `e2` ⊥ `m`). Analytic, so the exact
+/// residual's Jacobian costs one pass instead of fourteen evaluations of F by central
+/// differences: ∂F/∂c = −∇F, ∂F/∂a = −2|x⊥|²/a³, ∂F/∂b = −2h²/b³ and
+/// ∂F/∂α = 2h·(d·e1)·(1/b² − 1/a²) (likewise β), with d = x − c and h = d·m.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn spheroid_parameter_gradient(
+    x: &[f64; 3],
+    c: [f64; 3],
+    a: f64,
+    b: f64,
+    m: [f64; 3],
+    e1: [f64; 3],
+    e2: [f64; 3],
+) -> nalgebra::SVector<f64, 7> {
+    let d = [x[0] - c[0], x[1] - c[1], x[2] - c[2]];
+    let h = d[0] * m[0] + d[1] * m[1] + d[2] * m[2];
+    let p = [d[0] - h * m[0], d[1] - h * m[1], d[2] - h * m[2]];
+    let (ia, ib) = (1.0 / (a * a), 1.0 / (b * b));
+    let p2 = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+    let tilt = 2.0 * h * (ib - ia);
+    nalgebra::SVector::<f64, 7>::from([
+        -2.0 * (p[0] * ia + h * m[0] * ib),
+        -2.0 * (p[1] * ia + h * m[1] * ib),
+        -2.0 * (p[2] * ia + h * m[2] * ib),
+        -2.0 * p2 * ia / a,
+        -2.0 * h * h * ib / b,
+        tilt * (d[0] * e1[0] + d[1] * e1[1] + d[2] * e1[2]),
+        tilt * (d[0] * e2[0] + d[1] * e2[1] + d[2] * e2[2]),
+    ])
+}
+
 /// The signed Mahalanobis distance from `q` (noise `sd` along the unit ray `u`, `sl` across)
 /// to the spheroid (c, a, b, m), and the nearest surface point. The stretch x ↦ c + S(x − c),
 /// S = I + (a/b − 1)·m mᵀ, maps the spheroid onto the sphere of radius a and the noise to
@@ -549,6 +591,7 @@ pub fn fit_spheroid_ray_weighted(
         return None;
     }
     let (pts, rays) = viewed_points(points, idx, viewpoint)?;
+    let noise: Vec<(f64, f64)> = rays.iter().map(|r| noise_at(r.1, params)).collect();
     let k0 = shape.flatten_prior.0;
     let mut c = [
         init.center[0] - viewpoint[0],
@@ -572,15 +615,13 @@ pub fn fit_spheroid_ray_weighted(
     let residuals = |c: [f64; 3], a: f64, b: f64, m: [f64; 3]| -> Vec<f64> {
         pts.iter()
             .zip(&rays)
-            .map(|(q, (u, rho))| match params.residual {
+            .zip(&noise)
+            .map(|((q, (u, rho)), &(sd, sl))| match params.residual {
                 RayResidual::FirstOrder => {
                     let (e, n) = spheroid_residual(q, c, a, b, m);
                     e / noise_shape(n, u, *rho)
                 }
-                RayResidual::Exact => {
-                    let (sd, sl) = noise_at(*rho, params);
-                    spheroid_distance(q, u, sd, sl, c, a, b, m).0
-                }
+                RayResidual::Exact => spheroid_distance(q, u, sd, sl, c, a, b, m).0,
             })
             .collect()
     };
@@ -620,15 +661,13 @@ pub fn fit_spheroid_ray_weighted(
         let res: Vec<(f64, [f64; 3])> = pts
             .iter()
             .zip(&rays)
-            .map(|(q, (u, rho))| match params.residual {
+            .zip(&noise)
+            .map(|((q, (u, rho)), &(sd, sl))| match params.residual {
                 RayResidual::FirstOrder => {
                     let (e, n) = spheroid_residual(q, c, a, b, m);
                     (e / noise_shape(n, u, *rho), [0.0; 3])
                 }
-                RayResidual::Exact => {
-                    let (sd, sl) = noise_at(*rho, params);
-                    spheroid_distance(q, u, sd, sl, c, a, b, m)
-                }
+                RayResidual::Exact => spheroid_distance(q, u, sd, sl, c, a, b, m),
             })
             .collect();
         let mut zabs: Vec<f64> = res.iter().map(|(z, _)| z.abs()).collect();
@@ -638,7 +677,7 @@ pub fn fit_spheroid_ray_weighted(
         }
         let mut jtj = nalgebra::SMatrix::<f64, 7, 7>::zeros();
         let mut jte = nalgebra::SVector::<f64, 7>::zeros();
-        for ((q, (u, rho)), (z, foot)) in pts.iter().zip(&rays).zip(&res) {
+        for (((q, (u, rho)), &(sd, sl)), (z, foot)) in pts.iter().zip(&rays).zip(&noise).zip(&res) {
             let w = robust_weight(z / sigma, params);
             if w == 0.0 {
                 continue;
@@ -653,14 +692,13 @@ pub fn fit_spheroid_ray_weighted(
                 RayResidual::Exact => {
                     // Envelope theorem: at the fixed nearest point x*, ∂z/∂θ =
                     // (∂F/∂θ)/√(∇Fᵀ Σ ∇F) for the implicit surface F = 0 (F > 0 outside).
-                    let (sd, sl) = noise_at(*rho, params);
                     let (_, g) = spheroid_implicit(foot, c, a, b, m);
                     let gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
                     let gu = g[0] * u[0] + g[1] * u[1] + g[2] * u[2];
                     let s = (sl * sl * gg + (sd * sd - sl * sl) * gu * gu)
                         .sqrt()
                         .max(1e-300);
-                    grad(&|cc, aa, bb, mm| spheroid_implicit(foot, cc, aa, bb, mm).0) / s
+                    spheroid_parameter_gradient(foot, c, a, b, m, e1, e2) / s
                 }
             };
             jtj += w * j * j.transpose();
@@ -724,7 +762,7 @@ pub fn fit_spheroid_ray_weighted(
             return None;
         }
         lambda = (lambda * 0.3).max(1e-9);
-        if delta.norm() < 1e-9 {
+        if delta.norm() < STEP_TOL {
             break;
         }
     }
@@ -748,4 +786,55 @@ pub fn fit_spheroid_ray_weighted(
     };
     (s.center.iter().all(|v| v.is_finite()) && a.is_finite() && b.is_finite())
         .then_some((s, inliers))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The analytic parameter gradient of the implicit spheroid matches central differences of
+    /// F under the same parametrisation (centre, a, b, axis angles about `perp_basis(m)`).
+    #[test]
+    fn spheroid_gradient_matches_central_differences() {
+        let c = [0.02, -0.01, 1.1];
+        let (a, b) = (0.041, 0.037);
+        let m = unit([0.2, -0.9, 0.3]).unwrap();
+        let (e1, e2) = perp_basis(m);
+        let f = |dx: [f64; 7], x: &[f64; 3]| {
+            let mm = unit([
+                m[0] + dx[5] * e1[0] + dx[6] * e2[0],
+                m[1] + dx[5] * e1[1] + dx[6] * e2[1],
+                m[2] + dx[5] * e1[2] + dx[6] * e2[2],
+            ])
+            .unwrap();
+            spheroid_implicit(
+                x,
+                [c[0] + dx[0], c[1] + dx[1], c[2] + dx[2]],
+                a + dx[3],
+                b + dx[4],
+                mm,
+            )
+            .0
+        };
+        for x in [
+            [0.05, 0.01, 1.08],
+            [0.0, -0.05, 1.09],
+            [0.03, 0.02, 1.07],
+            [-0.01, 0.0, 1.06],
+        ] {
+            let g = spheroid_parameter_gradient(&x, c, a, b, m, e1, e2);
+            for k in 0..7 {
+                let h = 1e-6;
+                let (mut dp, mut dm) = ([0.0; 7], [0.0; 7]);
+                dp[k] = h;
+                dm[k] = -h;
+                let num = (f(dp, &x) - f(dm, &x)) / (2.0 * h);
+                assert!(
+                    (g[k] - num).abs() <= 1e-6 * (1.0 + num.abs()),
+                    "parameter {k} at {x:?}: analytic {} numeric {num}",
+                    g[k]
+                );
+            }
+        }
+    }
 }

@@ -14,6 +14,8 @@
 //! The synthetic ground truth (`synth::orchard::AppleTruth::visible_fraction`) is the same
 //! quantity measured in pixels, so the estimate can be checked against it.
 
+use rayon::prelude::*;
+
 use super::sphere::Sphere;
 
 /// Settings of [`visible_fraction`].
@@ -209,8 +211,12 @@ impl<'a> SightIndex<'a> {
         } else {
             0.005
         };
-        let dirs: Vec<Option<(f64, f64)>> =
-            points.iter().map(|p| direction(p, viewpoint)).collect();
+        // Two transcendental calls per point: in parallel (the index is built once per scan).
+        let dirs: Vec<Option<(f64, f64)>> = points
+            .par_iter()
+            .with_min_len(4096)
+            .map(|p| direction(p, viewpoint))
+            .collect();
         let (mut az0, mut az1, mut el0, mut el1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
         for &(a, e) in dirs.iter().flatten() {
             az0 = az0.min(a);
