@@ -7,6 +7,12 @@
 //! That is what reaches the sphere stage after colour segmentation and Euclidean clustering of a
 //! 200k-point tree scan. Benchmarked: `extract_spheres` with the project defaults (τ = 5 mm,
 //! r ∈ [25, 60] mm, p = 0.99), and a single 8 000-point cap with `ransac_sphere`.
+//!
+//! The orchard benchmark (`locate_fruits_*_scan_*`) runs the whole fruit stage,
+//! `locate_fruits` with `LocateParams::default()`, on a synthetic orchard view of up to about
+//! 200 000 points (see `orchard_scan`), and first prints the stage time with one part of the
+//! estimator left out at a time. `cargo bench --bench sphere -- orchard_none` prints only that
+//! breakdown; `RAYON_NUM_THREADS=1` gives the single-core figure, steadier on a loaded machine.
 
 use std::hint::black_box;
 
@@ -116,38 +122,121 @@ fn bench_spheres(c: &mut Criterion) {
     });
 }
 
-/// Issue 7 item 6 on a real-sized scan: a synthetic orchard view (Kinect v2 model, 1.0 m,
-/// front-lit), every apple located from (a) the ground-truth apple points, one cluster per
-/// apple, and (b) the R − G colour threshold of the whole scan (threshold, clustering, spheres).
-fn bench_scene(c: &mut Criterion) {
-    use pomona::fruit::{LocateParams, cluster_points, color_fruit_points, locate_fruits};
-    let mut p = pomona::synth::OrchardParams::from_seed(3);
-    p.view.distance = Some(1.0);
-    p.view.lighting = Some(pomona::synth::kinect::Lighting::FrontLit);
-    let scene = pomona::synth::generate(&p).unwrap();
+/// The first orchard view (`pomona synth orchard --seed S`, S = 0, 1, …, camera 0.8 m from the
+/// trunk, front-lit) whose scan holds at least 190 000 points, or else the largest of the first
+/// twelve (the Kinect v2 model has 512 × 424 pixels, and sky and gaps return nothing), with its
+/// ground-truth apple
+/// clusters (one per apple instance with at least 20 points): the "spheres" stage input of
+/// issue 7 item 6 on a 200k-point scan.
+fn orchard_scan() -> (pomona::synth::OrchardScene, Vec<Vec<usize>>) {
+    let mut best: Option<pomona::synth::OrchardScene> = None;
+    for seed in 0..12u64 {
+        let mut p = pomona::synth::OrchardParams::from_seed(seed);
+        p.view.distance = Some(0.8);
+        p.view.lighting = Some(pomona::synth::kinect::Lighting::FrontLit);
+        let scene = pomona::synth::generate(&p).expect("synthetic orchard scene");
+        let n = scene.cloud.len();
+        eprintln!("orchard seed {seed}: {n} points");
+        if best.as_ref().is_none_or(|b| n > b.cloud.len()) {
+            best = Some(scene);
+        }
+        if n >= 190_000 {
+            break;
+        }
+    }
+    let scene = best.expect("at least one scene");
     let cloud = &scene.cloud;
-    let labels = cloud.labels.as_ref().unwrap();
-    let inst = cloud.instances.as_ref().unwrap();
+    let labels = cloud.labels.as_ref().expect("synthetic labels");
+    let inst = cloud.instances.as_ref().expect("synthetic instances");
     let mut by = std::collections::BTreeMap::<i32, Vec<usize>>::new();
     for i in 0..cloud.len() {
         if labels[i] == pomona::Class::Apple.id() && inst[i] >= 0 {
             by.entry(inst[i]).or_default().push(i);
         }
     }
-    let params = LocateParams::default();
     let clusters: Vec<Vec<usize>> = by.into_values().filter(|c| c.len() >= 20).collect();
+    (scene, clusters)
+}
+
+/// Median wall time (ms) of `runs` calls of `f`.
+fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
+    let mut t: Vec<f64> = (0..runs)
+        .map(|_| {
+            let s = std::time::Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
+/// Issue 7 item 6 on a real-sized scan: every apple of a ~200k-point synthetic orchard view
+/// (Kinect v2 model) located by `locate_fruits` with the project defaults, from (a) the
+/// ground-truth apple points, one cluster per apple (the "spheres" stage alone), and (b) the
+/// R − G colour threshold of the whole scan (threshold, clustering, spheres). Before the
+/// criterion runs it prints the stage cost with one part of the estimator left out at a
+/// time (median of 5 runs, all threads), so the share of each part can be read off.
+fn bench_scene(c: &mut Criterion) {
+    use pomona::fruit::{LocateParams, cluster_points, color_fruit_points, locate_fruits};
+    let (scene, clusters) = orchard_scan();
+    let cloud = &scene.cloud;
+    let params = LocateParams::default();
     let apple_points: usize = clusters.iter().map(Vec::len).sum();
     let fruits = locate_fruits(&cloud.positions, &clusters, [0.0; 3], &params).unwrap();
     eprintln!(
-        "orchard scene: {} points, {} apple clusters ({apple_points} points), {} fruits",
+        "orchard scan: {} points, {} apple clusters ({apple_points} points), {} fruits",
         cloud.len(),
         clusters.len(),
         fruits.len()
     );
-    c.bench_function("locate_fruits_scene_truth_clusters", |b| {
+    let variants: [(&str, LocateParams); 5] = [
+        ("default (all parts)", params),
+        (
+            "no spheroid",
+            LocateParams {
+                spheroid: None,
+                ..params
+            },
+        ),
+        (
+            "no ray fit (nor spheroid)",
+            LocateParams {
+                ray_fit: None,
+                spheroid: None,
+                ..params
+            },
+        ),
+        (
+            "RANSAC + sight test only",
+            LocateParams {
+                adaptive_shell: None,
+                ray_fit: None,
+                spheroid: None,
+                ..params
+            },
+        ),
+        (
+            "RANSAC only (no sight test)",
+            LocateParams {
+                adaptive_shell: None,
+                ray_fit: None,
+                spheroid: None,
+                see_through: None,
+                ..params
+            },
+        ),
+    ];
+    for (name, p) in &variants {
+        let ms = median_ms(5, || {
+            black_box(locate_fruits(&cloud.positions, &clusters, [0.0; 3], p).unwrap());
+        });
+        eprintln!("  {name:<32} {ms:8.1} ms");
+    }
+    c.bench_function("locate_fruits_200k_scan_truth_clusters", |b| {
         b.iter(|| locate_fruits(black_box(&cloud.positions), &clusters, [0.0; 3], &params).unwrap())
     });
-    c.bench_function("locate_fruits_scene_color_threshold", |b| {
+    c.bench_function("locate_fruits_200k_scan_color_threshold", |b| {
         b.iter(|| {
             let (rows, _) = color_fruit_points(black_box(cloud), &Default::default()).unwrap();
             let cl = cluster_points(&cloud.positions, &rows, &params.clusters).unwrap();
@@ -156,5 +245,9 @@ fn bench_scene(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_spheres, bench_scene);
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(10);
+    targets = bench_spheres, bench_scene
+}
 criterion_main!(benches);
