@@ -118,7 +118,10 @@ pub struct SectionResult {
 /// extremes of the 3×3-kernel edge image ([`edge_pixels`]) — computed here without it.
 fn column_extremes(edge: &Mask) -> Vec<Option<(usize, usize)>> {
     let mut out = vec![None; edge.width];
-    for y in 0..edge.height {
+    let Some((_, _, y0, y1)) = foreground_box(edge) else {
+        return out;
+    };
+    for y in y0..=y1 {
         for (x, o) in out.iter_mut().enumerate() {
             if edge.data[y * edge.width + x] {
                 *o = Some(match *o {
@@ -213,66 +216,112 @@ fn axis_scale(c: SectionCamera) -> f64 {
 pub fn chessboard_distance(m: &Mask) -> Vec<u16> {
     let (w, h) = (m.width, m.height);
     let mut d = vec![0u16; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            if !m.data[y * w + x] {
-                continue;
-            }
-            let mut v = u16::MAX;
-            let g = |xx: i64, yy: i64, d: &[u16]| -> u16 {
-                if xx < 0 || yy < 0 || xx >= w as i64 {
-                    0
-                } else {
-                    d[yy as usize * w + xx as usize]
-                }
-            };
-            let (xi, yi) = (x as i64, y as i64);
-            for (dx, dy) in [(-1, 0), (-1, -1), (0, -1), (1, -1)] {
-                v = v.min(g(xi + dx, yi + dy, &d));
-            }
-            d[y * w + x] = v.saturating_add(1);
-        }
-    }
-    for y in (0..h).rev() {
-        for x in (0..w).rev() {
-            let i = y * w + x;
-            if d[i] == 0 {
-                continue;
-            }
-            let (xi, yi) = (x as i64, y as i64);
-            let mut v = d[i];
-            for (dx, dy) in [(1i64, 0i64), (1, 1), (0, 1), (-1, 1)] {
-                let (xx, yy) = (xi + dx, yi + dy);
-                let n = if xx < 0 || xx >= w as i64 || yy >= h as i64 {
-                    0
-                } else {
-                    d[yy as usize * w + xx as usize]
-                };
-                v = v.min(n.saturating_add(1));
-            }
-            d[i] = v;
+    if let Some(t) = Traced::new(m) {
+        for (y, row) in t.dist.chunks_exact(t.cw).enumerate() {
+            let o = (t.y0 + y) * w + t.x0;
+            d[o..o + t.cw].copy_from_slice(row);
         }
     }
     d
 }
 
-/// A mask with its distance map.
-struct Traced<'a> {
-    mask: &'a Mask,
+/// Bounding box of the foreground, (x0, x1, y0, y1) inclusive; `None` for an empty mask.
+fn foreground_box(m: &Mask) -> Option<(usize, usize, usize, usize)> {
+    let w = m.width;
+    if w == 0 {
+        return None;
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0usize, usize::MAX, 0usize);
+    for (y, row) in m.data.chunks_exact(w).enumerate() {
+        if let Some(a) = row.iter().position(|&b| b) {
+            let b = row.iter().rposition(|&b| b).unwrap_or(a);
+            x0 = x0.min(a);
+            x1 = x1.max(b);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    (x0 <= x1).then_some((x0, x1, y0, y1))
+}
+
+/// A mask's chessboard distance on the bounding box of its foreground (everything outside the
+/// box is background, distance 0), row-major `cw × ch` from pixel (x0, y0).
+struct Traced {
+    x0: usize,
+    y0: usize,
+    cw: usize,
+    ch: usize,
     dist: Vec<u16>,
 }
 
-impl Traced<'_> {
+impl Traced {
+    /// The two-pass chessboard distance of [`chessboard_distance`] on the foreground box:
+    /// pixels outside the box are background, just as outside the image, so the box alone
+    /// gives the same values. `None` for an empty mask.
+    fn new(m: &Mask) -> Option<Traced> {
+        let (x0, x1, y0, y1) = foreground_box(m)?;
+        let (cw, ch) = (x1 + 1 - x0, y1 + 1 - y0);
+        let mut d = vec![0u16; cw * ch];
+        let (wi, hi) = (cw as i64, ch as i64);
+        let at = |d: &[u16], x: i64, y: i64| -> u16 {
+            if x < 0 || y < 0 || x >= wi || y >= hi {
+                0
+            } else {
+                d[y as usize * cw + x as usize]
+            }
+        };
+        for y in 0..ch {
+            let row = &m.data[(y0 + y) * m.width + x0..][..cw];
+            for (x, &fg) in row.iter().enumerate() {
+                if !fg {
+                    continue;
+                }
+                let (xi, yi) = (x as i64, y as i64);
+                let mut v = u16::MAX;
+                for (dx, dy) in [(-1, 0), (-1, -1), (0, -1), (1, -1)] {
+                    v = v.min(at(&d, xi + dx, yi + dy));
+                }
+                d[y * cw + x] = v.saturating_add(1);
+            }
+        }
+        for y in (0..ch).rev() {
+            for x in (0..cw).rev() {
+                let i = y * cw + x;
+                if d[i] == 0 {
+                    continue;
+                }
+                let (xi, yi) = (x as i64, y as i64);
+                let mut v = d[i];
+                for (dx, dy) in [(1i64, 0i64), (1, 1), (0, 1), (-1, 1)] {
+                    v = v.min(at(&d, xi + dx, yi + dy).saturating_add(1));
+                }
+                d[i] = v;
+            }
+        }
+        Some(Traced {
+            x0,
+            y0,
+            cw,
+            ch,
+            dist: d,
+        })
+    }
+
+    /// The distance at the pixel whose centre is nearest to (u, v); 0 off the box. Positive
+    /// exactly where [`Mask::at`] is `true`.
     #[inline]
     fn free(&self, u: f64, v: f64) -> u16 {
         if !(u > -0.5 && v > -0.5) {
             return 0;
         }
         let (x, y) = ((u + 0.5) as usize, (v + 0.5) as usize);
-        if x >= self.mask.width || y >= self.mask.height {
+        let (Some(x), Some(y)) = (x.checked_sub(self.x0), y.checked_sub(self.y0)) else {
+            return 0;
+        };
+        if x >= self.cw || y >= self.ch {
             return 0;
         }
-        self.dist[y * self.mask.width + x]
+        self.dist[y * self.cw + x]
     }
 }
 
@@ -289,10 +338,21 @@ fn exit_in_view(m: &Traced, p: &ViewProj, c: f64, s: f64, z: f64, t_stop: f64, p
     };
     let min_dt = if speed > 1e-9 { 0.5 / speed } else { t_stop };
     let mut t0 = 0.0;
-    let mut d0 = {
-        let (u, v) = p.project(c, s, 0.0, z);
-        m.free(u, v)
-    };
+    let (ua, va) = p.project(c, s, 0.0, z);
+    let mut d0 = m.free(ua, va);
+    // No exit when the pixels the segment crosses are all foreground, which the march below
+    // would then confirm step by step: every pixel within chessboard distance d − 1 of a
+    // pixel of distance d is foreground, and a point q of the segment rounds to a pixel less
+    // than |q − P|∞ + 1 from the pixel of P, so the two end balls cover the segment when its
+    // length L∞ ≤ (d0 − 1) + (d1 − 1). Same result, one projection instead of the march.
+    if t_stop > 0.0 && d0 > 0 {
+        let (ub, vb) = p.project(c, s, t_stop, z);
+        let d1 = m.free(ub, vb);
+        let len = (ub - ua).abs().max((vb - va).abs());
+        if d1 > 0 && len + 1e-6 <= f64::from(d0) + f64::from(d1) - 2.0 {
+            return t_stop;
+        }
+    }
     while t0 < t_stop {
         let jump = if speed > 1e-9 {
             (f64::from(d0) - 1.0).max(0.0) / speed
@@ -307,7 +367,7 @@ fn exit_in_view(m: &Traced, p: &ViewProj, c: f64, s: f64, z: f64, t_stop: f64, p
             for _ in 0..8 {
                 let mid = 0.5 * (lo + hi);
                 let (u, v) = p.project(c, s, mid, z);
-                if m.mask.at(u, v) {
+                if m.free(u, v) > 0 {
                     lo = mid;
                 } else {
                     hi = mid;
@@ -339,36 +399,42 @@ fn section_radii(
     let k = masks.len();
     phis.par_iter()
         .map(|&phi| {
+            // cos/sin of φ + σθ_v per view, shared by every row.
+            let cs: Vec<(f64, f64)> = (0..k)
+                .map(|v| {
+                    let ang = phi + sigma * setup.thetas[v];
+                    (ang.cos(), ang.sin())
+                })
+                .collect();
             // The view whose section plane holds φ (its image-up half), checked first.
             let own = (0..k)
-                .min_by(|&a, &b| {
-                    let ca = (phi + sigma * setup.thetas[a]).cos();
-                    let cb = (phi + sigma * setup.thetas[b]).cos();
-                    ca.total_cmp(&cb)
-                })
+                .min_by(|&a, &b| cs[a].0.total_cmp(&cs[b].0))
                 .unwrap_or(0);
-            setup
-                .zs
-                .iter()
-                .map(|&z| {
-                    let order = std::iter::once(own).chain((0..k).filter(|&v| v != own));
-                    let mut t = setup.t_max;
-                    for v in order {
-                        let p = &setup.views[v];
-                        let ang = phi + sigma * setup.thetas[v];
-                        let (c, s) = (ang.cos(), ang.sin());
-                        let (u, vv) = p.project(c, s, 0.0, z);
-                        if !masks[v].mask.at(u, vv) {
-                            return 0.0;
-                        }
-                        t = exit_in_view(&masks[v], p, c, s, z, t, setup.px);
-                        if rule == SectionRule::SectionView {
-                            break;
-                        }
+            // Every row meets the views in the same order with the same running bound as a
+            // row-by-row loop would; views outside, rows inside, so one view's distance map
+            // stays in cache while all rows cross it.
+            let mut radii = vec![setup.t_max; setup.zs.len()];
+            let mut alive = vec![true; setup.zs.len()];
+            for v in std::iter::once(own).chain((0..k).filter(|&v| v != own)) {
+                let p = &setup.views[v];
+                let (c, s) = cs[v];
+                for ((t, live), &z) in radii.iter_mut().zip(alive.iter_mut()).zip(&setup.zs) {
+                    if !*live {
+                        continue;
                     }
-                    t
-                })
-                .collect()
+                    let (u, vv) = p.project(c, s, 0.0, z);
+                    if masks[v].free(u, vv) == 0 {
+                        *t = 0.0;
+                        *live = false;
+                        continue;
+                    }
+                    *t = exit_in_view(&masks[v], p, c, s, z, *t, setup.px);
+                }
+                if rule == SectionRule::SectionView {
+                    break;
+                }
+            }
+            radii
         })
         .collect()
 }
@@ -482,14 +548,13 @@ pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<Se
     let px = axis_scale(p.camera);
     // z range: the columns holding foreground in any view, one pixel of margin.
     let (mut x1, mut x2) = (usize::MAX, 0usize);
-    for m in masks {
-        for y in 0..h {
-            let row = &m.data[y * w..(y + 1) * w];
-            if let Some(a) = row.iter().position(|&b| b) {
-                x1 = x1.min(a);
-                x2 = x2.max(row.iter().rposition(|&b| b).unwrap_or(a));
-            }
-        }
+    for (a, b, _, _) in masks
+        .par_iter()
+        .filter_map(foreground_box)
+        .collect::<Vec<_>>()
+    {
+        x1 = x1.min(a);
+        x2 = x2.max(b);
     }
     if x1 > x2 {
         return Err(Error::InvalidInput("empty silhouettes".into()));
@@ -522,11 +587,18 @@ pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<Se
         t_max,
         px,
     };
+    // An empty mask (the z range above needs foreground in one view only) is an empty box:
+    // background everywhere.
     let traced: Vec<Traced> = masks
         .par_iter()
-        .map(|m| Traced {
-            mask: m,
-            dist: chessboard_distance(m),
+        .map(|m| {
+            Traced::new(m).unwrap_or(Traced {
+                x0: 0,
+                y0: 0,
+                cw: 0,
+                ch: 0,
+                dist: Vec::new(),
+            })
         })
         .collect();
     let nd = k * p.directions_per_view;

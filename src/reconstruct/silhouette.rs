@@ -129,22 +129,99 @@ pub fn rgb_to_hsv(r: f64, g: f64, b: f64) -> (f64, f64, f64) {
     let max = r.max(g).max(b);
     let min = r.min(g).min(b);
     let d = max - min;
-    let h = if d <= 0.0 {
+    (
+        hue_of(r, g, b, max, d),
+        if max <= 0.0 { 0.0 } else { d / max },
+        max,
+    )
+}
+
+/// The hue of [`rgb_to_hsv`] given the maximum and the range `d = max − min`. With max = r,
+/// |g − b| ≤ d, so (g − b)/d lies in [−1, 1] and `rem_euclid(6)` is one conditional add: the
+/// same value (up to the sign of zero) without the `fmod` call.
+#[inline]
+fn hue_of(r: f64, g: f64, b: f64, max: f64, d: f64) -> f64 {
+    if d <= 0.0 {
         0.0
     } else if max == r {
-        60.0 * ((g - b) / d).rem_euclid(6.0)
+        let x = (g - b) / d;
+        60.0 * (x + if x < 0.0 { 6.0 } else { 0.0 })
     } else if max == g {
         60.0 * ((b - r) / d + 2.0)
     } else {
         60.0 * ((r - g) / d + 4.0)
-    };
-    let s = if max <= 0.0 { 0.0 } else { d / max };
-    (h, s, max)
+    }
+}
+
+/// `c / 255` for every byte, the exact values [`rgb_to_hsv`] sees.
+fn unit_table() -> [f64; 256] {
+    std::array::from_fn(|c| c as f64 / 255.0)
 }
 
 fn hsv_of(rgb: &[u8], i: usize) -> (f64, f64, f64) {
     let c = |k: usize| f64::from(rgb.get(3 * i + k).copied().unwrap_or(0)) / 255.0;
     rgb_to_hsv(c(0), c(1), c(2))
+}
+
+/// Hue distance on the circle, degrees in [0, 180]: `rem_euclid(360)` of the difference, by
+/// one conditional add when it lies in (−360, 360) (the same value up to the sign of zero, no
+/// `fmod` call).
+#[inline]
+fn hue_distance(h: f64, hue: f64) -> f64 {
+    let x = h - hue;
+    // A select, not a branch: x < 0 is a coin toss on a noisy screen around its mean hue.
+    let y = x + if x < 0.0 { 360.0 } else { 0.0 };
+    let dh = if (0.0..360.0).contains(&y) {
+        y
+    } else {
+        x.rem_euclid(360.0)
+    };
+    dh.min(360.0 - dh)
+}
+
+/// For each maximum byte M, the largest minimum byte m with saturation (M − m)/M ≥ `s_min`
+/// computed exactly as [`rgb_to_hsv`] does (−1 when none). The saturation falls as m grows
+/// with M fixed, so a binary search finds it: a pixel passes iff min ≤ table[max].
+fn saturation_limits(unit: &[f64; 256], s_min: f64) -> [i16; 256] {
+    let ok = |mx: usize, mn: usize| {
+        let (max, min) = (unit[mx], unit[mn]);
+        let s = if max <= 0.0 { 0.0 } else { (max - min) / max };
+        s >= s_min
+    };
+    std::array::from_fn(|mx| {
+        // Invariant: ok(mx, m) for m < lo, !ok(mx, m) for m ≥ hi.
+        let (mut lo, mut hi) = (0usize, mx + 1);
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            if ok(mx, mid) {
+                lo = mid + 1;
+            } else {
+                hi = mid;
+            }
+        }
+        lo as i16 - 1
+    })
+}
+
+/// Per-pixel chroma key: `true` (foreground) unless the pixel's hue is within `tol` of `hue`
+/// with saturation ≥ `s_min` and value ≥ `v_min`. The same decision as [`rgb_to_hsv`] on every
+/// pixel, but the value and saturation tests are byte comparisons against exact tables, so the
+/// hue (one division) is computed only for saturated, bright pixels.
+fn chroma_key(rgb: &[u8], out: &mut [bool], hue: f64, p: &KeyParams) {
+    let unit = unit_table();
+    let sat = saturation_limits(&unit, p.s_min);
+    let v_ok: [bool; 256] = std::array::from_fn(|c| unit[c] >= p.v_min);
+    for (px, m) in rgb.chunks_exact(3).zip(out.iter_mut()) {
+        let (r8, g8, b8) = (px[0], px[1], px[2]);
+        let mx = r8.max(g8).max(b8);
+        let mn = r8.min(g8).min(b8);
+        let background = v_ok[mx as usize] && i16::from(mn) <= sat[mx as usize] && {
+            let (r, g, b) = (unit[r8 as usize], unit[g8 as usize], unit[b8 as usize]);
+            let (max, min) = (unit[mx as usize], unit[mn as usize]);
+            hue_distance(hue_of(r, g, b, max, max - min), hue) <= p.hue_tol_deg
+        };
+        *m = !background;
+    }
 }
 
 /// Estimates the background hue as the circular mean of the saturated pixels of the image
@@ -213,13 +290,7 @@ pub fn key_image(rgb: &[u8], width: usize, height: usize, p: &KeyParams) -> Resu
         },
     };
     let mut mask = Mask::new(width, height);
-    for (i, m) in mask.data.iter_mut().enumerate() {
-        let (h, s, v) = hsv_of(rgb, i);
-        let dh = (h - hue).rem_euclid(360.0);
-        let dh = dh.min(360.0 - dh);
-        let background = dh <= p.hue_tol_deg && s >= p.s_min && v >= p.v_min;
-        *m = !background;
-    }
+    chroma_key(rgb, &mut mask.data, hue, p);
     if p.clean {
         mask = clean_cropped(&mask);
     }
@@ -230,28 +301,44 @@ pub fn key_image(rgb: &[u8], width: usize, height: usize, p: &KeyParams) -> Resu
     })
 }
 
-/// 3×3 dilation or erosion, separable (1×3 then 3×1). Outside the image counts as background
-/// for dilation and as foreground for erosion, so the frame edge does not eat the object.
-fn morph(m: &Mask, dilate: bool) -> Mask {
+/// 3×3 dilation (`DILATE`) or erosion, separable (1×3 then 3×1). Outside the image counts as
+/// background for dilation and as foreground for erosion, so the frame edge does not eat the
+/// object.
+fn morph<const DILATE: bool>(m: &Mask) -> Mask {
     let (w, h) = (m.width, m.height);
-    let pad = !dilate;
-    let op = |a: bool, b: bool, c: bool| if dilate { a | b | c } else { a & b & c };
-    let mut tmp = vec![false; w * h];
-    for y in 0..h {
-        let row = &m.data[y * w..(y + 1) * w];
-        let out = &mut tmp[y * w..(y + 1) * w];
-        for x in 0..w {
-            let l = if x > 0 { row[x - 1] } else { pad };
-            let r = if x + 1 < w { row[x + 1] } else { pad };
-            out[x] = op(l, row[x], r);
-        }
+    if w == 0 || h == 0 {
+        return m.clone();
     }
+    let pad = !DILATE;
+    let op = |a: bool, b: bool, c: bool| if DILATE { a | b | c } else { a & b & c };
+    let mut tmp = vec![false; w * h];
+    for (row, out) in m.data.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
+        if w == 1 {
+            out[0] = op(pad, row[0], pad);
+            continue;
+        }
+        out[0] = op(pad, row[0], row[1]);
+        for (o, t) in out[1..w - 1].iter_mut().zip(row.windows(3)) {
+            *o = op(t[0], t[1], t[2]);
+        }
+        out[w - 1] = op(row[w - 2], row[w - 1], pad);
+    }
+    let pad_row = vec![pad; w];
     let mut data = vec![false; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let u = if y > 0 { tmp[(y - 1) * w + x] } else { pad };
-            let d = if y + 1 < h { tmp[(y + 1) * w + x] } else { pad };
-            data[y * w + x] = op(u, tmp[y * w + x], d);
+    for (y, out) in data.chunks_exact_mut(w).enumerate() {
+        let up = if y > 0 {
+            &tmp[(y - 1) * w..y * w]
+        } else {
+            &pad_row[..]
+        };
+        let down = if y + 1 < h {
+            &tmp[(y + 1) * w..(y + 2) * w]
+        } else {
+            &pad_row[..]
+        };
+        let mid = &tmp[y * w..(y + 1) * w];
+        for (((o, &u), &c), &d) in out.iter_mut().zip(up).zip(mid).zip(down) {
+            *o = op(u, c, d);
         }
     }
     Mask {
@@ -259,6 +346,20 @@ fn morph(m: &Mask, dilate: bool) -> Mask {
         height: h,
         data,
     }
+}
+
+/// The mask on a grid with a one-pixel background frame (`(w + 2) × (h + 2)`), so that a
+/// flood fill reaches every neighbour by a fixed index offset without bounds checks.
+fn padded(m: &Mask) -> Vec<bool> {
+    let pw = m.width + 2;
+    let mut g = vec![false; pw * (m.height + 2)];
+    if m.width > 0 {
+        for (y, row) in m.data.chunks_exact(m.width).enumerate() {
+            let o = (y + 1) * pw + 1;
+            g[o..o + m.width].copy_from_slice(row);
+        }
+    }
+    g
 }
 
 /// [`clean_mask`] on the bounding box of the foreground plus a 3-pixel margin (the result is the
@@ -301,83 +402,116 @@ fn clean_cropped(m: &Mask) -> Mask {
 
 /// 3×3 opening then closing, the largest 8-connected foreground component, holes filled.
 pub fn clean_mask(m: &Mask) -> Mask {
-    let opened = morph(&morph(m, false), true);
-    let closed = morph(&morph(&opened, true), false);
+    let opened = morph::<true>(&morph::<false>(m));
+    let closed = morph::<false>(&morph::<true>(&opened));
     fill_holes(&largest_component(&closed))
 }
 
-/// Keeps the largest 8-connected foreground component.
+/// Keeps the largest 8-connected foreground component (the first in row-major order on a tie).
 pub fn largest_component(m: &Mask) -> Mask {
     let (w, h) = (m.width, m.height);
-    let mut label = vec![0u32; w * h];
+    let pw = w + 2;
+    let fg = padded(m);
+    let offsets = [
+        -(pw as isize) - 1,
+        -(pw as isize),
+        -(pw as isize) + 1,
+        -1,
+        1,
+        pw as isize - 1,
+        pw as isize,
+        pw as isize + 1,
+    ];
+    let mut label = vec![0u32; fg.len()];
     let mut best = (0usize, 0u32);
     let mut next = 0u32;
     let mut stack = Vec::new();
-    for start in 0..w * h {
-        if !m.data[start] || label[start] != 0 {
-            continue;
-        }
-        next += 1;
-        label[start] = next;
-        stack.push(start);
-        let mut size = 0usize;
-        while let Some(i) = stack.pop() {
-            size += 1;
-            let (x, y) = ((i % w) as i64, (i / w) as i64);
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let (nx, ny) = (x + dx, y + dy);
-                    if m.get(nx, ny) {
-                        let j = ny as usize * w + nx as usize;
-                        if label[j] == 0 {
-                            label[j] = next;
-                            stack.push(j);
-                        }
+    for y in 1..=h {
+        for start in y * pw + 1..y * pw + 1 + w {
+            if !fg[start] || label[start] != 0 {
+                continue;
+            }
+            next += 1;
+            label[start] = next;
+            stack.push(start);
+            let mut size = 0usize;
+            while let Some(i) = stack.pop() {
+                size += 1;
+                for o in offsets {
+                    // The frame is background, so i + o stays on the padded grid.
+                    let j = i.wrapping_add_signed(o);
+                    if fg[j] && label[j] == 0 {
+                        label[j] = next;
+                        stack.push(j);
                     }
                 }
             }
+            if size > best.0 {
+                best = (size, next);
+            }
         }
-        if size > best.0 {
-            best = (size, next);
+    }
+    let mut data = vec![false; w * h];
+    if w > 0 {
+        for (y, row) in data.chunks_exact_mut(w).enumerate() {
+            let o = (y + 1) * pw + 1;
+            for (d, &l) in row.iter_mut().zip(&label[o..o + w]) {
+                *d = l != 0 && l == best.1;
+            }
         }
     }
     Mask {
         width: w,
         height: h,
-        data: label.iter().map(|&l| l != 0 && l == best.1).collect(),
+        data,
     }
 }
 
 /// Fills background regions not 4-connected to the image border.
 pub fn fill_holes(m: &Mask) -> Mask {
     let (w, h) = (m.width, m.height);
-    let mut outside = vec![false; w * h];
-    let mut stack = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            if (x == 0 || y == 0 || x + 1 == w || y + 1 == h) && !m.data[y * w + x] {
-                outside[y * w + x] = true;
-                stack.push(y * w + x);
+    let pw = w + 2;
+    let fg = padded(m);
+    // The background frame is 4-connected and touches every border pixel, so flooding the
+    // background from it reaches exactly what a flood from the border background reaches.
+    let mut outside = vec![false; fg.len()];
+    outside[0] = true;
+    let mut stack = vec![0usize];
+    let n = fg.len();
+    while let Some(i) = stack.pop() {
+        let (x, y) = (i % pw, i / pw);
+        let mut visit = |j: usize| {
+            if !fg[j] && !outside[j] {
+                outside[j] = true;
+                stack.push(j);
             }
+        };
+        if x > 0 {
+            visit(i - 1);
+        }
+        if x + 1 < pw {
+            visit(i + 1);
+        }
+        if y > 0 {
+            visit(i - pw);
+        }
+        if i + pw < n {
+            visit(i + pw);
         }
     }
-    while let Some(i) = stack.pop() {
-        let (x, y) = ((i % w) as i64, (i / w) as i64);
-        for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
-            let (nx, ny) = (x + dx, y + dy);
-            if nx >= 0 && ny >= 0 && nx < w as i64 && ny < h as i64 {
-                let j = ny as usize * w + nx as usize;
-                if !m.data[j] && !outside[j] {
-                    outside[j] = true;
-                    stack.push(j);
-                }
+    let mut data = vec![false; w * h];
+    if w > 0 {
+        for (y, row) in data.chunks_exact_mut(w).enumerate() {
+            let o = (y + 1) * pw + 1;
+            for (d, &out) in row.iter_mut().zip(&outside[o..o + w]) {
+                *d = !out;
             }
         }
     }
     Mask {
         width: w,
         height: h,
-        data: outside.iter().map(|&o| !o).collect(),
+        data,
     }
 }
 
