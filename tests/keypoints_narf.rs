@@ -118,14 +118,23 @@ fn narf_stage_timings() {
     };
     let (depth, intr) = load_depth(&shared.join("oracles/b_narf"));
     let img = RangeImage::from_depth(&depth, &intr).unwrap();
-    for support in [0.2f32, 0.04] {
+    // NARF_SUPPORTS="0.04" times one support only (e.g. under a profiler).
+    let supports: Vec<f32> = std::env::var("NARF_SUPPORTS")
+        .ok()
+        .map(|v| v.split(',').filter_map(|t| t.trim().parse().ok()).collect())
+        .unwrap_or_else(|| vec![0.2, 0.04]);
+    for support in supports {
         let params = NarfParams {
             support_size: support,
             ..NarfParams::default()
         };
         let c0 = cpu_s();
         let t0 = std::time::Instant::now();
-        let b = pomona::keypoints::narf::border::extract(&img, &params.border);
+        let b = pomona::keypoints::narf::border::extract_with_floor(
+            &img,
+            &params.border,
+            params.min_surface_change_score,
+        );
         let t1 = std::time::Instant::now();
         let c1 = cpu_s();
         let interest = pomona::keypoints::narf::interest::interest_image(&img, &b, &params);
@@ -288,4 +297,58 @@ fn tiled_ball_interest_equals_brute_force_above_the_threshold() {
         eprintln!("support {support}: {above} pixels at or above {t}");
         assert!(above > 0, "support {support}: no pixel above the threshold");
     }
+}
+
+#[test]
+fn border_score_floor_only_drops_scores_below_it() {
+    // The tilted wall with two boxes of the tiled-ball test: borders, veils and curvature.
+    let intr = PinholeIntrinsics {
+        width: 72,
+        height: 56,
+        fx: 60.0,
+        fy: 60.0,
+        cx: 35.5,
+        cy: 27.5,
+    };
+    let depth: Vec<f32> = (0..intr.width * intr.height)
+        .map(|i| {
+            let (u, v) = ((i % intr.width) as f32, (i / intr.width) as f32);
+            if (14.0..34.0).contains(&u) && (10.0..30.0).contains(&v) {
+                1.0 + 0.004 * u + 0.0004 * (u - 24.0).powi(2)
+            } else if (40.0..60.0).contains(&u) && (25.0..45.0).contains(&v) {
+                1.2 - 0.003 * v + 0.002 * u
+            } else {
+                1.5 + 0.01 * u - 0.005 * v
+            }
+        })
+        .collect();
+    let img = RangeImage::from_depth(&depth, &intr).unwrap();
+    let p = pomona::keypoints::narf::BorderParams::default();
+    let full = pomona::keypoints::narf::border::extract(&img, &p);
+    let floor = 0.05f32;
+    let cut = pomona::keypoints::narf::border::extract_with_floor(&img, &p, floor);
+    assert_eq!(full.traits, cut.traits);
+    let (mut kept, mut dropped) = (0, 0);
+    for i in 0..img.len() {
+        if full.scores[i] >= floor {
+            kept += 1;
+            assert_eq!(full.scores[i], cut.scores[i], "pixel {i}");
+            assert_eq!(full.directions[i], cut.directions[i], "pixel {i}");
+        } else {
+            assert!(
+                cut.scores[i] == full.scores[i] || cut.scores[i] == 0.0,
+                "pixel {i}"
+            );
+            if cut.scores[i] != full.scores[i] {
+                dropped += 1;
+            }
+        }
+    }
+    eprintln!("floor {floor}: {kept} scores kept, {dropped} below it dropped");
+    assert!(kept > 0 && dropped > 0, "{kept} kept, {dropped} dropped");
+    assert!(
+        full.traits
+            .iter()
+            .any(|t| t & pomona::keypoints::narf::border::OBSTACLE != 0)
+    );
 }

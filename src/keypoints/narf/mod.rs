@@ -7,7 +7,8 @@
 //! 1. [`RangeImage`]: a planar (pinhole) range image from a depth image
 //!    ([`RangeImage::from_depth`], PCL `setDepthImage`) or from points
 //!    ([`RangeImage::from_points`], z-buffer projection).
-//! 2. [`border::extract`]: obstacle / shadow / veil borders and surface-change scores.
+//! 2. [`border::extract`]: obstacle / shadow / veil borders and surface-change scores
+//!    ([`border::extract_with_floor`] skips the scores that NARF would ignore).
 //! 3. [`interest`]: the interest value of every pixel. We compute PCL's *complete* interest
 //!    image (`calculate_sparse_interest_image = false`); PCL's default sparse variant is a speed
 //!    heuristic with nearly the same values. Pixels whose interest provably stays below the
@@ -120,7 +121,8 @@ pub fn narf_keypoints(image: &RangeImage, params: &NarfParams) -> Result<Vec<usi
     if image.is_empty() {
         return Ok(Vec::new());
     }
-    let borders = border::extract(image, &params.border);
+    let borders =
+        border::extract_with_floor(image, &params.border, params.min_surface_change_score);
     let interest = interest::interest_image(image, &borders, params);
     Ok(select(image, &interest, params))
 }
