@@ -200,11 +200,7 @@ fn fruit_36_frames_meet_the_accuracy_criterion() {
         let s = scan(&fruit, 36, 1);
         let f = run(&name, &s, 0.0, &RgbdParams::default());
         let volume_ok = name == UNSEEN_BASIN || f.volume_err_pct.abs() <= 1.0;
-        if f.chamfer_mm > 1.0
-            || !volume_ok
-            || f.euler != 2
-            || f.area_err_pct.abs() > 3.0
-        {
+        if f.chamfer_mm > 1.0 || !volume_ok || f.euler != 2 || f.area_err_pct.abs() > 3.0 {
             failures.push(name);
         }
     }
