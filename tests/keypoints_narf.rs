@@ -249,9 +249,9 @@ fn brute_ball(
         .collect()
 }
 
-#[test]
-fn tiled_ball_interest_equals_brute_force_above_the_threshold() {
-    // A tilted wall 1.5 m away with two boxes in front: borders, corners and veils.
+/// A tilted wall 1.5 m away with two boxes in front (borders, corners and veils), 72×56 px; the
+/// nearer box's face bends by `bulge`·(u − 24)² metres, to give the curvature stage work.
+fn boxes_scene(bulge: f32) -> RangeImage {
     let intr = PinholeIntrinsics {
         width: 72,
         height: 56,
@@ -264,7 +264,7 @@ fn tiled_ball_interest_equals_brute_force_above_the_threshold() {
         .map(|i| {
             let (u, v) = ((i % intr.width) as f32, (i / intr.width) as f32);
             if (14.0..34.0).contains(&u) && (10.0..30.0).contains(&v) {
-                1.0 + 0.004 * u
+                1.0 + 0.004 * u + bulge * (u - 24.0).powi(2)
             } else if (40.0..60.0).contains(&u) && (25.0..45.0).contains(&v) {
                 1.2 - 0.003 * v + 0.002 * u
             } else {
@@ -272,7 +272,13 @@ fn tiled_ball_interest_equals_brute_force_above_the_threshold() {
             }
         })
         .collect();
-    let img = RangeImage::from_depth(&depth, &intr).unwrap();
+    RangeImage::from_depth(&depth, &intr).unwrap()
+}
+
+#[test]
+fn tiled_ball_interest_equals_brute_force_above_the_threshold() {
+    // A tilted wall 1.5 m away with two boxes in front: borders, corners and veils.
+    let img = boxes_scene(0.0);
     let b = pomona::keypoints::narf::border::extract(&img, &Default::default());
     for support in [0.1f32, 0.3, 0.6] {
         let p = NarfParams {
@@ -302,27 +308,7 @@ fn tiled_ball_interest_equals_brute_force_above_the_threshold() {
 #[test]
 fn border_score_floor_only_drops_scores_below_it() {
     // The tilted wall with two boxes of the tiled-ball test: borders, veils and curvature.
-    let intr = PinholeIntrinsics {
-        width: 72,
-        height: 56,
-        fx: 60.0,
-        fy: 60.0,
-        cx: 35.5,
-        cy: 27.5,
-    };
-    let depth: Vec<f32> = (0..intr.width * intr.height)
-        .map(|i| {
-            let (u, v) = ((i % intr.width) as f32, (i / intr.width) as f32);
-            if (14.0..34.0).contains(&u) && (10.0..30.0).contains(&v) {
-                1.0 + 0.004 * u + 0.0004 * (u - 24.0).powi(2)
-            } else if (40.0..60.0).contains(&u) && (25.0..45.0).contains(&v) {
-                1.2 - 0.003 * v + 0.002 * u
-            } else {
-                1.5 + 0.01 * u - 0.005 * v
-            }
-        })
-        .collect();
-    let img = RangeImage::from_depth(&depth, &intr).unwrap();
+    let img = boxes_scene(0.0004);
     let p = pomona::keypoints::narf::BorderParams::default();
     let full = pomona::keypoints::narf::border::extract(&img, &p);
     let floor = 0.05f32;

@@ -25,8 +25,10 @@ fn mat_vec(a: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
 }
 
 /// Eigenvector of the (simple) eigenvalue `lambda`: the longest cross product of two rows of
-/// A − λI, normalised.
-fn eigvec_from_rows(a: &[[f64; 3]; 3], lambda: f64) -> [f64; 3] {
+/// A − λI, normalised; the zero vector when every cross product vanishes. Shared with the NARF
+/// border stage, which needs only the smallest eigenvector.
+#[inline]
+pub(crate) fn eigvec_from_rows(a: &[[f64; 3]; 3], lambda: f64) -> [f64; 3] {
     let r0 = [a[0][0] - lambda, a[0][1], a[0][2]];
     let r1 = [a[0][1], a[1][1] - lambda, a[1][2]];
     let r2 = [a[0][2], a[1][2], a[2][2] - lambda];

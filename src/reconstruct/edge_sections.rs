@@ -118,7 +118,7 @@ pub struct SectionResult {
 /// extremes of the 3×3-kernel edge image ([`edge_pixels`]) — computed here without it.
 fn column_extremes(edge: &Mask) -> Vec<Option<(usize, usize)>> {
     let mut out = vec![None; edge.width];
-    let Some((_, _, y0, y1)) = foreground_box(edge) else {
+    let Some((_, _, y0, y1)) = edge.foreground_box() else {
         return out;
     };
     for y in y0..=y1 {
@@ -225,25 +225,6 @@ pub fn chessboard_distance(m: &Mask) -> Vec<u16> {
     d
 }
 
-/// Bounding box of the foreground, (x0, x1, y0, y1) inclusive; `None` for an empty mask.
-fn foreground_box(m: &Mask) -> Option<(usize, usize, usize, usize)> {
-    let w = m.width;
-    if w == 0 {
-        return None;
-    }
-    let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0usize, usize::MAX, 0usize);
-    for (y, row) in m.data.chunks_exact(w).enumerate() {
-        if let Some(a) = row.iter().position(|&b| b) {
-            let b = row.iter().rposition(|&b| b).unwrap_or(a);
-            x0 = x0.min(a);
-            x1 = x1.max(b);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-    }
-    (x0 <= x1).then_some((x0, x1, y0, y1))
-}
-
 /// A mask's chessboard distance on the bounding box of its foreground (everything outside the
 /// box is background, distance 0), row-major `cw × ch` from pixel (x0, y0).
 struct Traced {
@@ -259,7 +240,7 @@ impl Traced {
     /// pixels outside the box are background, just as outside the image, so the box alone
     /// gives the same values. `None` for an empty mask.
     fn new(m: &Mask) -> Option<Traced> {
-        let (x0, x1, y0, y1) = foreground_box(m)?;
+        let (x0, x1, y0, y1) = m.foreground_box()?;
         let (cw, ch) = (x1 + 1 - x0, y1 + 1 - y0);
         let mut d = vec![0u16; cw * ch];
         let (wi, hi) = (cw as i64, ch as i64);
@@ -550,7 +531,7 @@ pub fn reconstruct_edge_sections(masks: &[Mask], p: &SectionParams) -> Result<Se
     let (mut x1, mut x2) = (usize::MAX, 0usize);
     for (a, b, _, _) in masks
         .par_iter()
-        .filter_map(foreground_box)
+        .filter_map(Mask::foreground_box)
         .collect::<Vec<_>>()
     {
         x1 = x1.min(a);

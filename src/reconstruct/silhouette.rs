@@ -26,6 +26,26 @@ impl Mask {
         }
     }
 
+    /// Bounding box of the foreground, (x0, x1, y0, y1) inclusive; `None` for an empty mask.
+    /// Lets the key clean-up and the section march work on the object's box only.
+    pub fn foreground_box(&self) -> Option<(usize, usize, usize, usize)> {
+        let w = self.width;
+        if w == 0 {
+            return None;
+        }
+        let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0usize, usize::MAX, 0usize);
+        for (y, row) in self.data.chunks_exact(w).enumerate() {
+            if let Some(a) = row.iter().position(|&b| b) {
+                let b = row.iter().rposition(|&b| b).unwrap_or(a);
+                x0 = x0.min(a);
+                x1 = x1.max(b);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+            }
+        }
+        (x0 <= x1).then_some((x0, x1, y0, y1))
+    }
+
     /// The flag at integer pixel (x, y); outside the image is background.
     #[inline]
     pub fn get(&self, x: i64, y: i64) -> bool {
@@ -366,20 +386,9 @@ fn padded(m: &Mask) -> Vec<bool> {
 /// same: the margin is background, so no operation reaches past it), pasted back.
 fn clean_cropped(m: &Mask) -> Mask {
     let (w, h) = (m.width, m.height);
-    let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0usize, usize::MAX, 0usize);
-    for y in 0..h {
-        let row = &m.data[y * w..(y + 1) * w];
-        if let Some(a) = row.iter().position(|&b| b) {
-            let b = row.iter().rposition(|&b| b).unwrap_or(a);
-            x0 = x0.min(a);
-            x1 = x1.max(b);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-    }
-    if x0 > x1 {
+    let Some((x0, x1, y0, y1)) = m.foreground_box() else {
         return m.clone();
-    }
+    };
     let margin = 3;
     if x0 < margin || y0 < margin || x1 + margin >= w || y1 + margin >= h {
         return clean_mask(m);

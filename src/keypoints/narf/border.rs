@@ -8,7 +8,7 @@
 //! principal curvature) with its direction.
 
 use super::RangeImage;
-use crate::normals::eigen3::sym_eigen3;
+use crate::normals::eigen3::{eigvec_from_rows, sym_eigen3};
 use rayon::prelude::*;
 
 /// Parameters of the border extractor (PCL defaults).
@@ -173,32 +173,9 @@ fn smallest_eigvec(c: &[f64; 6]) -> Option<[f64; 3]> {
     let det = (b00 * c00 - a01 * c01 + a02 * c02) / (p * p * p);
     let angle = (det * 0.5).clamp(-1.0, 1.0).acos() / 3.0;
     let lambda = q + p * 2.0 * (angle + 2.0 * std::f64::consts::PI / 3.0).cos();
-    let r0 = [a00 - lambda, a01, a02];
-    let r1 = [a01, a11 - lambda, a12];
-    let r2 = [a02, a12, a22 - lambda];
-    let cr = |a: [f64; 3], b: [f64; 3]| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
-    let n2 = |v: [f64; 3]| v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-    let (c01, c02, c12) = (cr(r0, r1), cr(r0, r2), cr(r1, r2));
-    let (d01, d02, d12) = (n2(c01), n2(c02), n2(c12));
-    let (best, d) = if d01 >= d02 && d01 >= d12 {
-        (c01, d01)
-    } else if d02 >= d12 {
-        (c02, d02)
-    } else {
-        (c12, d12)
-    };
-    if d > 0.0 && d.is_finite() {
-        let s = 1.0 / d.sqrt();
-        Some(best.map(|v| v * s))
-    } else {
-        None
-    }
+    let a = [[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]];
+    let e = eigvec_from_rows(&a, lambda);
+    (e != [0.0; 3] && e.iter().all(|v| v.is_finite())).then_some(e)
 }
 
 /// The k-th smallest (1-based, 1 ≤ k ≤ K) of the non-NaN values `v` (k ≤ v.len()).
