@@ -13,7 +13,7 @@ use pomona::reconstruct::silhouette::KeyParams;
 use pomona::registration::Transform;
 use pomona::synth::turntable::{
     FruitKind, FruitModel, Intrinsics, MeshResolution, TurntableParams, TurntableScan,
-    fruit_from_obj, parametric_fruit, synthesize, world_to_camera,
+    parametric_fruit, read_fruit_obj, synthesize, world_to_camera,
 };
 use std::time::Instant;
 
@@ -58,12 +58,7 @@ fn frames(scan: &TurntableScan, angle_error_deg: f64) -> (Vec<RgbdFrame>, Transf
 /// The YCB fruit `name` (../shared/data/real/ycb/NAME/textured.obj) with its texture.
 fn ycb(shared: &std::path::Path, name: &str) -> FruitModel {
     let obj = shared.join("data/real/ycb").join(name).join("textured.obj");
-    let bytes = std::fs::read(&obj).unwrap();
-    let model = pomona::io::obj::read_obj(&obj, &bytes).unwrap();
-    let texture = model
-        .diffuse_texture()
-        .map(|t| pomona::io::obj::read_texture(t).unwrap());
-    fruit_from_obj(&model, texture, name).unwrap()
+    read_fruit_obj(&obj).unwrap()
 }
 
 #[allow(dead_code)]

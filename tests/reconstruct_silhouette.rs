@@ -11,7 +11,7 @@ use pomona::reconstruct::metrics::{mesh_distances, mesh_stats};
 use pomona::reconstruct::visual_hull::{HullParams, Projection, carve};
 use pomona::reconstruct::{SilhouetteParams, silhouettes_to_mesh};
 use pomona::synth::turntable::{
-    FruitKind, FruitModel, MeshResolution, TurntableParams, fruit_from_obj, parametric_fruit,
+    FruitKind, FruitModel, MeshResolution, TurntableParams, parametric_fruit, read_fruit_obj,
     synthesize,
 };
 use std::time::Instant;
@@ -166,12 +166,7 @@ fn ycb_apple_and_orange_match_the_exact_visual_hull() {
     };
     for name in ["plastic_apple", "plastic_orange"] {
         let obj = shared.join("data/real/ycb").join(name).join("textured.obj");
-        let bytes = std::fs::read(&obj).unwrap();
-        let model = pomona::io::obj::read_obj(&obj, &bytes).unwrap();
-        let texture = model
-            .diffuse_texture()
-            .map(|t| pomona::io::obj::read_texture(t).unwrap());
-        let fruit = fruit_from_obj(&model, texture, name).unwrap();
+        let fruit = read_fruit_obj(&obj).unwrap();
         let o = check(name, &fruit, 1);
         assert!(o.hull > 0.99 * o.truth, "{name}");
     }

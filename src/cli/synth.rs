@@ -168,16 +168,7 @@ fn run_turntable(args: TurntableArgs) -> anyhow::Result<()> {
         params.background = Some([0.12, 0.25, 0.70]);
     }
     let fruit = match &args.mesh {
-        Some(path) => {
-            let bytes =
-                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-            let model = pomona::io::obj::read_obj(path, &bytes)?;
-            let texture = match model.diffuse_texture() {
-                Some(t) => Some(pomona::io::obj::read_texture(t)?),
-                None => None,
-            };
-            turntable::fruit_from_obj(&model, texture, &path.display().to_string())?
-        }
+        Some(path) => turntable::read_fruit_obj(path)?,
         None => turntable::parametric_fruit(args.fruit.parse()?, args.seed, params.mesh_resolution),
     };
     let scan = turntable::synthesize(&fruit, &params)?;

@@ -352,6 +352,19 @@ pub fn parametric_fruit(kind: FruitKind, seed: u64, res: MeshResolution) -> Frui
     }
 }
 
+/// A fruit from an OBJ scan file (e.g. a YCB `textured.obj`) with the `map_Kd` texture its
+/// material names, if any: what `synth turntable --mesh` renders, in one call for the CLI and
+/// for tests and benches that scan the real fruits.
+pub fn read_fruit_obj(path: &std::path::Path) -> Result<FruitModel> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let model = crate::io::obj::read_obj(path, &bytes)?;
+    let texture = match model.diffuse_texture() {
+        Some(t) => Some(crate::io::obj::read_texture(t)?),
+        None => None,
+    };
+    fruit_from_obj(&model, texture, &path.display().to_string())
+}
+
 /// A fruit from a loaded OBJ scan (e.g. a YCB `textured.obj`) and, optionally, its texture.
 ///
 /// The mesh is welded by exact position (seams split vertices only in the texture), checked to be
