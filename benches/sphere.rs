@@ -158,17 +158,38 @@ fn orchard_scan() -> (pomona::synth::OrchardScene, Vec<Vec<usize>>) {
     (scene, clusters)
 }
 
-/// Median wall time (ms) of `runs` calls of `f`.
-fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
-    let mut t: Vec<f64> = (0..runs)
+/// CPU time (ms) this process's threads have run so far, from Linux's per-thread
+/// `/proc/self/task/*/schedstat` (nanoseconds on the CPU); `None` elsewhere. Unlike wall time
+/// it does not grow when other processes share the cores, so it compares variants on a
+/// loaded machine.
+fn process_cpu_ms() -> Option<f64> {
+    let mut ns = 0u64;
+    for task in std::fs::read_dir("/proc/self/task").ok()? {
+        let stat = std::fs::read_to_string(task.ok()?.path().join("schedstat")).ok()?;
+        ns += stat.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(ns as f64 * 1e-6)
+}
+
+/// Median wall time (ms) of `runs` calls of `f`, and the median CPU time of all threads
+/// ([`process_cpu_ms`], NaN where unavailable).
+fn median_ms(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
+    let (mut t, mut cpu): (Vec<f64>, Vec<f64>) = (0..runs)
         .map(|_| {
+            let c0 = process_cpu_ms();
             let s = std::time::Instant::now();
             f();
-            s.elapsed().as_secs_f64() * 1e3
+            let wall = s.elapsed().as_secs_f64() * 1e3;
+            let c = match (c0, process_cpu_ms()) {
+                (Some(a), Some(b)) => b - a,
+                _ => f64::NAN,
+            };
+            (wall, c)
         })
-        .collect();
+        .unzip();
     t.sort_by(f64::total_cmp);
-    t[t.len() / 2]
+    cpu.sort_by(f64::total_cmp);
+    (t[t.len() / 2], cpu[cpu.len() / 2])
 }
 
 /// Issue 7 item 6 on a real-sized scan: every apple of a ~200k-point synthetic orchard view
@@ -176,7 +197,8 @@ fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
 /// ground-truth apple points, one cluster per apple (the "spheres" stage alone), and (b) the
 /// R − G colour threshold of the whole scan (threshold, clustering, spheres). Before the
 /// criterion runs it prints the stage cost with one part of the estimator left out at a
-/// time (median of 5 runs, all threads), so the share of each part can be read off.
+/// time (median of 5 runs, all threads; wall time and the CPU time of all threads), so the
+/// share of each part can be read off.
 fn bench_scene(c: &mut Criterion) {
     use pomona::fruit::{LocateParams, cluster_points, color_fruit_points, locate_fruits};
     let (scene, clusters) = orchard_scan();
@@ -228,10 +250,10 @@ fn bench_scene(c: &mut Criterion) {
         ),
     ];
     for (name, p) in &variants {
-        let ms = median_ms(5, || {
+        let (ms, cpu) = median_ms(5, || {
             black_box(locate_fruits(&cloud.positions, &clusters, [0.0; 3], p).unwrap());
         });
-        eprintln!("  {name:<32} {ms:8.1} ms");
+        eprintln!("  {name:<32} {ms:8.1} ms wall {cpu:8.1} ms CPU (all threads)");
     }
     c.bench_function("locate_fruits_200k_scan_truth_clusters", |b| {
         b.iter(|| locate_fruits(black_box(&cloud.positions), &clusters, [0.0; 3], &params).unwrap())

@@ -32,11 +32,13 @@ use super::sphere::Sphere;
 use nalgebra::{Matrix4, Vector4};
 
 /// Both ray-weighted fits stop once a Gauss–Newton step is shorter than this (metres; radians
-/// for the spheroid's axis angles, i.e. 4 nm at a 40 mm radius). The IRLS iteration converges
+/// for the spheroid's axis angles, i.e. 40 nm at a 40 mm radius). The IRLS iteration converges
 /// linearly, each step about a sixth of the previous one on the orchard apples, so what is
-/// left after the stop is well below a micrometre, a thousandth of the errors reported; a
-/// tighter value only buys rounds.
-const STEP_TOL: f64 = 1e-7;
+/// left after the stop is a fraction of a micrometre, a thousandth of the errors reported. It
+/// was 1e-7: on the ground-truth apple points of orchard scenes 0–3 (`--breakdown-scenes 4`),
+/// 1e-6 changed the mean position and radius errors by at most 0.07 mm either way and cut the
+/// rounds by a sixth; a tighter value only buys rounds.
+const STEP_TOL: f64 = 1e-6;
 
 /// The sensor's noise model and the robust loss of [`fit_ray_weighted`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,7 +59,7 @@ pub struct RayNoiseParams {
     /// inliers): a one-sided bound for fruit whose stalk cavity and calyx dip below the
     /// convex shape. Default 3.5 (= `reject`, symmetric).
     pub reject_inside: f64,
-    /// IRLS rounds at most. Default 12.
+    /// IRLS rounds at most, of the sphere fit and of the spheroid fit alike. Default 12.
     pub rounds: usize,
     /// Optional Gaussian radius prior (mean r₀, standard deviation σ_r), metres.
     pub radius_prior: Option<(f64, f64)>,
@@ -121,43 +123,64 @@ pub enum RayResidual {
 /// nearest point (Eberly, "Distance from a point to an ellipse"), the root found by Newton's
 /// method from the left (the secular function is convex and decreasing there, so the iterates
 /// rise monotonically to the root).
-fn point_ellipse(e0: f64, e1: f64, y0: f64, y1: f64) -> (f64, f64, f64) {
+fn point_ellipse(e0: f64, e1: f64, y0: f64, y1: f64, warm: &mut f64) -> (f64, f64, f64) {
     if y1 > 0.0 {
         if y0 > 0.0 {
             let (z0, z1) = (y0 / e0, y1 / e1);
             let g = z0 * z0 + z1 * z1 - 1.0;
             if g == 0.0 {
+                *warm = f64::NAN;
                 return (0.0, y0, y1);
             }
             let r0 = (e0 / e1) * (e0 / e1);
             let n0 = r0 * z0;
             let hi = if g < 0.0 { 0.0 } else { n0.hypot(z1) - 1.0 };
-            let mut s = z1 - 1.0;
-            for _ in 0..80 {
+            let lo = z1 - 1.0;
+            let secular = |s: f64| {
                 let (a, b) = (n0 / (s + r0), z1 / (s + 1.0));
-                let f = a * a + b * b - 1.0;
+                (
+                    a * a + b * b - 1.0,
+                    -2.0 * (a * a / (s + r0) + b * b / (s + 1.0)),
+                )
+            };
+            // Start from the root of the previous call for this point when there is one (the
+            // fits move little between rounds): a start right of the root (F < 0) takes one
+            // Newton step, which lands left of it (F is convex and decreasing), and the
+            // iteration then rises monotonically as from `lo`.
+            let mut s = lo;
+            if warm.is_finite() {
+                let w = warm.clamp(lo, hi);
+                let (f, df) = secular(w);
+                s = if f >= 0.0 { w } else { (w - f / df).max(lo) };
+            }
+            for _ in 0..80 {
+                let (f, df) = secular(s);
                 if f <= 0.0 {
                     break;
                 }
-                let df = -2.0 * (a * a / (s + r0) + b * b / (s + 1.0));
                 let next = (s - f / df).min(hi);
                 // Also stops on NaN.
                 if next.partial_cmp(&s) != Some(std::cmp::Ordering::Greater) {
                     break;
                 }
-                let done = next - s <= 1e-13 * (1.0 + s.abs());
+                // Newton converges quadratically here, so after a step of relative size ε the
+                // root is known to about ε²: 1e-8 leaves ~1e-16.
+                let done = next - s <= 1e-8 * (1.0 + s.abs());
                 s = next;
                 if done {
                     break;
                 }
             }
+            *warm = s;
             let x0 = r0 * y0 / (s + r0);
             let x1 = y1 / (s + 1.0);
             ((x0 - y0).hypot(x1 - y1), x0, x1)
         } else {
+            *warm = f64::NAN;
             (((y1 - e1).abs()), 0.0, e1)
         }
     } else {
+        *warm = f64::NAN;
         let (num, den) = (e0 * y0, e0 * e0 - e1 * e1);
         if num < den {
             let t = num / den;
@@ -181,6 +204,7 @@ fn sphere_distance(
     sl: f64,
     c: &[f64; 3],
     r: f64,
+    warm: &mut f64,
 ) -> (f64, [f64; 3], [f64; 3]) {
     // Axis X from the centre towards the line (−ê), axis Y along u. The point sits at
     // (d, q·u − c·u) from the centre.
@@ -198,9 +222,9 @@ fn sphere_distance(
     let (ax, ay) = (r / sl, r / sd);
     let (px, py) = (d / sl, yy.abs() / sd);
     let (dist, fx, fy) = if ax >= ay {
-        point_ellipse(ax, ay, px, py)
+        point_ellipse(ax, ay, px, py, warm)
     } else {
-        let (dd, f1, f0) = point_ellipse(ay, ax, py, px);
+        let (dd, f1, f0) = point_ellipse(ay, ax, py, px, warm);
         (dd, f0, f1)
     };
     let inside = (px / ax).powi(2) + (py / ay).powi(2) < 1.0;
@@ -235,6 +259,7 @@ fn residual(
     (sd, sl): (f64, f64),
     x: &Vector4<f64>,
     p: &RayNoiseParams,
+    warm: &mut f64,
 ) -> (f64, Vector4<f64>) {
     // Noise of a residual measured along the unit normal n: √(σ_d²(n·u)² + σ_l²(1 − (n·u)²)).
     let shape = |n: &[f64; 3]| {
@@ -255,7 +280,7 @@ fn residual(
             ((dist - r) / s, jac(&n, s))
         }
         RayResidual::Exact => {
-            let (z, m, _) = sphere_distance(q, u, sd, sl, &c, r);
+            let (z, m, _) = sphere_distance(q, u, sd, sl, &c, r, warm);
             // Envelope theorem: the distance's gradient is the one at the fixed foot point,
             // −[m, 1]/√(mᵀΣm).
             (z, jac(&m, shape(&m)))
@@ -334,11 +359,14 @@ pub fn fit_ray_weighted(
         init.center[2] - viewpoint[2],
         init.radius,
     );
-    let eval = |x: &Vector4<f64>| -> Vec<(f64, Vector4<f64>)> {
+    // Each point's root of the previous evaluation (warm start of the nearest-point search).
+    let mut warm = vec![f64::NAN; pts.len()];
+    let mut eval = |x: &Vector4<f64>| -> Vec<(f64, Vector4<f64>)> {
         pts.iter()
             .zip(&rays)
             .zip(&noise)
-            .map(|((q, (u, _)), n)| residual(q, u, *n, x, params))
+            .zip(warm.iter_mut())
+            .map(|(((q, (u, _)), n), w)| residual(q, u, *n, x, params, w))
             .collect()
     };
     let mut sigma = f64::NAN;
@@ -555,6 +583,7 @@ fn spheroid_distance(
     a: f64,
     b: f64,
     m: [f64; 3],
+    warm: &mut f64,
 ) -> (f64, [f64; 3]) {
     let stretch = |v: [f64; 3], k: f64| {
         let h = (k - 1.0) * (v[0] * m[0] + v[1] * m[1] + v[2] * m[2]);
@@ -567,7 +596,7 @@ fn spheroid_distance(
     let g = (us[0] * us[0] + us[1] * us[1] + us[2] * us[2]).sqrt();
     let us = [us[0] / g, us[1] / g, us[2] / g];
     let sds = (sl * sl + (sd * sd - sl * sl) * g * g).max(1e-24).sqrt();
-    let (z, _, foot) = sphere_distance(&qs, &us, sds, sl, &c, a);
+    let (z, _, foot) = sphere_distance(&qs, &us, sds, sl, &c, a, warm);
     let f = stretch(foot, 1.0 / k);
     (z, [c[0] + f[0], c[1] + f[1], c[2] + f[2]])
 }
@@ -578,7 +607,9 @@ fn spheroid_distance(
 /// Seven unknowns (centre, a, b, two axis angles re-linearised each round), Gauss–Newton with
 /// numerical derivatives (of the residual, or with the exact residual of the implicit surface
 /// at the fixed nearest point), Levenberg damping, IRLS weights as in [`fit_ray_weighted`], and
-/// the flattening and axis priors of `shape`. `None` on too few points or a failed solve.
+/// the flattening and axis priors of `shape`; at most `params.rounds` rounds (it was twice
+/// that: on orchard scenes 0–3 the extra rounds moved the mean errors by under 0.1 mm either
+/// way, and cost over a third of the fruit stage). `None` on too few points or a failed solve.
 pub fn fit_spheroid_ray_weighted(
     points: &[[f64; 3]],
     idx: &[usize],
@@ -611,22 +642,26 @@ pub fn fit_spheroid_ray_weighted(
             .sqrt()
             .max(1e-12)
     };
-    // The normalised residual of every point at the current shape (units of σ₁).
-    let residuals = |c: [f64; 3], a: f64, b: f64, m: [f64; 3]| -> Vec<f64> {
+    // Each point's root of the previous evaluation (warm start of the nearest-point search).
+    let mut warm = vec![f64::NAN; pts.len()];
+    // Per point: the normalised residual z (units of σ₁) at the current shape and (exact
+    // residual) the nearest surface point.
+    let residuals = |c: [f64; 3], a: f64, b: f64, m: [f64; 3], warm: &mut [f64]| {
         pts.iter()
             .zip(&rays)
             .zip(&noise)
-            .map(|((q, (u, rho)), &(sd, sl))| match params.residual {
+            .zip(warm.iter_mut())
+            .map(|(((q, (u, rho)), &(sd, sl)), w)| match params.residual {
                 RayResidual::FirstOrder => {
                     let (e, n) = spheroid_residual(q, c, a, b, m);
-                    e / noise_shape(n, u, *rho)
+                    (e / noise_shape(n, u, *rho), [0.0; 3])
                 }
-                RayResidual::Exact => spheroid_distance(q, u, sd, sl, c, a, b, m).0,
+                RayResidual::Exact => spheroid_distance(q, u, sd, sl, c, a, b, m, w),
             })
-            .collect()
+            .collect::<Vec<(f64, [f64; 3])>>()
     };
     let mut lambda = 1e-3;
-    for _round in 0..(2 * params.rounds).max(1) {
+    for _round in 0..params.rounds.max(1) {
         let (e1, e2) = perp_basis(m);
         // Parameter vector: dc (3), da, db, dα, dβ with m' = normalize(m + α e1 + β e2).
         let moved = |dx: &[f64; 7]| {
@@ -657,19 +692,7 @@ pub fn fit_spheroid_ray_weighted(
             }
             j
         };
-        // Per point: the normalised residual z and (exact residual) the nearest surface point.
-        let res: Vec<(f64, [f64; 3])> = pts
-            .iter()
-            .zip(&rays)
-            .zip(&noise)
-            .map(|((q, (u, rho)), &(sd, sl))| match params.residual {
-                RayResidual::FirstOrder => {
-                    let (e, n) = spheroid_residual(q, c, a, b, m);
-                    (e / noise_shape(n, u, *rho), [0.0; 3])
-                }
-                RayResidual::Exact => spheroid_distance(q, u, sd, sl, c, a, b, m),
-            })
-            .collect();
+        let res = residuals(c, a, b, m, &mut warm);
         let mut zabs: Vec<f64> = res.iter().map(|(z, _)| z.abs()).collect();
         sigma = 1.4826 * median(&mut zabs)?;
         if !(sigma > 0.0 && sigma.is_finite()) {
@@ -769,8 +792,8 @@ pub fn fit_spheroid_ray_weighted(
     let sigma_ok = sigma.is_finite() && sigma > 0.0;
     let mut inliers: Vec<usize> = idx
         .iter()
-        .zip(residuals(c, a, b, m))
-        .filter(|(_, z)| !sigma_ok || kept(z / sigma, params))
+        .zip(residuals(c, a, b, m, &mut warm))
+        .filter(|(_, (z, _))| !sigma_ok || kept(z / sigma, params))
         .map(|(&i, _)| i)
         .collect();
     inliers.sort_unstable();
@@ -791,6 +814,48 @@ pub fn fit_spheroid_ray_weighted(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A warm start anywhere (left or right of the root, far off, or from another point)
+    /// gives the same nearest point as the cold start from the left, and the result lies on
+    /// the ellipse: the warm start only saves Newton steps.
+    #[test]
+    fn point_ellipse_warm_start_matches_cold() {
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut checked = 0;
+        for _ in 0..2000 {
+            let e0 = 1.0 + 20.0 * next();
+            let e1 = e0 * (0.05 + 0.95 * next());
+            let (y0, y1) = (2.0 * e0 * next(), 2.0 * e1 * next());
+            let mut cold = f64::NAN;
+            let (d, x0, x1) = point_ellipse(e0, e1, y0, y1, &mut cold);
+            assert!(
+                ((x0 / e0).powi(2) + (x1 / e1).powi(2) - 1.0).abs() < 1e-9,
+                "foot point off the ellipse for ({e0}, {e1}, {y0}, {y1})"
+            );
+            if !cold.is_finite() {
+                continue;
+            }
+            for guess in [cold, cold * 1.5 + 0.1, cold - 0.5, 1e6, -1e6, 0.0] {
+                let mut w = guess;
+                let (dw, w0, w1) = point_ellipse(e0, e1, y0, y1, &mut w);
+                let tol = 1e-9 * (1.0 + d);
+                assert!(
+                    (dw - d).abs() < tol
+                        && (w0 - x0).abs() < tol * e0
+                        && (w1 - x1).abs() < tol * e0,
+                    "warm start {guess} for ({e0}, {e1}, {y0}, {y1}): {dw} vs {d}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 5000, "only {checked} warm starts checked");
+    }
 
     /// The analytic parameter gradient of the implicit spheroid matches central differences of
     /// F under the same parametrisation (centre, a, b, axis angles about `perp_basis(m)`).
