@@ -1,11 +1,173 @@
 //! `pomona fruits` run as a real process on a synthetic orchard view: the colour-threshold
 //! method without a model, JSON and CSV tables, the sphere mesh, and a clear error for a bad
-//! output extension with no file left behind.
+//! output extension with no file left behind; the model method with and without its recall
+//! pass (which only adds fruits, and here adds found apples); and the model method on every
+//! real cloud of ../shared/data/real, where it must finish and report.
 
+mod common;
+
+use pomona::fruit::{Sphere, match_spheres};
 use pomona::synth::kinect::Lighting;
 use pomona::synth::{OrchardParams, generate};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+fn default_model() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.json");
+    if p.is_file() {
+        Some(p)
+    } else {
+        eprintln!("skipped: models/default.json has not been trained yet");
+        None
+    }
+}
+
+/// `pomona fruits SCAN --model M -o OUT [extra…]`, run to completion, output echoed.
+fn fruits_model(scan: &Path, model: &Path, out: &Path, extra: &[&str]) -> Output {
+    let o = Command::new(env!("CARGO_BIN_EXE_pomona"))
+        .arg("fruits")
+        .arg(scan)
+        .arg("--model")
+        .arg(model)
+        .arg("-o")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap();
+    eprintln!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+fn centres(v: &serde_json::Value) -> Vec<Sphere> {
+    v["fruits"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| Sphere {
+            center: [
+                f["center"][0].as_f64().unwrap(),
+                f["center"][1].as_f64().unwrap(),
+                f["center"][2].as_f64().unwrap(),
+            ],
+            radius: f["radius"].as_f64().unwrap(),
+        })
+        .collect()
+}
+
+/// The recall pass keeps every first-pass fruit as it was, appends its own, and on a back-lit
+/// view (where the classifier misses most) finds more of the true apples.
+#[test]
+fn fruits_model_recall_pass_adds_found_apples() {
+    let Some(model) = default_model() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = OrchardParams::from_seed(2);
+    p.view.lighting = Some(Lighting::BackLit);
+    let scene = generate(&p).unwrap();
+    let scan = dir.path().join("scan.ply");
+    pomona::io::write_cloud(&scan, &scene.cloud).unwrap();
+    let with = dir.path().join("with.json");
+    let without = dir.path().join("without.json");
+    assert!(fruits_model(&scan, &model, &with, &[]).status.success());
+    assert!(
+        fruits_model(&scan, &model, &without, &["--no-recall"])
+            .status
+            .success()
+    );
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let (w, wo) = (read(&with), read(&without));
+    assert!(wo["recall"].is_null());
+    let r = &w["recall"];
+    assert!(r["threshold"].as_f64().unwrap().is_finite());
+    assert_eq!(r["learned"], true);
+    let (a, b) = (centres(&w), centres(&wo));
+    assert_eq!(a.len(), b.len() + r["accepted"].as_u64().unwrap() as usize);
+    assert_eq!(&a[..b.len()], &b[..], "the first-pass fruits changed");
+    let truth: Vec<Sphere> = scene
+        .truth
+        .apples
+        .iter()
+        .filter(|t| t.points_kept >= 30 && t.visible_fraction >= 0.1)
+        .map(|t| Sphere {
+            center: t.centre,
+            radius: t.radius,
+        })
+        .collect();
+    let found = |s: &[Sphere]| {
+        match_spheres(s, &truth)
+            .0
+            .iter()
+            .filter(|m| m.fruit.is_some())
+            .count()
+    };
+    let (fa, fb) = (found(&a), found(&b));
+    eprintln!(
+        "apples found: {fb} without the recall pass, {fa} with it, of {}",
+        truth.len()
+    );
+    assert!(
+        fa > fb,
+        "the recall pass found no further apple ({fb} → {fa})"
+    );
+    for f in w["fruits"].as_array().unwrap() {
+        let r = f["radius"].as_f64().unwrap();
+        assert!((0.025..=0.060).contains(&r), "radius {r}");
+    }
+}
+
+/// Every real cloud of ../shared/data/real that the readers accept: `pomona fruits` with the
+/// default model (recall pass on) finishes and writes its JSON, whatever the cloud holds.
+#[test]
+fn fruits_model_every_real_cloud() {
+    let Some(shared) = common::shared_dir("fruits_model_every_real_cloud") else {
+        return;
+    };
+    let Some(model) = default_model() else {
+        return;
+    };
+    let mut files = Vec::new();
+    let mut stack = vec![shared.join("data/real")];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if matches!(
+                p.extension().and_then(|e| e.to_str()),
+                Some("ply" | "pcd" | "xyz" | "txt")
+            ) {
+                files.push(p);
+            }
+        }
+    }
+    files.sort();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("fruits.json");
+    let mut ran = 0;
+    for f in &files {
+        let Ok(cloud) = pomona::io::read_cloud(f) else {
+            continue;
+        };
+        if cloud.is_empty() {
+            continue;
+        }
+        let o = fruits_model(f, &model, &out, &[]);
+        assert!(o.status.success(), "{}: pomona fruits failed", f.display());
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        assert_eq!(v["points"].as_u64().unwrap() as usize, cloud.len());
+        assert!(v["fruits"].is_array());
+        ran += 1;
+    }
+    assert!(ran > 10, "only {ran} real clouds ran");
+}
 
 /// `pomona fruits SCAN --method color-threshold -o OUT [extra…]`, run to completion; stdout
 /// and stderr are echoed so a failure shows what the binary said.

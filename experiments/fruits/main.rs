@@ -12,8 +12,11 @@
 //! (`datasets/orchard-small/manifest.json`) is skipped, so no table is scored on a tree the
 //! classifier was trained on. Each scene is located three ways:
 //! - **model**: what `pomona fruits SCAN --model M` runs (`pipeline::fruits::find_fruits`:
-//!   classifier predict → apple points → Euclidean clusters → spheres), with `--model`
-//!   (default `models/default.json`; `--no-model` leaves this table out);
+//!   classifier predict → apple points → Euclidean clusters → spheres, then the recall pass of
+//!   `pipeline::fruit_points` for the apples the classifier missed: spheres on the unexplained
+//!   points of the scan's fruit colour, kept when the scan around them confirms them), with
+//!   `--model` (default `models/default.json`; `--no-model` leaves this table out,
+//!   `--no-recall` the recall pass);
 //! - **colour threshold**: Mai's own segmentation (R − G above Otsu, Euclidean clusters,
 //!   RANSAC spheres), no trained model;
 //! - **fitting floor**: the ground-truth apple points, one cluster per apple instance.
@@ -131,6 +134,11 @@ struct Args {
     out: PathBuf,
     model: Option<PathBuf>,
     breakdown_scenes: usize,
+    /// Print, per scene and in total, where the model path loses the points of the apples it
+    /// misses (`--diagnose`).
+    diagnose: bool,
+    /// Leave the model path's recall pass out (`--no-recall`), to measure what it adds.
+    no_recall: bool,
 }
 
 fn parse_args() -> Result<Args> {
@@ -141,6 +149,8 @@ fn parse_args() -> Result<Args> {
         out: PathBuf::from("experiments/results/fruits.md"),
         model: Some(PathBuf::from("models/default.json")),
         breakdown_scenes: 4,
+        diagnose: false,
+        no_recall: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -153,8 +163,10 @@ fn parse_args() -> Result<Args> {
             "--model" => a.model = Some(PathBuf::from(val()?)),
             "--no-model" => a.model = None,
             "--breakdown-scenes" => a.breakdown_scenes = val()?.parse()?,
+            "--diagnose" => a.diagnose = true,
+            "--no-recall" => a.no_recall = true,
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall)"
             ),
         }
     }
@@ -194,18 +206,24 @@ fn color_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> R
     Ok(Found::located(&fruits, t))
 }
 
-/// The path `pomona fruits SCAN --model M` runs: classifier prediction, then the fruit stage on
-/// the apple-labelled input points. The blocked flag is the one the CLI reports.
+/// The path `pomona fruits SCAN --model M` runs: classifier prediction, the fruit stage on the
+/// apple-labelled input points, then the recall pass for the apples the classifier missed
+/// (`pipeline::fruit_points`; `recall = false` leaves it out). The blocked flag is the one the
+/// CLI reports; the stage time is the spheres and the recall pass together.
 fn model_method(
     scene: &pomona::synth::OrchardScene,
     model: &Model,
     params: &LocateParams,
-) -> Result<Found> {
-    let opts = FruitOptions {
+    recall: bool,
+) -> Result<(Found, pomona::pipeline::fruits::FruitScene)> {
+    let mut opts = FruitOptions {
         method: FruitMethod::Model,
         locate: *params,
         ..FruitOptions::default()
     };
+    if !recall {
+        opts.recall = None;
+    }
     let fs = find_fruits(&scene.cloud, Some(model), &opts)?;
     let secs = |name: &str| -> f64 {
         fs.timings
@@ -214,13 +232,246 @@ fn model_method(
             .map(|t| t.seconds)
             .sum()
     };
-    Ok(Found {
+    let found = Found {
         spheres: fs.located.iter().map(|f| f.sphere).collect(),
         visible: fs.fruits.iter().map(|f| f.visible_fraction).collect(),
         blocked: fs.fruits.iter().map(|f| f.blocked).collect(),
-        stage_ms: secs("spheres") * 1e3,
+        stage_ms: (secs("spheres") + secs("recall")) * 1e3,
         predict_ms: Some(secs("fruit points") * 1e3),
-    })
+    };
+    Ok((found, fs))
+}
+
+/// Where the model path loses the points of the scored apples (centre depth in the issue's
+/// range), split into the apples it found and those it missed: how many of an apple's true
+/// points it took as fruit, and, for the others, the class the classifier gave them and
+/// whether their segment was mostly apple (an apple segment classified as something else) or
+/// mostly not (apple points merged into a leaf or branch segment); `other` points are split
+/// into those outside the model's depth window and the rest (SOR outliers, unreached points).
+#[derive(Default)]
+struct Diagnosis {
+    /// [found, missed]: apples, true points, points taken as fruit, points labelled leaf or
+    /// branch in an apple-majority segment, the same in a non-apple-majority segment, other
+    /// outside the depth window, other inside it, points with the recall pass's fruit colour,
+    /// points that were recall candidates.
+    rows: [[usize; 9]; 2],
+    /// [found, missed] apples by the fraction of their points taken as fruit: < 10 %,
+    /// 10–50 %, 50–90 %, ≥ 90 %.
+    recall_hist: [[usize; 4]; 2],
+}
+
+impl Diagnosis {
+    fn add(
+        &mut self,
+        scene: &pomona::synth::OrchardScene,
+        found: &Found,
+        fs: &pomona::pipeline::fruits::FruitScene,
+        model: &Model,
+        min_points: usize,
+    ) {
+        let cloud = &scene.cloud;
+        let (Some(labels), Some(inst), Some(pred)) =
+            (&cloud.labels, &cloud.instances, &fs.prediction)
+        else {
+            return;
+        };
+        let apple = pomona::Class::Apple.id();
+        let mut fruit = vec![false; cloud.len()];
+        for &r in &fs.fruit_rows {
+            fruit[r] = true;
+        }
+        let mut cand = vec![false; cloud.len()];
+        let thr = fs.recall.as_ref().map_or(f64::INFINITY, |r| {
+            for &i in &r.candidate_points {
+                cand[i] = true;
+            }
+            r.threshold
+        });
+        let colours = cloud.colors.clone().unwrap_or_default();
+        // Ground-truth apple share of every predicted segment (over its input points).
+        let nseg = pred.segments.len();
+        let mut seg_tot = vec![0usize; nseg];
+        let mut seg_apple = vec![0usize; nseg];
+        for (i, &s) in pred.point_segments.iter().enumerate() {
+            if s >= 0 {
+                seg_tot[s as usize] += 1;
+                if labels[i] == apple {
+                    seg_apple[s as usize] += 1;
+                }
+            }
+        }
+        let window = model.pipeline.preprocess.depth.map(|d| (d.lo, d.hi));
+        let truth: Vec<Sphere> = scene
+            .truth
+            .apples
+            .iter()
+            .map(|a| Sphere {
+                center: a.centre,
+                radius: a.radius,
+            })
+            .collect();
+        let (matches, _) = match_spheres(&found.spheres, &truth);
+        if let Some(r) = &fs.recall {
+            for c in &r.candidates {
+                let s = c.fruit.sphere;
+                let hit = scene.truth.apples.iter().find(|a| {
+                    a.points_kept > 0
+                        && Sphere::center_distance(
+                            &s,
+                            &Sphere {
+                                center: a.centre,
+                                radius: a.radius,
+                            },
+                        ) < 0.5 * a.radius
+                });
+                let e = &c.evidence;
+                let mut gt = [0usize; 4];
+                for &i in &c.fruit.inliers {
+                    if let Some(k) = pomona::Class::from_id(labels[i]) {
+                        gt[k.id() as usize] += 1;
+                    }
+                }
+                eprintln!(
+                    "CAND gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1}",
+                    gt[0],
+                    gt[1],
+                    gt[2],
+                    gt[3],
+                    u8::from(hit.is_some()),
+                    s.center[2],
+                    u8::from(c.accepted),
+                    e.inliers,
+                    e.class_share[0],
+                    e.class_share[1],
+                    e.class_share[2],
+                    e.class_share[3],
+                    e.shell_points,
+                    e.shell_colour,
+                    e.roundness,
+                    e.cluster_share,
+                    r.medians.0.unwrap_or(f64::NAN),
+                    r.medians.1.unwrap_or(f64::NAN),
+                    e.mean_rg,
+                    c.fruit.visible_fraction,
+                    c.fruit.rms,
+                    s.radius,
+                    r.threshold
+                );
+            }
+        }
+        let mut rows_of: std::collections::HashMap<i32, Vec<usize>> = Default::default();
+        for i in 0..cloud.len() {
+            if labels[i] == apple && inst[i] >= 0 {
+                rows_of.entry(inst[i]).or_default().push(i);
+            }
+        }
+        for (a, m) in scene.truth.apples.iter().zip(&matches) {
+            if a.points_kept < min_points || a.visible_fraction < 0.1 || !in_range(a.centre[2]) {
+                continue;
+            }
+            let k = usize::from(m.fruit.is_none());
+            let rows = rows_of.get(&a.instance).map_or(&[][..], |v| &v[..]);
+            let r = &mut self.rows[k];
+            r[0] += 1;
+            r[1] += rows.len();
+            let mut taken = 0;
+            for &i in rows {
+                if let Some(c) = colours.get(i) {
+                    let rg = (c[0] * 255.0).round() - (c[1] * 255.0).round();
+                    if rg > thr {
+                        r[7] += 1;
+                    }
+                }
+                if cand[i] {
+                    r[8] += 1;
+                }
+                if fruit[i] {
+                    taken += 1;
+                    continue;
+                }
+                let s = pred.point_segments[i];
+                if s >= 0 {
+                    let s = s as usize;
+                    if 2 * seg_apple[s] >= seg_tot[s] {
+                        r[3] += 1;
+                    } else {
+                        r[4] += 1;
+                    }
+                } else {
+                    let z = cloud.positions[i][2];
+                    match window {
+                        Some((lo, hi)) if !(lo..=hi).contains(&z) => r[5] += 1,
+                        _ => r[6] += 1,
+                    }
+                }
+            }
+            r[2] += taken;
+            let f = taken as f64 / rows.len().max(1) as f64;
+            if k == 1 {
+                let t = Sphere {
+                    center: a.centre,
+                    radius: a.radius,
+                };
+                let nearest = |v: &mut dyn Iterator<Item = Sphere>| {
+                    v.map(|s| s.center_distance(&t) / a.radius)
+                        .fold(f64::INFINITY, f64::min)
+                };
+                let first = nearest(&mut fs.located.iter().map(|f| f.sphere));
+                let cands = fs.recall.as_ref().map_or(f64::INFINITY, |r| {
+                    nearest(&mut r.candidates.iter().map(|c| c.fruit.sphere))
+                });
+                eprintln!(
+                    "MISS z={:.2} vis={:.2} pts={} taken={} colour={} cand={} nearest fitted {:.2} r, nearest candidate {:.2} r",
+                    a.centre[2],
+                    a.visible_fraction,
+                    rows.len(),
+                    taken,
+                    rows.iter()
+                        .filter(|&&i| colours
+                            .get(i)
+                            .is_some_and(|c| (c[0] * 255.0).round() - (c[1] * 255.0).round() > thr))
+                        .count(),
+                    rows.iter().filter(|&&i| cand[i]).count(),
+                    first,
+                    cands
+                );
+            }
+            let b = if f < 0.1 {
+                0
+            } else if f < 0.5 {
+                1
+            } else if f < 0.9 {
+                2
+            } else {
+                3
+            };
+            self.recall_hist[k][b] += 1;
+        }
+    }
+
+    fn print(&self, what: &str) {
+        for (k, name) in ["found", "missed"].iter().enumerate() {
+            let r = &self.rows[k];
+            let pct = |v: usize| 100.0 * v as f64 / r[1].max(1) as f64;
+            let h = &self.recall_hist[k];
+            eprintln!(
+                "DIAGNOSE {what}: {name} {} apples, {} true points: fruit {:.1} %, non-fruit in apple-majority segment {:.1} %, in non-apple segment {:.1} %, outside depth window {:.1} %, unreached in window {:.1} %, fruit colour {:.1} %, recall candidates {:.1} %; apples by share taken <10 % {} / 10-50 % {} / 50-90 % {} / >=90 % {}",
+                r[0],
+                r[1],
+                pct(r[2]),
+                pct(r[3]),
+                pct(r[4]),
+                pct(r[5]),
+                pct(r[6]),
+                pct(r[7]),
+                pct(r[8]),
+                h[0],
+                h[1],
+                h[2],
+                h[3]
+            );
+        }
+    }
 }
 
 /// The fitting floor: spheres fitted to the ground-truth apple points (instance ids), one
@@ -490,6 +741,7 @@ fn main() -> Result<()> {
         ..breakdown::Breakdown::default()
     };
     let t0 = Instant::now();
+    let mut diagnosis = Diagnosis::default();
     let mut seeds = Vec::new();
     let mut skipped = Vec::new();
     let mut seed = args.seed;
@@ -511,7 +763,27 @@ fn main() -> Result<()> {
         let scene = generate(&p)?;
         let found = color_method(&scene, &params)?;
         let by_model = match &model {
-            Some(m) => Some(model_method(&scene, m, &params)?),
+            Some(m) => {
+                let (f, fs) = model_method(&scene, m, &params, !args.no_recall)?;
+                if args.diagnose {
+                    let mut d = Diagnosis::default();
+                    d.add(&scene, &f, &fs, m, args.min_points);
+                    d.print(&format!("scene {i}"));
+                    diagnosis
+                        .rows
+                        .iter_mut()
+                        .flatten()
+                        .zip(d.rows.iter().flatten())
+                        .for_each(|(a, b)| *a += b);
+                    diagnosis
+                        .recall_hist
+                        .iter_mut()
+                        .flatten()
+                        .zip(d.recall_hist.iter().flatten())
+                        .for_each(|(a, b)| *a += b);
+                }
+                Some(f)
+            }
             None => None,
         };
         eprintln!(
@@ -536,13 +808,20 @@ fn main() -> Result<()> {
             parts.add_scene(&scene, args.min_points);
         }
     }
+    if args.diagnose {
+        diagnosis.print("all scenes");
+    }
     let mut out = String::new();
     let _ = writeln!(
         out,
         "# Fruit location: Mai et al. 2015 Table 1 on the synthetic orchard\n"
     );
     let model_flag = match &args.model {
-        Some(p) => format!(" --model {}", p.display()),
+        Some(p) => format!(
+            " --model {}{}",
+            p.display(),
+            if args.no_recall { " --no-recall" } else { "" }
+        ),
         None => " --no-model".into(),
     };
     let skipped_text = if skipped.is_empty() {
@@ -598,8 +877,13 @@ fn main() -> Result<()> {
         table(
             &mut out,
             &format!(
-                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres",
-                p.display()
+                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres{}",
+                p.display(),
+                if args.no_recall {
+                    " (recall pass off: `--no-recall`)"
+                } else {
+                    ", then the recall pass (`pipeline::fruit_points`: spheres on the unexplained points of the scan's fruit colour, confirmed by their shell colour and cluster share)"
+                }
             ),
             &classifier,
         );

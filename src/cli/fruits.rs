@@ -1,6 +1,8 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
-//! [--mesh SPHERES.ply] [--units m|mm|auto]`: the centre, radius, diameter, inlier count, RMS
-//! residual, estimated visible fraction and blocked flag of every apple (ALGORITHMS.md §10).
+//! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall]`: the centre, radius, diameter, inlier
+//! count, RMS residual, estimated visible fraction and blocked flag of every apple
+//! (ALGORITHMS.md §10). The model method adds, by default, the apples the classifier missed
+//! (the recall pass of `pipeline::fruit_points`).
 //! Lengths in the JSON/CSV are metres, in the scan's own frame. The optional mesh holds one
 //! sphere per fruit in the scan's own units, so it overlays the scan in a viewer (red: visible,
 //! orange: blocked).
@@ -48,6 +50,23 @@ pub struct Args {
     /// RANSAC seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Model method: leave out the recall pass for the apples the classifier missed (fruit
+    /// colour, spheres, confirmation by the scan around them; `pipeline::fruit_points`).
+    #[arg(long)]
+    pub no_recall: bool,
+}
+
+/// The recall pass in the JSON report.
+#[derive(Serialize)]
+struct RecallReport {
+    /// R − G threshold (u8 units) of the fruit colour.
+    threshold: f64,
+    /// Learned from the classifier's apple and leaf points (false: Otsu fallback).
+    learned: bool,
+    /// Candidate points and spheres, and the spheres kept.
+    candidate_points: usize,
+    candidates: usize,
+    accepted: usize,
 }
 
 #[derive(Serialize)]
@@ -60,6 +79,7 @@ struct Report<'a> {
     clusters: usize,
     threshold: Option<f64>,
     fruits: &'a [pomona::pipeline::fruits::FruitSummary],
+    recall: Option<RecallReport>,
     timings: &'a [pomona::pipeline::predict::StageTiming],
     warnings: &'a [String],
 }
@@ -172,6 +192,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..FruitOptions::default()
     };
     opts.locate.spheres.ransac.seed = args.seed;
+    if args.no_recall {
+        opts.recall = None;
+    }
     let scene = find_fruits(&cloud, model.as_ref(), &opts)?;
     let body = if ext.as_deref() == Some("csv") {
         csv(&scene).into_bytes()
@@ -185,6 +208,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             clusters: scene.clusters,
             threshold: scene.threshold,
             fruits: &scene.fruits,
+            recall: scene.recall.as_ref().map(|r| RecallReport {
+                threshold: r.threshold,
+                learned: r.learned,
+                candidate_points: r.candidate_points.len(),
+                candidates: r.candidates.len(),
+                accepted: r.accepted().count(),
+            }),
             timings: &scene.timings,
             warnings: &scene.warnings,
         };
@@ -211,6 +241,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         scene.fruits.len(),
         scene.fruits.iter().filter(|f| f.blocked).count()
     );
+    if let Some(r) = &scene.recall {
+        println!(
+            "  recall pass: R − G > {:.1} ({}), {} candidate points, {} candidate spheres, {} kept",
+            r.threshold,
+            if r.learned {
+                "from the classifier's apple and leaf points"
+            } else {
+                "Otsu fallback"
+            },
+            r.candidate_points.len(),
+            r.candidates.len(),
+            r.accepted().count()
+        );
+    }
     for f in scene.fruits.iter().take(20) {
         println!(
             "  #{:<3} centre ({:+.3}, {:+.3}, {:+.3}) m  diameter {:.1} mm  {} inliers  rms {:.1} mm  visible {:.0} %{}",

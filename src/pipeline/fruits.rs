@@ -2,6 +2,12 @@
 //! ([`FruitMethod::Model`], the pipeline of [`super::predict`]) or by Mai et al.'s R−G colour
 //! threshold ([`FruitMethod::ColorThreshold`]) — then Euclidean clusters of those points, every
 //! sphere in every cluster, fruits split across clusters merged ([`crate::fruit::locate`]).
+//! On the model path a second pass, on by default ([`FruitOptions::recall`],
+//! [`super::fruit_points`]), adds the apples the classifier missed: spheres fitted to the
+//! unexplained points of the scan's own fruit colour (learned from the classifier's apple and
+//! leaf points), each kept only when the scan around it confirms it. On the first 4 scenes of
+//! the fruits experiment it raised recognition from 76.2 % to 90.3 % of the apples at 0.8–2 m,
+//! with false positives at 10.5 % of the spheres (10.7 % without it).
 //!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
@@ -16,6 +22,7 @@ use serde::Serialize;
 use std::time::Instant;
 
 use super::Units;
+use super::fruit_points::{RecallParams, RecallResult, recall_fruits};
 use super::model::Model;
 use super::predict::{PredictOptions, ScenePrediction, StageTiming, predict_scene};
 use crate::class::Class;
@@ -28,7 +35,8 @@ use crate::segment::ColorThresholdParams;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FruitMethod {
-    /// The model's apple segments (the full pipeline).
+    /// The model's apple segments (the full pipeline), then the recall pass when
+    /// [`FruitOptions::recall`] is set.
     #[default]
     Model,
     /// R − G above an Otsu threshold (Mai et al. 2015; no model needed).
@@ -56,6 +64,10 @@ pub struct FruitOptions {
     pub locate: LocateParams,
     /// The colour threshold of [`FruitMethod::ColorThreshold`].
     pub color: ColorThresholdParams,
+    /// The model path's second pass for the apples the classifier missed
+    /// ([`super::fruit_points`]); `None` keeps the classifier's apple points alone. Default
+    /// `Some(default)`.
+    pub recall: Option<RecallParams>,
 }
 
 impl Default for FruitOptions {
@@ -65,6 +77,7 @@ impl Default for FruitOptions {
             units: None,
             locate: LocateParams::default(),
             color: ColorThresholdParams::default(),
+            recall: Some(RecallParams::default()),
         }
     }
 }
@@ -115,6 +128,9 @@ pub struct FruitScene {
     pub points: usize,
     /// Points taken as fruit.
     pub fruit_points: usize,
+    /// The rows of the input taken as fruit, ascending: the first pass's fruit points (what its
+    /// clusters were built from) and the inliers of the fruits the recall pass added.
+    pub fruit_rows: Vec<usize>,
     /// Clusters of fruit points.
     pub clusters: usize,
     /// The R − G threshold used (colour method).
@@ -125,6 +141,9 @@ pub struct FruitScene {
     pub located: Vec<LocatedFruit>,
     /// The classifier's prediction (model method).
     pub prediction: Option<ScenePrediction>,
+    /// The recall pass (model method with [`FruitOptions::recall`]): its threshold and every
+    /// candidate sphere with its evidence.
+    pub recall: Option<RecallResult>,
     /// Stage timings.
     pub timings: Vec<StageTiming>,
     /// Warnings from the prediction.
@@ -175,11 +194,31 @@ pub fn find_fruits(
     });
     let t = Instant::now();
     let clusters = cluster_points(&metric.positions, &fruit_rows, &opts.locate.clusters)?;
-    let located = locate_fruits(&metric.positions, &clusters, viewpoint, &opts.locate)?;
+    let mut located = locate_fruits(&metric.positions, &clusters, viewpoint, &opts.locate)?;
     timings.push(StageTiming {
         stage: "spheres".into(),
         seconds: t.elapsed().as_secs_f64(),
     });
+    let mut fruit_rows = fruit_rows;
+    let recall = match (&prediction, &opts.recall) {
+        (Some(pred), Some(rp)) if metric.colors.is_some() => {
+            let t = Instant::now();
+            let depth = model.and_then(|m| m.pipeline.preprocess.depth.as_ref());
+            let r = recall_fruits(&metric, pred, &located, viewpoint, &opts.locate, depth, rp)?;
+            for f in r.accepted() {
+                fruit_rows.extend_from_slice(&f.inliers);
+                located.push(f.clone());
+            }
+            fruit_rows.sort_unstable();
+            fruit_rows.dedup();
+            timings.push(StageTiming {
+                stage: "recall".into(),
+                seconds: t.elapsed().as_secs_f64(),
+            });
+            Some(r)
+        }
+        _ => None,
+    };
     let fruits = located
         .iter()
         .enumerate()
@@ -190,11 +229,13 @@ pub fn find_fruits(
         units,
         points: cloud.len(),
         fruit_points: fruit_rows.len(),
+        fruit_rows,
         clusters: clusters.len(),
         threshold,
         fruits,
         located,
         prediction,
+        recall,
         timings,
         warnings,
     })

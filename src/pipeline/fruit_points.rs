@@ -1,0 +1,610 @@
+//! Fruit-point recall for the model path of `pomona fruits` (issue 7 item 5): a second pass that
+//! finds the apples the classifier missed.
+//!
+//! The classifier labels region-growing segments, and on an orchard scan many small or heavily
+//! occluded apples end up in segments it calls leaf or branch (their few points are an apple
+//! fragment classified as leaf, or were grown into a leaf segment): on the first 4 scenes of the
+//! fruits experiment, 36 of the 44 missed apples had under 10 % of their points labelled apple.
+//! Their colour still says apple. The pass therefore:
+//!
+//! 1. **Learns the scan's own colours** from the classifier: the R − G threshold is the midpoint
+//!    between the median R − G of the points labelled apple and of those labelled leaf
+//!    ([`RecallParams::colour_split`]); without both classes it falls back to Otsu (§3.3).
+//!    Backlight darkens the apples and the leaves alike, so the threshold follows the lighting.
+//! 2. Takes as **candidate points** the points above that threshold that no fruit of the first
+//!    pass already explains (not its inliers, not inside its sphere grown by the shell), inside
+//!    the model's depth window when it has one.
+//! 3. Clusters them and fits spheres exactly as the first pass does
+//!    ([`crate::fruit::locate_fruits`], with the line-of-sight test against the whole scan).
+//! 4. **Confirms** each candidate sphere by the scan around it ([`CandidateEvidence`]): most of
+//!    the scan points in the sphere's visible shell must have the fruit colour
+//!    ([`RecallParams::min_shell_colour`]) — a sphere fitted to reddish specks among leaves or
+//!    to a thin twig has a shell of leaf — and its inliers must be a fair share of their cluster
+//!    ([`RecallParams::min_cluster_share`]): spheres carved out of a post, the trunk or a patch
+//!    of soil explain little of it. Candidates within `merge_factor`·(r1 + r2) of a first-pass
+//!    fruit are dropped as duplicates.
+//!
+//! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
+//! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
+//! segments it called leaf, and the one rescued apple it called branch was a true apple.
+//!
+//! The pass is [`recall_fruits`]; `pipeline::fruits::find_fruits` runs it by default on the
+//! model path ([`super::fruits::FruitOptions::recall`]).
+
+use serde::Serialize;
+
+use super::predict::ScenePrediction;
+use crate::class::Class;
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+use crate::filter::{PassThrough, pass_through};
+use crate::fruit::{LocateParams, LocatedFruit, Sphere, cluster_points, locate_fruits};
+use crate::search::{NeighborIndex, Search};
+use crate::segment::{ColorThresholdParams, color_threshold, colors_u8};
+
+/// Settings of [`recall_fruits`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecallParams {
+    /// Where the R − G threshold falls between the classifier's apple and leaf medians
+    /// (0 = the leaf median, 1 = the apple median). Default 0.5.
+    pub colour_split: f64,
+    /// The fallback threshold when the classifier labelled no apple or no leaf point (Otsu
+    /// on R − G by default, §3.3).
+    pub fallback: ColorThresholdParams,
+    /// Half-width of the shell (metres) in which the scan points around a candidate sphere are
+    /// counted. Default 0.008 (about 2σ of the depth noise at 1.6 m).
+    pub shell: f64,
+    /// A candidate is kept when at least this share of its shell points (on the side facing
+    /// the sensor) have the fruit colour. Default 0.6.
+    pub min_shell_colour: f64,
+    /// A candidate is kept only when its inliers are at least this share of the candidate points
+    /// of its cluster: a fruit-coloured surface much larger than a fruit (a post, the trunk, a
+    /// patch of soil) yields spheres that explain little of it. Default 0.3.
+    pub min_cluster_share: f64,
+}
+
+impl Default for RecallParams {
+    fn default() -> Self {
+        RecallParams {
+            colour_split: 0.5,
+            fallback: ColorThresholdParams::default(),
+            shell: 0.008,
+            min_shell_colour: 0.6,
+            min_cluster_share: 0.3,
+        }
+    }
+}
+
+impl RecallParams {
+    /// Checks the ranges: `colour_split`, `min_shell_colour` and `min_cluster_share` in [0, 1],
+    /// `shell` finite and positive.
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("colour_split", self.colour_split),
+            ("min_shell_colour", self.min_shell_colour),
+            ("min_cluster_share", self.min_cluster_share),
+        ] {
+            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+                return Err(Error::InvalidParameter(format!(
+                    "recall {name} must lie in [0, 1], got {v}"
+                )));
+            }
+        }
+        if !(self.shell.is_finite() && self.shell > 0.0) {
+            return Err(Error::InvalidParameter(format!(
+                "recall shell must be positive, got {}",
+                self.shell
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// What the scan says about one candidate sphere of the second pass.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CandidateEvidence {
+    /// Inliers of the fitted sphere.
+    pub inliers: usize,
+    /// Share of the inliers by the classifier's label: apple, branch, leaf, other.
+    pub class_share: [f64; 4],
+    /// Scan points within [`RecallParams::shell`] of the sphere on its sensor-facing half.
+    pub shell_points: usize,
+    /// Share of those with the fruit colour (R − G above the threshold).
+    pub shell_colour: f64,
+    /// Mean R − G of the inliers (u8 units).
+    pub mean_rg: f64,
+    /// Roundness of the inliers seen from the sensor: the ratio of the smaller to the larger
+    /// standard deviation of their positions projected on the plane perpendicular to the ray
+    /// through the centre (about 1 for the disc of a visible cap, small for the band a sphere
+    /// cuts out of a post or a branch of the same radius).
+    pub roundness: f64,
+    /// Inliers as a share of the candidate points of the clusters the sphere was found in.
+    pub cluster_share: f64,
+}
+
+/// One candidate of the second pass, kept or not.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecallCandidate {
+    /// The located fruit (indices into the scan).
+    pub fruit: LocatedFruit,
+    /// The evidence it was judged on.
+    pub evidence: CandidateEvidence,
+    /// Whether [`RecallParams`] keep it.
+    pub accepted: bool,
+}
+
+/// Result of [`recall_fruits`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecallResult {
+    /// The R − G threshold (u8 units; fruit colour iff R − G > threshold).
+    pub threshold: f64,
+    /// Whether the threshold came from the classifier's labels (false: the fallback).
+    pub learned: bool,
+    /// Candidate points (rows of the scan), ascending.
+    pub candidate_points: Vec<usize>,
+    /// Every candidate sphere that is not a duplicate of a first-pass fruit, in locate order.
+    pub candidates: Vec<RecallCandidate>,
+    /// Median R − G of the points the classifier labelled apple and leaf, when it labelled any.
+    pub medians: (Option<f64>, Option<f64>),
+}
+
+impl RecallResult {
+    /// The accepted fruits, in order.
+    pub fn accepted(&self) -> impl Iterator<Item = &LocatedFruit> {
+        self.candidates
+            .iter()
+            .filter(|c| c.accepted)
+            .map(|c| &c.fruit)
+    }
+}
+
+fn median_of(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    Some(*v.select_nth_unstable_by(mid, f64::total_cmp).1)
+}
+
+/// The second pass (module docs): candidate spheres on the fruit-coloured points the first-pass
+/// fruits `first` do not explain, judged by the scan around them. `cloud` is the scan in metres
+/// with colours, `pred` the classifier's prediction on it, `viewpoint` the sensor, `locate`
+/// the sphere settings of the first pass, `depth` the model's depth pass-through, if any (when
+/// it keeps no point, as on a cloud not in the sensor frame, it is ignored, as the prediction
+/// ignores it).
+///
+/// Errors on a cloud without colours, a prediction of another length, or invalid parameters.
+pub fn recall_fruits(
+    cloud: &PointCloud,
+    pred: &ScenePrediction,
+    first: &[LocatedFruit],
+    viewpoint: [f64; 3],
+    locate: &LocateParams,
+    depth: Option<&PassThrough>,
+    params: &RecallParams,
+) -> Result<RecallResult> {
+    params.validate()?;
+    let n = cloud.len();
+    if pred.labels.len() != n || pred.point_segments.len() != n {
+        return Err(Error::InvalidInput(format!(
+            "the prediction has {} labels for a cloud of {n} points",
+            pred.labels.len()
+        )));
+    }
+    let rgb = colors_u8(cloud, "fruit recall")?;
+    let rg: Vec<f64> = rgb
+        .iter()
+        .map(|c| f64::from(c[0]) - f64::from(c[1]))
+        .collect();
+    let of_class = |c: Class| -> Vec<f64> {
+        (0..n)
+            .filter(|&i| pred.labels[i] == c.id())
+            .map(|i| rg[i])
+            .collect()
+    };
+    let medians = (
+        median_of(of_class(Class::Apple)),
+        median_of(of_class(Class::Leaf)),
+    );
+    let (threshold, learned) = match medians {
+        (Some(a), Some(l)) if a > l => (l + params.colour_split * (a - l), true),
+        _ => (color_threshold(cloud, &params.fallback)?.threshold, false),
+    };
+    let fruit_colour: Vec<bool> = rg.iter().map(|&d| d > threshold).collect();
+
+    // Points the first pass explains: its inliers and everything inside its spheres' shells.
+    let mut explained = vec![false; n];
+    for f in first {
+        for &i in &f.inliers {
+            if i < n {
+                explained[i] = true;
+            }
+        }
+    }
+    let index = NeighborIndex::from_cloud(cloud)?;
+    let mut buf = crate::search::NeighborBuf::new();
+    for f in first {
+        index.search_unsorted_into(
+            &f.sphere.center,
+            Search::Radius(f.sphere.radius + params.shell),
+            &mut buf,
+        );
+        for &j in &buf.indices {
+            explained[j] = true;
+        }
+    }
+    let mut in_window = vec![true; n];
+    if let Some(pt) = depth {
+        let kept = pass_through(cloud, pt)?;
+        if !kept.is_empty() {
+            in_window.fill(false);
+            for i in kept {
+                in_window[i] = true;
+            }
+        }
+    }
+    let candidate_points: Vec<usize> = (0..n)
+        .filter(|&i| fruit_colour[i] && !explained[i] && in_window[i])
+        .collect();
+    let clusters = cluster_points(&cloud.positions, &candidate_points, &locate.clusters)?;
+    let found = locate_fruits(&cloud.positions, &clusters, viewpoint, locate)?;
+
+    let merge = locate.spheres.merge_factor;
+    let mut candidates = Vec::new();
+    for fruit in found {
+        let s = fruit.sphere;
+        if first
+            .iter()
+            .any(|f| Sphere::center_distance(&f.sphere, &s) < merge * (f.sphere.radius + s.radius))
+        {
+            continue;
+        }
+        let pool: usize = fruit.clusters.iter().map(|&c| clusters[c].len()).sum();
+        let mut evidence = evidence_of(
+            cloud,
+            &index,
+            &fruit,
+            viewpoint,
+            pred,
+            &rg,
+            &fruit_colour,
+            params,
+        );
+        evidence.cluster_share = fruit.inliers.len() as f64 / pool.max(1) as f64;
+        let accepted = evidence.shell_colour >= params.min_shell_colour
+            && evidence.cluster_share >= params.min_cluster_share;
+        candidates.push(RecallCandidate {
+            fruit,
+            evidence,
+            accepted,
+        });
+    }
+    Ok(RecallResult {
+        threshold,
+        learned,
+        candidate_points,
+        candidates,
+        medians,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn evidence_of(
+    cloud: &PointCloud,
+    index: &NeighborIndex,
+    fruit: &LocatedFruit,
+    viewpoint: [f64; 3],
+    pred: &ScenePrediction,
+    rg: &[f64],
+    fruit_colour: &[bool],
+    params: &RecallParams,
+) -> CandidateEvidence {
+    let s = fruit.sphere;
+    let mut class_share = [0.0; 4];
+    let mut sum_rg = 0.0;
+    for &i in &fruit.inliers {
+        if let Some(c) = Class::from_id(pred.labels[i]) {
+            class_share[c.id() as usize] += 1.0;
+        }
+        sum_rg += rg[i];
+    }
+    let ni = fruit.inliers.len().max(1) as f64;
+    for v in &mut class_share {
+        *v /= ni;
+    }
+    let (indices, _) = index.search(&s.center, Search::Radius(s.radius + params.shell));
+    let to_view = [
+        viewpoint[0] - s.center[0],
+        viewpoint[1] - s.center[1],
+        viewpoint[2] - s.center[2],
+    ];
+    let (mut shell, mut red) = (0usize, 0usize);
+    for j in indices {
+        let p = cloud.positions[j];
+        let d = [p[0] - s.center[0], p[1] - s.center[1], p[2] - s.center[2]];
+        let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let facing = d[0] * to_view[0] + d[1] * to_view[1] + d[2] * to_view[2] > 0.0;
+        if facing && (dist - s.radius).abs() < params.shell {
+            shell += 1;
+            if fruit_colour[j] {
+                red += 1;
+            }
+        }
+    }
+    CandidateEvidence {
+        inliers: fruit.inliers.len(),
+        class_share,
+        shell_points: shell,
+        shell_colour: red as f64 / shell.max(1) as f64,
+        mean_rg: sum_rg / ni,
+        roundness: roundness(&cloud.positions, &fruit.inliers, &s, viewpoint),
+        cluster_share: 0.0,
+    }
+}
+
+/// See [`CandidateEvidence::roundness`]. 0 for fewer than 3 points or a degenerate ray.
+fn roundness(points: &[[f64; 3]], idx: &[usize], s: &Sphere, viewpoint: [f64; 3]) -> f64 {
+    let ray = nalgebra::Vector3::new(
+        s.center[0] - viewpoint[0],
+        s.center[1] - viewpoint[1],
+        s.center[2] - viewpoint[2],
+    );
+    let Some(w) = ray.try_normalize(1e-12) else {
+        return 0.0;
+    };
+    if idx.len() < 3 {
+        return 0.0;
+    }
+    // An orthonormal basis (u, v) of the plane perpendicular to the ray.
+    let helper = if w.x.abs() < 0.9 {
+        nalgebra::Vector3::x()
+    } else {
+        nalgebra::Vector3::y()
+    };
+    let u = w.cross(&helper).normalize();
+    let v = w.cross(&u);
+    let n = idx.len() as f64;
+    let (mut su, mut sv, mut suu, mut svv, mut suv) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for &i in idx {
+        let p = nalgebra::Vector3::from(points[i]);
+        let (a, b) = (p.dot(&u), p.dot(&v));
+        su += a;
+        sv += b;
+        suu += a * a;
+        svv += b * b;
+        suv += a * b;
+    }
+    let (mu, mv) = (su / n, sv / n);
+    let (cuu, cvv, cuv) = (suu / n - mu * mu, svv / n - mv * mv, suv / n - mu * mv);
+    let tr = cuu + cvv;
+    let disc = ((cuu - cvv).powi(2) + 4.0 * cuv * cuv).sqrt();
+    let (l1, l2) = (0.5 * (tr + disc), (0.5 * (tr - disc)).max(0.0));
+    if l1 <= 0.0 {
+        return 0.0;
+    }
+    (l2 / l1).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fruit::LocateParams;
+
+    /// The sensor-facing cap (polar angle < 70° from the ray to the origin) of a sphere, on a
+    /// regular grid of about 2 mm.
+    fn cap(center: [f64; 3], r: f64) -> Vec<[f64; 3]> {
+        let mut out = Vec::new();
+        let steps = 40;
+        for i in 0..steps {
+            let theta = 70f64.to_radians() * (i as f64 + 0.5) / steps as f64;
+            let ring = ((std::f64::consts::TAU * r * theta.sin()) / 0.002)
+                .ceil()
+                .max(1.0) as usize;
+            for j in 0..ring {
+                let phi = std::f64::consts::TAU * j as f64 / ring as f64;
+                // The cap faces −z (the sensor at the origin looks along +z).
+                out.push([
+                    center[0] + r * theta.sin() * phi.cos(),
+                    center[1] + r * theta.sin() * phi.sin(),
+                    center[2] - r * theta.cos(),
+                ]);
+            }
+        }
+        out
+    }
+
+    /// A scene: apple A (red, labelled leaf by the "classifier"), apple B (red, labelled apple,
+    /// given as a first-pass fruit), a green leaf patch (labelled leaf), all in front of the
+    /// sensor at the origin.
+    fn scene() -> (PointCloud, ScenePrediction, Vec<LocatedFruit>) {
+        let a = cap([0.0, 0.0, 1.0], 0.04);
+        let b = cap([0.3, 0.0, 1.0], 0.04);
+        let mut pos = Vec::new();
+        let mut col = Vec::new();
+        let mut lab = Vec::new();
+        let red = [0.55, 0.12, 0.08];
+        let green = [0.12, 0.45, 0.10];
+        for p in &a {
+            pos.push(*p);
+            col.push(red);
+            lab.push(Class::Leaf.id());
+        }
+        let b_rows: Vec<usize> = (pos.len()..pos.len() + b.len()).collect();
+        for p in &b {
+            pos.push(*p);
+            col.push(red);
+            lab.push(Class::Apple.id());
+        }
+        for i in 0..60 {
+            for j in 0..60 {
+                pos.push([-0.35 + 0.003 * i as f64, -0.09 + 0.003 * j as f64, 1.0]);
+                col.push(green);
+                lab.push(Class::Leaf.id());
+            }
+        }
+        let n = pos.len();
+        let mut cloud = PointCloud::from_positions(pos);
+        cloud.colors = Some(col);
+        let pred = ScenePrediction {
+            units: super::super::Units::Metres,
+            classes: Class::TREE.to_vec(),
+            labels: lab,
+            point_segments: vec![-1; n],
+            processed_points: n,
+            segments: Vec::new(),
+            timings: Vec::new(),
+            warnings: Vec::new(),
+        };
+        let first = vec![LocatedFruit {
+            sphere: Sphere {
+                center: [0.3, 0.0, 1.0],
+                radius: 0.04,
+            },
+            inliers: b_rows,
+            rms: 0.0,
+            visible_fraction: 1.0,
+            blocked: false,
+            clusters: vec![0],
+        }];
+        (cloud, pred, first)
+    }
+
+    #[test]
+    fn recalls_the_red_cap_the_classifier_called_leaf() {
+        let (cloud, pred, first) = scene();
+        let r = recall_fruits(
+            &cloud,
+            &pred,
+            &first,
+            [0.0; 3],
+            &LocateParams::default(),
+            None,
+            &RecallParams::default(),
+        )
+        .unwrap();
+        assert!(
+            r.learned,
+            "both classes are labelled, so the threshold is learned"
+        );
+        // Medians of R − G in u8: apple 140 − 31 = 109 (B), leaf 31 − 115 = −84: midpoint 12.5.
+        assert!(
+            (r.threshold - 12.5).abs() < 1e-9,
+            "threshold {}",
+            r.threshold
+        );
+        let kept: Vec<&LocatedFruit> = r.accepted().collect();
+        assert_eq!(kept.len(), 1, "candidates {:?}", r.candidates);
+        let s = kept[0].sphere;
+        assert!(
+            s.center_distance(&Sphere {
+                center: [0.0, 0.0, 1.0],
+                radius: 0.04
+            }) < 0.002
+        );
+        assert!((s.radius - 0.04).abs() < 0.002, "radius {}", s.radius);
+        // B is explained by the first pass: none of its points is a candidate.
+        assert!(
+            r.candidate_points
+                .iter()
+                .all(|i| !first[0].inliers.contains(i))
+        );
+        let e = &r.candidates[0].evidence;
+        assert!(e.shell_colour > 0.9 && e.cluster_share > 0.9, "{e:?}");
+        assert_eq!(e.class_share[Class::Leaf.id() as usize], 1.0);
+    }
+
+    #[test]
+    fn a_green_shell_rejects_the_candidate() {
+        let (mut cloud, pred, first) = scene();
+        // A leaf hugs apple A: its points beyond 45° from the ray turn green, so the red cap
+        // left is (1 − cos 45°)/(1 − cos 70°) = 0.45 of the visible shell.
+        let green = [0.12, 0.45, 0.10];
+        let a = [0.0, 0.0, 1.0];
+        let colors = cloud.colors.as_mut().unwrap();
+        for (p, c) in cloud.positions.iter().zip(colors.iter_mut()) {
+            let d = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
+            let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            if (dist - 0.04).abs() < 1e-9 && -d[2] / dist < 45f64.to_radians().cos() {
+                *c = green;
+            }
+        }
+        let run = |min_shell_colour: f64| {
+            recall_fruits(
+                &cloud,
+                &pred,
+                &first,
+                [0.0; 3],
+                &LocateParams::default(),
+                None,
+                &RecallParams {
+                    min_shell_colour,
+                    ..RecallParams::default()
+                },
+            )
+            .unwrap()
+        };
+        let strict = run(RecallParams::default().min_shell_colour);
+        assert_eq!(strict.candidates.len(), 1, "{:?}", strict.candidates);
+        let e = strict.candidates[0].evidence;
+        assert!((0.35..0.55).contains(&e.shell_colour), "{e:?}");
+        assert!(!strict.candidates[0].accepted);
+        assert_eq!(strict.accepted().count(), 0);
+        let loose = run(0.3);
+        assert_eq!(loose.accepted().count(), 1);
+    }
+
+    #[test]
+    fn bad_input_and_parameters_are_errors() {
+        let (cloud, pred, first) = scene();
+        let lp = LocateParams::default();
+        let mut grey = cloud.clone();
+        grey.colors = None;
+        assert!(
+            recall_fruits(
+                &grey,
+                &pred,
+                &first,
+                [0.0; 3],
+                &lp,
+                None,
+                &RecallParams::default()
+            )
+            .is_err()
+        );
+        let mut short = pred.clone();
+        short.labels.pop();
+        assert!(
+            recall_fruits(
+                &cloud,
+                &short,
+                &first,
+                [0.0; 3],
+                &lp,
+                None,
+                &RecallParams::default()
+            )
+            .is_err()
+        );
+        for bad in [
+            RecallParams {
+                colour_split: 1.5,
+                ..RecallParams::default()
+            },
+            RecallParams {
+                min_shell_colour: f64::NAN,
+                ..RecallParams::default()
+            },
+            RecallParams {
+                min_cluster_share: -0.1,
+                ..RecallParams::default()
+            },
+            RecallParams {
+                shell: 0.0,
+                ..RecallParams::default()
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+            assert!(recall_fruits(&cloud, &pred, &first, [0.0; 3], &lp, None, &bad).is_err());
+        }
+    }
+}
