@@ -10,10 +10,16 @@
 //!   apple's shape (flattened poles, cavity, calyx, ribs, taper, 12 × 24 facets);
 //! - `apple + noise`: the scan itself (what the benchmark scores).
 //!
+//! The centre error is split along the sensor ray, across it, and along the apple's own axis
+//! (its stalk direction), where the pole concavities and the flattening act. A last,
+//! diagnostic group gives the default estimator each apple's true axis (spheroid start and a
+//! 0.02 rad axis prior): it reads the truth, so it is not an estimator, but it bounds what an
+//! axis estimate could gain.
+//!
 //! Also, per apple and independent of the view, the least-squares sphere of its whole smooth
 //! surface (area-weighted samples) against the nominal (equatorial caliper) radius.
 
-use pomona::fruit::{LmParams, LocateParams, Sphere, fit_geometric, locate_fruits};
+use pomona::fruit::{LmParams, LocateParams, Sphere, SpheroidParams, fit_geometric, locate_fruits};
 use pomona::synth::OrchardScene;
 use pomona::synth::kinect::pixel_dir;
 use pomona::synth::vecmath::{add, dot, gauss, norm, scale, sub};
@@ -38,18 +44,22 @@ pub(crate) struct Acc {
     pos: f64,
     along: f64,
     lat: f64,
+    axial: f64,
+    axial_abs: f64,
     rad: f64,
     rad_abs: f64,
 }
 
 impl Acc {
-    fn add(&mut self, r: Option<(f64, f64, f64, f64)>) {
+    fn add(&mut self, r: Option<(f64, f64, f64, f64, f64)>) {
         self.n += 1;
-        if let Some((p, a, l, dr)) = r {
+        if let Some((p, a, l, ax, dr)) = r {
             self.found += 1;
             self.pos += p;
             self.along += a;
             self.lat += l;
+            self.axial += ax;
+            self.axial_abs += ax.abs();
             self.rad += dr;
             self.rad_abs += dr.abs();
         }
@@ -65,6 +75,11 @@ pub struct Breakdown {
     pub(crate) all: Vec<[Acc; 4]>,
     pub(crate) full_dr: Vec<f64>,
     pub(crate) full_dc: Vec<f64>,
+    /// Diagnostic: the default estimator (the one named "(default)") told each apple's true
+    /// axis (as its spheroid's start and a tight axis prior). It reads the truth, so it is no
+    /// estimator; it shows how much of the error an exact axis estimate could remove.
+    pub(crate) oracle_cells: [[Acc; 4]; 4],
+    pub(crate) oracle_all: [Acc; 4],
 }
 
 /// Ray–sphere first intersection parameter for unit-depth direction `d` (z = 1).
@@ -80,8 +95,9 @@ fn ray_sphere(d: [f64; 3], s: &Sphere) -> Option<f64> {
 }
 
 /// Signed errors of `fit` against `truth` (mm): position, along the sensor→centre ray
-/// (negative: towards the sensor), lateral, radius.
-fn errors(fit: &Sphere, truth: &Sphere) -> (f64, f64, f64, f64) {
+/// (negative: towards the sensor), lateral, along the apple's own axis `axis` (positive:
+/// towards the stalk), radius.
+fn errors(fit: &Sphere, truth: &Sphere, axis: [f64; 3]) -> (f64, f64, f64, f64, f64) {
     let d = sub(fit.center, truth.center);
     let u = scale(truth.center, 1.0 / norm(truth.center));
     let along = dot(d, u);
@@ -90,6 +106,7 @@ fn errors(fit: &Sphere, truth: &Sphere) -> (f64, f64, f64, f64) {
         norm(d) * 1e3,
         along * 1e3,
         lat * 1e3,
+        dot(d, axis) * 1e3,
         (fit.radius - truth.radius) * 1e3,
     )
 }
@@ -137,6 +154,10 @@ impl Breakdown {
                 center: a.centre,
                 radius: a.radius,
             };
+            // The apple's axis in the sensor frame (the scene's apples are in the world frame).
+            let rot = &scene.truth.sensor.pose.rotation;
+            let wa = scene.apples[a.instance as usize].axis;
+            let axis = [dot(rot[0], wa), dot(rot[1], wa), dot(rot[2], wa)];
             let z = norm(a.centre);
             let bin = BINS.iter().position(|b| z >= b.0 && z < b.1).unwrap_or(3);
             let dirs: Vec<[f64; 3]> = idx
@@ -168,12 +189,34 @@ impl Breakdown {
             {
                 for (k, (_, params)) in self.estimators.iter().enumerate() {
                     let r = if pts.len() >= 5 {
-                        estimate(pts, &truth, params).map(|s| errors(&s, &truth))
+                        estimate(pts, &truth, params).map(|s| errors(&s, &truth, axis))
                     } else {
                         None
                     };
                     self.cells[k][v][bin].add(r);
                     self.all[k][v].add(r);
+                }
+                if let Some((_, dp)) = self
+                    .estimators
+                    .iter()
+                    .find(|(n, _)| n.contains("(default)"))
+                    && let Some(sp) = dp.spheroid
+                {
+                    let told = LocateParams {
+                        spheroid: Some(SpheroidParams {
+                            up: axis,
+                            axis_prior: Some(0.02),
+                            ..sp
+                        }),
+                        ..*dp
+                    };
+                    let r = if pts.len() >= 5 {
+                        estimate(pts, &truth, &told).map(|s| errors(&s, &truth, axis))
+                    } else {
+                        None
+                    };
+                    self.oracle_cells[v][bin].add(r);
+                    self.oracle_all[v].add(r);
                 }
             }
             // The whole smooth surface's least-squares sphere (world frame).
@@ -228,28 +271,39 @@ impl Breakdown {
         let mut o = String::new();
         let _ = writeln!(
             o,
-            "| estimator | input | depth z (m) | apples | found | position (mm) | along ray (mm, − = towards sensor) | lateral (mm) | radius signed (mm) | radius abs (mm) |"
+            "| estimator | input | depth z (m) | apples | found | position (mm) | along ray (mm, − = towards sensor) | lateral (mm) | along apple axis signed / abs (mm, + = towards stalk) | radius signed (mm) | radius abs (mm) |"
         );
-        let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|");
-        for (k, (est, _)) in self.estimators.iter().enumerate() {
+        let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|---|");
+        let oracle = "diagnostic: the default given each apple's true axis (reads the truth)";
+        let has_oracle = self.oracle_all.iter().any(|c| c.n > 0);
+        let groups = self
+            .estimators
+            .iter()
+            .map(|(e, _)| e.as_str())
+            .enumerate()
+            .map(|(k, e)| (e, &self.cells[k], &self.all[k]))
+            .chain(has_oracle.then_some((oracle, &self.oracle_cells, &self.oracle_all)));
+        for (est, cells, all) in groups {
             for (v, name) in VARIANTS.iter().enumerate() {
-                let rows = self.cells[k][v]
+                let rows = cells[v]
                     .iter()
                     .zip(
                         BINS.iter()
                             .map(|b| format!("{:.1}–{:.1}", b.0, b.1.min(3.0))),
                     )
-                    .chain(std::iter::once((&self.all[k][v], "all".to_string())));
+                    .chain(std::iter::once((&all[v], "all".to_string())));
                 for (c, bin) in rows {
                     let f = c.found.max(1) as f64;
                     let _ = writeln!(
                         o,
-                        "| {est} | {name} | {bin} | {} | {:.1} % | {:.2} | {:+.2} | {:.2} | {:+.2} | {:.2} |",
+                        "| {est} | {name} | {bin} | {} | {:.1} % | {:.2} | {:+.2} | {:.2} | {:+.2} / {:.2} | {:+.2} | {:.2} |",
                         c.n,
                         100.0 * c.found as f64 / c.n.max(1) as f64,
                         c.pos / f,
                         c.along / f,
                         c.lat / f,
+                        c.axial / f,
+                        c.axial_abs / f,
                         c.rad / f,
                         c.rad_abs / f
                     );
