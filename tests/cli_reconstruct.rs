@@ -1,6 +1,7 @@
-//! `pomona reconstruct rgbd`: a `synth turntable` folder in, a closed mesh and its PNG render
-//! out, with vertex and face counts, volume, area and the time printed; bad input gets an error
-//! that names the file.
+//! `pomona reconstruct rgbd`: a `synth turntable` folder in (two passes, the second with the
+//! fruit flipped, found by itself; or one pass), a closed mesh and its PNG render out, with the
+//! passes and the inter-pass registration, vertex and face counts, volume, area and the time
+//! printed; bad input gets an error that names the file.
 
 use std::path::Path;
 use std::process::Command;
@@ -61,6 +62,9 @@ fn rgbd_writes_a_watertight_mesh_and_a_render_and_prints_its_figures() {
         "area",
         "time:",
         "true volume",
+        "rgbd: 2 passes (12 + 12 frames",
+        "pass 2 (fruit flipped) registered onto pass 1",
+        "free-space violation",
     ] {
         assert!(out.contains(needle), "missing `{needle}` in:\n{out}");
     }
@@ -68,6 +72,43 @@ fn rgbd_writes_a_watertight_mesh_and_a_render_and_prints_its_figures() {
     assert!(!mesh.faces.is_empty());
     let png = std::fs::read(dir.path().join("view.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
+    // A one-pass scan (the layout of older scans) still reconstructs, and says so.
+    let (ok, out, err) = pomona(
+        &[
+            "synth",
+            "turntable",
+            "--fruit",
+            "orange",
+            "--views",
+            "12",
+            "--step",
+            "30",
+            "--passes",
+            "1",
+            "-o",
+            "scan1",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "synth --passes 1 failed: {out}\n{err}");
+    assert!(!dir.path().join("scan1/rgbd_flipped").exists());
+    let (ok, out, err) = pomona(
+        &[
+            "reconstruct",
+            "rgbd",
+            "scan1",
+            "-o",
+            "one.ply",
+            "--depth",
+            "7",
+            "--no-render",
+        ],
+        dir.path(),
+    );
+    println!("{out}{err}");
+    assert!(ok, "reconstruct rgbd (one pass) failed: {err}");
+    assert!(out.contains("rgbd: 1 pass (12 frames"), "{out}");
+    assert!(!out.contains("registered onto pass 1"), "{out}");
 }
 
 #[test]

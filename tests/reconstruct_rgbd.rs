@@ -1,58 +1,52 @@
 //! RGB-D turntable path (issue 8 items 2 and 5): synthetic turntable scans with exact ground
 //! truth → registration → Poisson, judged by the Chamfer distance to the true mesh and the volume
 //! error. Default tests use the parametric fruit with fewer frames; the YCB apple and orange
-//! (../shared/data/real/ycb) are shared-gated.
+//! (../shared/data/real/ycb) are shared-gated. The accuracy tests scan two passes (the fruit
+//! flipped for the second, as `synth turntable` does by default) and also judge the first pass
+//! alone.
 
 mod common;
 
 use pomona::reconstruct::metrics::{mesh_distances, mesh_stats};
 use pomona::reconstruct::rgbd::{
-    FrameSilhouette, RgbdFrame, RgbdParams, RgbdReconstruction, reconstruct_rgbd,
+    RgbdFrame, RgbdParams, RgbdReconstruction, reconstruct_rgbd, reconstruct_rgbd_passes,
+    scan_passes,
 };
 use pomona::reconstruct::silhouette::KeyParams;
-use pomona::registration::Transform;
+use pomona::registration::{Transform, compose, rotation_angle_deg, transform_point};
 use pomona::synth::turntable::{
     FruitKind, FruitModel, Intrinsics, MeshResolution, TurntableParams, TurntableScan,
     parametric_fruit, read_fruit_obj, synthesize, world_to_camera,
 };
+use std::sync::OnceLock;
 use std::time::Instant;
 
-/// A scan whose RGB camera renders a tiny image (only the RGB-D frames are used here).
-fn scan(fruit: &FruitModel, views: usize, seed: u64) -> TurntableScan {
+/// A scan whose RGB camera renders a tiny image (only the RGB-D frames are used here), with
+/// the second (flipped) RGB-D pass when `flip`.
+fn scan(fruit: &FruitModel, views: usize, seed: u64, flip: bool) -> TurntableScan {
     let mut params = TurntableParams {
         seed,
         views,
         step_deg: 360.0 / views as f64,
         ..TurntableParams::default()
     };
+    if !flip {
+        params.flip = None;
+    }
     params.rgb.intrinsics = Intrinsics::centred(16, 12, 20.0);
     synthesize(fruit, &params).unwrap()
 }
 
-/// The scan's RGB-D frames, each with its silhouette keyed from the frame's colour image.
-fn frames(scan: &TurntableScan, angle_error_deg: f64) -> (Vec<RgbdFrame>, Transform) {
-    let k = scan.params.rgbd.intrinsics;
-    let f = scan
-        .clouds
-        .iter()
-        .zip(&scan.rgbd_poses)
-        .zip(&scan.rgbd_color)
-        .map(|((c, p), rgb)| RgbdFrame {
-            cloud: c.clone(),
-            angle_deg: Some(p.angle_deg + angle_error_deg * (p.index % 3) as f64),
-            silhouette: Some(
-                FrameSilhouette::from_color(
-                    rgb,
-                    k.width as usize,
-                    k.height as usize,
-                    k.matrix(),
-                    &KeyParams::default(),
-                )
-                .unwrap(),
-            ),
-        })
-        .collect();
-    (f, world_to_camera(&scan.params.rgbd))
+/// The scan's RGB-D frames per pass, each with its silhouette keyed from the frame's colour
+/// image, and the turntable angles of every third frame off by 0, 1 or 2 × `angle_error_deg`.
+fn frames(scan: &TurntableScan, angle_error_deg: f64) -> (Vec<Vec<RgbdFrame>>, Transform) {
+    let mut passes = scan_passes(scan, &KeyParams::default()).unwrap();
+    for pass in &mut passes {
+        for (k, f) in pass.iter_mut().enumerate() {
+            f.angle_deg = f.angle_deg.map(|a| a + angle_error_deg * (k % 3) as f64);
+        }
+    }
+    (passes, world_to_camera(&scan.params.rgbd))
 }
 
 /// The YCB fruit `name` (../shared/data/real/ycb/NAME/textured.obj) with its texture.
@@ -68,6 +62,36 @@ struct Figures {
     area_err_pct: f64,
     euler: i64,
     secs: f64,
+    /// Inter-pass registration error against the true flip: rotation (°), tilt of the
+    /// registered stalk–calyx axis (°), translation of the fruit's centre (mm).
+    flip_err: Option<(f64, f64, f64)>,
+}
+
+/// The registered flip against the truth: E = T_reg·F should be the identity (F: the true
+/// placement, object → pass-2 frame). Rotation angle of E (°), the angle E turns the object's
+/// z axis by (°; the yaw about it is not in this one) and how far E moves the centre of the
+/// true mesh's bounding box (mm).
+fn flip_error(scan: &TurntableScan, rec: &RgbdReconstruction) -> Option<(f64, f64, f64)> {
+    let (f, ip) = (scan.flip.as_ref()?, rec.inter_pass.first()?);
+    let e = compose(&ip.transformation, &f.placement_truth);
+    let (lo, hi) = scan.fruit.mesh.vertices.iter().fold(
+        ([f64::MAX; 3], [f64::MIN; 3]),
+        |(mut lo, mut hi), p| {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+            (lo, hi)
+        },
+    );
+    let c = [0, 1, 2].map(|a| (lo[a] + hi[a]) / 2.0);
+    let m = transform_point(&e, &c);
+    let d = ((m[0] - c[0]).powi(2) + (m[1] - c[1]).powi(2) + (m[2] - c[2]).powi(2)).sqrt();
+    Some((
+        rotation_angle_deg(&e, &pomona::registration::IDENTITY),
+        e[2][2].clamp(-1.0, 1.0).acos().to_degrees(),
+        d * 1e3,
+    ))
 }
 
 fn judge(name: &str, scan: &TurntableScan, rec: &RgbdReconstruction, secs: f64) -> Figures {
@@ -77,9 +101,35 @@ fn judge(name: &str, scan: &TurntableScan, rec: &RgbdReconstruction, secs: f64) 
     let true_area = mesh_stats(&scan.fruit.mesh).area;
     let aerr = 100.0 * (st.area - true_area) / true_area;
     let ransac = rec.pairs.iter().filter(|p| p.used_ransac).count();
+    let flip_err = flip_error(scan, rec);
+    let inter = rec
+        .inter_pass
+        .iter()
+        .map(|ip| {
+            format!(
+                "; pass {} onto pass 1: fitness {:.3} at 3v ({:.3} fine), rmse {:.3} mm, free-space violation {:?}, candidates (fitness, violation) {:?}, {:.2} s{}",
+                ip.pass + 1,
+                ip.coarse_fitness,
+                ip.fitness,
+                ip.inlier_rmse * 1e3,
+                ip.violation,
+                ip.candidates
+                    .iter()
+                    .map(|c| ((c.fitness * 1e3).round() / 1e3, c.violation.map(|v| (v * 1e4).round() / 1e4)))
+                    .collect::<Vec<_>>(),
+                ip.seconds,
+                flip_err
+                    .map(|(r, a, t)| {
+                        format!(", error vs the true flip {r:.3}° (axis {a:.3}°) / {t:.3} mm")
+                    })
+                    .unwrap_or_default()
+            )
+        })
+        .collect::<String>();
     println!(
-        "{name}: {} frames, {:.2} s (frames {:.2}, registration {:.2}, merge {:.2}, hull {:.2}, Poisson {:.2}); merged {} points, hull {}; mesh {} v {} f watertight {} χ = {}; area {:.3} cm² vs {:.3} ({aerr:+.2} %); volume {:.3} cm³ vs {:.3} ({verr:+.3} %); Chamfer-L1 {:.4} mm (rec→gt {:.4}, gt→rec {:.4}), Hausdorff {:.3} mm, HD95 {:.3} mm; loop error {:?}; RANSAC kept on {ransac} pairs",
+        "{name}: {} frames ({:?} per pass), {:.2} s (frames {:.2}, registration {:.2}, merge {:.2}, hull {:.2}, Poisson {:.2}); merged {} points, hull {}; mesh {} v {} f watertight {} χ = {}; area {:.3} cm² vs {:.3} ({aerr:+.2} %); volume {:.3} cm³ vs {:.3} ({verr:+.3} %); Chamfer-L1 {:.4} mm (rec→gt {:.4}, gt→rec {:.4}), Hausdorff {:.3} mm, HD95 {:.3} mm; loop error {:?}; RANSAC kept on {ransac} pairs{inter}",
         rec.poses.len(),
+        rec.pass_frames,
         secs,
         rec.timings[0],
         rec.timings[1],
@@ -119,13 +169,23 @@ fn judge(name: &str, scan: &TurntableScan, rec: &RgbdReconstruction, secs: f64) 
         area_err_pct: aerr,
         euler: st.euler,
         secs,
+        flip_err,
     }
 }
 
-fn run(name: &str, scan: &TurntableScan, angle_error_deg: f64, params: &RgbdParams) -> Figures {
+/// Reconstructs the scan from its first `passes` passes.
+fn run(
+    name: &str,
+    scan: &TurntableScan,
+    passes: usize,
+    angle_error_deg: f64,
+    params: &RgbdParams,
+) -> Figures {
     let (f, w2c) = frames(scan, angle_error_deg);
+    assert!(f.len() >= passes, "{name}: the scan has {} passes", f.len());
+    let refs: Vec<&[RgbdFrame]> = f.iter().take(passes).map(|p| p.as_slice()).collect();
     let t0 = Instant::now();
-    let rec = reconstruct_rgbd(&f, Some(&w2c), params, &mut |_| {}).unwrap();
+    let rec = reconstruct_rgbd_passes(&refs, Some(&w2c), params, &mut |_| {}).unwrap();
     let secs = t0.elapsed().as_secs_f64();
     judge(name, scan, &rec, secs)
 }
@@ -133,18 +193,24 @@ fn run(name: &str, scan: &TurntableScan, angle_error_deg: f64, params: &RgbdPara
 #[test]
 fn too_few_frames_and_bad_parameters_are_typed_errors() {
     let fruit = parametric_fruit(FruitKind::Orange, 1, MeshResolution::default());
-    let s = scan(&fruit, 2, 1);
+    let s = scan(&fruit, 2, 1, false);
     let (f, w2c) = frames(&s, 0.0);
+    let f = &f[0];
     let one = reconstruct_rgbd(&f[..1], Some(&w2c), &RgbdParams::default(), &mut |_| {});
     assert!(
         matches!(one, Err(pomona::Error::InvalidInput(_))),
         "{one:?}"
     );
+    let none = reconstruct_rgbd_passes(&[], Some(&w2c), &RgbdParams::default(), &mut |_| {});
+    assert!(
+        matches!(none, Err(pomona::Error::InvalidInput(_))),
+        "{none:?}"
+    );
     let bad = RgbdParams {
         voxel: -1.0,
         ..RgbdParams::default()
     };
-    let r = reconstruct_rgbd(&f, Some(&w2c), &bad, &mut |_| {});
+    let r = reconstruct_rgbd(f, Some(&w2c), &bad, &mut |_| {});
     assert!(
         matches!(r, Err(pomona::Error::InvalidParameter(_))),
         "{r:?}"
@@ -175,47 +241,86 @@ fn accuracy_fruits(test: &str) -> Vec<(String, FruitModel)> {
     fruits
 }
 
-/// The fruit whose calyx basin (bottom, concave) no camera above the equator sees: the hull
-/// fill bridges it, and its volume misses the 1 % bar (see `ycb_apple_volume_within_one_percent`).
+/// The accuracy fruits scanned once per test binary: 36 frames per pass, two passes (the
+/// second with the fruit flipped), seed 1.
+fn accuracy_scans() -> &'static [(String, TurntableScan)] {
+    static SCANS: OnceLock<Vec<(String, TurntableScan)>> = OnceLock::new();
+    SCANS.get_or_init(|| {
+        accuracy_fruits("reconstruct_rgbd accuracy tests")
+            .into_iter()
+            .map(|(name, fruit)| {
+                let t0 = Instant::now();
+                let s = scan(&fruit, 36, 1, true);
+                println!(
+                    "{name}: 2 × 36 RGB-D frames synthesised in {:.1} s",
+                    t0.elapsed().as_secs_f64()
+                );
+                (name, s)
+            })
+            .collect()
+    })
+}
+
+/// The fruit whose calyx basin (bottom, concave) the first pass's camera, 20° above the
+/// plane of rotation, never sees: with one pass the hull fill bridges it and its volume
+/// misses the 1 % bar (measured 2026-12-17: +2.00 %); the flipped second pass sees it.
 const UNSEEN_BASIN: &str = "YCB plastic_apple";
 
-/// Issue 8 item 5, 36 frames with the default parameters (axis-constrained registration, MLS
-/// denoising of the merged cloud, hull fill of the unseen bottom cap, Poisson depth 8): on every
-/// fruit a clean closed surface (χ = 2, area within 3 % of the truth, as a CNC peeler needs),
-/// Chamfer-L1 ≤ 1 mm; volume error ≤ 1 % on every fruit but the YCB apple ([`UNSEEN_BASIN`]).
-/// Item 7's 30 s is measured by `cargo bench --bench rgbd`, not asserted here: a wall-clock
-/// bar in a test fails on a loaded machine and says nothing about the code.
-///
-/// Measured 2026-12-17 (loaded machine, load ~7.7; denoising radius 8 mm): volume −0.18 %
-/// (parametric orange), +0.69 % (YCB orange), +2.00 % (YCB apple); areas within 0.4 %, χ = 2.
+/// Issue 8 item 5, two passes of 36 frames (the second with the fruit flipped and put back at
+/// an unknown placement) and the default parameters (axis-constrained registration per pass,
+/// FPFH-RANSAC + ICP between the passes, MLS denoising, hull fill from both passes, Poisson
+/// depth 8): on every fruit a clean closed surface (χ = 2, area within 3 % of the truth, as a
+/// CNC peeler needs), Chamfer-L1 ≤ 1 mm and volume error ≤ 1 %, the YCB apple included; the
+/// inter-pass registration puts the fruit's axis within 2° and its centre within 2 mm of the
+/// true flip's, and on the YCB apple (a real, asymmetric scan) the whole rotation within 2°.
+/// The parametric fruits are surfaces of revolution up to faint lobes, so the yaw of their
+/// flip is not determined by the shape (measured: 101.6° off on the parametric apple, which
+/// does not change its mesh): only printed. Item 7's 30 s is measured by `cargo bench --bench rgbd`, not asserted
+/// here: a wall-clock bar in a test fails on a loaded machine and says nothing about the code.
 #[test]
-fn fruit_36_frames_meet_the_accuracy_criterion() {
+fn fruit_36_frames_two_passes_meet_the_accuracy_criterion() {
     let mut failures = Vec::new();
-    for (name, fruit) in accuracy_fruits("fruit_36_frames_meet_the_accuracy_criterion") {
-        let s = scan(&fruit, 36, 1);
-        let f = run(&name, &s, 0.0, &RgbdParams::default());
-        let volume_ok = name == UNSEEN_BASIN || f.volume_err_pct.abs() <= 1.0;
-        if f.chamfer_mm > 1.0 || !volume_ok || f.euler != 2 || f.area_err_pct.abs() > 3.0 {
-            failures.push(name);
+    for (name, s) in accuracy_scans() {
+        let f = run(name, s, 2, 0.0, &RgbdParams::default());
+        let flip_ok = f
+            .flip_err
+            .is_some_and(|(r, axis, t)| axis < 2.0 && t < 2.0 && (name != UNSEEN_BASIN || r < 2.0));
+        if f.chamfer_mm > 1.0
+            || f.volume_err_pct.abs() > 1.0
+            || f.euler != 2
+            || f.area_err_pct.abs() > 3.0
+            || !flip_ok
+        {
+            failures.push(name.clone());
         }
     }
     assert!(failures.is_empty(), "failing: {failures:?}");
 }
 
-/// Issue 8 item 5's volume bar on the YCB apple. Ignored: it does NOT hold. Measured
-/// 2026-12-17 (loaded, load ~7.7): +2.00 % (Chamfer 0.53 mm, χ = 2, area −0.4 %). Its calyx
-/// basin is concave and unseen by a camera 20° above the equator; the visual hull bridges it
-/// (hull +4.07 % of the true volume), and the fill takes the bridge. A second pass of the rig
-/// (fruit flipped, or a camera below the equator) would see it.
+/// The first pass alone (the single-pass behaviour, as an old one-pass scan reconstructs):
+/// χ = 2, area within 3 %, Chamfer-L1 ≤ 1 mm on every fruit, volume error ≤ 1 % on every fruit
+/// but the YCB apple ([`UNSEEN_BASIN`]), whose bridged basin keeps it above 1 %.
 #[test]
-#[ignore]
-fn ycb_apple_volume_within_one_percent() {
-    let Some(shared) = common::shared_dir("ycb_apple_volume_within_one_percent") else {
-        return;
-    };
-    let s = scan(&ycb(&shared, "plastic_apple"), 36, 1);
-    let f = run(UNSEEN_BASIN, &s, 0.0, &RgbdParams::default());
-    assert!(f.volume_err_pct.abs() <= 1.0, "{}", f.volume_err_pct);
+fn fruit_36_frames_one_pass() {
+    let mut failures = Vec::new();
+    for (name, s) in accuracy_scans() {
+        let f = run(
+            &format!("{name}, one pass"),
+            s,
+            1,
+            0.0,
+            &RgbdParams::default(),
+        );
+        let volume_ok = if name == UNSEEN_BASIN {
+            f.volume_err_pct > 1.0
+        } else {
+            f.volume_err_pct.abs() <= 1.0
+        };
+        if f.chamfer_mm > 1.0 || !volume_ok || f.euler != 2 || f.area_err_pct.abs() > 3.0 {
+            failures.push(name.clone());
+        }
+    }
+    assert!(failures.is_empty(), "failing: {failures:?}");
 }
 
 /// Mean distance (m) from true-surface samples in the lowest fifth of the fruit's height (the
@@ -240,8 +345,9 @@ fn bottom_fifth_mean(scan: &TurntableScan, rec: &RgbdReconstruction) -> f64 {
 #[test]
 fn fast_hull_fill_closes_the_unseen_bottom() {
     let fruit = parametric_fruit(FruitKind::Orange, 1, MeshResolution::default());
-    let s = scan(&fruit, 36, 1);
+    let s = scan(&fruit, 36, 1, false);
     let (f, w2c) = frames(&s, 0.0);
+    let f = &f[0];
     let mut params = RgbdParams::default();
     params.poisson.depth = 7;
     let mut out = Vec::new();
@@ -251,7 +357,7 @@ fn fast_hull_fill_closes_the_unseen_bottom() {
             ..params.clone()
         };
         let t0 = Instant::now();
-        let rec = reconstruct_rgbd(&f, Some(&w2c), &p, &mut |_| {}).unwrap();
+        let rec = reconstruct_rgbd(f, Some(&w2c), &p, &mut |_| {}).unwrap();
         let fig = judge(
             &format!("orange, hull {hull}"),
             &s,
@@ -278,10 +384,14 @@ fn fast_hull_fill_closes_the_unseen_bottom() {
 }
 
 /// Per-frame pose error against the synthetic truth, in the object frame: E = P_est·T_o2c
-/// (identity when exact). Returns (max |rotation about z| °, max off-axis tilt °, max |t| mm).
+/// (identity when exact), over every pass's frames that were reconstructed. Returns (max |rotation about z| °, max off-axis tilt °, max |t| mm).
 fn pose_errors(scan: &TurntableScan, rec: &RgbdReconstruction) -> (f64, f64, f64) {
     let (mut rz, mut tilt, mut tr) = (0.0f64, 0.0f64, 0.0f64);
-    for (est, truth) in rec.poses.iter().zip(&scan.rgbd_poses) {
+    let truths = scan
+        .rgbd_poses
+        .iter()
+        .chain(scan.flip.iter().flat_map(|f| f.poses.iter()));
+    for (est, truth) in rec.poses.iter().zip(truths) {
         let e = pomona::registration::compose(est, &truth.object_to_camera);
         rz = rz.max(e[1][0].atan2(e[0][0]).to_degrees().abs());
         tilt = tilt.max(e[2][2].clamp(-1.0, 1.0).acos().to_degrees());
@@ -296,11 +406,11 @@ fn pose_errors(scan: &TurntableScan, rec: &RgbdReconstruction) -> (f64, f64, f64
 /// are exact by construction, since the rig is known). Poisson runs at depth 5 to keep it fast.
 fn axis_registration_matches_the_truth(err: f64, tol: f64) {
     let fruit = parametric_fruit(FruitKind::Apple, 1, MeshResolution::default());
-    let s = scan(&fruit, 36, 1);
+    let s = scan(&fruit, 36, 1, false);
     let (f, w2c) = frames(&s, err);
     let mut params = RgbdParams::default();
     params.poisson.depth = 5;
-    let rec = reconstruct_rgbd(&f, Some(&w2c), &params, &mut |_| {}).unwrap();
+    let rec = reconstruct_rgbd(&f[0], Some(&w2c), &params, &mut |_| {}).unwrap();
     let (rz, tilt, tr) = pose_errors(&s, &rec);
     println!(
         "angle error {err}°: pose error max about-axis {rz:.4}°, off-axis {tilt:.4}°, translation {tr:.4} mm; loop error {:?}",
@@ -345,7 +455,12 @@ fn diagnose_pose_modes() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(0.0);
     for (name, fruit) in fruits {
-        let s = scan(&fruit, 36, 1);
+        let passes = if std::env::var("DIAG_PASSES").as_deref() == Ok("1") {
+            1
+        } else {
+            2
+        };
+        let s = scan(&fruit, 36, 1, passes == 2);
         for mode in &modes {
             let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
             let mut params = RgbdParams {
@@ -386,8 +501,17 @@ fn diagnose_pose_modes() {
                 params.poisson.edge_fit = pomona::reconstruct::poisson::EdgeFit::Linear;
             }
             let (f, w2c) = frames(&s, angle_err);
+            let refs: Vec<&[RgbdFrame]> = f.iter().map(|p| p.as_slice()).collect();
             let t0 = Instant::now();
-            let rec = reconstruct_rgbd(&f, Some(&w2c), &params, &mut |_| {}).unwrap();
+            // Free per-pass poses drift (see the module docs), and the inter-pass check then
+            // refuses the merge: printed, and the next mode runs.
+            let rec = match reconstruct_rgbd_passes(&refs, Some(&w2c), &params, &mut |_| {}) {
+                Ok(r) => r,
+                Err(e) => {
+                    println!("{name} {mode:?}: {e}");
+                    continue;
+                }
+            };
             let secs = t0.elapsed().as_secs_f64();
             let (rz, tilt, tr) = pose_errors(&s, &rec);
             let d = point_mesh_distances(&rec.merged.positions, &s.fruit.mesh).unwrap();

@@ -98,8 +98,8 @@ fn same_seed_gives_byte_identical_files_and_another_seed_differs() {
     assert_eq!(rel(&fa, &a.path), rel(&fb, &b.path));
     assert_eq!(
         fa.len(),
-        36 + 3 * 36 + 2,
-        "36 RGB, 36 × (colour, depth, cloud), mesh, json"
+        36 + 2 * 3 * 36 + 2,
+        "36 RGB, 2 passes × 36 × (colour, depth, cloud), mesh, json"
     );
     for (x, y) in fa.iter().zip(&fb) {
         assert!(
@@ -161,6 +161,48 @@ fn thirty_six_views_at_ten_degree_steps_with_consistent_extrinsics() {
         let name = format!("images/rgb_{:03}.png", 10 * k);
         let img = image::open(g.path.join(&name)).unwrap();
         assert_eq!((img.width(), img.height()), (640, 480), "{name}");
+    }
+    // The second pass: the same rig and angles, the fruit flipped (its +z within the
+    // documented 4° tilt of −z) at a placement written only under truth_* names.
+    let s = &m["rgbd_flipped"];
+    let w2c = mat4(&s["camera"]["world_to_camera"]);
+    assert_eq!(w2c, mat4(&m["rgbd"]["camera"]["world_to_camera"]));
+    let pl = &s["truth_placement"];
+    let f = mat4(&pl["object_to_world_at_angle_0"]);
+    let tilt = (-f[2][2]).clamp(-1.0, 1.0).acos().to_degrees();
+    assert!(tilt <= 4.0 + 1e-9, "flip tilt {tilt}°");
+    assert!((tilt - pl["tilt_deg"].as_f64().unwrap()).abs() < 1e-6);
+    for row in &f[..3] {
+        assert!(row[3].abs() <= 0.004, "offset {}", row[3]);
+    }
+    let frames = s["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 36);
+    for (k, fr) in frames.iter().enumerate() {
+        assert!(
+            fr.get("object_to_camera").is_none(),
+            "truth under a plain name"
+        );
+        let angle = fr["angle_deg"].as_f64().unwrap();
+        assert_eq!(angle, 10.0 * k as f64);
+        for file in fr["files"].as_array().unwrap() {
+            assert!(g.path.join(file.as_str().unwrap()).exists(), "{file}");
+        }
+        let (s_, c_) = angle.to_radians().sin_cos();
+        let rz = [
+            [c_, -s_, 0.0, 0.0],
+            [s_, c_, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        let o2c = mat4(&fr["truth_object_to_camera"]);
+        for i in 0..4 {
+            for j in 0..4 {
+                let e: f64 = (0..4)
+                    .map(|q| w2c[i][q] * (0..4).map(|r| rz[q][r] * f[r][j]).sum::<f64>())
+                    .sum();
+                assert!((e - o2c[i][j]).abs() < 1e-12, "flipped frame {k}");
+            }
+        }
     }
     // The RGB camera is perpendicular to the axis: its optical axis has no z component.
     let w2c = mat4(&m["rgb"]["camera"]["world_to_camera"]);
@@ -330,10 +372,31 @@ fn silhouette_in_every_image_matches_the_projection_of_the_turned_true_mesh() {
     }
 }
 
+/// Both RGB-D passes' depth and clouds on the true surface (the second under its true
+/// placement); the flipped pass sees the bottom the first pass never does.
 #[test]
 fn rgbd_depth_and_clouds_lie_on_the_true_surface_within_the_noise_model() {
     let g = apple();
     let m = meta(&g.path);
+    let low = |z: &[f64]| z.iter().copied().fold(f64::INFINITY, f64::min);
+    let first = check_rgbd_section(g, &m, "rgbd", "object_to_camera");
+    let flipped = check_rgbd_section(g, &m, "rgbd_flipped", "truth_object_to_camera");
+    let (zmin1, zmin2) = (low(&first), low(&flipped));
+    let below = flipped.iter().filter(|&&z| z < zmin1).count();
+    eprintln!(
+        "lowest object z seen: first pass {:.2} mm, flipped pass {:.2} mm; {below} flipped-pass readings below the first pass's lowest",
+        zmin1 * 1e3,
+        zmin2 * 1e3
+    );
+    assert!(
+        below > 1000,
+        "the flipped pass sees no more of the bottom ({below})"
+    );
+}
+
+/// One RGB-D section's depth and clouds against the true mesh; returns the object-frame z of
+/// every checked reading's surface point.
+fn check_rgbd_section(g: &Generated, m: &Value, section: &str, o2c_key: &str) -> Vec<f64> {
     let mesh_path = g.path.join("mesh_gt.obj");
     let mesh = read_mesh(&mesh_path, &std::fs::read(&mesh_path).unwrap()).unwrap();
     let tris: Vec<_> = mesh
@@ -342,7 +405,7 @@ fn rgbd_depth_and_clouds_lie_on_the_true_surface_within_the_noise_model() {
         .map(|f| f.map(|i| mesh.vertices[i as usize]))
         .collect();
     let bvh = Bvh::build(tris);
-    let s = &m["rgbd"];
+    let s = &m[section];
     let k = &s["camera"]["intrinsics"];
     let (w, h) = (
         k["width"].as_u64().unwrap() as usize,
@@ -354,8 +417,10 @@ fn rgbd_depth_and_clouds_lie_on_the_true_surface_within_the_noise_model() {
         k["cx"].as_f64().unwrap(),
         k["cy"].as_f64().unwrap(),
     );
-    let kn = s["depth"]["noise_k_per_m"].as_f64().unwrap();
+    // The flipped pass shares the first pass's depth model.
+    let kn = m["rgbd"]["depth"]["noise_k_per_m"].as_f64().unwrap();
     let (mut sum_sq_norm, mut n_all, mut n_fruit_px) = (0.0, 0usize, 0usize);
+    let mut z_seen = Vec::new();
     let mut worst: f64 = 0.0;
     for f in s["frames"].as_array().unwrap().iter().step_by(3) {
         let files = f["files"].as_array().unwrap();
@@ -363,7 +428,7 @@ fn rgbd_depth_and_clouds_lie_on_the_true_surface_within_the_noise_model() {
             .unwrap()
             .to_luma16();
         assert_eq!(depth.dimensions(), (w as u32, h as u32));
-        let o2c = mat4(&f["object_to_camera"]);
+        let o2c = mat4(&f[o2c_key]);
         // Camera centre and ray directions in the object frame: c = −Rᵀt, d = Rᵀ·d_cam.
         let rt = |v: [f64; 3]| [0, 1, 2].map(|j| (0..3).map(|i| o2c[i][j] * v[i]).sum::<f64>());
         let t = [o2c[0][3], o2c[1][3], o2c[2][3]];
@@ -391,6 +456,8 @@ fn rgbd_depth_and_clouds_lie_on_the_true_surface_within_the_noise_model() {
                     "residual {res} m > {bound} m at ({u}, {v})"
                 );
                 worst = worst.max(res.abs());
+                let dir = rt(dc);
+                z_seen.push(c[2] + hit.t * dir[2]);
                 sum_sq_norm += res * res / (sigma * sigma + 1e-6 / 12.0);
                 n_all += 1;
                 cloud_expect.push([dc[0] * z, dc[1] * z, z]);
@@ -410,15 +477,19 @@ fn rgbd_depth_and_clouds_lie_on_the_true_surface_within_the_noise_model() {
     let rms = (sum_sq_norm / n_all as f64).sqrt();
     let coverage = n_all as f64 / n_fruit_px as f64;
     eprintln!(
-        "rgbd: {n_all} depth pixels on the fruit ({:.1} % of its pixels), normalised RMS residual {rms:.3}, worst |residual| {:.2} mm",
+        "{section}: {n_all} depth pixels on the fruit ({:.1} % of its pixels), normalised RMS residual {rms:.3}, worst |residual| {:.2} mm",
         100.0 * coverage,
         worst * 1000.0
     );
     assert!(
         (0.9..1.1).contains(&rms),
-        "noise RMS {rms} does not follow σ = k·z²"
+        "{section}: noise RMS {rms} does not follow σ = k·z²"
     );
-    assert!(coverage > 0.8, "too many depth holes ({coverage})");
+    assert!(
+        coverage > 0.8,
+        "{section}: too many depth holes ({coverage})"
+    );
+    z_seen
 }
 
 #[test]
@@ -538,7 +609,7 @@ fn cli_runs_without_shared_data_and_is_deterministic() {
     let (mut fa, mut fb) = (Vec::new(), Vec::new());
     files_under(a.path(), &mut fa);
     files_under(b.path(), &mut fb);
-    assert_eq!(fa.len(), 3 + 3 * 3 + 2);
+    assert_eq!(fa.len(), 3 + 2 * 3 * 3 + 2, "two RGB-D passes by default");
     for (x, y) in fa.iter().zip(&fb) {
         assert_eq!(x.file_name(), y.file_name());
         assert!(

@@ -66,8 +66,10 @@ struct SilArgs {
 
 #[derive(clap::Args)]
 struct RgbdArgs {
-    /// Folder of a `synth turntable` scan (rgbd/ and turntable.json), or a folder of partial
-    /// clouds in turntable order (then registered without the turntable guess).
+    /// Folder of a `synth turntable` scan (rgbd/ and turntable.json; a second pass with the
+    /// fruit flipped, rgbd_flipped/, is found and registered onto the first by itself), or a
+    /// folder of partial clouds in turntable order (then registered without the turntable
+    /// guess).
     dir: PathBuf,
     /// Output mesh (.ply, .obj or .stl).
     #[arg(short, long)]
@@ -299,7 +301,7 @@ fn turntable_consistency(pairs: &[pomona::reconstruct::rgbd::PairReport]) {
 }
 
 fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
-    use pomona::reconstruct::rgbd::{RgbdParams, read_scan_dir, reconstruct_rgbd};
+    use pomona::reconstruct::rgbd::{RgbdParams, read_scan_dir, reconstruct_rgbd_passes};
     let t0 = Instant::now();
     let scan = read_scan_dir(&a.dir)?;
     let t_read = t0.elapsed();
@@ -314,8 +316,12 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
         ..RgbdParams::default()
     };
     let bar = spinner("reconstruct rgbd: frames");
-    let rec = reconstruct_rgbd(
-        &scan.frames,
+    let mut passes: Vec<&[pomona::reconstruct::rgbd::RgbdFrame]> = vec![&scan.frames];
+    if let Some((f, _)) = &scan.flipped {
+        passes.push(f);
+    }
+    let rec = reconstruct_rgbd_passes(
+        &passes,
         scan.world_to_camera.as_ref(),
         &params,
         &mut |stage| bar.set_message(format!("reconstruct rgbd: {stage}")),
@@ -329,8 +335,22 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
         .map(|p| p.fitness)
         .fold(f64::INFINITY, f64::min);
     println!(
-        "rgbd: {} frames, turntable guess {}, {} pairs registered (RANSAC kept on {ransac}), worst fine-ICP fitness {worst:.3}{}",
-        scan.frames.len(),
+        "rgbd: {} ({} frames{}), turntable guess {}, {} pairs registered (RANSAC kept on {ransac}), worst fine-ICP fitness {worst:.3}{}",
+        if rec.pass_frames.len() == 1 {
+            "1 pass".to_string()
+        } else {
+            format!("{} passes", rec.pass_frames.len())
+        },
+        rec.pass_frames
+            .iter()
+            .map(|n| n.to_string())
+            .collect::<Vec<_>>()
+            .join(" + "),
+        if rec.pass_frames.len() == 1 {
+            "; no rgbd_flipped/ second pass"
+        } else {
+            "; the second with the fruit flipped"
+        },
         if scan.world_to_camera.is_some() {
             "yes"
         } else {
@@ -343,6 +363,33 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
     );
     if scan.world_to_camera.is_none() {
         turntable_consistency(&rec.pairs);
+    }
+    for ip in &rec.inter_pass {
+        let t = &ip.transformation;
+        println!(
+            "pass {} (fruit flipped) registered onto pass 1 by FPFH-RANSAC + point-to-plane ICP: fitness {:.3} at {:.1} mm, fine-ICP fitness {:.3} and rmse {:.3} mm, free-space violation {} ({} and {} points; {} candidates, fitness/violation {}), rotation {:.1}°, {:.2} s",
+            ip.pass + 1,
+            ip.coarse_fitness,
+            3e3 * params.voxel,
+            ip.fitness,
+            ip.inlier_rmse * 1e3,
+            ip.violation
+                .map_or("n/a (no camera matrix)".into(), |v| format!("{v:.4}")),
+            ip.points.0,
+            ip.points.1,
+            ip.candidates.len(),
+            ip.candidates
+                .iter()
+                .map(|c| format!(
+                    "{:.3}/{}",
+                    c.fitness,
+                    c.violation.map_or("-".into(), |v| format!("{v:.4}"))
+                ))
+                .collect::<Vec<_>>()
+                .join(", "),
+            pomona::registration::rotation_angle_deg(t, &pomona::registration::IDENTITY),
+            ip.seconds
+        );
     }
     println!(
         "merged cloud: {} oriented points; frame: {}",

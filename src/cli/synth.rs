@@ -149,6 +149,13 @@ struct TurntableArgs {
     /// Skip the RGB-D frames.
     #[arg(long)]
     no_rgbd: bool,
+    /// RGB-D passes: 1, or 2 (the default) for a second turn with the fruit flipped upside
+    /// down and put back by hand (random yaw, up to 4° of tilt and ±4 mm of offset, from the
+    /// seed). A camera above the plane of rotation never sees the bottom cap, so a scanner
+    /// operator flips the fruit and scans again; one pass leaves the bottom to the visual hull,
+    /// which bridges a concave calyx basin.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=2))]
+    passes: u8,
     /// Chroma-key screen colour.
     #[arg(long, value_enum, default_value = "green")]
     screen: ScreenArg,
@@ -164,6 +171,9 @@ fn run_turntable(args: TurntableArgs) -> anyhow::Result<()> {
         with_rgbd: !args.no_rgbd,
         ..TurntableParams::default()
     };
+    if args.passes < 2 {
+        params.flip = None;
+    }
     if let ScreenArg::Blue = args.screen {
         params.background = Some([0.12, 0.25, 0.70]);
     }
@@ -175,11 +185,18 @@ fn run_turntable(args: TurntableArgs) -> anyhow::Result<()> {
     let t_render = t0.elapsed();
     let written = pomona::synth::turntable_io::write_scan(&args.output, &scan)?;
     println!(
-        "turntable {} (seed {}): {} RGB views + {} RGB-D frames, {} files in {}",
+        "turntable {} (seed {}): {} RGB views + {} RGB-D frames{}, {} files in {}",
         scan.fruit.name,
         params.seed,
         scan.rgb_images.len(),
         scan.rgbd_depth.len(),
+        match &scan.flip {
+            Some(f) => format!(
+                " + {} RGB-D frames with the fruit flipped (rgbd_flipped/)",
+                f.depth.len()
+            ),
+            None => String::new(),
+        },
         written.files.len(),
         args.output.display()
     );

@@ -45,6 +45,19 @@
 //! 7. **Poisson** ([`super::poisson`]) on the oriented points: a watertight mesh (optionally
 //!    only its largest connected component).
 //!
+//! **Two passes** ([`reconstruct_rgbd_passes`]): a scanner operator turns the fruit upside
+//! down and scans it again, so the camera sees the bottom cap (the YCB apple's concave calyx
+//! basin, which the hull fill of one pass bridges: +2.00 % volume). Each pass gets steps 1–4
+//! with its own turntable prior; the second pass's cloud (voxel v, MLS-denoised, normals from
+//! the view directions) is then registered onto the first's with no prior
+//! ([`InterPassParams`]): FPFH-RANSAC on the clouds thinned to 2v, each result also turned by
+//! 180° about each principal axis of the first pass's cloud, point-to-plane ICP at 3v then
+//! 0.4v from every candidate, and the candidate kept whose points least often lie where the
+//! other pass's cameras saw through (free space). RANSAC alone lands on the fruit's top laid
+//! onto its bottom (179° off on the parametric apple): only a band of the fruit is in both
+//! passes, and top and bottom look alike, so that placement overlaps more. Then steps 5–7 on
+//! every frame of both passes.
+//!
 //! [`read_scan_dir`] reads a `synth turntable` folder (or a bare folder of clouds).
 
 use super::poisson::{PoissonParams, poisson_reconstruct};
@@ -60,7 +73,7 @@ use crate::reconstruct::visual_hull::{HullParams, Projection, hull_level_set};
 use crate::registration::{
     Checker, IDENTITY, IcpEstimation, IcpParams, RansacCriteria, RansacInput, RansacParams,
     RegistrationResult, Transform, compose, evaluate_registration, registration_icp,
-    registration_ransac_based_on_feature_matching, transform_point,
+    registration_ransac_based_on_feature_matching, rotate_vector, transform_point,
 };
 use crate::search::{NeighborIndex, Search};
 use rayon::prelude::*;
@@ -108,6 +121,48 @@ impl FrameSilhouette {
             k,
         })
     }
+}
+
+/// The RGB-D frames of an in-memory synthetic scan ([`crate::synth::turntable::synthesize`]),
+/// per pass: the first, then the flipped one when the scan has it. Each frame carries its
+/// turntable angle and its silhouette keyed (in parallel) from the frame's colour image, as
+/// [`read_scan_dir`] reads them back from the written folder; the flip's placement (truth) is
+/// not used.
+///
+/// Errors: a colour image the key rejects.
+pub fn scan_passes(
+    scan: &crate::synth::turntable::TurntableScan,
+    key: &KeyParams,
+) -> Result<Vec<Vec<RgbdFrame>>> {
+    let k = scan.params.rgbd.intrinsics;
+    let one = |clouds: &[PointCloud],
+               poses: &[crate::synth::turntable::FramePose],
+               color: &[Vec<u8>]|
+     -> Result<Vec<RgbdFrame>> {
+        clouds
+            .par_iter()
+            .zip(poses)
+            .zip(color)
+            .map(|((c, p), rgb)| {
+                Ok(RgbdFrame {
+                    cloud: c.clone(),
+                    angle_deg: Some(p.angle_deg),
+                    silhouette: Some(FrameSilhouette::from_color(
+                        rgb,
+                        k.width as usize,
+                        k.height as usize,
+                        k.matrix(),
+                        key,
+                    )?),
+                })
+            })
+            .collect()
+    };
+    let mut out = vec![one(&scan.clouds, &scan.rgbd_poses, &scan.rgbd_color)?];
+    if let Some(f) = &scan.flip {
+        out.push(one(&f.clouds, &f.poses, &f.color)?);
+    }
+    Ok(out)
 }
 
 /// Closing the surface no depth reading saw (the bottom cap below a camera looking down) with
@@ -189,8 +244,76 @@ pub struct RgbdParams {
     /// Fill the surface no depth reading saw from the visual hull of the frames' silhouettes,
     /// when every frame carries one (None: Poisson alone closes it).
     pub hull: Option<HullFill>,
+    /// Registration of every further pass (the fruit flipped) onto the first.
+    pub inter_pass: InterPassParams,
     /// Poisson parameters.
     pub poisson: PoissonParams,
+}
+
+/// How a further pass of the same fruit (turned upside down by hand, at an unknown placement)
+/// is registered onto the first ([`reconstruct_rgbd_passes`]): each pass is first merged
+/// under its own turntable poses; the further pass's cloud is then registered onto the first's
+/// by FPFH-RANSAC (Hybrid(5v, 100), mutual matching, EdgeLength 0.9 and Distance 1.5v, 1.5v
+/// correspondences) and point-to-plane ICP at 3v then 0.4v, with v = [`RgbdParams::voxel`];
+/// no prior, as the flip is unknown. RANSAC runs `tries` times with seeds `seed + i`, and
+/// the candidate whose ICP result has the higher fitness at 3v wins (ties: lower rmse).
+#[derive(Debug, Clone, PartialEq)]
+pub struct InterPassParams {
+    /// RANSAC restarts (each followed by its principal-axis turns and the ICPs).
+    pub tries: usize,
+    /// RANSAC iterations per try (on the clouds thinned to 2v).
+    pub ransac_iterations: usize,
+    /// Above this free-space violation of the kept candidate ([`InterPassReport::violation`])
+    /// the registration is taken as failed. Measured on the parametric apple (36 frames a
+    /// pass): 0.014 at the true flip, 0.04 for its top laid onto its bottom.
+    pub max_violation: f64,
+    /// Below this fitness at 3v the registration is taken as failed and the reconstruction
+    /// returns [`Error::InvalidInput`] with the evidence. The overlap of two passes (camera
+    /// 20° above the plane, fruit flipped) is the band the two views share: about 0.9 of a
+    /// pass's points when registered right.
+    pub min_fitness: f64,
+    /// Above this inlier rmse of the fine ICP (metres) the registration is taken as failed.
+    pub max_rmse: f64,
+}
+
+impl Default for InterPassParams {
+    /// 1 try of 10000 iterations, fitness ≥ 0.6, rmse ≤ 1 mm, violation ≤ 0.03.
+    fn default() -> Self {
+        InterPassParams {
+            tries: 1,
+            ransac_iterations: 10_000,
+            min_fitness: 0.6,
+            max_rmse: 0.001,
+            max_violation: 0.03,
+        }
+    }
+}
+
+/// How a further pass was registered onto the first ([`InterPassParams`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct InterPassReport {
+    /// The pass (1 = the second).
+    pub pass: usize,
+    /// Points of this pass's and of the first pass's registration clouds (voxel v).
+    pub points: (usize, usize),
+    /// This pass's frame (its turntable object frame) → the output frame.
+    pub transformation: Transform,
+    /// Fitness at 3v of the kept candidate.
+    pub coarse_fitness: f64,
+    /// Fitness of the fine (0.4v) ICP.
+    pub fitness: f64,
+    /// Inlier rmse of the fine ICP (metres).
+    pub inlier_rmse: f64,
+    /// Free-space violation of the kept candidate: the share of the places where one pass's
+    /// points lie where the other pass's cameras saw through (mean of both directions; None
+    /// when the frames carry no camera matrix).
+    pub violation: Option<f64>,
+    /// Every candidate tried, after its ICPs.
+    pub candidates: Vec<InterPassCandidate>,
+    /// This pass's own loop-closure error (as [`RgbdReconstruction::loop_error`]).
+    pub loop_error: Option<(f64, f64)>,
+    /// Seconds the inter-pass registration took.
+    pub seconds: f64,
 }
 
 impl Default for RgbdParams {
@@ -215,6 +338,7 @@ impl Default for RgbdParams {
             denoise_radius: Some(0.008),
             largest_component: true,
             hull: Some(HullFill::default()),
+            inter_pass: InterPassParams::default(),
             poisson: PoissonParams::default(),
         }
     }
@@ -259,7 +383,12 @@ pub struct RgbdReconstruction {
     pub loop_error: Option<(f64, f64)>,
     /// True when the output frame is the turntable's object frame (rig and angle 0 known).
     pub object_frame: bool,
-    /// Seconds spent per stage: frames, registration, merge, hull fill, Poisson.
+    /// Per further pass, its registration onto the first (empty with one pass).
+    pub inter_pass: Vec<InterPassReport>,
+    /// Frames per pass, in order (`poses` runs through the passes in this order).
+    pub pass_frames: Vec<usize>,
+    /// Seconds spent per stage: frames, registration (with the inter-pass registration),
+    /// merge, hull fill, Poisson.
     pub timings: [f64; 5],
 }
 
@@ -535,7 +664,8 @@ fn turntable_prior(w2c: &Transform, from_deg: f64, to_deg: f64) -> Transform {
     compose(w2c, &compose(&rot_z(to_deg - from_deg), &invert_rigid(w2c)))
 }
 
-/// Runs the whole RGB-D path on frames in turntable order.
+/// Runs the whole RGB-D path on frames in turntable order (one pass; see
+/// [`reconstruct_rgbd_passes`] for a scan with the fruit flipped).
 ///
 /// `world_to_camera` is the rig (turntable axis = world z through the origin, as written in
 /// `turntable.json`); with it and per-frame angles, the turntable guess seeds every pair.
@@ -545,6 +675,29 @@ fn turntable_prior(w2c: &Transform, from_deg: f64, to_deg: f64) -> Transform {
 /// a failure of Poisson.
 pub fn reconstruct_rgbd(
     frames: &[RgbdFrame],
+    world_to_camera: Option<&Transform>,
+    params: &RgbdParams,
+    progress: &mut dyn FnMut(&str),
+) -> Result<RgbdReconstruction> {
+    reconstruct_rgbd_passes(&[frames], world_to_camera, params, progress)
+}
+
+/// The RGB-D path on several passes of the same fruit on the same rig, each a turn of frames
+/// in order: the second and later ones with the fruit turned upside down and put back at an
+/// unknown placement, so that the camera (above the plane of rotation) sees what the first
+/// pass missed, the bottom cap.
+///
+/// Each pass is registered with its turntable prior as in [`reconstruct_rgbd`]; every further
+/// pass is then registered onto the first by FPFH-RANSAC and point-to-plane ICP on the two
+/// passes' merged clouds ([`InterPassParams`]; no prior); all frames are merged under the
+/// composed poses, and the hull fill uses every frame's silhouette and depth. The output frame
+/// is the first pass's.
+///
+/// Errors: those of [`reconstruct_rgbd`] for any pass, no pass, and an inter-pass
+/// registration below [`InterPassParams::min_fitness`] or above its `max_rmse`
+/// ([`Error::InvalidInput`], with the fitness and rmse of every try).
+pub fn reconstruct_rgbd_passes(
+    passes: &[&[RgbdFrame]],
     world_to_camera: Option<&Transform>,
     params: &RgbdParams,
     progress: &mut dyn FnMut(&str),
@@ -561,26 +714,131 @@ pub fn reconstruct_rgbd(
             )));
         }
     }
-    if frames.len() < 2 {
-        return Err(Error::InvalidInput(format!(
-            "RGB-D reconstruction needs at least 2 frames, got {}",
-            frames.len()
-        )));
+    if passes.is_empty() {
+        return Err(Error::InvalidInput(
+            "RGB-D reconstruction needs at least one pass of frames".into(),
+        ));
+    }
+    for (q, frames) in passes.iter().enumerate() {
+        if frames.len() < 2 {
+            return Err(Error::InvalidInput(format!(
+                "RGB-D reconstruction needs at least 2 frames{}, got {}",
+                if passes.len() > 1 {
+                    format!(" in pass {}", q + 1)
+                } else {
+                    String::new()
+                },
+                frames.len()
+            )));
+        }
+    }
+    if passes.len() > 1 && p.inter_pass.tries == 0 {
+        return Err(Error::InvalidParameter(
+            "RGB-D reconstruction: inter_pass.tries must be at least 1".into(),
+        ));
     }
     if let Some(w) = world_to_camera {
         crate::registration::check_transform(w, "RGB-D rig world_to_camera")?;
     }
     let t0 = std::time::Instant::now();
     progress("frames");
-    let prepared: Vec<Prepared> = frames
-        .par_iter()
-        .enumerate()
-        .map(|(k, f)| prepare(f, k, p))
+    let prepared: Vec<Vec<Prepared>> = passes
+        .iter()
+        .map(|frames| {
+            frames
+                .par_iter()
+                .enumerate()
+                .map(|(k, f)| prepare(f, k, p))
+                .collect::<Result<Vec<_>>>()
+        })
         .collect::<Result<_>>()?;
     let t_frames = t0.elapsed().as_secs_f64();
 
     progress("registration");
     let t1 = std::time::Instant::now();
+    let mut regs: Vec<Registered> = passes
+        .iter()
+        .zip(&prepared)
+        .map(|(frames, prep)| register_pass(frames, prep, world_to_camera, p))
+        .collect::<Result<_>>()?;
+    drop(prepared);
+    let mut inter_pass = Vec::new();
+    if passes.len() > 1 {
+        progress("inter-pass registration");
+        let target = pass_cloud(passes[0], &regs[0].poses, p.voxel, p.denoise_radius)?;
+        for q in 1..passes.len() {
+            let t = std::time::Instant::now();
+            let source = pass_cloud(passes[q], &regs[q].poses, p.voxel, p.denoise_radius)?;
+            let views = match (
+                PassViews::new(passes[0], &regs[0].poses),
+                PassViews::new(passes[q], &regs[q].poses),
+            ) {
+                (Some(a), Some(b)) => Some((a, b)),
+                _ => None,
+            };
+            let (fine, score, violation, candidates) =
+                register_passes(&source, &target, views.as_ref().map(|(a, b)| (a, b)), p)?;
+            let report = InterPassReport {
+                pass: q,
+                points: (source.positions.len(), target.positions.len()),
+                transformation: fine.transformation,
+                coarse_fitness: score.fitness,
+                fitness: fine.fitness,
+                inlier_rmse: fine.inlier_rmse,
+                violation,
+                candidates,
+                loop_error: regs[q].loop_error,
+                seconds: t.elapsed().as_secs_f64(),
+            };
+            let ip = &p.inter_pass;
+            if !(report.coarse_fitness >= ip.min_fitness
+                && report.inlier_rmse <= ip.max_rmse
+                && report.violation.is_none_or(|x| x <= ip.max_violation))
+            {
+                return Err(Error::InvalidInput(format!(
+                    "RGB-D pass {} does not register onto pass 1: fitness {:.3} at {:.1} mm (at least {} wanted), fine-ICP rmse {:.3} mm (at most {:.3} mm wanted), free-space violation {:?} (at most {} wanted); candidates {:?}. Is it the same fruit, on the same rig?",
+                    q + 1,
+                    report.coarse_fitness,
+                    3e3 * p.voxel,
+                    ip.min_fitness,
+                    report.inlier_rmse * 1e3,
+                    ip.max_rmse * 1e3,
+                    report.violation,
+                    ip.max_violation,
+                    report
+                        .candidates
+                        .iter()
+                        .map(|c| (c.fitness, c.violation))
+                        .collect::<Vec<_>>()
+                )));
+            }
+            for pose in &mut regs[q].poses {
+                *pose = compose(&report.transformation, pose);
+            }
+            inter_pass.push(report);
+        }
+    }
+    let t_reg = t1.elapsed().as_secs_f64();
+    let all_frames: Vec<&RgbdFrame> = passes.iter().flat_map(|f| f.iter()).collect();
+    let pass_frames: Vec<usize> = passes.iter().map(|f| f.len()).collect();
+    let mut reg = regs.remove(0);
+    for r in regs {
+        reg.poses.extend(r.poses);
+        reg.pairs.extend(r.pairs);
+    }
+    let mut rec = finish(&all_frames, reg, p, progress, [t_frames, t_reg])?;
+    rec.inter_pass = inter_pass;
+    rec.pass_frames = pass_frames;
+    Ok(rec)
+}
+
+/// One pass's poses (steps 2–4 of the module documentation), camera → the pass's output frame.
+fn register_pass(
+    frames: &[RgbdFrame],
+    prepared: &[Prepared],
+    world_to_camera: Option<&Transform>,
+    p: &RgbdParams,
+) -> Result<Registered> {
     let n = frames.len();
     let angles: Vec<Option<f64>> = frames.iter().map(|f| f.angle_deg).collect();
     let closing = p.loop_closure && closes_turn(&angles);
@@ -588,8 +846,8 @@ pub fn reconstruct_rgbd(
     if let (Some(w), Some(theta), PoseMode::Axis | PoseMode::Turntable) =
         (world_to_camera, known.as_ref(), p.poses)
     {
-        let reg = if p.poses == PoseMode::Turntable {
-            Registered {
+        return if p.poses == PoseMode::Turntable {
+            Ok(Registered {
                 poses: theta
                     .iter()
                     .map(|&a| compose(&rot_z(-a), &invert_rigid(w)))
@@ -597,12 +855,10 @@ pub fn reconstruct_rgbd(
                 pairs: Vec::new(),
                 loop_error: None,
                 object_frame: true,
-            }
+            })
         } else {
-            axis_poses(&prepared, w, theta, closing, p)?
+            axis_poses(prepared, w, theta, closing, p)
         };
-        let t_reg = t1.elapsed().as_secs_f64();
-        return finish(frames, reg, p, progress, [t_frames, t_reg]);
     }
     let mut jobs: Vec<(usize, usize)> = (1..n).map(|k| (k, k - 1)).collect();
     if closing {
@@ -624,7 +880,7 @@ pub fn reconstruct_rgbd(
                 (Some(w), Some(a), Some(b)) => Some(turntable_prior(w, a, b)),
                 _ => None,
             };
-            register_pair(&prepared, &feats, (s, t), prior, p)
+            register_pair(prepared, &feats, (s, t), prior, p)
         })
         .collect::<Result<_>>()?;
     // Chain: P_k maps camera k into camera 0.
@@ -657,19 +913,334 @@ pub fn reconstruct_rgbd(
         _ => IDENTITY,
     };
     let poses: Vec<Transform> = chain.iter().map(|c| compose(&to_output, c)).collect();
-    let t_reg = t1.elapsed().as_secs_f64();
-    finish(
-        frames,
-        Registered {
-            poses,
-            pairs,
-            loop_error,
-            object_frame,
+    Ok(Registered {
+        poses,
+        pairs,
+        loop_error,
+        object_frame,
+    })
+}
+
+/// A pass's frames under its poses, as one cloud for the inter-pass registration: voxel grid
+/// at `v` (positions and view directions averaged), PCA normals (Hybrid(2.5v, 30)) flipped to
+/// agree with the view directions.
+fn pass_cloud(
+    frames: &[RgbdFrame],
+    poses: &[Transform],
+    v: f64,
+    denoise_radius: Option<f64>,
+) -> Result<Prepared> {
+    let refs: Vec<&RgbdFrame> = frames.iter().collect();
+    let all = gather(&refs, poses);
+    let mut down = voxel_grid(&all, &VoxelGrid::new(v))?;
+    drop(all);
+    if down.len() < 10 {
+        return Err(Error::InvalidInput(format!(
+            "RGB-D pass: {} points after the {v} m voxel grid",
+            down.len()
+        )));
+    }
+    if let Some(r) = denoise_radius {
+        denoise(&mut down, r)?;
+    }
+    let views = down.normals.take().unwrap_or_default();
+    let index = NeighborIndex::new(&down.positions)?;
+    let est = estimate_normals(
+        &down,
+        &index,
+        &NormalParams {
+            search: Search::Hybrid {
+                radius: 2.5 * v,
+                max_nn: 30,
+            },
+            orientation: Orientation::None,
+            fill: NormalFill::Open3dCompat,
         },
-        p,
-        progress,
-        [t_frames, t_reg],
-    )
+    )?;
+    Ok(Prepared {
+        normals: agree_with_views(&est.normals, &views),
+        positions: down.positions,
+        index,
+    })
+}
+
+/// Each normal flipped, if need be, to point toward the camera that saw its point.
+fn agree_with_views(normals: &[[f64; 3]], views: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    normals
+        .iter()
+        .zip(views)
+        .map(|(nv, v)| {
+            let d = nv[0] * v[0] + nv[1] * v[1] + nv[2] * v[2];
+            if d < 0.0 { nv.map(|x| -x) } else { *nv }
+        })
+        .collect()
+}
+
+/// What one pass's cameras saw, for the free-space test of [`free_space_violation`].
+struct PassViews {
+    /// Per frame.
+    cams: Vec<FrameView>,
+}
+
+/// One frame's camera for [`free_space_violation`].
+struct FrameView {
+    /// Output frame → camera.
+    to_cam: Transform,
+    /// Camera matrix.
+    k: [[f64; 3]; 3],
+    /// Image width and height.
+    size: (usize, usize),
+    /// Depth image (camera z, NaN = no reading).
+    depth: Vec<f64>,
+}
+
+impl PassViews {
+    /// `None` when a frame carries no silhouette (no camera matrix).
+    fn new(frames: &[RgbdFrame], poses: &[Transform]) -> Option<PassViews> {
+        let cams = frames
+            .par_iter()
+            .zip(poses)
+            .map(|(f, pose)| {
+                let s = f.silhouette.as_ref()?;
+                Some(FrameView {
+                    to_cam: invert_rigid(pose),
+                    k: s.k,
+                    size: (s.mask.width, s.mask.height),
+                    depth: depth_image(&f.cloud, s),
+                })
+            })
+            .collect::<Option<Vec<_>>>()?;
+        Some(PassViews { cams })
+    }
+}
+
+/// Free-space consistency of points (with outward normals) against another pass's depth:
+/// of the (point, frame) pairs where the frame's camera faces the point (cosine ≥ 0.5 to the
+/// normal) and the point projects into the image, the fraction where the camera saw beyond
+/// the point by more than `tol` (or saw nothing: the point would have given a reading), i.e.
+/// looked through it. A pair where the camera saw something nearer (occlusion) says nothing.
+/// Registered right, only noise violates; a wrong placement (a fruit's top laid onto its
+/// bottom) puts surface where the other pass saw through.
+fn free_space_violation(
+    pts: &[[f64; 3]],
+    normals: &[[f64; 3]],
+    t: &Transform,
+    views: &PassViews,
+    tol: f64,
+) -> f64 {
+    let (bad, all) = pts
+        .par_iter()
+        .zip(normals)
+        .map(|(q, n)| {
+            let x = transform_point(t, q);
+            let n = rotate_vector(t, n);
+            let (mut bad, mut all) = (0usize, 0usize);
+            for FrameView {
+                to_cam,
+                k,
+                size: (w, h),
+                depth,
+            } in &views.cams
+            {
+                let c = transform_point(to_cam, &x);
+                if c[2] <= 0.0 {
+                    continue;
+                }
+                let nc = rotate_vector(to_cam, &n);
+                let l = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+                if -(nc[0] * c[0] + nc[1] * c[1] + nc[2] * c[2]) / l < 0.5 {
+                    continue;
+                }
+                let u = (k[0][0] * c[0] + k[0][1] * c[1]) / c[2] + k[0][2];
+                let v = k[1][1] * c[1] / c[2] + k[1][2];
+                let (ui, vi) = ((u + 0.5).floor(), (v + 0.5).floor());
+                if ui < 0.0 || vi < 0.0 || ui >= *w as f64 || vi >= *h as f64 {
+                    continue;
+                }
+                let d = depth[vi as usize * w + ui as usize];
+                if d.is_nan() || d > c[2] + tol {
+                    bad += 1;
+                    all += 1;
+                } else if d >= c[2] - tol {
+                    all += 1;
+                }
+            }
+            (bad, all)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    bad as f64 / all.max(1) as f64
+}
+
+/// One candidate of the inter-pass registration, after its ICPs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InterPassCandidate {
+    /// Where it came from: `ransac i`, or `ransac i, turned 180° about principal axis j`.
+    pub origin: String,
+    /// Fitness at 3v.
+    pub fitness: f64,
+    /// Free-space violation (mean of both directions; None without camera matrices).
+    pub violation: Option<f64>,
+}
+
+/// 180° about the line through `c` along the unit `a`.
+fn half_turn(c: [f64; 3], a: [f64; 3]) -> Transform {
+    // R = 2aaᵀ − I; t = c − R·c.
+    let mut t = IDENTITY;
+    for i in 0..3 {
+        for j in 0..3 {
+            t[i][j] = 2.0 * a[i] * a[j] - f64::from(u8::from(i == j));
+        }
+    }
+    for i in 0..3 {
+        t[i][3] = c[i] - (0..3).map(|j| t[i][j] * c[j]).sum::<f64>();
+    }
+    t
+}
+
+/// Centroid and principal axes (unit eigenvectors of the covariance) of points.
+fn principal_axes(pts: &[[f64; 3]]) -> ([f64; 3], [[f64; 3]; 3]) {
+    use nalgebra::{Matrix3, Vector3};
+    let n = pts.len().max(1) as f64;
+    let mut c = [0.0; 3];
+    for q in pts {
+        for a in 0..3 {
+            c[a] += q[a] / n;
+        }
+    }
+    let mut cov = Matrix3::<f64>::zeros();
+    for q in pts {
+        let d = Vector3::new(q[0] - c[0], q[1] - c[1], q[2] - c[2]);
+        cov += d * d.transpose();
+    }
+    let eig = cov.symmetric_eigen();
+    let axes = std::array::from_fn(|i| {
+        let col = eig.eigenvectors.column(i);
+        [col[0], col[1], col[2]]
+    });
+    (c, axes)
+}
+
+/// The kept inter-pass registration: the fine ICP result, its score at 3v, its violation,
+/// and every candidate.
+type InterPass = (
+    RegistrationResult,
+    RegistrationResult,
+    Option<f64>,
+    Vec<InterPassCandidate>,
+);
+
+/// [`InterPassParams`]: FPFH-RANSAC on the two pass clouds thinned to 2v, and each result also
+/// turned by 180° about each principal axis of the target cloud (a fruit is close to
+/// symmetric, and its top laid onto its bottom fits about as well as the truth: RANSAC, which
+/// maximises the overlap, prefers that wrong placement, since only a band of the fruit is in
+/// both passes while top and bottom look alike). Every candidate is refined by ICP at 3v
+/// then 0.4v on the 2 mm clouds and judged by free space ([`free_space_violation`]); the
+/// least violating of those with fitness ≥ `min_fitness` wins (without camera matrices: the
+/// highest fitness).
+fn register_passes(
+    src: &Prepared,
+    tgt: &Prepared,
+    views: Option<(&PassViews, &PassViews)>,
+    p: &RgbdParams,
+) -> Result<InterPass> {
+    let v = p.voxel;
+    let coarse = |c: &Prepared| -> Result<Prepared> {
+        let mut cloud = PointCloud::from_positions(c.positions.clone());
+        cloud.normals = Some(c.normals.clone());
+        let down = voxel_grid(&cloud, &VoxelGrid::new(2.0 * v))?;
+        let index = NeighborIndex::new(&down.positions)?;
+        Ok(Prepared {
+            normals: down.normals.unwrap_or_default(),
+            positions: down.positions,
+            index,
+        })
+    };
+    let (cs, ct) = (coarse(src)?, coarse(tgt)?);
+    let (fs, ft) = rayon::join(|| fpfh(&cs, 2.0 * v), || fpfh(&ct, 2.0 * v));
+    let (fs, ft) = (fs?, ft?);
+    let input = RansacInput {
+        source: &cs.positions,
+        target: &ct.positions,
+        source_normals: Some(&cs.normals),
+        target_normals: Some(&ct.normals),
+        target_index: &ct.index,
+    };
+    let mc = 3.0 * v;
+    let starts: Vec<(String, Transform)> = (0..p.inter_pass.tries)
+        .into_par_iter()
+        .map(|i| {
+            let params = RansacParams {
+                max_correspondence_distance: mc,
+                ransac_n: 3,
+                checkers: vec![Checker::EdgeLength(0.9), Checker::Distance(mc)],
+                criteria: RansacCriteria {
+                    max_iteration: p.inter_pass.ransac_iterations,
+                    confidence: 0.999,
+                },
+                seed: p.seed.wrapping_add(i as u64) ^ 0x1F11_9A55,
+                ..Default::default()
+            };
+            let r = registration_ransac_based_on_feature_matching(&input, &fs, &ft, &params)?;
+            Ok((format!("ransac {i}"), r.transformation))
+        })
+        .collect::<Result<_>>()?;
+    let (c, axes) = principal_axes(&tgt.positions);
+    let mut all = Vec::new();
+    for (name, t) in &starts {
+        all.push((name.clone(), *t));
+        for (j, a) in axes.iter().enumerate() {
+            all.push((
+                format!("{name}, turned 180° about principal axis {j}"),
+                compose(&half_turn(c, *a), t),
+            ));
+        }
+    }
+    let tol = p.hull.as_ref().map_or(0.003, |h| h.seen_tolerance);
+    let runs: Vec<(RegistrationResult, RegistrationResult, Option<f64>)> = all
+        .par_iter()
+        .map(|(_, t)| {
+            let (fine, score) = two_stage(src, tgt, *t, v)?;
+            let viol = views.map(|(v1, v2)| {
+                let t = &fine.transformation;
+                let a = free_space_violation(&src.positions, &src.normals, t, v1, tol);
+                let b =
+                    free_space_violation(&tgt.positions, &tgt.normals, &invert_rigid(t), v2, tol);
+                0.5 * (a + b)
+            });
+            Ok((fine, score, viol))
+        })
+        .collect::<Result<_>>()?;
+    let candidates: Vec<InterPassCandidate> = all
+        .iter()
+        .zip(&runs)
+        .map(|((name, _), (_, sc, viol))| InterPassCandidate {
+            origin: name.clone(),
+            fitness: sc.fitness,
+            violation: *viol,
+        })
+        .collect();
+    let min_fit = p.inter_pass.min_fitness;
+    let better = |a: &(RegistrationResult, RegistrationResult, Option<f64>),
+                  b: &(RegistrationResult, RegistrationResult, Option<f64>)| {
+        let (oka, okb) = (a.1.fitness >= min_fit, b.1.fitness >= min_fit);
+        if oka != okb {
+            return oka;
+        }
+        match (a.2, b.2) {
+            (Some(x), Some(y)) if oka && x != y => x < y,
+            _ => a.1.is_better_than(&b.1),
+        }
+    };
+    let mut best = 0;
+    for i in 1..runs.len() {
+        if better(&runs[i], &runs[best]) {
+            best = i;
+        }
+    }
+    let (fine, score, viol) = runs.into_iter().nth(best).ok_or_else(|| {
+        Error::InvalidParameter("RGB-D reconstruction: no inter-pass RANSAC try".into())
+    })?;
+    Ok((fine, score, viol, candidates))
 }
 
 /// What registration hands to the merge.
@@ -682,7 +1253,7 @@ struct Registered {
 
 /// Merge and Poisson (steps 5 and 6).
 fn finish(
-    frames: &[RgbdFrame],
+    frames: &[&RgbdFrame],
     reg: Registered,
     p: &RgbdParams,
     progress: &mut dyn FnMut(&str),
@@ -734,6 +1305,8 @@ fn finish(
         pairs: reg.pairs,
         loop_error: reg.loop_error,
         object_frame: reg.object_frame,
+        inter_pass: Vec::new(),
+        pass_frames: vec![frames.len()],
         timings: [t_frames, t_reg, t_merge, t_hull, t_poisson],
     })
 }
@@ -768,7 +1341,7 @@ type HullSamples = (Vec<[f64; 3]>, Vec<[f64; 3]>, HullReport);
 /// [`HullFill`]: the visual hull under the registered poses, and the hull vertices (with
 /// outward normals) that no frame's depth saw.
 fn hull_fill(
-    frames: &[RgbdFrame],
+    frames: &[&RgbdFrame],
     sil: &[&FrameSilhouette],
     poses: &[Transform],
     merged: &PointCloud,
@@ -1098,8 +1671,9 @@ fn axis_poses(
     })
 }
 
-/// Frames → one oriented cloud in the output frame (step 5 of the module documentation).
-fn merge(frames: &[RgbdFrame], poses: &[Transform], p: &RgbdParams) -> Result<PointCloud> {
+/// Every frame's finite points in the output frame, each with the unit direction toward the
+/// camera that saw it (in `normals`).
+fn gather(frames: &[&RgbdFrame], poses: &[Transform]) -> PointCloud {
     type Part = (Vec<[f64; 3]>, Vec<[f64; 3]>);
     let parts: Vec<Part> = frames
         .par_iter()
@@ -1137,6 +1711,12 @@ fn merge(frames: &[RgbdFrame], poses: &[Transform], p: &RgbdParams) -> Result<Po
     }
     let mut all = PointCloud::from_positions(positions);
     all.normals = Some(views);
+    all
+}
+
+/// Frames → one oriented cloud in the output frame (step 5 of the module documentation).
+fn merge(frames: &[&RgbdFrame], poses: &[Transform], p: &RgbdParams) -> Result<PointCloud> {
+    let all = gather(frames, poses);
     let mut down = voxel_grid(&all, &VoxelGrid::new(p.merge_voxel))?;
     drop(all);
     if let Some(sor) = &p.outliers {
@@ -1167,16 +1747,7 @@ fn merge(frames: &[RgbdFrame], poses: &[Transform], p: &RgbdParams) -> Result<Po
             fill: NormalFill::Open3dCompat,
         },
     )?;
-    let normals: Vec<[f64; 3]> = est
-        .normals
-        .iter()
-        .zip(&views)
-        .map(|(nv, v)| {
-            let d = nv[0] * v[0] + nv[1] * v[1] + nv[2] * v[2];
-            if d < 0.0 { nv.map(|x| -x) } else { *nv }
-        })
-        .collect();
-    down.normals = Some(normals);
+    down.normals = Some(agree_with_views(&est.normals, &views));
     down.curvature = Some(est.curvature);
     Ok(down)
 }
@@ -1196,6 +1767,10 @@ pub struct ScanDir {
     /// Why the frames carry no silhouettes, when they do not (no colour images listed, or one
     /// that could not be keyed): the hull fill is then off.
     pub silhouette_note: Option<String>,
+    /// The second pass (fruit flipped, `rgbd_flipped` in `turntable.json`), when the scan has
+    /// one: its frames (angles and clouds, with silhouettes when `frames` have them) and cloud
+    /// files. Its placement is not read: the reconstruction registers it.
+    pub flipped: Option<(Vec<RgbdFrame>, Vec<PathBuf>)>,
 }
 
 fn json_err(path: &Path, detail: String) -> Error {
@@ -1221,7 +1796,8 @@ fn json_matrix(v: &serde_json::Value, path: &Path, what: &str) -> Result<Transfo
 }
 
 /// Reads a `synth turntable` folder: `turntable.json` (rig, angles, truth) and the clouds it
-/// lists under `rgbd/`. Without `turntable.json`, every `.ply`/`.pcd` in `DIR/rgbd/` (else in
+/// lists under `rgbd/` and, for a second pass with the fruit flipped, under `rgbd_flipped/`
+/// (its `truth_*` fields are not read). Without `turntable.json`, every `.ply`/`.pcd` in `DIR/rgbd/` (else in
 /// `DIR`) is read in name order, with no angles.
 ///
 /// Errors: a missing or unreadable folder or file, malformed JSON, no clouds.
@@ -1248,65 +1824,52 @@ pub fn read_scan_dir(dir: &Path) -> Result<ScanDir> {
             &json_path,
             "rgbd.camera.world_to_camera",
         )?;
-        let list = rgbd["frames"]
-            .as_array()
-            .ok_or_else(|| json_err(&json_path, "rgbd.frames is not a list".into()))?;
         let kmat = json_k(&rgbd["camera"]["k"]);
-        let mut frames = Vec::with_capacity(list.len());
-        let mut files = Vec::with_capacity(list.len());
-        let mut colors = Vec::with_capacity(list.len());
-        for (k, f) in list.iter().enumerate() {
-            colors.push(
-                f["files"]
-                    .as_array()
-                    .and_then(|a| {
-                        a.iter()
-                            .filter_map(serde_json::Value::as_str)
-                            .find(|s| s.contains("color") && s.ends_with(".png"))
-                    })
-                    .map(|s| dir.join(s)),
-            );
-            let angle = f["angle_deg"].as_f64();
-            let name = f["files"]
-                .as_array()
-                .and_then(|a| {
-                    a.iter()
-                        .filter_map(serde_json::Value::as_str)
-                        .find(|s| s.ends_with(".ply") || s.ends_with(".pcd"))
-                })
-                .ok_or_else(|| {
-                    json_err(&json_path, format!("rgbd frame {k} lists no cloud file"))
-                })?;
-            let path = dir.join(name);
-            let cloud = crate::io::read_cloud(&path)?;
-            frames.push(RgbdFrame {
-                cloud,
-                angle_deg: angle,
-                silhouette: None,
-            });
-            files.push(path);
+        let (frames, files, colors) = read_section(dir, &json_path, rgbd, "rgbd")?;
+        // The second pass (fruit flipped), when the scan has one: only its angles and files
+        // are read, never its truth_* fields.
+        let mut flipped = match v.get("rgbd_flipped") {
+            Some(sec) => {
+                if let Some(w) = sec["camera"].get("world_to_camera") {
+                    let w2 = json_matrix(w, &json_path, "rgbd_flipped.camera.world_to_camera")?;
+                    if w2 != w2c {
+                        return Err(json_err(
+                            &json_path,
+                            "rgbd_flipped.camera.world_to_camera differs from rgbd's (two rigs are not supported)".into(),
+                        ));
+                    }
+                }
+                Some(read_section(dir, &json_path, sec, "rgbd_flipped")?)
+            }
+            None => None,
+        };
+        let mut all_colors = colors;
+        if let Some((_, _, c)) = &flipped {
+            all_colors.extend(c.iter().cloned());
         }
-        if frames.is_empty() {
-            return Err(Error::Empty {
-                path: json_path,
-                detail: "no RGB-D frames listed".into(),
-            });
+        let n1 = frames.len();
+        let mut all: Vec<RgbdFrame> = frames;
+        if let Some((f, _, _)) = flipped.as_mut() {
+            all.append(f);
         }
-        let silhouette_note = match attach_silhouettes(&mut frames, &colors, kmat) {
+        let silhouette_note = match attach_silhouettes(&mut all, &all_colors, kmat) {
             Ok(()) => None,
             Err(note) => {
-                for f in &mut frames {
+                for f in &mut all {
                     f.silhouette = None;
                 }
                 Some(note)
             }
         };
+        let second = all.split_off(n1);
+        let flipped = flipped.map(|(_, files, _)| (second, files));
         return Ok(ScanDir {
-            frames,
+            frames: all,
             world_to_camera: Some(w2c),
             true_volume: v["true_volume_m3"].as_f64(),
             files,
             silhouette_note,
+            flipped,
         });
     }
     let sub = dir.join("rgbd");
@@ -1343,7 +1906,60 @@ pub fn read_scan_dir(dir: &Path) -> Result<ScanDir> {
         true_volume: None,
         files: paths,
         silhouette_note: Some("no turntable.json (no camera matrix)".into()),
+        flipped: None,
     })
+}
+
+/// The frames listed by one RGB-D section of `turntable.json` (`rgbd` or `rgbd_flipped`):
+/// the clouds read, with their angles; the cloud files; the colour images, when listed.
+type Section = (Vec<RgbdFrame>, Vec<PathBuf>, Vec<Option<PathBuf>>);
+
+fn read_section(
+    dir: &Path,
+    json_path: &Path,
+    sec: &serde_json::Value,
+    name: &str,
+) -> Result<Section> {
+    let list = sec["frames"]
+        .as_array()
+        .ok_or_else(|| json_err(json_path, format!("{name}.frames is not a list")))?;
+    let mut frames = Vec::with_capacity(list.len());
+    let mut files = Vec::with_capacity(list.len());
+    let mut colors = Vec::with_capacity(list.len());
+    for (k, f) in list.iter().enumerate() {
+        let listed = f["files"].as_array();
+        colors.push(
+            listed
+                .and_then(|a| {
+                    a.iter()
+                        .filter_map(serde_json::Value::as_str)
+                        .find(|s| s.contains("color") && s.ends_with(".png"))
+                })
+                .map(|s| dir.join(s)),
+        );
+        let cloud_name = listed
+            .and_then(|a| {
+                a.iter()
+                    .filter_map(serde_json::Value::as_str)
+                    .find(|s| s.ends_with(".ply") || s.ends_with(".pcd"))
+            })
+            .ok_or_else(|| json_err(json_path, format!("{name} frame {k} lists no cloud file")))?;
+        let path = dir.join(cloud_name);
+        let cloud = crate::io::read_cloud(&path)?;
+        frames.push(RgbdFrame {
+            cloud,
+            angle_deg: f["angle_deg"].as_f64(),
+            silhouette: None,
+        });
+        files.push(path);
+    }
+    if frames.is_empty() {
+        return Err(Error::Empty {
+            path: json_path.to_path_buf(),
+            detail: format!("no RGB-D frames listed in `{name}`"),
+        });
+    }
+    Ok((frames, files, colors))
 }
 
 /// The camera matrix K from `turntable.json`, if it is a 3×3 matrix of numbers.

@@ -2,7 +2,10 @@
 //! fixed axis, seen by (a) an RGB camera perpendicular to the axis in front of a chroma-key screen,
 //! 36 images one per 10° (the set-up of seed 000, ALGORITHMS.md §12.3), and (b) a registered
 //! RGB-D camera of the RealSense class looking at the same rotation from slightly above (seed 003,
-//! §11.4), giving 16-bit depth in millimetres, colour, and a partial cloud per frame.
+//! §11.4), giving 16-bit depth in millimetres, colour, and a partial cloud per frame. By default
+//! ([`TurntableParams::flip`]) the RGB-D camera scans a second turn with the fruit turned upside
+//! down and put back by hand at a seeded, unknown placement ([`FlipParams`], [`FlipPass`]), so
+//! that the bottom cap is seen too.
 //!
 //! Frames and conventions (also written to `turntable.json`):
 //! - **Object frame**: the fruit's own frame; its stalk–calyx axis is +z and the rotation axis is
@@ -554,6 +557,64 @@ pub struct TurntableParams {
     pub pixel_noise: f64,
     /// Resolution of parametric meshes.
     pub mesh_resolution: MeshResolution,
+    /// A second RGB-D pass with the fruit turned upside down and put back by hand (`None`: one
+    /// pass). The camera of the first pass, 20° above the plane of rotation, never sees the
+    /// bottom cap (its concave calyx basin on an apple); a scanner operator flips the fruit
+    /// and scans it again, so two passes are the default.
+    pub flip: Option<FlipParams>,
+}
+
+/// How the fruit is put back for the second RGB-D pass ([`TurntableParams::flip`]): turned by
+/// 180° about a horizontal axis, then a random yaw about the turntable axis, a random tilt and
+/// a random offset, as a hand sets it down. All drawn from the scan's seed (stream `0xF1F`).
+///
+/// The placement is ground truth: [`FlipPass::placement_truth`] and the `truth_*` fields of
+/// `turntable.json`. The reconstruction must find it from the data.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlipParams {
+    /// Largest tilt away from an exact flip, degrees: the tilt angle is uniform in
+    /// [0, `max_tilt_deg`] about a horizontal axis of uniform direction (default 4°).
+    pub max_tilt_deg: f64,
+    /// Largest offset of the fruit from where the first pass had it, metres: each of x, y
+    /// (horizontal) and z is uniform in ±`max_offset` (default 4 mm).
+    pub max_offset: f64,
+}
+
+impl Default for FlipParams {
+    /// Up to 4° of tilt and ±4 mm of offset per axis; the yaw is always uniform in [0°, 360°).
+    fn default() -> Self {
+        FlipParams {
+            max_tilt_deg: 4.0,
+            max_offset: 0.004,
+        }
+    }
+}
+
+/// The second RGB-D pass of a scan ([`TurntableParams::flip`]): the same rig and turntable
+/// angles, with the fruit flipped.
+#[derive(Debug, Clone)]
+pub struct FlipPass {
+    /// Ground truth, never to be read by a reconstruction: 4×4 row-major
+    /// `p_world = placement_truth · p_object` at turntable angle 0 of this pass (at frame k,
+    /// `p_world = R_z(θ_k) · placement_truth · p_object`).
+    pub placement_truth: [[f64; 4]; 4],
+    /// The random parts of the placement (truth, for the record): yaw (°), tilt (°) and the
+    /// tilt axis's direction in the horizontal plane (°), and the offset (metres).
+    pub yaw_deg: f64,
+    /// Tilt away from an exact flip, degrees.
+    pub tilt_deg: f64,
+    /// Direction of the horizontal tilt axis, degrees from +x.
+    pub tilt_axis_deg: f64,
+    /// Offset of the object origin in the world (metres).
+    pub offset: [f64; 3],
+    /// Per frame, the pose; `object_to_world` and `object_to_camera` include the placement.
+    pub poses: Vec<FramePose>,
+    /// Colour images (8-bit RGB, registered to the depth).
+    pub color: Vec<Vec<u8>>,
+    /// Depth in millimetres (0 = no reading).
+    pub depth: Vec<Vec<u16>>,
+    /// The depth back-projected into each camera frame (metres), coloured.
+    pub clouds: Vec<PointCloud>,
 }
 
 impl Default for TurntableParams {
@@ -580,6 +641,7 @@ impl Default for TurntableParams {
             background: None,
             pixel_noise: 0.012,
             mesh_resolution: MeshResolution::default(),
+            flip: Some(FlipParams::default()),
         }
     }
 }
@@ -610,6 +672,17 @@ impl TurntableParams {
         }
         if !(self.depth_noise_k >= 0.0 && self.pixel_noise >= 0.0) {
             return bad("negative noise".into());
+        }
+        if let Some(f) = &self.flip
+            && !(f.max_tilt_deg >= 0.0
+                && f.max_tilt_deg <= 45.0
+                && f.max_offset >= 0.0
+                && f.max_offset <= 0.05)
+        {
+            return bad(format!(
+                "flip tilt up to {}° (0 to 45), offset up to {} m (0 to 0.05)",
+                f.max_tilt_deg, f.max_offset
+            ));
         }
         Ok(())
     }
@@ -654,6 +727,9 @@ pub struct TurntableScan {
     pub area: f64,
     /// True volume of the mesh by the divergence theorem, m³.
     pub volume: f64,
+    /// The second RGB-D pass (fruit flipped), when [`TurntableParams::flip`] asked for one and
+    /// the RGB-D frames were rendered.
+    pub flip: Option<FlipPass>,
 }
 
 fn rot_z(theta: f64) -> [[f64; 3]; 3] {
@@ -874,6 +950,9 @@ struct ViewSpec<'a> {
     specular: f64,
     /// Projected fruit centre and radius (pixels) for the soft shadow on the screen.
     shadow: ([f64; 2], f64),
+    /// Object → world at angle 0 (rotation, translation) when the fruit is not placed as the
+    /// object frame says (the flipped second pass).
+    placement: Option<([[f64; 3]; 3], [f64; 3])>,
 }
 
 fn render_view(scene: &Scene, spec: &ViewSpec) -> ViewOut {
@@ -881,14 +960,23 @@ fn render_view(scene: &Scene, spec: &ViewSpec) -> ViewOut {
     let (w, h) = (k.width as usize, k.height as usize);
     let (r_cw, centre) = spec.rig.pose();
     let rz_inv = rot_z(-spec.angle_rad);
-    let origin = mat_vec(&rz_inv, centre);
+    // World (turned back to angle 0) → object: the identity, or the inverse placement.
+    let to_obj = |p: [f64; 3]| match &spec.placement {
+        Some((r, t)) => mat_t_vec(r, sub(p, *t)),
+        None => p,
+    };
+    let dir_to_obj = |d: [f64; 3]| match &spec.placement {
+        Some((r, _)) => mat_t_vec(r, d),
+        None => d,
+    };
+    let origin = to_obj(mat_vec(&rz_inv, centre));
     // The lamp: above and to the left of the camera, fixed in the world.
     let lamp_w = {
         let up = mat_t_vec(&r_cw, [0.0, -1.0, 0.0]);
         let left = mat_t_vec(&r_cw, [-1.0, 0.0, 0.0]);
         [0, 1, 2].map(|a| centre[a] + 0.25 * up[a] + 0.15 * left[a])
     };
-    let lamp = mat_vec(&rz_inv, lamp_w);
+    let lamp = to_obj(mat_vec(&rz_inv, lamp_w));
     let mut rgb = vec![0u8; w * h * 3];
     let mut depth = vec![f64::NAN; w * h];
     let mut cosv = vec![0.0; w * h];
@@ -903,7 +991,7 @@ fn render_view(scene: &Scene, spec: &ViewSpec) -> ViewOut {
             for col in 0..w {
                 let ux = col as f64;
                 let dc = [(ux - k.cx) / k.fx, (vy - k.cy) / k.fy, 1.0];
-                let dir = mat_vec(&rz_inv, mat_t_vec(&r_cw, dc));
+                let dir = dir_to_obj(mat_vec(&rz_inv, mat_t_vec(&r_cw, dc)));
                 let colour = match scene.trace(origin, dir, 1.0) {
                     Some(s) => {
                         drow[col] = s.depth;
@@ -1001,20 +1089,25 @@ pub fn synthesize(fruit: &FruitModel, params: &TurntableParams) -> Result<Turnta
                 seed: params.seed,
                 specular: fruit.specular,
                 shadow: shadow_for(&params.rgb),
+                placement: None,
             },
         );
         rgb_images.push(out.rgb);
     }
 
-    let mut rgbd_poses = Vec::new();
-    let mut rgbd_color = Vec::new();
-    let mut rgbd_depth = Vec::new();
-    let mut clouds = Vec::new();
-    if params.with_rgbd {
+    let render_pass = |placement: Option<([[f64; 3]; 3], [f64; 3])>, first_stream: usize| {
         let k = params.rgbd.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
+        let mut out_pass = RgbdRender::default();
+        let place4 = placement.map(|(r, t)| homogeneous(&r, t));
         for i in 0..params.views {
-            let pose = frame_pose(&params.rgbd, i, params.step_deg);
+            // Render and noise streams: frame i of pass 1 is stream i, of pass 2 `views + i`.
+            let stream = first_stream + i;
+            let mut pose = frame_pose(&params.rgbd, i, params.step_deg);
+            if let Some(f) = &place4 {
+                pose.object_to_world = mat4_mul(&pose.object_to_world, f);
+                pose.object_to_camera = mat4_mul(&pose.object_to_camera, f);
+            }
             let out = render_view(
                 &scene,
                 &ViewSpec {
@@ -1022,10 +1115,11 @@ pub fn synthesize(fruit: &FruitModel, params: &TurntableParams) -> Result<Turnta
                     angle_rad: pose.angle_deg.to_radians(),
                     background,
                     pixel_noise: params.pixel_noise,
-                    stream: 2 * i as u64 + 1,
+                    stream: 2 * stream as u64 + 1,
                     seed: params.seed,
                     specular: fruit.specular,
                     shadow: shadow_for(&params.rgbd),
+                    placement,
                 },
             );
             let mut depth_mm = vec![0u16; w * h];
@@ -1033,7 +1127,8 @@ pub fn synthesize(fruit: &FruitModel, params: &TurntableParams) -> Result<Turnta
                 .par_chunks_mut(w)
                 .enumerate()
                 .for_each(|(row, line)| {
-                    let mut rng = seeded(params.seed ^ 0xDE97, ((i as u64) << 20) | row as u64);
+                    let mut rng =
+                        seeded(params.seed ^ 0xDE97, ((stream as u64) << 20) | row as u64);
                     for (col, d) in line.iter_mut().enumerate() {
                         let z = out.depth[row * w + col];
                         let g: f64 = rng.sample(StandardNormal);
@@ -1047,25 +1142,112 @@ pub fn synthesize(fruit: &FruitModel, params: &TurntableParams) -> Result<Turnta
                         }
                     }
                 });
-            clouds.push(depth_to_cloud(&depth_mm, &out.rgb, &k));
-            rgbd_color.push(out.rgb);
-            rgbd_depth.push(depth_mm);
-            rgbd_poses.push(pose);
+            out_pass
+                .clouds
+                .push(depth_to_cloud(&depth_mm, &out.rgb, &k));
+            out_pass.color.push(out.rgb);
+            out_pass.depth.push(depth_mm);
+            out_pass.poses.push(pose);
         }
-    }
+        out_pass
+    };
+    let (first, flip) = if params.with_rgbd {
+        let first = render_pass(None, 0);
+        let flip = params.flip.as_ref().map(|fp| {
+            let pl = draw_flip(params.seed, fp);
+            let r = render_pass(Some((pl.rotation, pl.offset)), params.views);
+            FlipPass {
+                placement_truth: homogeneous(&pl.rotation, pl.offset),
+                yaw_deg: pl.yaw_deg,
+                tilt_deg: pl.tilt_deg,
+                tilt_axis_deg: pl.tilt_axis_deg,
+                offset: pl.offset,
+                poses: r.poses,
+                color: r.color,
+                depth: r.depth,
+                clouds: r.clouds,
+            }
+        });
+        (first, flip)
+    } else {
+        (RgbdRender::default(), None)
+    };
     Ok(TurntableScan {
         fruit: fruit.clone(),
         params: params.clone(),
         background,
         rgb_poses,
         rgb_images,
-        rgbd_poses,
-        rgbd_color,
-        rgbd_depth,
-        clouds,
+        rgbd_poses: first.poses,
+        rgbd_color: first.color,
+        rgbd_depth: first.depth,
+        clouds: first.clouds,
         area: fruit.mesh.area(),
         volume: fruit.mesh.volume(),
+        flip,
     })
+}
+
+/// One RGB-D pass as rendered.
+#[derive(Default)]
+struct RgbdRender {
+    poses: Vec<FramePose>,
+    color: Vec<Vec<u8>>,
+    depth: Vec<Vec<u16>>,
+    clouds: Vec<PointCloud>,
+}
+
+/// A drawn flip placement ([`FlipParams`]).
+struct Placement {
+    rotation: [[f64; 3]; 3],
+    offset: [f64; 3],
+    yaw_deg: f64,
+    tilt_deg: f64,
+    tilt_axis_deg: f64,
+}
+
+/// Rodrigues rotation about a unit axis.
+fn rot_axis(u: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
+    let (s, c) = angle.sin_cos();
+    let k = [[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]];
+    let mut m = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            let kk: f64 = (0..3).map(|a| k[i][a] * k[a][j]).sum();
+            m[i][j] = f64::from(u8::from(i == j)) + s * k[i][j] + (1.0 - c) * kk;
+        }
+    }
+    m
+}
+
+/// The second pass's placement: R = R_z(yaw)·R_tilt·R_x(180°), offset t; seeded.
+fn draw_flip(seed: u64, fp: &FlipParams) -> Placement {
+    let mut rng = seeded(seed, 0xF1F);
+    let yaw_deg = 360.0 * rng.random::<f64>();
+    let tilt_deg = fp.max_tilt_deg * rng.random::<f64>();
+    let tilt_axis_deg = 360.0 * rng.random::<f64>();
+    let offset = [0, 1, 2].map(|_| fp.max_offset * (2.0 * rng.random::<f64>() - 1.0));
+    let flip = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]];
+    let a = tilt_axis_deg.to_radians();
+    let tilt = rot_axis([a.cos(), a.sin(), 0.0], tilt_deg.to_radians());
+    let rotation = mat_mul(&rot_z(yaw_deg.to_radians()), &mat_mul(&tilt, &flip));
+    Placement {
+        rotation,
+        offset,
+        yaw_deg,
+        tilt_deg,
+        tilt_axis_deg,
+    }
+}
+
+fn mat4_mul(a: &[[f64; 4]; 4], b: &[[f64; 4]; 4]) -> [[f64; 4]; 4] {
+    let mut m = [[0.0; 4]; 4];
+    for i in 0..4 {
+        for j in 0..4 {
+            m[i][j] = (0..4).map(|k| a[i][k] * b[k][j]).sum::<f64>() + 0.0;
+        }
+    }
+    m
 }
 
 /// Back-projects a depth image (millimetres, 0 = none) into a coloured cloud in the camera frame:

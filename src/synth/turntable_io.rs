@@ -6,6 +6,10 @@
 //! - `rgbd/color_000.png`, `rgbd/depth_000.png` (16-bit grey PNG, millimetres, 0 = no reading),
 //!   `rgbd/cloud_000.ply` (the depth back-projected into the camera frame, coloured, binary PLY
 //!   through [`crate::io::write_cloud`]).
+//! - `rgbd_flipped/` (when the scan has a second pass, [`crate::synth::turntable::FlipPass`]):
+//!   the same three files per frame for the pass with the fruit turned upside down; its
+//!   `turntable.json` section `rgbd_flipped` lists the angles and files, and the placement
+//!   only under `truth_*` names (ground truth, never a reconstruction input).
 //! - `mesh_gt.obj`: the true mesh in the object frame (positions, unit vertex normals).
 //! - `turntable.json`: fruit, seed, true volume and area, the axis, every camera's intrinsics and
 //!   extrinsics and each frame's angle and object-to-camera transform.
@@ -96,6 +100,38 @@ struct Meta<'a> {
     rgb: SectionJson<'a>,
     #[serde(skip_serializing_if = "Option::is_none")]
     rgbd: Option<SectionJson<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rgbd_flipped: Option<FlippedJson<'a>>,
+}
+
+/// The second (flipped) RGB-D pass: its frames carry only the angle and the files as inputs;
+/// the placement and the per-frame object transforms are truth, named so.
+#[derive(Serialize)]
+struct FlippedJson<'a> {
+    about: &'static str,
+    camera: CameraJson<'a>,
+    truth_placement: PlacementJson,
+    frames: Vec<FlippedFrameJson>,
+}
+
+#[derive(Serialize)]
+struct PlacementJson {
+    object_to_world_at_angle_0: [[f64; 4]; 4],
+    composition: &'static str,
+    yaw_deg: f64,
+    tilt_deg: f64,
+    tilt_axis_deg: f64,
+    offset_m: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct FlippedFrameJson {
+    index: usize,
+    angle_deg: f64,
+    truth_object_to_world: [[f64; 4]; 4],
+    truth_object_to_camera: [[f64; 4]; 4],
+    files: Vec<String>,
+    n_points: Option<usize>,
 }
 
 #[derive(Serialize)]
@@ -176,6 +212,63 @@ fn mkdir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
 }
 
+/// One frame as listed in `turntable.json`: its pose, its files (relative to the scan
+/// folder) and its number of cloud points.
+type ListedFrame<'a> = (&'a FramePose, Vec<String>, Option<usize>);
+
+/// Writes one RGB-D pass into `dir/sub/` (`color_*.png`, `depth_*.png`, `cloud_*.ply`),
+/// appending the paths to `files`.
+#[allow(clippy::too_many_arguments)]
+fn write_rgbd_pass<'a>(
+    dir: &Path,
+    sub: &str,
+    poses: &'a [FramePose],
+    color: &[Vec<u8>],
+    depth: &[Vec<u16>],
+    clouds: &[crate::PointCloud],
+    k: &Intrinsics,
+    files: &mut Vec<PathBuf>,
+) -> Result<Vec<ListedFrame<'a>>> {
+    let mut out = Vec::with_capacity(poses.len());
+    if poses.is_empty() {
+        return Ok(out);
+    }
+    let folder = dir.join(sub);
+    mkdir(&folder)?;
+    for (i, pose) in poses.iter().enumerate() {
+        let s = stem(poses, i);
+        let (cn, dn, pn) = (
+            format!("color_{s}.png"),
+            format!("depth_{s}.png"),
+            format!("cloud_{s}.ply"),
+        );
+        let (cp, dp, pp) = (folder.join(&cn), folder.join(&dn), folder.join(&pn));
+        if let Some(c) = color.get(i) {
+            write_atomic(&cp, |w| png_rgb(&cp, w, c, k))?;
+            files.push(cp);
+        }
+        if let Some(d) = depth.get(i) {
+            write_atomic(&dp, |w| png_depth(&dp, w, d, k))?;
+            files.push(dp);
+        }
+        let n_points = clouds.get(i).map(|c| c.len());
+        if let Some(cloud) = clouds.get(i) {
+            crate::io::write_cloud(&pp, cloud)?;
+            files.push(pp);
+        }
+        out.push((
+            pose,
+            vec![
+                format!("{sub}/{cn}"),
+                format!("{sub}/{dn}"),
+                format!("{sub}/{pn}"),
+            ],
+            n_points,
+        ));
+    }
+    Ok(out)
+}
+
 /// Writes the scan under `dir` (created if needed) and returns the list of files.
 pub fn write_scan(dir: &Path, scan: &TurntableScan) -> Result<WrittenScan> {
     let mut files = Vec::new();
@@ -194,43 +287,46 @@ pub fn write_scan(dir: &Path, scan: &TurntableScan) -> Result<WrittenScan> {
             n_points: None,
         });
     }
-    let mut rgbd_frames = Vec::new();
-    if !scan.rgbd_poses.is_empty() {
-        let rgbd = dir.join("rgbd");
-        mkdir(&rgbd)?;
-        let k = &p.rgbd.intrinsics;
-        for (i, pose) in scan.rgbd_poses.iter().enumerate() {
-            let s = stem(&scan.rgbd_poses, i);
-            let (cn, dn, pn) = (
-                format!("color_{s}.png"),
-                format!("depth_{s}.png"),
-                format!("cloud_{s}.ply"),
-            );
-            let (cp, dp, pp) = (rgbd.join(&cn), rgbd.join(&dn), rgbd.join(&pn));
-            if let Some(c) = scan.rgbd_color.get(i) {
-                write_atomic(&cp, |w| png_rgb(&cp, w, c, k))?;
-                files.push(cp);
-            }
-            if let Some(d) = scan.rgbd_depth.get(i) {
-                write_atomic(&dp, |w| png_depth(&dp, w, d, k))?;
-                files.push(dp);
-            }
-            let n_points = scan.clouds.get(i).map(|c| c.len());
-            if let Some(cloud) = scan.clouds.get(i) {
-                crate::io::write_cloud(&pp, cloud)?;
-                files.push(pp);
-            }
-            rgbd_frames.push(FrameJson {
-                pose,
-                files: vec![
-                    format!("rgbd/{cn}"),
-                    format!("rgbd/{dn}"),
-                    format!("rgbd/{pn}"),
-                ],
-                n_points,
-            });
-        }
-    }
+    let rgbd_frames: Vec<FrameJson> = write_rgbd_pass(
+        dir,
+        "rgbd",
+        &scan.rgbd_poses,
+        &scan.rgbd_color,
+        &scan.rgbd_depth,
+        &scan.clouds,
+        &p.rgbd.intrinsics,
+        &mut files,
+    )?
+    .into_iter()
+    .map(|(pose, files, n_points)| FrameJson {
+        pose,
+        files,
+        n_points,
+    })
+    .collect();
+    let flipped_frames: Vec<FlippedFrameJson> = match &scan.flip {
+        Some(f) => write_rgbd_pass(
+            dir,
+            "rgbd_flipped",
+            &f.poses,
+            &f.color,
+            &f.depth,
+            &f.clouds,
+            &p.rgbd.intrinsics,
+            &mut files,
+        )?
+        .into_iter()
+        .map(|(pose, files, n_points)| FlippedFrameJson {
+            index: pose.index,
+            angle_deg: pose.angle_deg,
+            truth_object_to_world: pose.object_to_world,
+            truth_object_to_camera: pose.object_to_camera,
+            files,
+            n_points,
+        })
+        .collect(),
+        None => Vec::new(),
+    };
     let mesh_path = dir.join("mesh_gt.obj");
     write_atomic(&mesh_path, |w| {
         crate::io::obj::write_mesh(&mesh_path, w, &scan.fruit.mesh)
@@ -297,6 +393,23 @@ pub fn write_scan(dir: &Path, scan: &TurntableScan) -> Result<WrittenScan> {
             depth: None,
             frames: rgb_frames,
         },
+        rgbd_flipped: scan
+            .flip
+            .as_ref()
+            .filter(|_| !flipped_frames.is_empty())
+            .map(|f| FlippedJson {
+                about: "second RGB-D pass: the same rig and turntable angles, the fruit turned upside down and put back by hand (an unknown placement). Read only angle_deg and files; every truth_* field is ground truth for evaluation, never an input to a reconstruction",
+                camera: camera_json(&p.rgbd),
+                truth_placement: PlacementJson {
+                    object_to_world_at_angle_0: f.placement_truth,
+                    composition: "R_z(yaw) * R_tilt(axis in the xy plane at tilt_axis_deg from +x, tilt_deg) * R_x(180 deg), then + offset_m",
+                    yaw_deg: f.yaw_deg,
+                    tilt_deg: f.tilt_deg,
+                    tilt_axis_deg: f.tilt_axis_deg,
+                    offset_m: f.offset,
+                },
+                frames: flipped_frames,
+            }),
         rgbd: (!rgbd_frames.is_empty()).then(|| SectionJson {
             camera: camera_json(&p.rgbd),
             depth: Some(DepthJson {
