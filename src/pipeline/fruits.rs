@@ -5,9 +5,10 @@
 //! On the model path a second pass, on by default ([`FruitOptions::recall`],
 //! [`super::fruit_points`]), adds the apples the classifier missed: spheres fitted to the
 //! unexplained points of the scan's own fruit colour (learned from the classifier's apple and
-//! leaf points), each kept only when the scan around it confirms it. On the first 4 scenes of
-//! the fruits experiment it raised recognition from 76.2 % to 90.3 % of the apples at 0.8–2 m,
-//! with false positives at 10.5 % of the spheres (10.7 % without it).
+//! leaf points), each kept only when the scan around it confirms it. On the first 8 scenes of
+//! the fruits experiment (`--scenes 8`, with and without `--no-recall`) it raised recognition
+//! from 77.1 % to 88.7 % of the apples at 0.8–2 m, with false positives at 12.2 % of the
+//! spheres (11.0 % without it).
 //!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
