@@ -882,7 +882,7 @@ fn main() -> Result<()> {
                 if args.no_recall {
                     " (recall pass off: `--no-recall`)"
                 } else {
-                    ", then the recall pass (`pipeline::fruit_points`: spheres on the unexplained points of the scan's fruit colour, confirmed by their shell colour and cluster share)"
+                    ", then the recall pass (`pipeline::fruit_points`: spheres on the unexplained points of the scan's fruit colour, confirmed by their shell colour and cluster share; its acceptance rules were chosen by looking at the scenes of seeds 0 and 1000, so scene 0 of this table is not held out for it)"
                 }
             ),
             &classifier,

@@ -255,8 +255,11 @@ pub struct RgbdParams {
 /// under its own turntable poses; the further pass's cloud is then registered onto the first's
 /// by FPFH-RANSAC (Hybrid(5v, 100), mutual matching, EdgeLength 0.9 and Distance 1.5v, 1.5v
 /// correspondences) and point-to-plane ICP at 3v then 0.4v, with v = [`RgbdParams::voxel`];
-/// no prior, as the flip is unknown. RANSAC runs `tries` times with seeds `seed + i`, and
-/// the candidate whose ICP result has the higher fitness at 3v wins (ties: lower rmse).
+/// no prior, as the flip is unknown. RANSAC runs `tries` times with seeds `seed + i`; each
+/// result and its half-turns about the principal axes are refined by ICP, and among those with
+/// fitness ≥ `min_fitness` the one that least violates free space wins (the other pass's
+/// cameras saw through fewer of its points), since a fruit's top laid onto its bottom overlaps
+/// as well as the truth.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InterPassParams {
     /// RANSAC restarts (each followed by its principal-axis turns and the ICPs).
