@@ -22,13 +22,17 @@ fn default_model() -> Option<PathBuf> {
     }
 }
 
-/// `pomona fruits SCAN --model M -o OUT [extra…]`, run to completion, output echoed.
-fn fruits_model(scan: &Path, model: &Path, out: &Path, extra: &[&str]) -> Output {
+/// `pomona fruits SCAN <method…> -o OUT [extra…]`, run to completion, output echoed.
+fn fruits(
+    scan: &Path,
+    method: &[&std::ffi::OsStr],
+    out: &Path,
+    extra: &[&std::ffi::OsStr],
+) -> Output {
     let o = Command::new(env!("CARGO_BIN_EXE_pomona"))
         .arg("fruits")
         .arg(scan)
-        .arg("--model")
-        .arg(model)
+        .args(method)
         .arg("-o")
         .arg(out)
         .args(extra)
@@ -40,6 +44,12 @@ fn fruits_model(scan: &Path, model: &Path, out: &Path, extra: &[&str]) -> Output
         String::from_utf8_lossy(&o.stderr)
     );
     o
+}
+
+/// `pomona fruits SCAN --model M -o OUT [extra…]`.
+fn fruits_model(scan: &Path, model: &Path, out: &Path, extra: &[&str]) -> Output {
+    let extra: Vec<&std::ffi::OsStr> = extra.iter().map(|e| e.as_ref()).collect();
+    fruits(scan, &["--model".as_ref(), model.as_os_str()], out, &extra)
 }
 
 fn centres(v: &serde_json::Value) -> Vec<Sphere> {
@@ -132,22 +142,7 @@ fn fruits_model_every_real_cloud() {
     let Some(model) = default_model() else {
         return;
     };
-    let mut files = Vec::new();
-    let mut stack = vec![shared.join("data/real")];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else if matches!(
-                p.extension().and_then(|e| e.to_str()),
-                Some("ply" | "pcd" | "xyz" | "txt")
-            ) {
-                files.push(p);
-            }
-        }
-    }
-    files.sort();
+    let files = common::real_cloud_files(&shared);
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("fruits.json");
     let mut ran = 0;
@@ -172,20 +167,12 @@ fn fruits_model_every_real_cloud() {
 /// `pomona fruits SCAN --method color-threshold -o OUT [extra…]`, run to completion; stdout
 /// and stderr are echoed so a failure shows what the binary said.
 fn fruits_color(scan: &Path, out: &Path, extra: &[&std::ffi::OsStr]) -> Output {
-    let o = Command::new(env!("CARGO_BIN_EXE_pomona"))
-        .arg("fruits")
-        .arg(scan)
-        .args(["--method", "color-threshold", "-o"])
-        .arg(out)
-        .args(extra)
-        .output()
-        .unwrap();
-    eprintln!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
+    fruits(
+        scan,
+        &["--method".as_ref(), "color-threshold".as_ref()],
+        out,
+        extra,
+    )
 }
 
 #[test]

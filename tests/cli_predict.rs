@@ -131,22 +131,7 @@ fn predict_every_real_cloud() {
     if default_model().is_none() {
         return;
     }
-    let mut files = Vec::new();
-    let mut stack = vec![shared.join("data/real")];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else if matches!(
-                p.extension().and_then(|e| e.to_str()),
-                Some("ply" | "pcd" | "xyz" | "txt")
-            ) {
-                files.push(p);
-            }
-        }
-    }
-    files.sort();
+    let files = common::real_cloud_files(&shared);
     let dir = tempfile::tempdir().unwrap();
     let mut ran = 0;
     for f in &files {

@@ -83,6 +83,17 @@ fn files_under(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
+/// The 4×4 turn by `deg` degrees about z (the turntable axis).
+fn rot_z4(deg: f64) -> [[f64; 4]; 4] {
+    let (s, c) = deg.to_radians().sin_cos();
+    [
+        [c, -s, 0.0, 0.0],
+        [s, c, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+}
+
 #[test]
 fn same_seed_gives_byte_identical_files_and_another_seed_differs() {
     let a = apple();
@@ -140,14 +151,8 @@ fn thirty_six_views_at_ten_degree_steps_with_consistent_extrinsics() {
                 assert!(g.path.join(file.as_str().unwrap()).exists(), "{file}");
             }
             // object_to_camera = world_to_camera · R_z(θ_k)
-            let (s_, c_) = angle.to_radians().sin_cos();
-            let rz = [
-                [c_, -s_, 0.0, 0.0],
-                [s_, c_, 0.0, 0.0],
-                [0.0, 0.0, 1.0, 0.0],
-                [0.0, 0.0, 0.0, 1.0],
-            ];
-            assert_eq!(mat4(&f["object_to_world"])[0][0], c_);
+            let rz = rot_z4(angle);
+            assert_eq!(mat4(&f["object_to_world"])[0][0], rz[0][0]);
             let o2c = mat4(&f["object_to_camera"]);
             for i in 0..4 {
                 for j in 0..4 {
@@ -187,13 +192,7 @@ fn thirty_six_views_at_ten_degree_steps_with_consistent_extrinsics() {
         for file in fr["files"].as_array().unwrap() {
             assert!(g.path.join(file.as_str().unwrap()).exists(), "{file}");
         }
-        let (s_, c_) = angle.to_radians().sin_cos();
-        let rz = [
-            [c_, -s_, 0.0, 0.0],
-            [s_, c_, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-            [0.0, 0.0, 0.0, 1.0],
-        ];
+        let rz = rot_z4(angle);
         let o2c = mat4(&fr["truth_object_to_camera"]);
         for i in 0..4 {
             for j in 0..4 {

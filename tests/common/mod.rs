@@ -21,6 +21,28 @@ pub fn shared_dir(test: &str) -> Option<PathBuf> {
     None
 }
 
+/// Every cloud file (PLY, PCD, XYZ, TXT) under `shared/data/real`, sorted: the real clouds the
+/// CLI must get through, whatever they hold.
+pub fn real_cloud_files(shared: &Path) -> Vec<PathBuf> {
+    let mut files = Vec::new();
+    let mut stack = vec![shared.join("data/real")];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if matches!(
+                p.extension().and_then(|e| e.to_str()),
+                Some("ply" | "pcd" | "xyz" | "txt")
+            ) {
+                files.push(p);
+            }
+        }
+    }
+    files.sort();
+    files
+}
+
 /// Reads a `.npy` array as f64 (any float or integer dtype), with its shape.
 pub fn npy_f64(path: &Path) -> (Vec<f64>, Vec<usize>) {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
