@@ -9,18 +9,8 @@ mod common;
 use pomona::fruit::{Sphere, match_spheres};
 use pomona::synth::kinect::Lighting;
 use pomona::synth::{OrchardParams, generate};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
-
-fn default_model() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.json");
-    if p.is_file() {
-        Some(p)
-    } else {
-        eprintln!("skipped: models/default.json has not been trained yet");
-        None
-    }
-}
 
 /// `pomona fruits SCAN <method…> -o OUT [extra…]`, run to completion, output echoed.
 fn fruits(
@@ -72,7 +62,7 @@ fn centres(v: &serde_json::Value) -> Vec<Sphere> {
 /// view (where the classifier misses most) finds more of the true apples.
 #[test]
 fn fruits_model_recall_pass_adds_found_apples() {
-    let Some(model) = default_model() else {
+    let Some(model) = common::default_model() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -139,7 +129,7 @@ fn fruits_model_every_real_cloud() {
     let Some(shared) = common::shared_dir("fruits_model_every_real_cloud") else {
         return;
     };
-    let Some(model) = default_model() else {
+    let Some(model) = common::default_model() else {
         return;
     };
     let files = common::real_cloud_files(&shared);

@@ -6,21 +6,11 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 fn pomona() -> Command {
     Command::new(env!("CARGO_BIN_EXE_pomona"))
-}
-
-fn default_model() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.json");
-    if p.is_file() {
-        Some(p)
-    } else {
-        eprintln!("skipped: models/default.json has not been trained yet");
-        None
-    }
 }
 
 fn run_predict(
@@ -51,7 +41,7 @@ fn run_predict(
 
 #[test]
 fn predict_demo_scene_metres_and_millimetres() {
-    if default_model().is_none() {
+    if common::default_model().is_none() {
         return;
     }
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/demo/scene.ply");
@@ -128,7 +118,7 @@ fn predict_every_real_cloud() {
     let Some(shared) = common::shared_dir("predict_every_real_cloud") else {
         return;
     };
-    if default_model().is_none() {
+    if common::default_model().is_none() {
         return;
     }
     let files = common::real_cloud_files(&shared);

@@ -219,6 +219,19 @@ pub fn locate_fruits(
     viewpoint: [f64; 3],
     params: &LocateParams,
 ) -> Result<Vec<LocatedFruit>> {
+    locate_fruits_with_sight(points, clusters, viewpoint, params, None)
+}
+
+/// [`locate_fruits`] with a line-of-sight index the caller already built for these `points`
+/// and `viewpoint` (a scan fitted twice, as by the recall pass, bins it once). An index built
+/// for another slice, viewpoint or cell size is not used; one is built instead.
+pub fn locate_fruits_with_sight(
+    points: &[[f64; 3]],
+    clusters: &[Vec<usize>],
+    viewpoint: [f64; 3],
+    params: &LocateParams,
+    sight: Option<&SightIndex>,
+) -> Result<Vec<LocatedFruit>> {
     if !(params.blocked_below.is_finite() && (0.0..=1.0).contains(&params.blocked_below)) {
         return Err(Error::InvalidParameter(format!(
             "blocked_below must lie in [0, 1], got {}",
@@ -235,7 +248,14 @@ pub fn locate_fruits(
     let found = match &params.see_through {
         Some(st) => {
             st.validate()?;
-            let sight = SightIndex::new(points, viewpoint, st.cell);
+            let own;
+            let sight = match sight {
+                Some(x) if x.built_for(points, viewpoint, st.cell) => x,
+                _ => {
+                    own = SightIndex::new(points, viewpoint, st.cell);
+                    &own
+                }
+            };
             extract_spheres_with(points, clusters, &params.spheres, &|s, n| {
                 sight.accepts(s, n, st)
             })?

@@ -20,7 +20,10 @@ pub mod sphere;
 pub mod visibility;
 
 pub use evaluate::{AppleMatch, match_spheres};
-pub use locate::{LocateParams, LocatedFruit, cluster_points, color_fruit_points, locate_fruits};
+pub use locate::{
+    LocateParams, LocatedFruit, cluster_points, color_fruit_points, locate_fruits,
+    locate_fruits_with_sight,
+};
 pub use multi::{
     AcceptSphere, FruitSphere, MultiSphereParams, MultiSphereResult, extract_spheres,
     extract_spheres_with,

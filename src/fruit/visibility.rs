@@ -204,6 +204,12 @@ fn direction(p: &[f64; 3], v: [f64; 3]) -> Option<(f64, f64)> {
 }
 
 impl<'a> SightIndex<'a> {
+    /// Whether this index bins exactly `points` (the same slice) seen from `viewpoint` in cells
+    /// of `cell` radians, so that a caller may reuse it instead of building another.
+    pub fn built_for(&self, points: &[[f64; 3]], viewpoint: [f64; 3], cell: f64) -> bool {
+        std::ptr::eq(self.points, points) && self.viewpoint == viewpoint && self.cell == cell
+    }
+
     /// Bins every finite point of `points` seen from `viewpoint` into cells of `cell` radians.
     pub fn new(points: &'a [[f64; 3]], viewpoint: [f64; 3], cell: f64) -> SightIndex<'a> {
         let cell = if cell.is_finite() && cell > 1e-5 {

@@ -38,7 +38,9 @@ use crate::class::Class;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::filter::{PassThrough, pass_through};
-use crate::fruit::{LocateParams, LocatedFruit, Sphere, cluster_points, locate_fruits};
+use crate::fruit::{
+    LocateParams, LocatedFruit, SightIndex, Sphere, cluster_points, locate_fruits_with_sight,
+};
 use crate::search::{NeighborIndex, Search};
 use crate::segment::{ColorThresholdParams, color_threshold, colors_u8};
 
@@ -171,9 +173,11 @@ fn median_of(mut v: Vec<f64>) -> Option<f64> {
 /// with colours, `pred` the classifier's prediction on it, `viewpoint` the sensor, `locate`
 /// the sphere settings of the first pass, `depth` the model's depth pass-through, if any (when
 /// it keeps no point, as on a cloud not in the sensor frame, it is ignored, as the prediction
-/// ignores it).
+/// ignores it), `sight` the first pass's line-of-sight index of `cloud`, if the caller has one
+/// (see [`locate_fruits_with_sight`]).
 ///
 /// Errors on a cloud without colours, a prediction of another length, or invalid parameters.
+#[allow(clippy::too_many_arguments)]
 pub fn recall_fruits(
     cloud: &PointCloud,
     pred: &ScenePrediction,
@@ -181,6 +185,7 @@ pub fn recall_fruits(
     viewpoint: [f64; 3],
     locate: &LocateParams,
     depth: Option<&PassThrough>,
+    sight: Option<&SightIndex>,
     params: &RecallParams,
 ) -> Result<RecallResult> {
     params.validate()?;
@@ -247,7 +252,7 @@ pub fn recall_fruits(
         .filter(|&i| fruit_colour[i] && !explained[i] && in_window[i])
         .collect();
     let clusters = cluster_points(&cloud.positions, &candidate_points, &locate.clusters)?;
-    let found = locate_fruits(&cloud.positions, &clusters, viewpoint, locate)?;
+    let found = locate_fruits_with_sight(&cloud.positions, &clusters, viewpoint, locate, sight)?;
 
     let merge = locate.spheres.merge_factor;
     let mut candidates = Vec::new();
@@ -479,6 +484,7 @@ mod tests {
             [0.0; 3],
             &LocateParams::default(),
             None,
+            None,
             &RecallParams::default(),
         )
         .unwrap();
@@ -536,6 +542,7 @@ mod tests {
                 [0.0; 3],
                 &LocateParams::default(),
                 None,
+                None,
                 &RecallParams {
                     min_shell_colour,
                     ..RecallParams::default()
@@ -567,6 +574,7 @@ mod tests {
                 [0.0; 3],
                 &lp,
                 None,
+                None,
                 &RecallParams::default()
             )
             .is_err()
@@ -580,6 +588,7 @@ mod tests {
                 &first,
                 [0.0; 3],
                 &lp,
+                None,
                 None,
                 &RecallParams::default()
             )
@@ -604,7 +613,7 @@ mod tests {
             },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
-            assert!(recall_fruits(&cloud, &pred, &first, [0.0; 3], &lp, None, &bad).is_err());
+            assert!(recall_fruits(&cloud, &pred, &first, [0.0; 3], &lp, None, None, &bad).is_err());
         }
     }
 }

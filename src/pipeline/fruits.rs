@@ -29,7 +29,10 @@ use super::predict::{PredictOptions, ScenePrediction, StageTiming, predict_scene
 use crate::class::Class;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
-use crate::fruit::{LocateParams, LocatedFruit, cluster_points, color_fruit_points, locate_fruits};
+use crate::fruit::{
+    LocateParams, LocatedFruit, SightIndex, cluster_points, color_fruit_points,
+    locate_fruits_with_sight,
+};
 use crate::segment::ColorThresholdParams;
 
 /// Which points are taken as fruit.
@@ -195,7 +198,19 @@ pub fn find_fruits(
     });
     let t = Instant::now();
     let clusters = cluster_points(&metric.positions, &fruit_rows, &opts.locate.clusters)?;
-    let mut located = locate_fruits(&metric.positions, &clusters, viewpoint, &opts.locate)?;
+    // One line-of-sight index of the scan serves the first pass and the recall pass.
+    let sight = opts
+        .locate
+        .see_through
+        .as_ref()
+        .map(|st| SightIndex::new(&metric.positions, viewpoint, st.cell));
+    let mut located = locate_fruits_with_sight(
+        &metric.positions,
+        &clusters,
+        viewpoint,
+        &opts.locate,
+        sight.as_ref(),
+    )?;
     timings.push(StageTiming {
         stage: "spheres".into(),
         seconds: t.elapsed().as_secs_f64(),
@@ -205,7 +220,16 @@ pub fn find_fruits(
         (Some(pred), Some(rp)) if metric.colors.is_some() => {
             let t = Instant::now();
             let depth = model.and_then(|m| m.pipeline.preprocess.depth.as_ref());
-            let r = recall_fruits(&metric, pred, &located, viewpoint, &opts.locate, depth, rp)?;
+            let r = recall_fruits(
+                &metric,
+                pred,
+                &located,
+                viewpoint,
+                &opts.locate,
+                depth,
+                sight.as_ref(),
+                rp,
+            )?;
             for f in r.accepted() {
                 fruit_rows.extend_from_slice(&f.inliers);
                 located.push(f.clone());

@@ -21,6 +21,17 @@ pub fn shared_dir(test: &str) -> Option<PathBuf> {
     None
 }
 
+/// The shipped model `models/default.json`, or `None` (with a notice) before it is trained.
+pub fn default_model() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.json");
+    if p.is_file() {
+        Some(p)
+    } else {
+        eprintln!("skipped: models/default.json has not been trained yet");
+        None
+    }
+}
+
 /// Every cloud file (PLY, PCD, XYZ, TXT) under `shared/data/real`, sorted: the real clouds the
 /// CLI must get through, whatever they hold.
 pub fn real_cloud_files(shared: &Path) -> Vec<PathBuf> {
