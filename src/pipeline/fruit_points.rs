@@ -23,6 +23,16 @@
 //!    ([`RecallParams::min_cluster_share`]): spheres carved out of a post, the trunk or a patch
 //!    of soil explain little of it. Candidates within `merge_factor`·(r1 + r2) of a first-pass
 //!    fruit are dropped as duplicates.
+//! 5. **Small, mostly hidden apples** ([`RecallParams::small`], [`SmallParams`]), when the scan
+//!    has a typical fruit radius r̃ ([`super::fruit_size::typical_radius`]): an apple seen
+//!    through leaves returns 20–50 points, and a 5 mm shell at 1.8 m (depth noise σ ≈ 5 mm)
+//!    keeps fewer than the 20 inliers the spheres above need. The candidate points that no
+//!    sphere of step 3 explains are clustered again (down to 12 points) and fitted with a
+//!    lower inlier minimum (15), a wider shell (8 mm) and the radius held within ±15 % of r̃;
+//!    a sphere is kept under stricter evidence (shell colour ≥ 0.8, cluster share ≥ 0.6).
+//!    These settings were chosen on the first 4 scenes of seeds 0 and 1000 of the fruits
+//!    experiment (inlier minimum 12 / 15, shell colour 0.6 / 0.7 / 0.8, τ 6 / 8 / 10 mm,
+//!    band 10 / 15 / 25 %).
 //!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
@@ -63,6 +73,82 @@ pub struct RecallParams {
     /// of its cluster: a fruit-coloured surface much larger than a fruit (a post, the trunk, a
     /// patch of soil) yields spheres that explain little of it. Default 0.3.
     pub min_cluster_share: f64,
+    /// The step for small, mostly hidden apples ([`SmallParams`]); `None` leaves it out.
+    pub small: Option<SmallParams>,
+}
+
+/// The recall pass's step for small, mostly hidden apples: the fruit-coloured points no sphere
+/// explains, in clusters too small for the first two fits (an apple seen through leaves
+/// returns 20–50 points, of which a 5 mm shell at 1.8 m keeps fewer than the 20 inliers the
+/// first pass asks for). They are refitted with a lower inlier minimum, a wider shell and the
+/// radius held near the scan's typical radius r̃, and confirmed more strictly than the other
+/// candidates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SmallParams {
+    /// Smallest cluster (points). Default 12.
+    pub min_points: usize,
+    /// Largest cluster (points): larger ones had their fit in the main step. Default 120.
+    pub max_points: usize,
+    /// Inlier minimum of a sphere. Default 15.
+    pub min_inliers: usize,
+    /// RANSAC inlier threshold τ (metres). Default 0.008.
+    pub threshold: f64,
+    /// Radius bounds: r̃·(1 − band) … r̃·(1 + band). Default 0.15.
+    pub band: f64,
+    /// Shell-colour minimum (stricter than [`RecallParams::min_shell_colour`]). Default 0.8.
+    pub min_shell_colour: f64,
+    /// Cluster-share minimum (stricter than [`RecallParams::min_cluster_share`]). Default 0.6.
+    pub min_cluster_share: f64,
+}
+
+impl Default for SmallParams {
+    fn default() -> Self {
+        SmallParams {
+            min_points: 12,
+            max_points: 120,
+            min_inliers: 15,
+            threshold: 0.008,
+            band: 0.15,
+            min_shell_colour: 0.8,
+            min_cluster_share: 0.6,
+        }
+    }
+}
+
+impl SmallParams {
+    /// Checks the ranges: `threshold` positive, `band` in (0, 1), the shares in [0, 1],
+    /// `min_inliers` at least 5 (a sphere needs more than 4 points), `min_points` ≤ `max_points`.
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("min_shell_colour", self.min_shell_colour),
+            ("min_cluster_share", self.min_cluster_share),
+        ] {
+            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+                return Err(Error::InvalidParameter(format!(
+                    "recall small {name} must lie in [0, 1], got {v}"
+                )));
+            }
+        }
+        if !(self.threshold.is_finite() && self.threshold > 0.0) {
+            return Err(Error::InvalidParameter(format!(
+                "recall small threshold must be positive, got {}",
+                self.threshold
+            )));
+        }
+        if !(self.band.is_finite() && self.band > 0.0 && self.band < 1.0) {
+            return Err(Error::InvalidParameter(format!(
+                "recall small band must lie in (0, 1), got {}",
+                self.band
+            )));
+        }
+        if self.min_inliers < 5 || self.min_points > self.max_points {
+            return Err(Error::InvalidParameter(format!(
+                "recall small needs min_inliers >= 5 and min_points <= max_points, got {}, {} and {}",
+                self.min_inliers, self.min_points, self.max_points
+            )));
+        }
+        Ok(())
+    }
 }
 
 impl Default for RecallParams {
@@ -73,6 +159,7 @@ impl Default for RecallParams {
             shell: 0.008,
             min_shell_colour: 0.6,
             min_cluster_share: 0.3,
+            small: Some(SmallParams::default()),
         }
     }
 }
@@ -97,6 +184,9 @@ impl RecallParams {
                 "recall shell must be positive, got {}",
                 self.shell
             )));
+        }
+        if let Some(sp) = &self.small {
+            sp.validate()?;
         }
         Ok(())
     }
@@ -133,6 +223,8 @@ pub struct RecallCandidate {
     pub evidence: CandidateEvidence,
     /// Whether [`RecallParams`] keep it.
     pub accepted: bool,
+    /// Found by the small-apple step ([`SmallParams`]).
+    pub small: bool,
 }
 
 /// Result of [`recall_fruits`].
@@ -180,12 +272,14 @@ fn median_of(mut v: Vec<f64>) -> Option<f64> {
 #[allow(clippy::too_many_arguments)]
 pub fn recall_fruits(
     cloud: &PointCloud,
+    index: &NeighborIndex,
     pred: &ScenePrediction,
     first: &[LocatedFruit],
     viewpoint: [f64; 3],
     locate: &LocateParams,
     depth: Option<&PassThrough>,
     sight: Option<&SightIndex>,
+    typical: Option<f64>,
     params: &RecallParams,
 ) -> Result<RecallResult> {
     params.validate()?;
@@ -226,7 +320,6 @@ pub fn recall_fruits(
             }
         }
     }
-    let index = NeighborIndex::from_cloud(cloud)?;
     let mut buf = crate::search::NeighborBuf::new();
     for f in first {
         index.search_unsorted_into(
@@ -267,7 +360,7 @@ pub fn recall_fruits(
         let pool: usize = fruit.clusters.iter().map(|&c| clusters[c].len()).sum();
         let mut evidence = evidence_of(
             cloud,
-            &index,
+            index,
             &fruit,
             viewpoint,
             pred,
@@ -282,7 +375,28 @@ pub fn recall_fruits(
             fruit,
             evidence,
             accepted,
+            small: false,
         });
+    }
+    if let (Some(t), Some(sp)) = (typical, &params.small) {
+        let small = small_candidates(
+            cloud,
+            index,
+            pred,
+            first,
+            &candidates,
+            &candidate_points,
+            &clusters,
+            viewpoint,
+            locate,
+            sight,
+            t,
+            &rg,
+            &fruit_colour,
+            params,
+            sp,
+        )?;
+        candidates.extend(small);
     }
     Ok(RecallResult {
         threshold,
@@ -291,6 +405,109 @@ pub fn recall_fruits(
         candidates,
         medians,
     })
+}
+
+/// The small-apple step ([`SmallParams`]): clusters of the candidate points that neither
+/// candidate sphere of the main step explains (its inliers and what lies inside it), each
+/// refitted with the small-apple settings and the radius held near `typical`.
+#[allow(clippy::too_many_arguments)]
+fn small_candidates(
+    cloud: &PointCloud,
+    index: &NeighborIndex,
+    pred: &ScenePrediction,
+    first: &[LocatedFruit],
+    main: &[RecallCandidate],
+    candidate_points: &[usize],
+    main_clusters: &[Vec<usize>],
+    viewpoint: [f64; 3],
+    locate: &LocateParams,
+    sight: Option<&SightIndex>,
+    typical: f64,
+    rg: &[f64],
+    fruit_colour: &[bool],
+    params: &RecallParams,
+    sp: &SmallParams,
+) -> Result<Vec<RecallCandidate>> {
+    let n = cloud.len();
+    let mut taken = vec![false; n];
+    let mut buf = crate::search::NeighborBuf::new();
+    for c in main {
+        for &i in &c.fruit.inliers {
+            taken[i] = true;
+        }
+        if c.accepted {
+            index.search_unsorted_into(
+                &c.fruit.sphere.center,
+                Search::Radius(c.fruit.sphere.radius + params.shell),
+                &mut buf,
+            );
+            for &j in &buf.indices {
+                taken[j] = true;
+            }
+        }
+    }
+    // Clusters of the main step that gave a sphere were fitted already; so were the points in
+    // them, whatever the sphere's fate.
+    for c in main {
+        for &k in &c.fruit.clusters {
+            if let Some(cl) = main_clusters.get(k) {
+                for &i in cl {
+                    taken[i] = true;
+                }
+            }
+        }
+    }
+    let rest: Vec<usize> = candidate_points
+        .iter()
+        .copied()
+        .filter(|&i| !taken[i])
+        .collect();
+    let mut cp = locate.clusters;
+    cp.min_size = sp.min_points;
+    cp.max_size = sp.max_points.max(sp.min_points);
+    let clusters = cluster_points(&cloud.positions, &rest, &cp)?;
+    let lo = (typical * (1.0 - sp.band)).max(1e-6);
+    let hi = typical * (1.0 + sp.band);
+    let mut lp = *locate;
+    lp.spheres.min_inliers = sp.min_inliers;
+    lp.spheres.ransac.threshold = sp.threshold;
+    lp.spheres.ransac.radius_min = lo;
+    lp.spheres.ransac.radius_max = hi;
+    lp.spheres.max_spheres_per_cluster = 2;
+    let found = locate_fruits_with_sight(&cloud.positions, &clusters, viewpoint, &lp, sight)?;
+    let merge = locate.spheres.merge_factor;
+    let mut out: Vec<RecallCandidate> = Vec::new();
+    for fruit in found {
+        let s = fruit.sphere;
+        let dup = |o: &Sphere| Sphere::center_distance(o, &s) < merge * (o.radius + s.radius);
+        if first.iter().any(|f| dup(&f.sphere))
+            || main.iter().any(|c| c.accepted && dup(&c.fruit.sphere))
+            || out.iter().any(|c| c.accepted && dup(&c.fruit.sphere))
+        {
+            continue;
+        }
+        let pool: usize = fruit.clusters.iter().map(|&c| clusters[c].len()).sum();
+        let mut evidence = evidence_of(
+            cloud,
+            index,
+            &fruit,
+            viewpoint,
+            pred,
+            rg,
+            fruit_colour,
+            params,
+        );
+        evidence.cluster_share = fruit.inliers.len() as f64 / pool.max(1) as f64;
+        let accepted = evidence.shell_colour >= sp.min_shell_colour
+            && evidence.cluster_share >= sp.min_cluster_share;
+        out.push(RecallCandidate {
+            fruit,
+            evidence,
+            accepted,
+            small: true,
+        });
+    }
+    Ok(out)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -479,10 +696,12 @@ mod tests {
         let (cloud, pred, first) = scene();
         let r = recall_fruits(
             &cloud,
+            &NeighborIndex::from_cloud(&cloud).unwrap(),
             &pred,
             &first,
             [0.0; 3],
             &LocateParams::default(),
+            None,
             None,
             None,
             &RecallParams::default(),
@@ -519,6 +738,68 @@ mod tests {
         assert_eq!(e.class_share[Class::Leaf.id() as usize], 1.0);
     }
 
+    /// A small patch (4 × 4 points on a 2.3 mm grid) of a red apple of radius 40 mm, labelled
+    /// leaf: too few points for a cluster of the main step (20), found by the small-apple step
+    /// when the scan's typical radius is known.
+    #[test]
+    fn the_small_step_finds_a_patch_of_a_hidden_apple() {
+        let (mut cloud, pred, first) = scene();
+        let c = [-0.2, 0.2, 1.0];
+        let r = 0.04;
+        let mut patch = Vec::new();
+        for i in 0..4 {
+            for j in 0..4 {
+                let (x, y) = (0.0023 * (i as f64 - 1.5), 0.0023 * (j as f64 - 1.5));
+                patch.push([c[0] + x, c[1] + y, c[2] - (r * r - x * x - y * y).sqrt()]);
+            }
+        }
+        let mut pred = pred;
+        for p in &patch {
+            cloud.positions.push(*p);
+            cloud.colors.as_mut().unwrap().push([0.55, 0.12, 0.08]);
+            pred.labels.push(Class::Leaf.id());
+            pred.point_segments.push(-1);
+        }
+        let index = NeighborIndex::from_cloud(&cloud).unwrap();
+        let run = |typical: Option<f64>| {
+            recall_fruits(
+                &cloud,
+                &index,
+                &pred,
+                &first,
+                [0.0; 3],
+                &LocateParams::default(),
+                None,
+                None,
+                typical,
+                &RecallParams::default(),
+            )
+            .unwrap()
+        };
+        let truth = Sphere {
+            center: c,
+            radius: r,
+        };
+        let near = |res: &RecallResult| {
+            res.candidates
+                .iter()
+                .filter(|k| k.accepted && k.fruit.sphere.center_distance(&truth) < 0.5 * r)
+                .count()
+        };
+        let without = run(None);
+        assert_eq!(near(&without), 0, "{:?}", without.candidates);
+        assert!(without.candidates.iter().all(|k| !k.small));
+        let with = run(Some(0.04));
+        assert_eq!(near(&with), 1, "{:?}", with.candidates);
+        let k = with.candidates.iter().find(|k| k.small).unwrap();
+        assert!(
+            k.accepted && k.fruit.sphere.center_distance(&truth) < 0.003,
+            "{k:?}"
+        );
+        // Apple A is still found by the main step, once.
+        assert_eq!(with.accepted().count(), 2);
+    }
+
     #[test]
     fn a_green_shell_rejects_the_candidate() {
         let (mut cloud, pred, first) = scene();
@@ -537,10 +818,12 @@ mod tests {
         let run = |min_shell_colour: f64| {
             recall_fruits(
                 &cloud,
+                &NeighborIndex::from_cloud(&cloud).unwrap(),
                 &pred,
                 &first,
                 [0.0; 3],
                 &LocateParams::default(),
+                None,
                 None,
                 None,
                 &RecallParams {
@@ -564,15 +847,18 @@ mod tests {
     fn bad_input_and_parameters_are_errors() {
         let (cloud, pred, first) = scene();
         let lp = LocateParams::default();
+        let index = NeighborIndex::from_cloud(&cloud).unwrap();
         let mut grey = cloud.clone();
         grey.colors = None;
         assert!(
             recall_fruits(
                 &grey,
+                &index,
                 &pred,
                 &first,
                 [0.0; 3],
                 &lp,
+                None,
                 None,
                 None,
                 &RecallParams::default()
@@ -584,10 +870,12 @@ mod tests {
         assert!(
             recall_fruits(
                 &cloud,
+                &index,
                 &short,
                 &first,
                 [0.0; 3],
                 &lp,
+                None,
                 None,
                 None,
                 &RecallParams::default()
@@ -611,9 +899,28 @@ mod tests {
                 shell: 0.0,
                 ..RecallParams::default()
             },
+            RecallParams {
+                small: Some(SmallParams {
+                    band: 1.0,
+                    ..SmallParams::default()
+                }),
+                ..RecallParams::default()
+            },
+            RecallParams {
+                small: Some(SmallParams {
+                    min_inliers: 4,
+                    ..SmallParams::default()
+                }),
+                ..RecallParams::default()
+            },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
-            assert!(recall_fruits(&cloud, &pred, &first, [0.0; 3], &lp, None, None, &bad).is_err());
+            assert!(
+                recall_fruits(
+                    &cloud, &index, &pred, &first, [0.0; 3], &lp, None, None, None, &bad
+                )
+                .is_err()
+            );
         }
     }
 }

@@ -10,6 +10,18 @@
 //! from 77.1 % to 88.7 % of the apples at 0.8–2 m, with false positives at 12.2 % of the
 //! spheres (11.0 % without it).
 //!
+//! Between the two passes, a **size-consistency step** ([`FruitOptions::size`],
+//! [`super::fruit_size`]) refits every first-pass sphere larger than 1.2 × the scan's typical
+//! fruit radius (the median of its well-seen fruits) with that radius bound: such a sphere is
+//! usually an apple fitted together with a leaf or a neighbouring apple, its centre pushed
+//! behind the apple. The typical radius also bounds the recall pass's small-apple step
+//! ([`super::fruit_points::SmallParams`]). A scan with fewer than 5 well-seen fruits (a single
+//! apple, a sparse view) has no typical radius, and both steps leave it as it is. On the first
+//! 8 scenes of the fruits experiment (`--scenes 8`, with and without `--no-size`) the two
+//! raised recognition from 88.7 % to 91.0 % of the apples at 0.8–2 m, false positives 12.2 %
+//! → 11.6 % of the spheres; their settings were chosen on scenes 0–3 of seeds 0 and 1000
+//! (scenes 0–3: 166 → 172 found; scenes 4–7, held out: 179 → 182).
+//!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
 //! grid would throw most of that away and average the noise across the surface.
@@ -24,6 +36,7 @@ use std::time::Instant;
 
 use super::Units;
 use super::fruit_points::{RecallParams, RecallResult, recall_fruits};
+use super::fruit_size::{FruitContext, SizeParams, SizeReport, refit_oversized, typical_radius};
 use super::model::Model;
 use super::predict::{PredictOptions, ScenePrediction, StageTiming, predict_scene};
 use crate::class::Class;
@@ -33,6 +46,7 @@ use crate::fruit::{
     LocateParams, LocatedFruit, SightIndex, cluster_points, color_fruit_points,
     locate_fruits_with_sight,
 };
+use crate::search::NeighborIndex;
 use crate::segment::ColorThresholdParams;
 
 /// Which points are taken as fruit.
@@ -72,6 +86,11 @@ pub struct FruitOptions {
     /// ([`super::fruit_points`]); `None` keeps the classifier's apple points alone. Default
     /// `Some(default)`.
     pub recall: Option<RecallParams>,
+    /// The size-consistency step ([`super::fruit_size`]): fruits much larger than the scan's
+    /// typical fruit are refitted with the radius bounded; `None` leaves it out. Default
+    /// `Some(default)`. The typical radius also sets the radius bounds of the recall pass's
+    /// small-apple step ([`super::fruit_points::SmallParams`]).
+    pub size: Option<SizeParams>,
 }
 
 impl Default for FruitOptions {
@@ -82,6 +101,7 @@ impl Default for FruitOptions {
             locate: LocateParams::default(),
             color: ColorThresholdParams::default(),
             recall: Some(RecallParams::default()),
+            size: Some(SizeParams::default()),
         }
     }
 }
@@ -148,6 +168,11 @@ pub struct FruitScene {
     /// The recall pass (model method with [`FruitOptions::recall`]): its threshold and every
     /// candidate sphere with its evidence.
     pub recall: Option<RecallResult>,
+    /// The scan's typical fruit radius ([`typical_radius`] of the first pass), when it has
+    /// enough well-seen fruits.
+    pub typical_radius: Option<f64>,
+    /// What the size-consistency step did (when it ran).
+    pub size: Option<SizeReport>,
     /// Stage timings.
     pub timings: Vec<StageTiming>,
     /// Warnings from the prediction.
@@ -216,18 +241,49 @@ pub fn find_fruits(
         seconds: t.elapsed().as_secs_f64(),
     });
     let mut fruit_rows = fruit_rows;
-    let recall = match (&prediction, &opts.recall) {
-        (Some(pred), Some(rp)) if metric.colors.is_some() => {
+    // The size step runs on the first pass's fruits, before the recall pass: the recall pass
+    // then sees the corrected spheres, and its small-apple step uses the typical radius.
+    let typical = opts.size.and_then(|sp| typical_radius(&located, &sp));
+    let recall_on =
+        matches!((&prediction, &opts.recall), (Some(_), Some(_))) && metric.colors.is_some();
+    let index = if recall_on || typical.is_some() {
+        Some(NeighborIndex::from_cloud(&metric)?)
+    } else {
+        None
+    };
+    let mut size = None;
+    if let (Some(sp), Some(t), Some(index)) = (&opts.size, typical, &index) {
+        let tm = Instant::now();
+        size = Some(size_step(
+            &metric.positions,
+            viewpoint,
+            index,
+            sight.as_ref(),
+            &mut located,
+            &fruit_rows,
+            t,
+            &opts.locate,
+            sp,
+        )?);
+        timings.push(StageTiming {
+            stage: "size".into(),
+            seconds: tm.elapsed().as_secs_f64(),
+        });
+    }
+    let recall = match (&prediction, &opts.recall, &index) {
+        (Some(pred), Some(rp), Some(index)) if metric.colors.is_some() => {
             let t = Instant::now();
             let depth = model.and_then(|m| m.pipeline.preprocess.depth.as_ref());
             let r = recall_fruits(
                 &metric,
+                index,
                 pred,
                 &located,
                 viewpoint,
                 &opts.locate,
                 depth,
                 sight.as_ref(),
+                typical,
                 rp,
             )?;
             for f in r.accepted() {
@@ -261,9 +317,41 @@ pub fn find_fruits(
         located,
         prediction,
         recall,
+        typical_radius: typical,
+        size,
         timings,
         warnings,
     })
+}
+
+/// The size-consistency step ([`refit_oversized`]) with `rows` (the first pass's fruit points)
+/// as the points a refit may use.
+#[allow(clippy::too_many_arguments)]
+fn size_step(
+    positions: &[[f64; 3]],
+    viewpoint: [f64; 3],
+    index: &NeighborIndex,
+    sight: Option<&SightIndex>,
+    located: &mut Vec<LocatedFruit>,
+    rows: &[usize],
+    typical: f64,
+    locate: &LocateParams,
+    params: &SizeParams,
+) -> Result<SizeReport> {
+    let mut mask = vec![false; positions.len()];
+    for &i in rows {
+        if let Some(m) = mask.get_mut(i) {
+            *m = true;
+        }
+    }
+    let ctx = FruitContext {
+        positions,
+        viewpoint,
+        index,
+        sight,
+        fruit_mask: &mask,
+    };
+    refit_oversized(&ctx, located, typical, locate, params)
 }
 
 fn summarise(id: usize, f: &LocatedFruit, pred: Option<&ScenePrediction>) -> FruitSummary {
