@@ -212,8 +212,25 @@ fn bench_scene(c: &mut Criterion) {
         clusters.len(),
         fruits.len()
     );
-    let variants: [(&str, LocateParams); 5] = [
+    let variants: [(&str, LocateParams); 7] = [
         ("default (all parts)", params),
+        (
+            "+ Fuji size prior (option)",
+            LocateParams {
+                size_prior: Some(pomona::fruit::SizePrior::fuji()),
+                ..params
+            },
+        ),
+        (
+            "+ spheroid axis starts (option)",
+            LocateParams {
+                spheroid: params.spheroid.map(|sp| pomona::fruit::SpheroidParams {
+                    axis_starts: true,
+                    ..sp
+                }),
+                ..params
+            },
+        ),
         (
             "no spheroid",
             LocateParams {

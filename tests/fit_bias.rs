@@ -6,7 +6,8 @@
 
 use pomona::fruit::ray_fit::RayResidual;
 use pomona::fruit::{
-    LocateParams, RayNoiseParams, Sphere, SpheroidParams, fit_ray_weighted, locate_fruits,
+    LocateParams, RayNoiseParams, SizePrior, Sphere, SpheroidParams, fit_ray_weighted,
+    locate_fruits,
 };
 use pomona::synth::kinect::{KinectParams, pixel_dir};
 use rand::{RngExt, SeedableRng};
@@ -201,6 +202,88 @@ fn exact_residual_is_nearly_unbiased_at_1_8_m() {
         "first-order: {:+.2} mm along the ray",
         fa.along / fa.n as f64
     );
+}
+
+/// The size prior (`LocateParams::size_prior`) on 40 seeded noisy spheres at 1.8 m whose radii
+/// are drawn uniformly from 35–45 mm (mean 40 mm, sd 2.9 mm), each seen half occluded (the
+/// half of its view left of the centre, where the data fix the radius poorly), through the
+/// locate path ending with the spheroid (axis prior 0.5 rad, as in `bias_at`): the prior of
+/// that distribution
+/// (diameter 80 ± 5.8 mm) lowers the mean |radius error| and the mean position error; a prior
+/// for a smaller cultivar (70 ± 4 mm) pulls the radii down (mean signed error below −0.5 mm),
+/// the bias the prior brings when it is wrong, and is why it is off by default. Measured:
+/// |Δr| 2.68 → 1.65 mm, position 3.32 → 2.49 mm with the right prior; Δr +2.20 → −1.96 mm with
+/// the wrong one.
+#[test]
+fn size_prior_helps_when_right_and_biases_when_wrong() {
+    let base = LocateParams {
+        spheroid: Some(SpheroidParams {
+            axis_prior: Some(0.5),
+            ..Default::default()
+        }),
+        ..LocateParams::default()
+    };
+    let with = |m: f64, sd: f64| LocateParams {
+        size_prior: Some(SizePrior::new(m, sd)),
+        ..base
+    };
+    let variants = [
+        ("no prior", base),
+        ("right prior", with(0.080, 0.0058)),
+        ("wrong prior", with(0.070, 0.004)),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(181);
+    // Per variant: fitted, Σ|Δr|, ΣΔr, Σ position error (mm).
+    let mut acc = [(0usize, 0.0, 0.0, 0.0); 3];
+    for s in spheres(1.8, 40, 1811) {
+        // Half occluded: only the points left of the centre (a full view at 1.8 m fixes the
+        // radius to 0.6 mm without a prior).
+        let pts: Vec<[f64; 3]> = view(&s, &mut rng, true)
+            .into_iter()
+            .filter(|p| p[0] < s.center[0])
+            .collect();
+        let all: Vec<usize> = (0..pts.len()).collect();
+        for ((_, p), a) in variants.iter().zip(acc.iter_mut()) {
+            let fr = locate_fruits(&pts, std::slice::from_ref(&all), [0.0; 3], p).unwrap();
+            if let Some(b) = fr.iter().max_by_key(|f| f.inliers.len())
+                && b.sphere.center_distance(&s) < 0.5 * s.radius
+            {
+                let dr = (b.sphere.radius - s.radius) * 1e3;
+                *a = (
+                    a.0 + 1,
+                    a.1 + dr.abs(),
+                    a.2 + dr,
+                    a.3 + b.sphere.center_distance(&s) * 1e3,
+                );
+            }
+        }
+    }
+    let mean = |a: &(usize, f64, f64, f64)| {
+        let n = a.0.max(1) as f64;
+        (a.1 / n, a.2 / n, a.3 / n)
+    };
+    for ((name, _), a) in variants.iter().zip(&acc) {
+        let (abs, signed, pos) = mean(a);
+        eprintln!(
+            "{name}: {} of 40 fitted, |Δr| {abs:.2} mm, Δr {signed:+.2} mm, position {pos:.2} mm",
+            a.0
+        );
+        assert!(a.0 >= 38, "{name}: only {} of 40 fitted", a.0);
+    }
+    let (none, right, wrong) = (mean(&acc[0]), mean(&acc[1]), mean(&acc[2]));
+    assert!(
+        right.0 < none.0,
+        "right prior |Δr| {} vs {}",
+        right.0,
+        none.0
+    );
+    assert!(
+        right.2 < none.2,
+        "right prior position {} vs {}",
+        right.2,
+        none.2
+    );
+    assert!(wrong.1 < -0.5, "wrong prior Δr {:+.2} mm", wrong.1);
 }
 
 #[path = "../experiments/fruits/breakdown.rs"]

@@ -170,8 +170,18 @@ fn ycb_views(shared: &std::path::Path) -> Vec<YcbView> {
 /// equals σ_d at the view's range ρ when ratio = 1/ρ (ρ varies by ±10 % across the fruit).
 /// `reject_inside` is the one-sided rejection bound for points inside the sphere.
 fn ycb_fit(v: &YcbView, reject_inside: f64) -> pomona::fruit::LocatedFruit {
+    ycb_fit_with(v, reject_inside, None)
+}
+
+/// [`ycb_fit`] with an optional size prior.
+fn ycb_fit_with(
+    v: &YcbView,
+    reject_inside: f64,
+    size_prior: Option<pomona::fruit::SizePrior>,
+) -> pomona::fruit::LocatedFruit {
     let all: Vec<usize> = (0..v.cloud.len()).collect();
     let params = LocateParams {
+        size_prior,
         ray_fit: Some(pomona::fruit::RayNoiseParams {
             depth_exponent: 0.0,
             lateral_ratio: 1.0 / v.range,
@@ -220,6 +230,51 @@ fn ycb_partial_views_radius_vs_mesh_sphere() {
     );
     assert_eq!(views.len(), 12);
     assert!(worst <= 2.5, "worst radius error {worst} mm");
+}
+
+/// Shared-gated: the same 12 YCB views with the Fuji size prior (85.5 ± 4.0 mm caliper), a
+/// prior for the wrong fruit: the YCB apple's best-fit sphere is about 75 mm across and the
+/// orange's about 70 mm, 2.6–4 prior sd below the Fuji mean. The views hold hundreds of
+/// points with 1–2 mm noise, and the data outweigh the prior: measured, every radius moves by
+/// at most 0.01 mm (8/12 views within 1 mm and worst 1.85 mm, against 1.84 mm without). The
+/// test prints every view and bounds the harm at 0.1 mm per view.
+#[test]
+fn ycb_partial_views_with_a_wrong_size_prior() {
+    let Some(shared) = common::shared_dir("ycb_partial_views_with_a_wrong_size_prior") else {
+        return;
+    };
+    let views = ycb_views(&shared);
+    let inside = pomona::fruit::RayNoiseParams::default().reject_inside;
+    let fuji = Some(pomona::fruit::SizePrior::fuji());
+    let (mut worst_off, mut worst_on, mut within) = (0.0f64, 0.0f64, 0);
+    for v in &views {
+        let off = ycb_fit_with(v, inside, None).sphere.radius;
+        let on = ycb_fit_with(v, inside, fuji).sphere.radius;
+        let (d_off, d_on) = ((off - v.mesh_radius) * 1e3, (on - v.mesh_radius) * 1e3);
+        eprintln!(
+            "{}: without prior {d_off:+.2} mm, with the Fuji prior {d_on:+.2} mm (shift {:+.2} mm)",
+            v.name,
+            d_on - d_off
+        );
+        worst_off = worst_off.max(d_off.abs());
+        worst_on = worst_on.max(d_on.abs());
+        within += usize::from(d_on.abs() <= 1.0);
+        let shift = (on - off) * 1e3;
+        assert!(
+            shift.abs() < 0.1,
+            "{}: the Fuji prior moved the radius by {shift:+.2} mm",
+            v.name
+        );
+    }
+    eprintln!(
+        "Fuji prior: {within}/{} views within 1 mm; worst {worst_on:.2} mm (without: {worst_off:.2} mm)",
+        views.len()
+    );
+    assert_eq!(views.len(), 12);
+    assert!(
+        worst_on <= worst_off + 0.1,
+        "worst {worst_on} mm with the prior vs {worst_off} mm"
+    );
 }
 
 /// Shared-gated measurement (`--ignored --nocapture`): the YCB radius errors of

@@ -18,8 +18,17 @@
 //!
 //! Also, per apple and independent of the view, the least-squares sphere of its whole smooth
 //! surface (area-weighted samples) against the nominal (equatorial caliper) radius.
+//!
+//! With `POMONA_FRUIT_TAILS=1`, one `TAIL<k>` line per apple on stderr for estimator k (the
+//! default and those named "default + …", on the scan's own points): point count, visible
+//! fraction, depth, the error split as in the table, and the spheroid's axis error and b/a,
+//! so the tails of the error can be told apart (`repro` > 0 marks the apples where the
+//! spheroid was rejected and the ray-weighted sphere kept).
 
-use pomona::fruit::{LmParams, LocateParams, Sphere, SpheroidParams, fit_geometric, locate_fruits};
+use pomona::fruit::{
+    LmParams, LocateParams, Sphere, SpheroidParams, fit_geometric, fit_ray_weighted,
+    fit_spheroid_ray_weighted, inliers_of, locate_fruits,
+};
 use pomona::synth::OrchardScene;
 use pomona::synth::kinect::pixel_dir;
 use pomona::synth::vecmath::{add, dot, gauss, norm, scale, sub};
@@ -120,6 +129,66 @@ fn estimate(points: &[[f64; 3]], truth: &Sphere, params: &LocateParams) -> Optio
     (best.sphere.center_distance(truth) < 0.5 * truth.radius).then_some(best.sphere)
 }
 
+/// Diagnostic (`POMONA_FRUIT_TAILS=1`): one stderr line per apple for `params` (which must
+/// have a spheroid stage) on its points, with the spheroid's axis and flattening, retraced
+/// through the same stages as `locate_fruits` (adaptive sphere → window → ray-weighted sphere →
+/// spheroid), so the tails of the error can be told apart.
+fn tail_line(
+    estimator: usize,
+    points: &[[f64; 3]],
+    truth: &Sphere,
+    axis: [f64; 3],
+    params: &LocateParams,
+    visible: f64,
+    z: f64,
+) {
+    let (Some(rp), Some(sp)) = (params.ray_fit, params.spheroid) else {
+        return;
+    };
+    let Some(fit) = estimate(points, truth, params) else {
+        eprintln!(
+            "TAIL{estimator} n={} vis={visible:.2} z={z:.2} missed",
+            points.len()
+        );
+        return;
+    };
+    let (p, along, lat, ax, dr) = errors(&fit, truth, axis);
+    let base = LocateParams {
+        ray_fit: None,
+        spheroid: None,
+        ..*params
+    };
+    let shape = estimate(points, truth, &base).and_then(|s0| {
+        let all: Vec<usize> = (0..points.len()).collect();
+        let tau = params.spheres.ransac.threshold;
+        let window = inliers_of(points, &all, &s0, (3.0 * tau).max(0.4 * s0.radius));
+        let s1 = fit_ray_weighted(points, &window, [0.0; 3], &s0, &rp)
+            .filter(|f| params.spheres.ransac.radius_ok(f.sphere.radius) && f.inliers.len() > 4)
+            .map_or(s0, |f| f.sphere);
+        fit_spheroid_ray_weighted(points, &window, [0.0; 3], &s1, &rp, &sp)
+            .map(|(sh, _)| (sh, window.len(), s1))
+    });
+    let u = scale(truth.center, 1.0 / norm(truth.center));
+    let view = dot(axis, u).abs().acos().to_degrees();
+    let (axis_err, flat, repro, nw, sph) = shape.map_or(
+        (f64::NAN, f64::NAN, f64::NAN, 0, f64::NAN),
+        |(sh, n, s1)| {
+            (
+                dot(sh.axis, axis).abs().min(1.0).acos().to_degrees(),
+                sh.b / sh.a,
+                norm(sub(sh.center, fit.center)) * 1e3,
+                n,
+                norm(sub(s1.center, truth.center)) * 1e3,
+            )
+        },
+    );
+    eprintln!(
+        "TAIL{estimator} n={} win={nw} vis={visible:.2} z={z:.2} r={:.1} pos={p:.2} along={along:+.2} lat={lat:.2} axial={ax:+.2} dr={dr:+.2} axis_err={axis_err:.1} axis_view={view:.1} b/a={flat:.3} repro={repro:.2} sph={sph:.2}",
+        points.len(),
+        truth.radius * 1e3,
+    );
+}
+
 impl Breakdown {
     /// Adds one scene's scored apples (`min_points` as in the benchmark).
     pub fn add_scene(&mut self, scene: &OrchardScene, min_points: usize) {
@@ -217,6 +286,13 @@ impl Breakdown {
                     };
                     self.oracle_cells[v][bin].add(r);
                     self.oracle_all[v].add(r);
+                    if v == 3 && std::env::var_os("POMONA_FRUIT_TAILS").is_some() {
+                        for (k, (name, p)) in self.estimators.iter().enumerate() {
+                            if name.starts_with("default") || name.contains("(default)") {
+                                tail_line(k, pts, &truth, axis, p, a.visible_fraction, z);
+                            }
+                        }
+                    }
                 }
             }
             // The whole smooth surface's least-squares sphere (world frame).

@@ -139,6 +139,12 @@ struct Args {
     diagnose: bool,
     /// Leave the model path's recall pass out (`--no-recall`), to measure what it adds.
     no_recall: bool,
+    /// Leave the model path's size-consistency step out (`--no-size`; with it the recall
+    /// pass's small-apple step, which needs the scan's typical radius), to measure what they add.
+    no_size: bool,
+    /// The size prior of the extra fitting-floor table and breakdown rows (`--size-prior
+    /// MEAN_DIAM,SD_DIAM` in metres, or `fuji`, the default: the generator's own distribution).
+    size_prior: pomona::fruit::SizePrior,
 }
 
 fn parse_args() -> Result<Args> {
@@ -151,6 +157,8 @@ fn parse_args() -> Result<Args> {
         breakdown_scenes: 4,
         diagnose: false,
         no_recall: false,
+        no_size: false,
+        size_prior: pomona::fruit::SizePrior::fuji(),
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -165,12 +173,27 @@ fn parse_args() -> Result<Args> {
             "--breakdown-scenes" => a.breakdown_scenes = val()?.parse()?,
             "--diagnose" => a.diagnose = true,
             "--no-recall" => a.no_recall = true,
+            "--no-size" => a.no_size = true,
+            "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-size --size-prior MEAN,SD|fuji)"
             ),
         }
     }
     Ok(a)
+}
+
+/// `fuji` or `MEAN_DIAM,SD_DIAM` (metres).
+fn parse_size_prior(v: &str) -> Result<pomona::fruit::SizePrior> {
+    if v.eq_ignore_ascii_case("fuji") {
+        return Ok(pomona::fruit::SizePrior::fuji());
+    }
+    let (m, sd) = v
+        .split_once(',')
+        .with_context(|| format!("--size-prior {v}: expected MEAN_DIAM,SD_DIAM or fuji"))?;
+    let p = pomona::fruit::SizePrior::new(m.trim().parse()?, sd.trim().parse()?);
+    p.validate()?;
+    Ok(p)
 }
 
 /// One method's fruits in a scene.
@@ -215,6 +238,7 @@ fn model_method(
     model: &Model,
     params: &LocateParams,
     recall: bool,
+    size: bool,
 ) -> Result<(Found, pomona::pipeline::fruits::FruitScene)> {
     let mut opts = FruitOptions {
         method: FruitMethod::Model,
@@ -223,6 +247,9 @@ fn model_method(
     };
     if !recall {
         opts.recall = None;
+    }
+    if !size {
+        opts.size = None;
     }
     let fs = find_fruits(&scene.cloud, Some(model), &opts)?;
     let secs = |name: &str| -> f64 {
@@ -236,7 +263,7 @@ fn model_method(
         spheres: fs.located.iter().map(|f| f.sphere).collect(),
         visible: fs.fruits.iter().map(|f| f.visible_fraction).collect(),
         blocked: fs.fruits.iter().map(|f| f.blocked).collect(),
-        stage_ms: (secs("spheres") + secs("recall")) * 1e3,
+        stage_ms: (secs("spheres") + secs("recall") + secs("size")) * 1e3,
         predict_ms: Some(secs("fruit points") * 1e3),
     };
     Ok((found, fs))
@@ -365,6 +392,24 @@ impl Diagnosis {
                 rows_of.entry(inst[i]).or_default().push(i);
             }
         }
+        fp_lines(scene, found, fs);
+        let first_rows: Vec<usize> = (0..pred.labels.len())
+            .filter(|&i| pred.labels[i] == apple)
+            .collect();
+        let first_clusters = cluster_points(
+            &cloud.positions,
+            &first_rows,
+            &LocateParams::default().clusters,
+        )
+        .unwrap_or_default();
+        let cand_clusters = fs.recall.as_ref().map_or(Vec::new(), |r| {
+            cluster_points(
+                &cloud.positions,
+                &r.candidate_points,
+                &LocateParams::default().clusters,
+            )
+            .unwrap_or_default()
+        });
         for (a, m) in scene.truth.apples.iter().zip(&matches) {
             if a.points_kept < min_points || a.visible_fraction < 0.1 || !in_range(a.centre[2]) {
                 continue;
@@ -435,6 +480,41 @@ impl Diagnosis {
                     first,
                     cands
                 );
+                let in_clusters = |cl: &[Vec<usize>]| -> String {
+                    let mut v: Vec<(usize, usize)> = cl
+                        .iter()
+                        .map(|c| {
+                            (
+                                c.iter()
+                                    .filter(|&&i| inst[i] == a.instance && labels[i] == apple)
+                                    .count(),
+                                c.len(),
+                            )
+                        })
+                        .filter(|&(k, _)| k > 0)
+                        .collect();
+                    v.sort_unstable_by(|x, y| y.cmp(x));
+                    v.iter()
+                        .map(|(k, n)| format!("{k}/{n}"))
+                        .collect::<Vec<_>>()
+                        .join(",")
+                };
+                let nearest_sphere = fs.located.iter().min_by(|x, y| {
+                    x.sphere
+                        .center_distance(&t)
+                        .total_cmp(&y.sphere.center_distance(&t))
+                });
+                let spans = nearest_sphere
+                    .map_or(String::new(), |f| instances_of(&f.inliers, inst, labels));
+                eprintln!(
+                    "  MISSDETAIL r={:.4} first-clusters [{}] cand-clusters [{}] nearest sphere r={:.4} inliers by instance [{}] (this {})",
+                    a.radius,
+                    in_clusters(&first_clusters),
+                    in_clusters(&cand_clusters),
+                    nearest_sphere.map_or(f64::NAN, |f| f.sphere.radius),
+                    spans,
+                    a.instance
+                );
             }
             let b = if f < 0.1 {
                 0
@@ -471,6 +551,131 @@ impl Diagnosis {
                 h[3]
             );
         }
+    }
+}
+
+/// Inlier counts by ground-truth apple instance (largest first, `-1` for non-apple points).
+fn instances_of(inliers: &[usize], inst: &[i32], labels: &[i32]) -> String {
+    let mut by: std::collections::BTreeMap<i32, usize> = Default::default();
+    for &i in inliers {
+        let k = if labels[i] == pomona::Class::Apple.id() {
+            inst[i]
+        } else {
+            -1
+        };
+        *by.entry(k).or_default() += 1;
+    }
+    let mut v: Vec<(usize, i32)> = by.into_iter().map(|(k, n)| (n, k)).collect();
+    v.sort_unstable_by(|x, y| y.cmp(x));
+    v.iter()
+        .map(|(n, k)| format!("{k}:{n}"))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// `--diagnose`: one line per false positive of the model path (a sphere matched to no seen
+/// apple): pass, depth, radius, inliers by ground-truth instance, the nearest seen apple.
+fn fp_lines(
+    scene: &pomona::synth::OrchardScene,
+    found: &Found,
+    fs: &pomona::pipeline::fruits::FruitScene,
+) {
+    let cloud = &scene.cloud;
+    let (Some(labels), Some(inst)) = (&cloud.labels, &cloud.instances) else {
+        return;
+    };
+    let seen: Vec<&pomona::synth::orchard::AppleTruth> = scene
+        .truth
+        .apples
+        .iter()
+        .filter(|a| a.points_kept > 0)
+        .collect();
+    let truth: Vec<Sphere> = seen
+        .iter()
+        .map(|a| Sphere {
+            center: a.centre,
+            radius: a.radius,
+        })
+        .collect();
+    let (matches, _) = match_spheres(&found.spheres, &truth);
+    let mut used = vec![None; found.spheres.len()];
+    for (t, m) in matches.iter().enumerate() {
+        if let Some(f) = m.fruit {
+            used[f] = Some(t);
+        }
+    }
+    let recalled = fs.recall.as_ref().map_or(0, |r| r.accepted().count());
+    let first_n = fs.located.len() - recalled;
+    let thr = fs.recall.as_ref().map_or(f64::INFINITY, |r| r.threshold);
+    let colours = cloud.colors.clone().unwrap_or_default();
+    for (k, f) in fs.located.iter().enumerate() {
+        let s = f.sphere;
+        // Shell colour as the recall pass measures it (8 mm shell, sensor-facing half).
+        let (mut shell, mut red) = (0usize, 0usize);
+        for (j, p) in cloud.positions.iter().enumerate() {
+            let d = [p[0] - s.center[0], p[1] - s.center[1], p[2] - s.center[2]];
+            let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            if (dist - s.radius).abs() < 0.008
+                && -(d[0] * s.center[0] + d[1] * s.center[1] + d[2] * s.center[2]) > 0.0
+            {
+                shell += 1;
+                if let Some(c) = colours.get(j)
+                    && (c[0] * 255.0).round() - (c[1] * 255.0).round() > thr
+                {
+                    red += 1;
+                }
+            }
+        }
+        let mut gt = [0usize; 4];
+        for &i in &f.inliers {
+            if let Some(c) = pomona::Class::from_id(labels[i]) {
+                gt[c.id() as usize] += 1;
+            }
+        }
+        eprintln!(
+            "FRUIT tp={} z={:.2} r={:.4} inl={} vis={:.2} rms={:.4} shell={} shellcol={:.2} gt={:?}",
+            u8::from(used[k].is_some()),
+            s.center[2],
+            s.radius,
+            f.inliers.len(),
+            f.visible_fraction,
+            f.rms,
+            shell,
+            red as f64 / shell.max(1) as f64,
+            gt
+        );
+        if used[k].is_some() {
+            continue;
+        }
+        let (ti, d) = truth
+            .iter()
+            .enumerate()
+            .map(|(i, t)| (i, t.center_distance(&s) / t.radius))
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .unwrap_or((usize::MAX, f64::NAN));
+        let (near_inst, near_matched, near_vis, near_pts) =
+            seen.get(ti).map_or((-2, false, f64::NAN, 0), |a| {
+                (
+                    a.instance,
+                    matches[ti].fruit.is_some(),
+                    a.visible_fraction,
+                    a.points_kept,
+                )
+            });
+        eprintln!(
+            "FP pass={} z={:.2} r={:.4} inl={} vis={:.2} by-instance [{}] nearest apple {} at {:.2} r (matched {}, vis {:.2}, pts {})",
+            if k < first_n { "first" } else { "recall" },
+            s.center[2],
+            s.radius,
+            f.inliers.len(),
+            f.visible_fraction,
+            instances_of(&f.inliers, inst, labels),
+            near_inst,
+            d,
+            near_matched,
+            near_vis,
+            near_pts
+        );
     }
 }
 
@@ -706,6 +911,21 @@ fn main() -> Result<()> {
     let mut color = Tally::default();
     let mut classifier = Tally::default();
     let mut oracle = Tally::default();
+    let mut oracle_prior = Tally::default();
+    let with_prior = LocateParams {
+        size_prior: Some(args.size_prior),
+        ..params
+    };
+    let prior_text = format!(
+        "size prior {:.1} ± {:.1} mm{}",
+        args.size_prior.mean_diameter * 1e3,
+        args.size_prior.sd_diameter * 1e3,
+        if args.size_prior == pomona::fruit::SizePrior::fuji() {
+            " (Fuji, the generator's own distribution)"
+        } else {
+            ""
+        }
+    );
     let mut parts = breakdown::Breakdown {
         estimators: vec![
             (
@@ -737,6 +957,28 @@ fn main() -> Result<()> {
                     ..params
                 },
             ),
+            (format!("default + {prior_text}"), with_prior),
+            (
+                "default + axis starts (up, along and across the view ray; lowest robust cost)"
+                    .into(),
+                LocateParams {
+                    spheroid: params.spheroid.map(|sp| pomona::fruit::SpheroidParams {
+                        axis_starts: true,
+                        ..sp
+                    }),
+                    ..params
+                },
+            ),
+            (
+                format!("default + {prior_text} + axis starts"),
+                LocateParams {
+                    spheroid: params.spheroid.map(|sp| pomona::fruit::SpheroidParams {
+                        axis_starts: true,
+                        ..sp
+                    }),
+                    ..with_prior
+                },
+            ),
         ],
         ..breakdown::Breakdown::default()
     };
@@ -764,7 +1006,7 @@ fn main() -> Result<()> {
         let found = color_method(&scene, &params)?;
         let by_model = match &model {
             Some(m) => {
-                let (f, fs) = model_method(&scene, m, &params, !args.no_recall)?;
+                let (f, fs) = model_method(&scene, m, &params, !args.no_recall, !args.no_size)?;
                 if args.diagnose {
                     let mut d = Diagnosis::default();
                     d.add(&scene, &f, &fs, m, args.min_points);
@@ -802,6 +1044,8 @@ fn main() -> Result<()> {
         }
         let floor = truth_method(&scene, &params)?;
         score(&mut oracle, &scene, &floor, args.min_points);
+        let floor = truth_method(&scene, &with_prior)?;
+        score(&mut oracle_prior, &scene, &floor, args.min_points);
         // The breakdown fits every apple with four estimators on four inputs: on the first
         // scenes only, to keep the whole experiment within its time budget.
         if i < args.breakdown_scenes {
@@ -818,9 +1062,10 @@ fn main() -> Result<()> {
     );
     let model_flag = match &args.model {
         Some(p) => format!(
-            " --model {}{}",
+            " --model {}{}{}",
             p.display(),
-            if args.no_recall { " --no-recall" } else { "" }
+            if args.no_recall { " --no-recall" } else { "" },
+            if args.no_size { " --no-size" } else { "" }
         ),
         None => " --no-model".into(),
     };
@@ -877,12 +1122,19 @@ fn main() -> Result<()> {
         table(
             &mut out,
             &format!(
-                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres{}",
+                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres{}{}",
                 p.display(),
-                if args.no_recall {
-                    " (recall pass off: `--no-recall`)"
+                if args.no_size {
+                    " (size-consistency step off: `--no-size`)"
                 } else {
-                    ", then the recall pass (`pipeline::fruit_points`: spheres on the unexplained points of the scan's fruit colour, confirmed by their shell colour and cluster share; its acceptance rules were chosen by looking at the scenes of seeds 0 and 1000, so scene 0 of this table is not held out for it)"
+                    " → size consistency (`pipeline::fruit_size`: a sphere larger than 1.2 × the scan's median radius of well-seen fruits is refitted with that radius bound)"
+                },
+                match (args.no_recall, args.no_size) {
+                    (true, _) => " (recall pass off: `--no-recall`)",
+                    (false, true) =>
+                        ", then the recall pass (`pipeline::fruit_points`: spheres on the unexplained points of the scan's fruit colour, confirmed by their shell colour and cluster share; its acceptance rules were chosen by looking at the scenes of seeds 0 and 1000, so scene 0 of this table is not held out for it; its small-apple step is off without the typical radius)",
+                    (false, false) =>
+                        ", then the recall pass (`pipeline::fruit_points`: spheres on the unexplained points of the scan's fruit colour, confirmed by their shell colour and cluster share, and a small-apple step with a lower inlier minimum, the radius within ±15 % of the typical one and stricter confirmation; its rules and the size step's were chosen by looking at the scenes of seeds 0 and 1000, so scene 0 of this table is not held out for them)",
                 }
             ),
             &classifier,
@@ -897,6 +1149,16 @@ fn main() -> Result<()> {
         &mut out,
         "Fitting floor: ground-truth apple points (one cluster per apple instance) → RANSAC spheres",
         &oracle,
+    );
+    table(
+        &mut out,
+        &format!(
+            "Fitting floor with a size prior: the same, with `LocateParams::size_prior` = {prior_text}. \
+             The synthetic apples are drawn from the Fuji distribution, so with the Fuji prior this table \
+             is optimistic: the prior is exactly right here, and off by the cultivar difference elsewhere \
+             (off by default; `pomona fruits --size-prior`)"
+        ),
+        &oracle_prior,
     );
     if args.breakdown_scenes > 0 {
         let _ = writeln!(

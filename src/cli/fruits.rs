@@ -1,8 +1,9 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
-//! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall]`: the centre, radius, diameter, inlier
-//! count, RMS residual, estimated visible fraction and blocked flag of every apple
-//! (ALGORITHMS.md §10). The model method adds, by default, the apples the classifier missed
-//! (the recall pass of `pipeline::fruit_points`).
+//! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD]`: the
+//! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
+//! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
+//! classifier missed (the recall pass of `pipeline::fruit_points`). `--size-prior` adds the
+//! cultivar's caliper distribution as a prior on each fruit's radius (`LocateParams::size_prior`).
 //! Lengths in the JSON/CSV are metres, in the scan's own frame. The optional mesh holds one
 //! sphere per fruit in the scan's own units, so it overlays the scan in a viewer (red: visible,
 //! orange: blocked).
@@ -54,6 +55,26 @@ pub struct Args {
     /// colour, spheres, confirmation by the scan around them; `pipeline::fruit_points`).
     #[arg(long)]
     pub no_recall: bool,
+    /// A size prior on every fruit's caliper radius: `MEAN_DIAM,SD_DIAM` in metres (the
+    /// cultivar's caliper diameters, as growers measure them) or `fuji` (85.5 ± 4.0 mm, the
+    /// Bortolotti et al. Fuji data). Off by default: a prior for another cultivar biases
+    /// every radius towards its mean.
+    #[arg(long, value_parser = parse_size_prior)]
+    pub size_prior: Option<pomona::fruit::SizePrior>,
+}
+
+/// `fuji` or `MEAN_DIAM,SD_DIAM` (metres, both positive).
+fn parse_size_prior(v: &str) -> Result<pomona::fruit::SizePrior, String> {
+    if v.trim().eq_ignore_ascii_case("fuji") {
+        return Ok(pomona::fruit::SizePrior::fuji());
+    }
+    let bad = || format!("`{v}`: expected MEAN_DIAM,SD_DIAM in metres (e.g. 0.0855,0.004) or fuji");
+    let (m, sd) = v.split_once(',').ok_or_else(bad)?;
+    let m: f64 = m.trim().parse().map_err(|_| bad())?;
+    let sd: f64 = sd.trim().parse().map_err(|_| bad())?;
+    let p = pomona::fruit::SizePrior::new(m, sd);
+    p.validate().map_err(|e| e.to_string())?;
+    Ok(p)
 }
 
 /// The recall pass in the JSON report.
@@ -192,6 +213,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..FruitOptions::default()
     };
     opts.locate.spheres.ransac.seed = args.seed;
+    opts.locate.size_prior = args.size_prior;
     if args.no_recall {
         opts.recall = None;
     }
@@ -294,4 +316,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("wrote {}", m.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_size_prior;
+
+    /// `--size-prior` takes `fuji` or two positive numbers in metres, and nothing else.
+    #[test]
+    fn size_prior_argument() {
+        assert_eq!(
+            parse_size_prior("fuji").unwrap(),
+            pomona::fruit::SizePrior::fuji()
+        );
+        let p = parse_size_prior("0.075, 0.005").unwrap();
+        assert_eq!((p.mean_diameter, p.sd_diameter), (0.075, 0.005));
+        for bad in [
+            "",
+            "0.075",
+            "0.075,",
+            "a,b",
+            "0.075,0",
+            "-0.07,0.004",
+            "75,4,1",
+        ] {
+            assert!(parse_size_prior(bad).is_err(), "{bad}");
+        }
+    }
 }

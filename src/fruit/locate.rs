@@ -26,13 +26,17 @@ use rayon::prelude::*;
 
 use super::multi::{FruitSphere, MultiSphereParams, extract_spheres_with};
 use super::ransac::inliers_of;
-use super::ray_fit::{RayNoiseParams, SpheroidParams, fit_ray_weighted, fit_spheroid_ray_weighted};
+use super::ray_fit::{
+    RayNoiseParams, Spheroid, SpheroidParams, fit_ray_weighted, fit_spheroid_ray_weighted,
+    spheroid_cost,
+};
 use super::sphere::{Sphere, fit_geometric};
 use super::visibility::{SeeThroughParams, SightIndex, VisibilityParams, visible_fraction};
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::search::NeighborIndex;
 use crate::segment::{ColorThresholdParams, EuclideanParams, color_threshold, euclidean_clusters};
+use crate::synth::apple::{FUJI_DIAMETER, SizeDistribution};
 
 /// Settings of [`locate_fruits`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,6 +68,74 @@ pub struct LocateParams {
     /// from the one `viewpoint` given to [`locate_fruits`] (a depth image); set `None` for a
     /// cloud merged from several viewpoints. Default `Some(default)`.
     pub see_through: Option<SeeThroughParams>,
+    /// Optional size prior: the cultivar's caliper-diameter distribution, a Gaussian prior on
+    /// the spheroid's equatorial radius `a` and on the ray-weighted sphere's radius before it
+    /// (which the spheroid starts from). It replaces `ray_fit.radius_prior` in those fits.
+    /// Default `None`: a prior for the wrong cultivar biases every radius towards its mean.
+    pub size_prior: Option<SizePrior>,
+}
+
+/// A Gaussian prior on the fruit size, as growers measure it: the caliper (equatorial)
+/// diameter's mean and standard deviation, metres. On a one-sided view the centre depth and the
+/// radius are nearly degenerate (the front surface fixes c_z + r), so knowing the size also
+/// places the centre along the ray.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SizePrior {
+    /// Mean caliper diameter (m).
+    pub mean_diameter: f64,
+    /// Standard deviation of the caliper diameter (m).
+    pub sd_diameter: f64,
+}
+
+impl SizePrior {
+    /// A prior of mean `mean_diameter` and standard deviation `sd_diameter` (metres).
+    pub fn new(mean_diameter: f64, sd_diameter: f64) -> SizePrior {
+        SizePrior {
+            mean_diameter,
+            sd_diameter,
+        }
+    }
+
+    /// The mean and standard deviation of a size distribution (a truncated normal's own
+    /// parameters, or the moments of measured diameters).
+    pub fn from_distribution(d: &SizeDistribution) -> SizePrior {
+        match d {
+            SizeDistribution::Normal { mean, sd, .. } => SizePrior::new(*mean, *sd),
+            SizeDistribution::Empirical { diameters, .. } => {
+                let n = diameters.len().max(1) as f64;
+                let m = diameters.iter().sum::<f64>() / n;
+                let v = diameters.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
+                SizePrior::new(m, v.sqrt())
+            }
+        }
+    }
+
+    /// The Fuji preset: [`FUJI_DIAMETER`] (caliper data of Bortolotti et al., 85.5 ± 4.0 mm).
+    /// The synthetic orchard draws its apples from this same distribution, so on that
+    /// benchmark this prior is the true one and its scores are optimistic.
+    pub fn fuji() -> SizePrior {
+        SizePrior::from_distribution(&FUJI_DIAMETER)
+    }
+
+    /// The prior on the radius: (mean, standard deviation) = half the diameter's.
+    pub fn radius(&self) -> (f64, f64) {
+        (0.5 * self.mean_diameter, 0.5 * self.sd_diameter)
+    }
+
+    /// Checks that the mean and the standard deviation are positive and finite.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.mean_diameter.is_finite()
+            && self.mean_diameter > 0.0
+            && self.sd_diameter.is_finite()
+            && self.sd_diameter > 0.0)
+        {
+            return Err(Error::InvalidParameter(format!(
+                "size prior: mean diameter {} and standard deviation {} must be positive",
+                self.mean_diameter, self.sd_diameter
+            )));
+        }
+        Ok(())
+    }
 }
 
 impl Default for LocateParams {
@@ -85,6 +157,7 @@ impl Default for LocateParams {
             ray_fit: Some(RayNoiseParams::default()),
             spheroid: Some(SpheroidParams::default()),
             see_through: Some(SeeThroughParams::default()),
+            size_prior: None,
         }
     }
 }
@@ -197,6 +270,87 @@ fn adaptive_refit(
     Some((sphere, support))
 }
 
+/// How much lower (in the units of [`spheroid_cost`], half a χ²) another axis start's cost must
+/// be to replace the fit from `up`: 3 is the 95 % point of χ²₂/2 (the two axis angles), so noise
+/// on a round fruit, whose axis is undefined, does not pick a start at random.
+const AXIS_START_MARGIN: f64 = 3.0;
+
+/// The spheroid fit of one fruit over `window`, from the sphere `sphere`: from `shape.up`, and
+/// with [`SpheroidParams::axis_starts`] (and the sphere fit's noise scale `sigma1`) also from
+/// the two axes orthogonal to it, along the view ray and across it, keeping the acceptable fit
+/// of the lowest [`spheroid_cost`]. A fit is acceptable when its equatorial radius is within
+/// the radius bounds, it keeps more than 4 inliers and its centre stays within a quarter radius
+/// of the sphere's (a fit that ran off along the degenerate depth direction is not kept).
+#[allow(clippy::too_many_arguments)]
+fn best_spheroid(
+    points: &[[f64; 3]],
+    window: &[usize],
+    viewpoint: [f64; 3],
+    sphere: &Sphere,
+    rp: &RayNoiseParams,
+    sp: &SpheroidParams,
+    sigma1: Option<f64>,
+    spheres: &MultiSphereParams,
+) -> Option<(Spheroid, Vec<usize>)> {
+    let fit = |shape: &SpheroidParams| {
+        fit_spheroid_ray_weighted(points, window, viewpoint, sphere, rp, shape).filter(
+            |(sh, inl)| {
+                spheres.ransac.radius_ok(sh.a)
+                    && inl.len() > 4
+                    && Sphere::center_distance(
+                        &Sphere {
+                            center: sh.center,
+                            radius: sh.a,
+                        },
+                        sphere,
+                    ) < 0.25 * sphere.radius
+            },
+        )
+    };
+    let first = fit(sp);
+    let Some(sigma) = sigma1.filter(|_| sp.axis_starts) else {
+        return first;
+    };
+    let ray = [
+        sphere.center[0] - viewpoint[0],
+        sphere.center[1] - viewpoint[1],
+        sphere.center[2] - viewpoint[2],
+    ];
+    let up = sp.up;
+    // The view ray's component orthogonal to `up`, and the axis orthogonal to both.
+    let d = ray[0] * up[0] + ray[1] * up[1] + ray[2] * up[2];
+    let along = [ray[0] - d * up[0], ray[1] - d * up[1], ray[2] - d * up[2]];
+    let across = [
+        up[1] * along[2] - up[2] * along[1],
+        up[2] * along[0] - up[0] * along[2],
+        up[0] * along[1] - up[1] * along[0],
+    ];
+    let cost = |(sh, _): &(Spheroid, Vec<usize>)| {
+        spheroid_cost(points, window, viewpoint, sh, sigma, rp, sp).unwrap_or(f64::INFINITY)
+    };
+    let mut best = first.map(|f| (cost(&f), f));
+    for axis in [along, across] {
+        if (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt() < 1e-9 {
+            continue;
+        }
+        let shape = SpheroidParams {
+            up: axis,
+            axis_prior: None,
+            ..*sp
+        };
+        if let Some(f) = fit(&shape) {
+            let c = cost(&f);
+            if best
+                .as_ref()
+                .is_none_or(|(bc, _)| c < *bc - AXIS_START_MARGIN)
+            {
+                best = Some((c, f));
+            }
+        }
+    }
+    best.map(|(_, f)| f)
+}
+
 fn rms_of(points: &[[f64; 3]], idx: &[usize], s: &Sphere) -> f64 {
     if idx.is_empty() {
         return 0.0;
@@ -245,6 +399,9 @@ pub fn locate_fruits_with_sight(
             "adaptive_shell must be positive, got {k}"
         )));
     }
+    if let Some(sp) = &params.size_prior {
+        sp.validate()?;
+    }
     let found = match &params.see_through {
         Some(st) => {
             st.validate()?;
@@ -280,31 +437,38 @@ pub fn locate_fruits_with_sight(
                 None => (f.sphere, f.inliers.clone()),
             };
             if let Some(rp) = &params.ray_fit {
+                let prior = params.size_prior.map(|s| s.radius());
+                let with_prior = RayNoiseParams {
+                    radius_prior: prior.or(rp.radius_prior),
+                    ..*rp
+                };
                 let window = inliers_of(
                     points,
                     &pool,
                     &sphere,
                     (3.0 * params.spheres.ransac.threshold).max(0.4 * sphere.radius),
                 );
-                if let Some(fit) = fit_ray_weighted(points, &window, viewpoint, &sphere, rp)
+                let mut sigma1 = None;
+                if let Some(fit) =
+                    fit_ray_weighted(points, &window, viewpoint, &sphere, &with_prior)
                     && params.spheres.ransac.radius_ok(fit.sphere.radius)
                     && fit.inliers.len() > 4
                 {
                     sphere = fit.sphere;
                     inliers = fit.inliers;
+                    sigma1 = Some(fit.sigma_at_1m);
                 }
                 if let Some(sp) = &params.spheroid
-                    && let Some((sh, inl)) =
-                        fit_spheroid_ray_weighted(points, &window, viewpoint, &sphere, rp, sp)
-                    && params.spheres.ransac.radius_ok(sh.a)
-                    && inl.len() > 4
-                    && Sphere::center_distance(
-                        &Sphere {
-                            center: sh.center,
-                            radius: sh.a,
-                        },
+                    && let Some((sh, inl)) = best_spheroid(
+                        points,
+                        &window,
+                        viewpoint,
                         &sphere,
-                    ) < 0.25 * sphere.radius
+                        &with_prior,
+                        sp,
+                        sigma1,
+                        &params.spheres,
+                    )
                 {
                     sphere = Sphere {
                         center: sh.center,
@@ -325,4 +489,35 @@ pub fn locate_fruits_with_sight(
         })
         .collect();
     Ok(fruits)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The Fuji preset is the generator's caliper distribution; the moments of measured
+    /// diameters are their mean and (population) standard deviation; invalid priors are
+    /// rejected, by `validate` and by `locate_fruits`.
+    #[test]
+    fn size_prior_presets_and_validation() {
+        let f = SizePrior::fuji();
+        assert_eq!((f.mean_diameter, f.sd_diameter), (0.0855, 0.0040));
+        assert_eq!(f.radius(), (0.04275, 0.0020));
+        let e = SizePrior::from_distribution(&SizeDistribution::Empirical {
+            source: "test".into(),
+            diameters: vec![0.07, 0.08, 0.09],
+        });
+        assert!((e.mean_diameter - 0.08).abs() < 1e-12);
+        assert!((e.sd_diameter - (2.0f64 / 3.0).sqrt() * 0.01).abs() < 1e-12);
+        for (m, sd) in [(0.08, 0.0), (0.08, -0.01), (0.0, 0.004), (f64::NAN, 0.004)] {
+            assert!(SizePrior::new(m, sd).validate().is_err(), "({m}, {sd})");
+        }
+        let params = LocateParams {
+            size_prior: Some(SizePrior::new(0.08, 0.0)),
+            ..LocateParams::default()
+        };
+        let pts = vec![[0.0, 0.0, 1.0]; 30];
+        let all: Vec<usize> = (0..pts.len()).collect();
+        assert!(locate_fruits(&pts, &[all], [0.0; 3], &params).is_err());
+    }
 }

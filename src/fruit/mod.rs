@@ -21,7 +21,7 @@ pub mod visibility;
 
 pub use evaluate::{AppleMatch, match_spheres};
 pub use locate::{
-    LocateParams, LocatedFruit, cluster_points, color_fruit_points, locate_fruits,
+    LocateParams, LocatedFruit, SizePrior, cluster_points, color_fruit_points, locate_fruits,
     locate_fruits_with_sight,
 };
 pub use multi::{
@@ -33,6 +33,7 @@ pub use ransac::{
 };
 pub use ray_fit::{
     RayFit, RayNoiseParams, Spheroid, SpheroidParams, fit_ray_weighted, fit_spheroid_ray_weighted,
+    spheroid_cost,
 };
 pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
 pub use visibility::{SeeThroughParams, SightIndex, VisibilityParams, visible_fraction};

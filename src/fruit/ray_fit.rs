@@ -469,6 +469,16 @@ pub struct SpheroidParams {
     /// worse (ground-truth apple points of scenes 0–3, 240 apples: mean position error
     /// 4.89 mm against 4.66 mm without).
     pub axis_prior: Option<f64>,
+    /// Also start the fit from the two axes orthogonal to `up` (along the view ray to the
+    /// fruit and across it) and keep the fit of the lowest robust cost
+    /// ([`spheroid_cost`]; another start must be lower by 3, the 95 % point of χ²₂/2), for fruit
+    /// that do not hang straight. Costs two more fits. Default `false`: on the ground-truth
+    /// apple points of orchard scenes 0–3 (240 apples, `cargo run --release --example fruits --
+    /// --scenes 4 --breakdown-scenes 4 --no-model`) it lowered the mean position error on
+    /// noise-free apple points from 3.44 to 2.71 mm, but on the scans themselves only from
+    /// 4.68 to 4.42 mm, and on noisy exact spheres it raised it from 3.51 to 3.77 mm (a round
+    /// view's axis is undefined, so the lowest cost follows the noise): not a steady gain.
+    pub axis_starts: bool,
 }
 
 impl Default for SpheroidParams {
@@ -478,6 +488,7 @@ impl Default for SpheroidParams {
             flatten_bounds: (0.75, 1.0),
             up: [0.0, -1.0, 0.0],
             axis_prior: None,
+            axis_starts: false,
         }
     }
 }
@@ -811,6 +822,61 @@ pub fn fit_spheroid_ray_weighted(
         .then_some((s, inliers))
 }
 
+/// The robust cost of the spheroid `s` on `points[idx]` seen from `viewpoint`, at the noise
+/// scale `sigma_at_1m` (σ̂₁, e.g. [`RayFit::sigma_at_1m`]): Σ ρ(z_i/σ̂) over the points (ρ the
+/// Huber loss of `params`, constant beyond the rejection bounds), plus the flattening prior of
+/// `shape` and the radius prior of `params`, in the same units. Compares fits of one fruit
+/// from different starts (smaller is better). `None` on invalid input.
+pub fn spheroid_cost(
+    points: &[[f64; 3]],
+    idx: &[usize],
+    viewpoint: [f64; 3],
+    s: &Spheroid,
+    sigma_at_1m: f64,
+    params: &RayNoiseParams,
+    shape: &SpheroidParams,
+) -> Option<f64> {
+    if !(sigma_at_1m > 0.0 && sigma_at_1m.is_finite()) || idx.iter().any(|&i| i >= points.len()) {
+        return None;
+    }
+    let (pts, rays) = viewed_points(points, idx, viewpoint)?;
+    let c = [
+        s.center[0] - viewpoint[0],
+        s.center[1] - viewpoint[1],
+        s.center[2] - viewpoint[2],
+    ];
+    let h = params.huber;
+    let rho = |t: f64| {
+        if t <= h {
+            0.5 * t * t
+        } else {
+            h * t - 0.5 * h * h
+        }
+    };
+    let mut cost = 0.0;
+    for (q, (u, range)) in pts.iter().zip(&rays) {
+        let (sd, sl) = noise_at(*range, params);
+        let mut warm = f64::NAN;
+        let (z, _) = spheroid_distance(q, u, sd, sl, c, s.a, s.b, s.axis, &mut warm);
+        let t = z / sigma_at_1m;
+        cost += if kept(t, params) {
+            rho(t.abs())
+        } else {
+            rho(if t > 0.0 {
+                params.reject
+            } else {
+                params.reject_inside
+            })
+        };
+    }
+    let (km, ks) = shape.flatten_prior;
+    cost += 0.5 * ((s.b - km * s.a) / (ks * s.a)).powi(2);
+    if let Some((r0, sr)) = params.radius_prior {
+        cost += 0.5 * ((s.a - r0) / sr).powi(2);
+    }
+    cost.is_finite().then_some(cost)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -855,6 +921,82 @@ mod tests {
             }
         }
         assert!(checked > 5000, "only {checked} warm starts checked");
+    }
+
+    /// `spheroid_cost` is lowest at the spheroid the points lie on: moving its centre 2 mm
+    /// along the ray or across it, or turning its axis by 0.3 rad, raises the cost; and the
+    /// radius prior adds its own term.
+    #[test]
+    fn spheroid_cost_is_lowest_at_the_true_shape() {
+        let truth = Spheroid {
+            center: [0.05, -0.02, 1.4],
+            a: 0.042,
+            b: 0.037,
+            axis: unit([0.1, -1.0, 0.2]).unwrap(),
+        };
+        // The half of the surface facing the sensor at the origin, on a θ × φ grid.
+        let (e1, e2) = perp_basis(truth.axis);
+        let mut pts = Vec::new();
+        for i in 1..30 {
+            let th = std::f64::consts::PI * i as f64 / 30.0;
+            for j in 0..60 {
+                let ph = std::f64::consts::TAU * j as f64 / 60.0;
+                let (s, c) = th.sin_cos();
+                let d = [
+                    truth.a * s * (ph.cos() * e1[0] + ph.sin() * e2[0])
+                        + truth.b * c * truth.axis[0],
+                    truth.a * s * (ph.cos() * e1[1] + ph.sin() * e2[1])
+                        + truth.b * c * truth.axis[1],
+                    truth.a * s * (ph.cos() * e1[2] + ph.sin() * e2[2])
+                        + truth.b * c * truth.axis[2],
+                ];
+                let p = [
+                    truth.center[0] + d[0],
+                    truth.center[1] + d[1],
+                    truth.center[2] + d[2],
+                ];
+                // Outward normal of the implicit surface; keep it if it faces the origin.
+                let (_, g) = spheroid_implicit(&p, truth.center, truth.a, truth.b, truth.axis);
+                if g[0] * p[0] + g[1] * p[1] + g[2] * p[2] < 0.0 {
+                    pts.push(p);
+                }
+            }
+        }
+        assert!(pts.len() > 500);
+        let idx: Vec<usize> = (0..pts.len()).collect();
+        let params = RayNoiseParams::default();
+        let shape = SpheroidParams::default();
+        let sigma = 0.0015;
+        let cost = |s: &Spheroid, p: &RayNoiseParams| {
+            spheroid_cost(&pts, &idx, [0.0; 3], s, sigma, p, &shape).unwrap()
+        };
+        let c0 = cost(&truth, &params);
+        let moved = |dc: [f64; 3]| Spheroid {
+            center: [
+                truth.center[0] + dc[0],
+                truth.center[1] + dc[1],
+                truth.center[2] + dc[2],
+            ],
+            ..truth
+        };
+        let tilted = Spheroid {
+            axis: unit([0.4, -1.0, 0.2]).unwrap(),
+            ..truth
+        };
+        for (name, s) in [
+            ("along the ray", moved([0.0, 0.0, 0.002])),
+            ("across the ray", moved([0.002, 0.0, 0.0])),
+            ("axis turned", tilted),
+        ] {
+            let c = cost(&s, &params);
+            assert!(c > c0 + 1.0, "{name}: cost {c} vs {c0} at the truth");
+        }
+        let with_prior = RayNoiseParams {
+            radius_prior: Some((0.040, 0.001)),
+            ..params
+        };
+        assert!((cost(&truth, &with_prior) - c0 - 2.0).abs() < 1e-9);
+        assert!(spheroid_cost(&pts, &idx, [0.0; 3], &truth, 0.0, &params, &shape).is_none());
     }
 
     /// The analytic parameter gradient of the implicit spheroid matches central differences of
