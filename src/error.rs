@@ -78,6 +78,10 @@ pub enum Error {
     /// Data handed to an algorithm is unusable (mismatched lengths, missing normals, …).
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    /// Registered poses fail a consistency check (e.g. turntable frames whose pairwise poses
+    /// are not equal steps about one axis): a result built on them would be unreliable.
+    #[error("inconsistent poses: {0}")]
+    InconsistentPoses(String),
 }
 
 impl Error {

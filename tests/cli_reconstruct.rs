@@ -127,3 +127,73 @@ fn rgbd_on_a_missing_folder_or_a_broken_json_names_the_file() {
     assert!(err.contains("turntable.json"), "{err}");
     assert!(!dir.path().join("m.ply").exists());
 }
+
+/// Without turntable.json the poses come from the data alone; frames that are not one turn's
+/// equal steps (here a real scan's clouds in a scrambled order: the true steps are 60°, 150°,
+/// …) fail the consistency check, so no mesh is written unless `--force` is given, and the
+/// error names the folder and the evidence.
+#[test]
+fn rgbd_without_turntable_json_refuses_inconsistent_poses_unless_forced() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, out, err) = pomona(
+        &[
+            "synth",
+            "turntable",
+            "--fruit",
+            "apple",
+            "--views",
+            "8",
+            "--step",
+            "45",
+            "--passes",
+            "1",
+            "--seed",
+            "3",
+            "-o",
+            "scan",
+        ],
+        dir.path(),
+    );
+    assert!(ok, "synth failed: {out}\n{err}");
+    std::fs::create_dir_all(dir.path().join("bare/rgbd")).unwrap();
+    // Positions 0, 3, 1, 6, 2, 7, 4, 5: steps of 135°, −90°, 225°, … (not equal).
+    for (new, old) in [0, 3, 1, 6, 2, 7, 4, 5].iter().enumerate() {
+        std::fs::copy(
+            dir.path()
+                .join(format!("scan/rgbd/cloud_{:03}.ply", old * 45)),
+            dir.path().join(format!("bare/rgbd/frame_{new:02}.ply")),
+        )
+        .unwrap();
+    }
+    let args = [
+        "reconstruct",
+        "rgbd",
+        "bare",
+        "-o",
+        "bare.ply",
+        "--depth",
+        "6",
+        "--no-render",
+    ];
+    let (ok, out, err) = pomona(&args, dir.path());
+    println!("{out}{err}");
+    assert!(!ok, "inconsistent poses were accepted:\n{out}");
+    for needle in [
+        "bare",
+        "inconsistent poses",
+        "range",
+        "off the median axis",
+        "--force",
+    ] {
+        assert!(err.contains(needle), "missing `{needle}` in:\n{err}");
+    }
+    assert!(!dir.path().join("bare.ply").exists());
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    let (ok, out, err) = pomona(&forced, dir.path());
+    println!("{out}{err}");
+    assert!(ok, "--force failed: {err}");
+    assert!(out.contains("check FAILED"), "{out}");
+    assert!(err.contains("WARNING (--force)"), "{err}");
+    assert!(dir.path().join("bare.ply").exists());
+}

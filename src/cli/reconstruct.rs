@@ -93,6 +93,10 @@ struct RgbdArgs {
     /// (Poisson alone then closes it, too flat).
     #[arg(long)]
     no_hull: bool,
+    /// Without turntable.json, write the mesh even when the registered poses fail the check
+    /// that they are one turntable's equal steps (a loud warning instead of the refusal).
+    #[arg(long)]
+    force: bool,
 }
 
 /// Runs `pomona reconstruct`.
@@ -251,51 +255,35 @@ fn silhouettes(a: SilArgs) -> anyhow::Result<()> {
     })
 }
 
-/// Without the rig and angles, the pairwise poses come from FPFH-RANSAC and ICP alone and
-/// nothing checks them. Frames of one turntable turn in order are equal rotations about one
-/// axis, so the spread of the pairs' rotation angles and axes is evidence of a failed
-/// registration: printed, and a loud warning on stderr when the angles spread by more than
-/// 2° or an axis leans more than 5° off the median axis.
-fn turntable_consistency(pairs: &[pomona::reconstruct::rgbd::PairReport]) {
-    let rot: Vec<(f64, [f64; 3])> = pairs
-        .iter()
-        .map(|p| {
-            let t = &p.transformation;
-            let angle =
-                pomona::registration::rotation_angle_deg(t, &pomona::registration::IDENTITY);
-            let v = [t[2][1] - t[1][2], t[0][2] - t[2][0], t[1][0] - t[0][1]];
-            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-            (angle, if l > 0.0 { v.map(|x| x / l) } else { [0.0; 3] })
-        })
-        .collect();
-    if rot.len() < 2 {
-        return;
-    }
-    let mut angles: Vec<f64> = rot.iter().map(|r| r.0).collect();
-    angles.sort_by(f64::total_cmp);
-    let median = angles[angles.len() / 2];
-    let (lo, hi) = (angles[0], angles[angles.len() - 1]);
-    // Median axis: the component-wise median, normalised (the axes of a turn agree closely).
-    let mut axis = [0.0; 3];
-    for (a, x) in axis.iter_mut().enumerate() {
-        let mut c: Vec<f64> = rot.iter().map(|r| r.1[a]).collect();
-        c.sort_by(f64::total_cmp);
-        *x = c[c.len() / 2];
-    }
-    let l = (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
-    let worst_tilt = rot
-        .iter()
-        .map(|r| {
-            let d = (0..3).map(|a| r.1[a] * axis[a]).sum::<f64>() / l.max(1e-300);
-            d.clamp(-1.0, 1.0).acos().to_degrees()
-        })
-        .fold(0.0, f64::max);
+/// Prints the angle-free chain's check of one pass (no rig or angles): the evidence, what the
+/// poses come from, and a loud warning on stderr when the check failed (only reached with
+/// `--force`; without it the library refuses such poses).
+fn print_turn_check(c: &pomona::reconstruct::rgbd::TurnCheck) {
+    let k = &c.consistency;
     println!(
-        "pairwise rotations (no turntable angles): median {median:.2}°, range {lo:.2}°..{hi:.2}°, worst axis {worst_tilt:.1}° off the median axis"
+        "pass {} without turntable angles: pairwise {}, {k}; turn step {:.3}° about the axis found{}; check {}; poses from {}",
+        c.pass + 1,
+        if c.colored_icp {
+            "FPFH-RANSAC + ICP + coloured ICP"
+        } else {
+            "FPFH-RANSAC + ICP"
+        },
+        k.step_deg,
+        if c.full_turn {
+            " (a full turn, loop closed)"
+        } else {
+            ""
+        },
+        if k.passed { "passed" } else { "FAILED" },
+        if c.axis_from_data {
+            "the axis-constrained registration seeded by that axis and step"
+        } else {
+            "the free pairwise chain"
+        }
     );
-    if hi - lo > 2.0 || worst_tilt > 5.0 {
+    if !k.passed {
         eprintln!(
-            "WARNING: the pairwise registrations are not one turntable's equal steps (angles {lo:.2}°..{hi:.2}°, an axis {worst_tilt:.1}° off); the poses, and so the mesh, are unreliable. Give turntable.json (rig and angles) for the turntable-constrained path."
+            "WARNING (--force): the pairwise registrations are not one turntable's equal steps ({k}); the poses, and so the mesh, are unreliable. Give turntable.json (rig and angles) for the turntable-constrained path."
         );
     }
 }
@@ -309,6 +297,10 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
         voxel: a.voxel,
         seed: a.seed,
         hull: (!a.no_hull).then(pomona::reconstruct::rgbd::HullFill::default),
+        angle_free: pomona::reconstruct::rgbd::AngleFreeParams {
+            require_consistent: !a.force,
+            ..Default::default()
+        },
         poisson: pomona::reconstruct::PoissonParams {
             depth: a.depth,
             ..Default::default()
@@ -326,7 +318,14 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
         &params,
         &mut |stage| bar.set_message(format!("reconstruct rgbd: {stage}")),
     )
-    .with_context(|| format!("reconstructing from {}", a.dir.display()))?;
+    .map_err(|e| {
+        let hint = if matches!(e, pomona::Error::InconsistentPoses(_)) {
+            " (--force writes the mesh anyway)"
+        } else {
+            ""
+        };
+        anyhow::Error::new(e).context(format!("reconstructing from {}{hint}", a.dir.display()))
+    })?;
     bar.finish_and_clear();
     let ransac = rec.pairs.iter().filter(|p| p.used_ransac).count();
     let worst = rec
@@ -361,8 +360,8 @@ fn rgbd(a: RgbdArgs) -> anyhow::Result<()> {
             .map(|(r, t)| format!(", loop error {r:.3}° / {:.2} mm spread", t * 1e3))
             .unwrap_or_default()
     );
-    if scan.world_to_camera.is_none() {
-        turntable_consistency(&rec.pairs);
+    for c in &rec.turn_checks {
+        print_turn_check(c);
     }
     for ip in &rec.inter_pass {
         let t = &ip.transformation;

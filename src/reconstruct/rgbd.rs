@@ -20,6 +20,12 @@
 //!    then at 0.4v; if the fitness at 3v is below `min_fitness` (or there is no prior), FPFH-RANSAC (Hybrid(5v, 100),
 //!    mutual matching, EdgeLength 0.9 and Distance 1.5v) followed by the same two ICPs, and the
 //!    candidate with the higher fitness at 3v wins (ties: lower rmse).
+//!    **Without the rig or the angles** ([`AngleFreeParams`]): after the free pairs
+//!    (optionally refined by coloured ICP, off by default as it does not recover the turn
+//!    yet), the pairs are judged as one turntable's equal steps
+//!    ([`crate::registration::turn_consistency`]); poses that fail are refused
+//!    ([`Error::InconsistentPoses`]) unless `require_consistent` is off, and poses that pass
+//!    are re-registered about the axis and step found, as [`PoseMode::Axis`].
 //! 4. **Chain and loop closure** ([`PoseMode::Free`]): poses P_k = P_{k−1}·T_{k−1←k}. When the
 //!    frames close a full turn, the closing pair (0 → last) gives the loop error E = P_last·T_{last←0}, which should be
 //!    the identity; its rotation (axis-angle) and translation are removed in equal fractions
@@ -246,8 +252,82 @@ pub struct RgbdParams {
     pub hull: Option<HullFill>,
     /// Registration of every further pass (the fruit flipped) onto the first.
     pub inter_pass: InterPassParams,
+    /// The angle-free chain (no rig or no angles): coloured ICP, the turn from the data, and
+    /// the consistency check.
+    pub angle_free: AngleFreeParams,
     /// Poisson parameters.
     pub poisson: PoissonParams,
+}
+
+/// The chain without the rig or the angles (a bare folder of clouds in turntable order;
+/// [`PoseMode::Free`] is then the only mode). After FPFH-RANSAC and point-to-plane ICP per
+/// consecutive pair, each pair can be refined by coloured ICP
+/// ([`crate::registration::registration_colored_icp`]) coarse to fine at `colored_levels`
+/// correspondence distances (multiples of v; gradients within twice that, at most 30
+/// neighbours), when every frame has colours: a fruit is nearly a surface of revolution and
+/// the geometric fit slides to near-identity, the skin's colour should pin the turn.
+/// **Off by default: it does not recover the turn yet.** Measured on the parametric apple
+/// (seed 1, 36 frames, true step 10°; tests/rgbd_angle_free.rs `diagnose_angle_free`): per
+/// pair, errors against the true pair rotation of 1–22° (red chromaticity) and 9–21°
+/// (intensity: the lamp fixed beside the camera shades the fruit, and that shading does not
+/// turn with it); the joint transform of all pairs lands 7.5° from the truth at λ = 0.968,
+/// 2.6° at λ = 0.99, 62° at λ = 0.5. The pairs are then judged as one turntable's equal steps
+/// ([`crate::registration::turn_consistency`]); when they pass, the axis and the step they
+/// give seed the axis-constrained registration of [`PoseMode::Axis`] (as if `turntable.json`
+/// gave that rig and equal angles; a full turn when n steps are within half a step of 360°,
+/// and the step is then 360°/n). When they fail, the reconstruction returns
+/// [`Error::InconsistentPoses`] with the evidence, unless `require_consistent` is off (then the
+/// free chain's poses are used and the report says the check failed).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AngleFreeParams {
+    /// Refine every pair by coloured ICP (needs colours on every frame).
+    pub colored_icp: bool,
+    /// The per-point scalar coloured ICP matches.
+    pub signal: ColorSignal,
+    /// First one transform shared by all consecutive pairs (coloured ICP on their pooled
+    /// normal equations, every level, from the identity); each pair is then refined alone at
+    /// the finest level from it. Off: each pair runs every level alone from its FPFH-RANSAC +
+    /// ICP result.
+    pub joint: bool,
+    /// Coloured ICP levels: (max_corr in multiples of v, iterations), coarse to fine.
+    pub colored_levels: Vec<(f64, usize)>,
+    /// Weight of the geometric term of coloured ICP (Open3D: 0.968).
+    pub lambda_geometric: f64,
+    /// Tolerances of the consistency check.
+    pub tolerance: crate::registration::TurnTolerance,
+    /// Refuse poses that fail the check ([`Error::InconsistentPoses`]).
+    pub require_consistent: bool,
+    /// Re-register with the axis-constrained path seeded by the axis and step from the data.
+    pub axis_from_data: bool,
+}
+
+/// The per-point scalar of coloured ICP in the angle-free chain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColorSignal {
+    /// (r + g + b)/3, as Open3D. Carries the shading of a lamp fixed beside the camera,
+    /// which does not turn with the fruit and pulls the fit toward the identity.
+    Intensity,
+    /// r/(r + g + b): Lambert shading scales the three channels alike and cancels, while the
+    /// skin's blush (red over yellow or green) remains.
+    RedChromaticity,
+}
+
+impl Default for AngleFreeParams {
+    /// Coloured ICP off (see the type's documentation); when on: red chromaticity, the joint
+    /// transform first, levels 4v (50 iterations), 2v (30), v (14), λ = 0.968. The default
+    /// tolerance, refusal on, the axis from the data on.
+    fn default() -> Self {
+        AngleFreeParams {
+            colored_icp: false,
+            signal: ColorSignal::RedChromaticity,
+            joint: true,
+            colored_levels: vec![(4.0, 50), (2.0, 30), (1.0, 14)],
+            lambda_geometric: crate::registration::colored_icp::DEFAULT_LAMBDA_GEOMETRIC,
+            tolerance: crate::registration::TurnTolerance::default(),
+            require_consistent: true,
+            axis_from_data: true,
+        }
+    }
 }
 
 /// How a further pass of the same fruit (turned upside down by hand, at an unknown placement)
@@ -342,6 +422,7 @@ impl Default for RgbdParams {
             largest_component: true,
             hull: Some(HullFill::default()),
             inter_pass: InterPassParams::default(),
+            angle_free: AngleFreeParams::default(),
             poisson: PoissonParams::default(),
         }
     }
@@ -390,9 +471,31 @@ pub struct RgbdReconstruction {
     pub inter_pass: Vec<InterPassReport>,
     /// Frames per pass, in order (`poses` runs through the passes in this order).
     pub pass_frames: Vec<usize>,
+    /// Per pass registered without the rig or the angles ([`AngleFreeParams`]): the check of
+    /// its pairwise poses (after coloured ICP) as one turntable's equal steps, and whether
+    /// the axis-constrained re-registration from that turn ran.
+    pub turn_checks: Vec<TurnCheck>,
     /// Seconds spent per stage: frames, registration (with the inter-pass registration),
     /// merge, hull fill, Poisson.
     pub timings: [f64; 5],
+}
+
+/// The consistency check of one pass registered without the rig or the angles
+/// ([`AngleFreeParams`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TurnCheck {
+    /// The pass (0 = the first).
+    pub pass: usize,
+    /// Whether coloured ICP refined the pairs (every frame had colours).
+    pub colored_icp: bool,
+    /// The transform shared by all consecutive pairs ([`AngleFreeParams::joint`]), when it ran.
+    pub joint: Option<Transform>,
+    /// The evidence on the free pairwise poses (after coloured ICP when it ran).
+    pub consistency: crate::registration::TurnConsistency,
+    /// Whether the poses come from the axis-constrained registration seeded by the turn found.
+    pub axis_from_data: bool,
+    /// Whether the frames were taken as a full turn (loop closed).
+    pub full_turn: bool,
 }
 
 /// What the hull fill did.
@@ -482,6 +585,8 @@ struct Prepared {
     positions: Vec<[f64; 3]>,
     normals: Vec<[f64; 3]>,
     index: NeighborIndex,
+    /// Intensities of the voxel-averaged colours, when the frame has colours.
+    intensity: Option<Vec<f64>>,
 }
 
 fn finite_cloud(cloud: &PointCloud, k: usize) -> Result<PointCloud> {
@@ -501,8 +606,7 @@ fn finite_cloud(cloud: &PointCloud, k: usize) -> Result<PointCloud> {
 }
 
 fn prepare(frame: &RgbdFrame, k: usize, p: &RgbdParams) -> Result<Prepared> {
-    let mut c = finite_cloud(&frame.cloud, k)?;
-    c.colors = None;
+    let c = finite_cloud(&frame.cloud, k)?;
     let down = voxel_grid(&c, &VoxelGrid::new(p.voxel))?;
     if down.len() < 10 {
         return Err(Error::InvalidInput(format!(
@@ -526,6 +630,16 @@ fn prepare(frame: &RgbdFrame, k: usize, p: &RgbdParams) -> Result<Prepared> {
     )?
     .normals;
     Ok(Prepared {
+        intensity: down.colors.as_deref().map(|c| match p.angle_free.signal {
+            ColorSignal::Intensity => crate::registration::intensities(c),
+            ColorSignal::RedChromaticity => c
+                .iter()
+                .map(|x| {
+                    let s = x[0] + x[1] + x[2];
+                    if s > 1e-6 { x[0] / s } else { 1.0 / 3.0 }
+                })
+                .collect(),
+        }),
         positions: down.positions,
         normals,
         index,
@@ -824,6 +938,16 @@ pub fn reconstruct_rgbd_passes(
     let t_reg = t1.elapsed().as_secs_f64();
     let all_frames: Vec<&RgbdFrame> = passes.iter().flat_map(|f| f.iter()).collect();
     let pass_frames: Vec<usize> = passes.iter().map(|f| f.len()).collect();
+    let turn_checks: Vec<TurnCheck> = regs
+        .iter_mut()
+        .enumerate()
+        .filter_map(|(q, r)| {
+            r.turn_check.take().map(|mut c| {
+                c.pass = q;
+                c
+            })
+        })
+        .collect();
     let mut reg = regs.remove(0);
     for r in regs {
         reg.poses.extend(r.poses);
@@ -831,8 +955,167 @@ pub fn reconstruct_rgbd_passes(
     }
     let mut rec = finish(&all_frames, reg, p, progress, [t_frames, t_reg])?;
     rec.inter_pass = inter_pass;
+    rec.turn_checks = turn_checks;
     rec.pass_frames = pass_frames;
     Ok(rec)
+}
+
+/// [`AngleFreeParams`]: refines every pair's transform by coloured ICP, coarse to fine, from
+/// its current value; the report gets the last level's fitness and rmse. The intensity
+/// gradients of each target frame are computed once per level.
+fn colored_refine(
+    prepared: &[Prepared],
+    pairs: &mut [PairReport],
+    p: &RgbdParams,
+) -> Result<Option<Transform>> {
+    use crate::registration::{
+        ColoredIcpParams, ColoredTarget, IcpCriteria, color_gradients, registration_colored_icp,
+    };
+    use std::sync::{Arc, OnceLock};
+    let levels = &p.angle_free.colored_levels;
+    let v = p.voxel;
+    type Gradients = OnceLock<Arc<Vec<[f64; 3]>>>;
+    let cache: Vec<Vec<Gradients>> = (0..prepared.len())
+        .map(|_| (0..levels.len()).map(|_| OnceLock::new()).collect())
+        .collect();
+    let gradients = |k: usize, l: usize| -> Result<Arc<Vec<[f64; 3]>>> {
+        if let Some(g) = cache[k][l].get() {
+            return Ok(g.clone());
+        }
+        let f = &prepared[k];
+        let g = Arc::new(color_gradients(
+            &f.positions,
+            &f.normals,
+            f.intensity.as_deref().unwrap_or(&[]),
+            &f.index,
+            Search::Hybrid {
+                radius: 2.0 * levels[l].0 * v,
+                max_nn: 30,
+            },
+        )?);
+        Ok(cache[k][l].get_or_init(|| g).clone())
+    };
+    let params_at = |l: usize, init: Transform| ColoredIcpParams {
+        max_correspondence_distance: levels[l].0 * v,
+        init,
+        lambda_geometric: p.angle_free.lambda_geometric,
+        criteria: IcpCriteria {
+            max_iteration: levels[l].1,
+            ..Default::default()
+        },
+    };
+    let mut joint = None;
+    if p.angle_free.joint {
+        // One transform for every consecutive pair (equal turntable steps), from the identity.
+        let mut t = IDENTITY;
+        for l in 0..levels.len() {
+            let grads: Vec<Arc<Vec<[f64; 3]>>> = (0..pairs.len())
+                .into_par_iter()
+                .map(|i| gradients(pairs[i].target, l))
+                .collect::<Result<_>>()?;
+            let problems: Vec<crate::registration::ColoredPair> = pairs
+                .iter()
+                .zip(&grads)
+                .map(|(r, g)| {
+                    let (src, tgt) = (&prepared[r.source], &prepared[r.target]);
+                    crate::registration::ColoredPair {
+                        source: &src.positions,
+                        source_intensity: src.intensity.as_deref().unwrap_or(&[]),
+                        target: ColoredTarget {
+                            positions: &tgt.positions,
+                            normals: &tgt.normals,
+                            intensity: tgt.intensity.as_deref().unwrap_or(&[]),
+                            gradients: g,
+                            index: &tgt.index,
+                        },
+                    }
+                })
+                .collect();
+            t = crate::registration::registration_colored_icp_joint(&problems, &params_at(l, t))?
+                .transformation;
+        }
+        joint = Some(t);
+    }
+    pairs.par_iter_mut().try_for_each(|r| -> Result<()> {
+        let (src, tgt) = (&prepared[r.source], &prepared[r.target]);
+        let mut t = joint.unwrap_or(r.transformation);
+        let mut last = None;
+        let first = if joint.is_some() { levels.len() - 1 } else { 0 };
+        for l in first..levels.len() {
+            let g = gradients(r.target, l)?;
+            let target = ColoredTarget {
+                positions: &tgt.positions,
+                normals: &tgt.normals,
+                intensity: tgt.intensity.as_deref().unwrap_or(&[]),
+                gradients: &g,
+                index: &tgt.index,
+            };
+            let res = registration_colored_icp(
+                &src.positions,
+                src.intensity.as_deref().unwrap_or(&[]),
+                &target,
+                &params_at(l, t),
+            )?;
+            t = res.transformation;
+            last = Some(res);
+        }
+        if let Some(res) = last {
+            r.transformation = res.transformation;
+            r.fitness = res.fitness;
+            r.inlier_rmse = res.inlier_rmse;
+        }
+        Ok(())
+    })?;
+    Ok(joint)
+}
+
+/// A rig and turntable angles equivalent to a turn found in the data: W maps the world z axis
+/// through the origin onto `axis` (camera frame), and θ_k = k·|step| with the step about the
+/// axis negative (as [`crate::registration::turn_consistency`] orients it), so that
+/// [`turntable_prior`] reproduces the measured pair transform. When n steps are within half a
+/// step of 360°, the frames are taken as a full turn and the step is 360°/n. Returns
+/// (W, θ, full turn).
+fn rig_from_turn(
+    axis: &crate::registration::Axis,
+    step_deg: f64,
+    n: usize,
+) -> (Transform, Vec<f64>, bool) {
+    let d = axis.direction;
+    let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    let u = d.map(|x| x / l);
+    // Any unit vector not parallel to u, then Gram–Schmidt.
+    let pick = if u[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
+    let dot = pick[0] * u[0] + pick[1] * u[1] + pick[2] * u[2];
+    let e0 = [
+        pick[0] - dot * u[0],
+        pick[1] - dot * u[1],
+        pick[2] - dot * u[2],
+    ];
+    let l0 = (e0[0] * e0[0] + e0[1] * e0[1] + e0[2] * e0[2]).sqrt();
+    let e0 = e0.map(|x| x / l0);
+    let e1 = [
+        u[1] * e0[2] - u[2] * e0[1],
+        u[2] * e0[0] - u[0] * e0[2],
+        u[0] * e0[1] - u[1] * e0[0],
+    ];
+    let mut w = IDENTITY;
+    for i in 0..3 {
+        w[i][0] = e0[i];
+        w[i][1] = e1[i];
+        w[i][2] = u[i];
+        w[i][3] = axis.point[i];
+    }
+    let mut step = step_deg.abs();
+    let full = (n as f64 * step - 360.0).abs() < 0.5 * step;
+    if full {
+        step = 360.0 / n as f64;
+    }
+    let theta = (0..n).map(|k| k as f64 * step).collect();
+    (w, theta, full)
 }
 
 /// One pass's poses (steps 2–4 of the module documentation), camera → the pass's output frame.
@@ -858,6 +1141,7 @@ fn register_pass(
                 pairs: Vec::new(),
                 loop_error: None,
                 object_frame: true,
+                turn_check: None,
             })
         } else {
             axis_poses(prepared, w, theta, closing, p)
@@ -886,6 +1170,53 @@ fn register_pass(
             register_pair(prepared, &feats, (s, t), prior, p)
         })
         .collect::<Result<_>>()?;
+    let mut pairs = pairs;
+    let mut turn_check = None;
+    if world_to_camera.is_none() || known.is_none() {
+        let af = &p.angle_free;
+        let colored = af.colored_icp && prepared.iter().all(|f| f.intensity.is_some());
+        let joint = if colored {
+            colored_refine(prepared, &mut pairs, p)?
+        } else {
+            None
+        };
+        let rel: Vec<Transform> = pairs.iter().map(|r| r.transformation).collect();
+        let consistency = crate::registration::turn_consistency(&rel, &af.tolerance);
+        let mut check = TurnCheck {
+            pass: 0,
+            colored_icp: colored,
+            joint,
+            consistency,
+            axis_from_data: false,
+            full_turn: false,
+        };
+        if !check.consistency.passed && af.require_consistent {
+            return Err(Error::InconsistentPoses(format!(
+                "the pairwise registrations of {n} frames (FPFH-RANSAC + point-to-plane ICP{}) are not one turntable's equal steps: {}. The poses, and so the mesh, would be unreliable; give turntable.json (rig and angles) for the turntable-constrained path",
+                match (colored, af.colored_icp) {
+                    (true, _) => " + coloured ICP",
+                    (false, true) => "; no colours, so no coloured ICP",
+                    (false, false) => "",
+                },
+                check.consistency
+            )));
+        }
+        if let (true, true, Some(axis)) = (
+            check.consistency.passed,
+            af.axis_from_data,
+            check.consistency.axis,
+        ) {
+            let (w, theta, full) = rig_from_turn(&axis, check.consistency.step_deg, n);
+            let closing = p.loop_closure && full;
+            let mut reg = axis_poses(prepared, &w, &theta, closing, p)?;
+            reg.object_frame = false;
+            check.axis_from_data = true;
+            check.full_turn = closing;
+            reg.turn_check = Some(check);
+            return Ok(reg);
+        }
+        turn_check = Some(check);
+    }
     // Chain: P_k maps camera k into camera 0.
     let mut chain = vec![IDENTITY; n];
     for k in 1..n {
@@ -921,6 +1252,7 @@ fn register_pass(
         pairs,
         loop_error,
         object_frame,
+        turn_check,
     })
 }
 
@@ -964,6 +1296,7 @@ fn pass_cloud(
         normals: agree_with_views(&est.normals, &views),
         positions: down.positions,
         index,
+        intensity: None,
     })
 }
 
@@ -1156,6 +1489,7 @@ fn register_passes(
             normals: down.normals.unwrap_or_default(),
             positions: down.positions,
             index,
+            intensity: None,
         })
     };
     let (cs, ct) = (coarse(src)?, coarse(tgt)?);
@@ -1252,6 +1586,8 @@ struct Registered {
     pairs: Vec<PairReport>,
     loop_error: Option<(f64, f64)>,
     object_frame: bool,
+    /// The angle-free chain's check (pass index 0 until the caller sets it).
+    turn_check: Option<TurnCheck>,
 }
 
 /// Merge and Poisson (steps 5 and 6).
@@ -1310,6 +1646,7 @@ fn finish(
         object_frame: reg.object_frame,
         inter_pass: Vec::new(),
         pass_frames: vec![frames.len()],
+        turn_checks: Vec::new(),
         timings: [t_frames, t_reg, t_merge, t_hull, t_poisson],
     })
 }
@@ -1671,6 +2008,7 @@ fn axis_poses(
         pairs: measured.into_iter().map(|(r, _)| r).collect(),
         loop_error,
         object_frame: true,
+        turn_check: None,
     })
 }
 

@@ -8,19 +8,29 @@
 //! - [`ransac`]: `registration_ransac_based_on_feature_matching` with the edge-length, distance
 //!   and normal checkers, seeded (ChaCha8) and deterministic although parallel;
 //! - [`refine`]: ICP restarts around the result, keeping the best fixpoint (Open3D's rule);
-//! - [`axis_icp`]: point-to-plane ICP over the one angle about a known (turntable) axis.
+//! - [`axis_icp`]: point-to-plane ICP over the one angle about a known (turntable) axis;
+//! - [`colored_icp`]: Open3D `registration_colored_icp` (point-to-plane plus a photometric
+//!   term on the intensity gradients), which sees a turn the geometry of a fruit cannot;
+//! - [`turn`]: the turntable axis and step from registered pairs, and the check that the pairs
+//!   are one turn's equal steps.
 //!
 //! Transforms are row-major 4×4 matrices ([`Transform`]) mapping source coordinates into the
 //! target frame.
 
 pub mod axis_icp;
+pub mod colored_icp;
 pub mod correspondence;
 pub mod evaluate;
 pub mod icp;
 pub mod ransac;
 pub mod refine;
+pub mod turn;
 
 pub use axis_icp::{Axis, AxisIcpParams, AxisIcpResult, axis_icp};
+pub use colored_icp::{
+    ColoredIcpParams, ColoredPair, ColoredTarget, color_gradients, intensities,
+    registration_colored_icp, registration_colored_icp_joint,
+};
 pub use correspondence::{CorrespondenceParams, correspondences_from_features};
 pub use evaluate::evaluate_registration;
 pub use icp::{IcpCriteria, IcpEstimation, IcpParams, registration_icp};
@@ -29,6 +39,7 @@ pub use ransac::{
     registration_ransac_based_on_correspondence, registration_ransac_based_on_feature_matching,
 };
 pub use refine::{RefineParams, refine_icp};
+pub use turn::{TurnConsistency, TurnTolerance, turn_consistency};
 
 /// A rigid transform as a row-major homogeneous 4×4 matrix (last row 0 0 0 1).
 pub type Transform = [[f64; 4]; 4];
