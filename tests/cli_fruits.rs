@@ -122,6 +122,69 @@ fn fruits_model_recall_pass_adds_found_apples() {
     }
 }
 
+/// The scan's own size prior (on by default) fits the apples of a tree closer to their true
+/// radius than without it (`--no-scan-prior`), on a view the recall rules were not tuned on.
+#[test]
+fn fruits_model_scan_size_prior_lowers_the_radius_error() {
+    let Some(model) = common::default_model() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let p = OrchardParams::from_seed(3001);
+    let scene = generate(&p).unwrap();
+    let scan = dir.path().join("scan.ply");
+    pomona::io::write_cloud(&scan, &scene.cloud).unwrap();
+    let with = dir.path().join("with.json");
+    let without = dir.path().join("without.json");
+    assert!(fruits_model(&scan, &model, &with, &[]).status.success());
+    assert!(
+        fruits_model(&scan, &model, &without, &["--no-scan-prior"])
+            .status
+            .success()
+    );
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let truth: Vec<Sphere> = scene
+        .truth
+        .apples
+        .iter()
+        .filter(|t| t.points_kept >= 30 && t.visible_fraction >= 0.1)
+        .map(|t| Sphere {
+            center: t.centre,
+            radius: t.radius,
+        })
+        .collect();
+    let errors = |s: &[Sphere]| -> (usize, f64) {
+        let m: Vec<f64> = match_spheres(s, &truth)
+            .0
+            .iter()
+            .filter(|m| m.fruit.is_some())
+            .map(|m| m.radius_error.abs())
+            .collect();
+        (m.len(), m.iter().sum::<f64>() / m.len().max(1) as f64)
+    };
+    let ((nw, ew), (nwo, ewo)) = (
+        errors(&centres(&read(&with))),
+        errors(&centres(&read(&without))),
+    );
+    eprintln!(
+        "mean |radius error|: {:.2} mm on {nwo} apples without the scan prior, {:.2} mm on {nw} with it",
+        ewo * 1e3,
+        ew * 1e3
+    );
+    assert!(
+        nw >= 10 && nwo >= 10,
+        "too few apples matched ({nw}, {nwo})"
+    );
+    assert!(
+        ew < 0.9 * ewo,
+        "the scan prior did not lower the radius error ({:.2} -> {:.2} mm)",
+        ewo * 1e3,
+        ew * 1e3
+    );
+}
+
 /// Every real cloud of ../shared/data/real that the readers accept: `pomona fruits` with the
 /// default model (recall pass on) finishes and writes its JSON, whatever the cloud holds.
 #[test]

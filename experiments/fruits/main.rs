@@ -142,6 +142,9 @@ struct Args {
     /// Leave the model path's size-consistency step out (`--no-size`; with it the recall
     /// pass's small-apple step, which needs the scan's typical radius), to measure what they add.
     no_size: bool,
+    /// Leave the model path's scan size prior out (`--no-scan-prior`: the second fit with the
+    /// scan's own typical radius as a prior), to measure what it adds.
+    no_scan_prior: bool,
     /// The size prior of the extra fitting-floor table and breakdown rows (`--size-prior
     /// MEAN_DIAM,SD_DIAM` in metres, or `fuji`, the default: the generator's own distribution).
     size_prior: pomona::fruit::SizePrior,
@@ -158,6 +161,7 @@ fn parse_args() -> Result<Args> {
         diagnose: false,
         no_recall: false,
         no_size: false,
+        no_scan_prior: false,
         size_prior: pomona::fruit::SizePrior::fuji(),
     };
     let mut it = std::env::args().skip(1);
@@ -174,9 +178,10 @@ fn parse_args() -> Result<Args> {
             "--diagnose" => a.diagnose = true,
             "--no-recall" => a.no_recall = true,
             "--no-size" => a.no_size = true,
+            "--no-scan-prior" => a.no_scan_prior = true,
             "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-size --size-prior MEAN,SD|fuji)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-size --no-scan-prior --size-prior MEAN,SD|fuji)"
             ),
         }
     }
@@ -239,6 +244,7 @@ fn model_method(
     params: &LocateParams,
     recall: bool,
     size: bool,
+    scan_prior: bool,
 ) -> Result<(Found, pomona::pipeline::fruits::FruitScene)> {
     let mut opts = FruitOptions {
         method: FruitMethod::Model,
@@ -250,6 +256,9 @@ fn model_method(
     }
     if !size {
         opts.size = None;
+    }
+    if !scan_prior {
+        opts.scan_prior = None;
     }
     let fs = find_fruits(&scene.cloud, Some(model), &opts)?;
     let secs = |name: &str| -> f64 {
@@ -263,7 +272,7 @@ fn model_method(
         spheres: fs.located.iter().map(|f| f.sphere).collect(),
         visible: fs.fruits.iter().map(|f| f.visible_fraction).collect(),
         blocked: fs.fruits.iter().map(|f| f.blocked).collect(),
-        stage_ms: (secs("spheres") + secs("recall") + secs("size")) * 1e3,
+        stage_ms: (secs("spheres") + secs("scan size prior") + secs("recall") + secs("size")) * 1e3,
         predict_ms: Some(secs("fruit points") * 1e3),
     };
     Ok((found, fs))
@@ -1006,7 +1015,14 @@ fn main() -> Result<()> {
         let found = color_method(&scene, &params)?;
         let by_model = match &model {
             Some(m) => {
-                let (f, fs) = model_method(&scene, m, &params, !args.no_recall, !args.no_size)?;
+                let (f, fs) = model_method(
+                    &scene,
+                    m,
+                    &params,
+                    !args.no_recall,
+                    !args.no_size,
+                    !args.no_scan_prior,
+                )?;
                 if args.diagnose {
                     let mut d = Diagnosis::default();
                     d.add(&scene, &f, &fs, m, args.min_points);

@@ -1,9 +1,11 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
-//! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD]`: the
+//! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]`: the
 //! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
 //! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
 //! classifier missed (the recall pass of `pipeline::fruit_points`). `--size-prior` adds the
-//! cultivar's caliper distribution as a prior on each fruit's radius (`LocateParams::size_prior`).
+//! cultivar's caliper distribution as a prior on each fruit's radius (`LocateParams::size_prior`);
+//! without it, a scan with enough well-seen fruits is fitted again with their median radius as
+//! the prior (`FruitOptions::scan_prior`; `--no-scan-prior` turns it off).
 //! Lengths in the JSON/CSV are metres, in the scan's own frame. The optional mesh holds one
 //! sphere per fruit in the scan's own units, so it overlays the scan in a viewer (red: visible,
 //! orange: blocked).
@@ -61,6 +63,10 @@ pub struct Args {
     /// every radius towards its mean.
     #[arg(long, value_parser = parse_size_prior)]
     pub size_prior: Option<pomona::fruit::SizePrior>,
+    /// Leave out the scan's own size prior (the second fit with the median radius of the
+    /// scan's well-seen fruits as a prior on the others; used when no `--size-prior` is given).
+    #[arg(long)]
+    pub no_scan_prior: bool,
 }
 
 /// `fuji` or `MEAN_DIAM,SD_DIAM` (metres, both positive).
@@ -214,6 +220,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     opts.locate.spheres.ransac.seed = args.seed;
     opts.locate.size_prior = args.size_prior;
+    if args.no_scan_prior {
+        opts.scan_prior = None;
+    }
     if args.no_recall {
         opts.recall = None;
     }

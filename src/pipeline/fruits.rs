@@ -22,6 +22,16 @@
 //! → 11.6 % of the spheres; their settings were chosen on scenes 0–3 of seeds 0 and 1000
 //! (scenes 0–3: 166 → 172 found; scenes 4–7, held out: 179 → 182).
 //!
+//! With a typical radius and no cultivar prior given, the first pass is fitted again with the
+//! **scan's own size prior** ([`FruitOptions::scan_prior`]): a Gaussian prior on each radius of
+//! mean the typical radius and standard deviation 5 % of it (about a cultivar's caliper spread;
+//! Fuji: 4.0 / 85.5 mm). On a partial view the centre depth and the radius are nearly one
+//! unknown (c_z + r ≈ the front surface), so a prior on the radius also steadies the centre.
+//! The 5 % was not tuned. First 4 scenes of the fruits experiment, with and without
+//! `--no-scan-prior`: front-lit radius error 2.21 → 1.35 mm, position 4.56 → 3.99 mm,
+//! 172 → 174 of 185 apples found; seed 1000's first 4 scenes: radius 2.52 → 1.40 mm, position
+//! 4.79 → 4.23 mm front-lit, 151 → 149 of 160 found.
+//!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
 //! grid would throw most of that away and average the noise across the surface.
@@ -43,7 +53,7 @@ use crate::class::Class;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::fruit::{
-    LocateParams, LocatedFruit, SightIndex, cluster_points, color_fruit_points,
+    LocateParams, LocatedFruit, SightIndex, SizePrior, cluster_points, color_fruit_points,
     locate_fruits_with_sight,
 };
 use crate::search::NeighborIndex;
@@ -91,6 +101,12 @@ pub struct FruitOptions {
     /// `Some(default)`. The typical radius also sets the radius bounds of the recall pass's
     /// small-apple step ([`super::fruit_points::SmallParams`]).
     pub size: Option<SizeParams>,
+    /// The scan's own size prior: when the scan has a typical radius ([`typical_radius`]) and
+    /// `locate.size_prior` is `None`, the first pass is fitted again with a Gaussian prior on
+    /// the radius of mean the typical radius and this relative standard deviation of the
+    /// diameter (the fruits of one tree are of similar size). It needs no cultivar, unlike
+    /// [`crate::fruit::SizePrior::fuji`]. `None` leaves it out.
+    pub scan_prior: Option<f64>,
 }
 
 impl Default for FruitOptions {
@@ -102,6 +118,7 @@ impl Default for FruitOptions {
             color: ColorThresholdParams::default(),
             recall: Some(RecallParams::default()),
             size: Some(SizeParams::default()),
+            scan_prior: Some(0.05),
         }
     }
 }
@@ -244,6 +261,29 @@ pub fn find_fruits(
     // The size step runs on the first pass's fruits, before the recall pass: the recall pass
     // then sees the corrected spheres, and its small-apple step uses the typical radius.
     let typical = opts.size.and_then(|sp| typical_radius(&located, &sp));
+    let scan_locate = match (opts.scan_prior, typical) {
+        (Some(rel), Some(t)) if opts.locate.size_prior.is_none() => {
+            let locate = LocateParams {
+                size_prior: Some(SizePrior::new(2.0 * t, rel * 2.0 * t)),
+                ..opts.locate
+            };
+            let tp = Instant::now();
+            located = locate_fruits_with_sight(
+                &metric.positions,
+                &clusters,
+                viewpoint,
+                &locate,
+                sight.as_ref(),
+            )?;
+            timings.push(StageTiming {
+                stage: "scan size prior".into(),
+                seconds: tp.elapsed().as_secs_f64(),
+            });
+            Some(locate)
+        }
+        _ => None,
+    };
+    let locate_params = scan_locate.as_ref().unwrap_or(&opts.locate);
     let recall_on =
         matches!((&prediction, &opts.recall), (Some(_), Some(_))) && metric.colors.is_some();
     let index = if recall_on || typical.is_some() {
@@ -262,7 +302,7 @@ pub fn find_fruits(
             &mut located,
             &fruit_rows,
             t,
-            &opts.locate,
+            locate_params,
             sp,
         )?);
         timings.push(StageTiming {
@@ -280,7 +320,7 @@ pub fn find_fruits(
                 pred,
                 &located,
                 viewpoint,
-                &opts.locate,
+                locate_params,
                 depth,
                 sight.as_ref(),
                 typical,
