@@ -1078,10 +1078,15 @@ fn main() -> Result<()> {
     );
     let model_flag = match &args.model {
         Some(p) => format!(
-            " --model {}{}{}",
+            " --model {}{}{}{}",
             p.display(),
             if args.no_recall { " --no-recall" } else { "" },
-            if args.no_size { " --no-size" } else { "" }
+            if args.no_size { " --no-size" } else { "" },
+            if args.no_scan_prior {
+                " --no-scan-prior"
+            } else {
+                ""
+            }
         ),
         None => " --no-model".into(),
     };
@@ -1138,8 +1143,13 @@ fn main() -> Result<()> {
         table(
             &mut out,
             &format!(
-                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres{}{}",
+                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres{}{}{}",
                 p.display(),
+                if args.no_scan_prior || args.no_size {
+                    ""
+                } else {
+                    " → refitted with the scan's own size prior (`FruitOptions::scan_prior`: a Gaussian prior on every radius, mean the scan's median radius of well-seen fruits, sd 5 % of it; untuned; no cultivar given)"
+                },
                 if args.no_size {
                     " (size-consistency step off: `--no-size`)"
                 } else {
