@@ -58,39 +58,32 @@ fn centres(v: &serde_json::Value) -> Vec<Sphere> {
         .collect()
 }
 
-/// The recall pass keeps every first-pass fruit as it was, appends its own, and on a back-lit
-/// view (where the classifier misses most) finds more of the true apples.
-#[test]
-fn fruits_model_recall_pass_adds_found_apples() {
-    let Some(model) = common::default_model() else {
-        return;
-    };
+/// `pomona fruits --model` on `scene`, once as it is and once with `flag`: the two JSON reports.
+fn with_and_without(
+    scene: &pomona::synth::OrchardScene,
+    model: &Path,
+    flag: &str,
+) -> (serde_json::Value, serde_json::Value) {
     let dir = tempfile::tempdir().unwrap();
-    let mut p = OrchardParams::from_seed(2);
-    p.view.lighting = Some(Lighting::BackLit);
-    let scene = generate(&p).unwrap();
     let scan = dir.path().join("scan.ply");
     pomona::io::write_cloud(&scan, &scene.cloud).unwrap();
     let with = dir.path().join("with.json");
     let without = dir.path().join("without.json");
-    assert!(fruits_model(&scan, &model, &with, &[]).status.success());
+    assert!(fruits_model(&scan, model, &with, &[]).status.success());
     assert!(
-        fruits_model(&scan, &model, &without, &["--no-recall"])
+        fruits_model(&scan, model, &without, &[flag])
             .status
             .success()
     );
     let read = |p: &Path| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
     };
-    let (w, wo) = (read(&with), read(&without));
-    assert!(wo["recall"].is_null());
-    let r = &w["recall"];
-    assert!(r["threshold"].as_f64().unwrap().is_finite());
-    assert_eq!(r["learned"], true);
-    let (a, b) = (centres(&w), centres(&wo));
-    assert_eq!(a.len(), b.len() + r["accepted"].as_u64().unwrap() as usize);
-    assert_eq!(&a[..b.len()], &b[..], "the first-pass fruits changed");
-    let truth: Vec<Sphere> = scene
+    (read(&with), read(&without))
+}
+
+/// The scene's scored apples (at least 30 points kept and 10 % visible), as spheres.
+fn scored_truth(scene: &pomona::synth::OrchardScene) -> Vec<Sphere> {
+    scene
         .truth
         .apples
         .iter()
@@ -99,7 +92,28 @@ fn fruits_model_recall_pass_adds_found_apples() {
             center: t.centre,
             radius: t.radius,
         })
-        .collect();
+        .collect()
+}
+
+/// The recall pass keeps every first-pass fruit as it was, appends its own, and on a back-lit
+/// view (where the classifier misses most) finds more of the true apples.
+#[test]
+fn fruits_model_recall_pass_adds_found_apples() {
+    let Some(model) = common::default_model() else {
+        return;
+    };
+    let mut p = OrchardParams::from_seed(2);
+    p.view.lighting = Some(Lighting::BackLit);
+    let scene = generate(&p).unwrap();
+    let (w, wo) = with_and_without(&scene, &model, "--no-recall");
+    assert!(wo["recall"].is_null());
+    let r = &w["recall"];
+    assert!(r["threshold"].as_f64().unwrap().is_finite());
+    assert_eq!(r["learned"], true);
+    let (a, b) = (centres(&w), centres(&wo));
+    assert_eq!(a.len(), b.len() + r["accepted"].as_u64().unwrap() as usize);
+    assert_eq!(&a[..b.len()], &b[..], "the first-pass fruits changed");
+    let truth = scored_truth(&scene);
     let found = |s: &[Sphere]| {
         match_spheres(s, &truth)
             .0
@@ -129,32 +143,9 @@ fn fruits_model_scan_size_prior_lowers_the_radius_error() {
     let Some(model) = common::default_model() else {
         return;
     };
-    let dir = tempfile::tempdir().unwrap();
-    let p = OrchardParams::from_seed(3001);
-    let scene = generate(&p).unwrap();
-    let scan = dir.path().join("scan.ply");
-    pomona::io::write_cloud(&scan, &scene.cloud).unwrap();
-    let with = dir.path().join("with.json");
-    let without = dir.path().join("without.json");
-    assert!(fruits_model(&scan, &model, &with, &[]).status.success());
-    assert!(
-        fruits_model(&scan, &model, &without, &["--no-scan-prior"])
-            .status
-            .success()
-    );
-    let read = |p: &Path| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-    };
-    let truth: Vec<Sphere> = scene
-        .truth
-        .apples
-        .iter()
-        .filter(|t| t.points_kept >= 30 && t.visible_fraction >= 0.1)
-        .map(|t| Sphere {
-            center: t.centre,
-            radius: t.radius,
-        })
-        .collect();
+    let scene = generate(&OrchardParams::from_seed(3001)).unwrap();
+    let (w, wo) = with_and_without(&scene, &model, "--no-scan-prior");
+    let truth = scored_truth(&scene);
     let errors = |s: &[Sphere]| -> (usize, f64) {
         let m: Vec<f64> = match_spheres(s, &truth)
             .0
@@ -164,10 +155,7 @@ fn fruits_model_scan_size_prior_lowers_the_radius_error() {
             .collect();
         (m.len(), m.iter().sum::<f64>() / m.len().max(1) as f64)
     };
-    let ((nw, ew), (nwo, ewo)) = (
-        errors(&centres(&read(&with))),
-        errors(&centres(&read(&without))),
-    );
+    let ((nw, ew), (nwo, ewo)) = (errors(&centres(&w)), errors(&centres(&wo)));
     eprintln!(
         "mean |radius error|: {:.2} mm on {nwo} apples without the scan prior, {:.2} mm on {nw} with it",
         ewo * 1e3,

@@ -608,13 +608,13 @@ fn roundness(points: &[[f64; 3]], idx: &[usize], s: &Sphere, viewpoint: [f64; 3]
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::fruit::LocateParams;
 
     /// The sensor-facing cap (polar angle < 70° from the ray to the origin) of a sphere, on a
-    /// regular grid of about 2 mm.
-    fn cap(center: [f64; 3], r: f64) -> Vec<[f64; 3]> {
+    /// regular grid of about 2 mm (also used by the tests of [`super::super::fruit_size`]).
+    pub(in crate::pipeline) fn cap(center: [f64; 3], r: f64) -> Vec<[f64; 3]> {
         let mut out = Vec::new();
         let steps = 40;
         for i in 0..steps {

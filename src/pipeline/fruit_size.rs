@@ -208,27 +208,7 @@ pub fn refit_oversized(
 mod tests {
     use super::*;
 
-    /// The sensor-facing cap (polar angle < 70° from the ray to the origin) of a sphere, on a
-    /// regular grid of about 2 mm.
-    fn cap(center: [f64; 3], r: f64) -> Vec<[f64; 3]> {
-        let mut out = Vec::new();
-        let steps = 40;
-        for i in 0..steps {
-            let theta = 70f64.to_radians() * (i as f64 + 0.5) / steps as f64;
-            let ring = ((std::f64::consts::TAU * r * theta.sin()) / 0.002)
-                .ceil()
-                .max(1.0) as usize;
-            for j in 0..ring {
-                let phi = std::f64::consts::TAU * j as f64 / ring as f64;
-                out.push([
-                    center[0] + r * theta.sin() * phi.cos(),
-                    center[1] + r * theta.sin() * phi.sin(),
-                    center[2] - r * theta.cos(),
-                ]);
-            }
-        }
-        out
-    }
+    use crate::pipeline::fruit_points::tests::cap;
 
     fn fruit(center: [f64; 3], radius: f64, inliers: Vec<usize>, vis: f64) -> LocatedFruit {
         LocatedFruit {

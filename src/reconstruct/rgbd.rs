@@ -533,32 +533,6 @@ fn rot_z(deg: f64) -> Transform {
     t
 }
 
-/// Rotation of a rigid transform as an axis-angle vector (radians).
-fn log_rotation(t: &Transform) -> [f64; 3] {
-    let tr = t[0][0] + t[1][1] + t[2][2];
-    let angle = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos();
-    let v = [t[2][1] - t[1][2], t[0][2] - t[2][0], t[1][0] - t[0][1]];
-    let s = angle.sin();
-    if angle < 1e-12 {
-        return [v[0] / 2.0, v[1] / 2.0, v[2] / 2.0];
-    }
-    if s.abs() < 1e-9 {
-        // Near π: the axis from the diagonal (the loop error is never this large in practice).
-        let d = [t[0][0], t[1][1], t[2][2]];
-        let i = (0..3).max_by(|&a, &b| d[a].total_cmp(&d[b])).unwrap_or(0);
-        let mut axis = [0.0; 3];
-        axis[i] = ((d[i] + 1.0) / 2.0).max(0.0).sqrt();
-        for j in 0..3 {
-            if j != i && axis[i] > 0.0 {
-                axis[j] = (t[i][j] + t[j][i]) / (4.0 * axis[i]);
-            }
-        }
-        return axis.map(|a| a * angle);
-    }
-    let k = angle / (2.0 * s);
-    v.map(|x| x * k)
-}
-
 /// Rodrigues: axis-angle vector (radians) and translation → rigid transform.
 fn exp_rotation(w: [f64; 3], t: [f64; 3]) -> Transform {
     let angle = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
@@ -1226,7 +1200,7 @@ fn register_pass(
     if closing {
         let e = compose(&chain[n - 1], &pairs[n - 1].transformation);
         let einv = invert_rigid(&e);
-        let w = log_rotation(&einv);
+        let w = crate::registration::turn::rotation_vector(&einv);
         let rot_deg = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
             .sqrt()
             .to_degrees();
@@ -2350,7 +2324,7 @@ mod tests {
     #[test]
     fn log_and_exp_rotation_round_trip() {
         let t = exp_rotation([0.1, -0.2, 0.3], [0.01, 0.02, -0.03]);
-        let w = log_rotation(&t);
+        let w = crate::registration::turn::rotation_vector(&t);
         assert!((w[0] - 0.1).abs() < 1e-12 && (w[1] + 0.2).abs() < 1e-12);
         let inv = invert_rigid(&t);
         let id = compose(&t, &inv);

@@ -26,7 +26,7 @@
 //! evaluation, as Open3D reports them.
 
 use super::evaluate::{check_max_corr, nearest_within, result_from};
-use super::icp::{IcpCriteria, vector6_to_transform};
+use super::icp::{IcpCriteria, solve_step};
 use super::{IDENTITY, RegistrationResult, Transform, check_transform, compose, transform_point};
 use crate::error::{Error, Result};
 use crate::search::{NeighborIndex, Search};
@@ -168,22 +168,6 @@ fn accumulate(
         *jtj += jc * jc.transpose();
         *jtr += jc * rc;
     }
-}
-
-/// Solves (JᵀJ)ξ = −Jᵀr (Cholesky, LU fallback) and returns ΔT; singular → identity.
-fn solve_step(jtj: &Matrix6<f64>, jtr: &Vector6<f64>) -> Transform {
-    let rhs = -jtr;
-    let x = match jtj.cholesky() {
-        Some(ch) => ch.solve(&rhs),
-        None => match jtj.lu().solve(&rhs) {
-            Some(x) => x,
-            None => return IDENTITY,
-        },
-    };
-    if x.iter().any(|v| !v.is_finite()) {
-        return IDENTITY;
-    }
-    vector6_to_transform(&[x[0], x[1], x[2], x[3], x[4], x[5]])
 }
 
 fn check_lengths(

@@ -150,6 +150,12 @@ pub fn estimate_point_to_plane(
         jtj += jac * jac.transpose();
         jtr += jac * r;
     }
+    solve_step(&jtj, &jtr)
+}
+
+/// Solves (JᵀJ)ξ = −Jᵀr (Cholesky, LU fallback) and returns ΔT; a singular or non-finite
+/// system gives the identity. Shared by the point-to-plane and coloured ICP steps.
+pub(super) fn solve_step(jtj: &Matrix6<f64>, jtr: &Vector6<f64>) -> Transform {
     let rhs = -jtr;
     let x = match jtj.cholesky() {
         Some(ch) => ch.solve(&rhs),
