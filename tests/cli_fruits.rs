@@ -183,22 +183,15 @@ fn fruits_model_every_real_cloud() {
     let Some(model) = common::default_model() else {
         return;
     };
-    let files = common::real_cloud_files(&shared);
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("fruits.json");
     let mut ran = 0;
-    for f in &files {
-        let Ok(cloud) = pomona::io::read_cloud(f) else {
-            continue;
-        };
-        if cloud.is_empty() {
-            continue;
-        }
+    for (f, points) in &common::real_clouds(&shared) {
         let o = fruits_model(f, &model, &out, &[]);
         assert!(o.status.success(), "{}: pomona fruits failed", f.display());
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-        assert_eq!(v["points"].as_u64().unwrap() as usize, cloud.len());
+        assert_eq!(v["points"].as_u64().unwrap() as usize, *points);
         assert!(v["fruits"].is_array());
         ran += 1;
     }

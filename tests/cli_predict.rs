@@ -121,20 +121,11 @@ fn predict_every_real_cloud() {
     if common::default_model().is_none() {
         return;
     }
-    let files = common::real_cloud_files(&shared);
     let dir = tempfile::tempdir().unwrap();
     let mut ran = 0;
-    for f in &files {
-        // Only files the readers accept as clouds are scans (some .txt are notes, some PLYs
-        // are deliberately malformed).
-        let Ok(cloud) = pomona::io::read_cloud(f) else {
-            continue;
-        };
-        if cloud.is_empty() {
-            continue;
-        }
+    for (f, points) in &common::real_clouds(&shared) {
         let (v, out) = run_predict(f, dir.path(), &[]);
-        assert_eq!(out.len(), cloud.len());
+        assert_eq!(out.len(), *points);
         eprintln!(
             "{}: apple segments {}",
             f.display(),

@@ -234,6 +234,14 @@ fn color_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> R
     Ok(Found::located(&fruits, t))
 }
 
+/// A true apple as the sphere the fits are scored against (its centre and nominal radius).
+fn truth_sphere(a: &pomona::synth::orchard::AppleTruth) -> Sphere {
+    Sphere {
+        center: a.centre,
+        radius: a.radius,
+    }
+}
+
 /// The path `pomona fruits SCAN --model M` runs: classifier prediction, the fruit stage on the
 /// apple-labelled input points, then the recall pass for the apples the classifier missed
 /// (`pipeline::fruit_points`; `recall = false` leaves it out). The blocked flag is the one the
@@ -337,28 +345,14 @@ impl Diagnosis {
             }
         }
         let window = model.pipeline.preprocess.depth.map(|d| (d.lo, d.hi));
-        let truth: Vec<Sphere> = scene
-            .truth
-            .apples
-            .iter()
-            .map(|a| Sphere {
-                center: a.centre,
-                radius: a.radius,
-            })
-            .collect();
+        let truth: Vec<Sphere> = scene.truth.apples.iter().map(truth_sphere).collect();
         let (matches, _) = match_spheres(&found.spheres, &truth);
         if let Some(r) = &fs.recall {
             for c in &r.candidates {
                 let s = c.fruit.sphere;
                 let hit = scene.truth.apples.iter().find(|a| {
                     a.points_kept > 0
-                        && Sphere::center_distance(
-                            &s,
-                            &Sphere {
-                                center: a.centre,
-                                radius: a.radius,
-                            },
-                        ) < 0.5 * a.radius
+                        && Sphere::center_distance(&s, &truth_sphere(a)) < 0.5 * a.radius
                 });
                 let e = &c.evidence;
                 let mut gt = [0usize; 4];
@@ -462,10 +456,7 @@ impl Diagnosis {
             r[2] += taken;
             let f = taken as f64 / rows.len().max(1) as f64;
             if k == 1 {
-                let t = Sphere {
-                    center: a.centre,
-                    radius: a.radius,
-                };
+                let t = truth_sphere(a);
                 let nearest = |v: &mut dyn Iterator<Item = Sphere>| {
                     v.map(|s| s.center_distance(&t) / a.radius)
                         .fold(f64::INFINITY, f64::min)
@@ -599,13 +590,7 @@ fn fp_lines(
         .iter()
         .filter(|a| a.points_kept > 0)
         .collect();
-    let truth: Vec<Sphere> = seen
-        .iter()
-        .map(|a| Sphere {
-            center: a.centre,
-            radius: a.radius,
-        })
-        .collect();
+    let truth: Vec<Sphere> = seen.iter().map(|a| truth_sphere(a)).collect();
     let (matches, _) = match_spheres(&found.spheres, &truth);
     let mut used = vec![None; found.spheres.len()];
     for (t, m) in matches.iter().enumerate() {
@@ -723,10 +708,7 @@ fn score(tally: &mut Tally, scene: &pomona::synth::OrchardScene, found: &Found, 
         if !scored {
             tally.unscored += 1;
         }
-        truth.push(Sphere {
-            center: a.centre,
-            radius: a.radius,
-        });
+        truth.push(truth_sphere(a));
         meta.push((scored, a.visible_fraction, a.blocked, a.centre[2]));
     }
     let (matches, _) = match_spheres(&found.spheres, &truth);

@@ -115,26 +115,42 @@ impl Default for SmallParams {
     }
 }
 
+/// An error naming `what` and the first of `shares` that is not a finite number in [0, 1].
+pub(super) fn check_shares(what: &str, shares: &[(&str, f64)]) -> Result<()> {
+    match shares
+        .iter()
+        .find(|(_, v)| !(v.is_finite() && (0.0..=1.0).contains(v)))
+    {
+        Some((name, v)) => Err(Error::InvalidParameter(format!(
+            "{what} {name} must lie in [0, 1], got {v}"
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// An error naming `what` and `name` unless `v` is finite and positive.
+pub(super) fn check_positive(what: &str, name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter(format!(
+            "{what} {name} must be positive, got {v}"
+        )))
+    }
+}
+
 impl SmallParams {
     /// Checks the ranges: `threshold` positive, `band` in (0, 1), the shares in [0, 1],
     /// `min_inliers` at least 5 (a sphere needs more than 4 points), `min_points` ≤ `max_points`.
     pub fn validate(&self) -> Result<()> {
-        for (name, v) in [
-            ("min_shell_colour", self.min_shell_colour),
-            ("min_cluster_share", self.min_cluster_share),
-        ] {
-            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
-                return Err(Error::InvalidParameter(format!(
-                    "recall small {name} must lie in [0, 1], got {v}"
-                )));
-            }
-        }
-        if !(self.threshold.is_finite() && self.threshold > 0.0) {
-            return Err(Error::InvalidParameter(format!(
-                "recall small threshold must be positive, got {}",
-                self.threshold
-            )));
-        }
+        check_shares(
+            "recall small",
+            &[
+                ("min_shell_colour", self.min_shell_colour),
+                ("min_cluster_share", self.min_cluster_share),
+            ],
+        )?;
+        check_positive("recall small", "threshold", self.threshold)?;
         if !(self.band.is_finite() && self.band > 0.0 && self.band < 1.0) {
             return Err(Error::InvalidParameter(format!(
                 "recall small band must lie in (0, 1), got {}",
@@ -168,23 +184,15 @@ impl RecallParams {
     /// Checks the ranges: `colour_split`, `min_shell_colour` and `min_cluster_share` in [0, 1],
     /// `shell` finite and positive.
     pub fn validate(&self) -> Result<()> {
-        for (name, v) in [
-            ("colour_split", self.colour_split),
-            ("min_shell_colour", self.min_shell_colour),
-            ("min_cluster_share", self.min_cluster_share),
-        ] {
-            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
-                return Err(Error::InvalidParameter(format!(
-                    "recall {name} must lie in [0, 1], got {v}"
-                )));
-            }
-        }
-        if !(self.shell.is_finite() && self.shell > 0.0) {
-            return Err(Error::InvalidParameter(format!(
-                "recall shell must be positive, got {}",
-                self.shell
-            )));
-        }
+        check_shares(
+            "recall",
+            &[
+                ("colour_split", self.colour_split),
+                ("min_shell_colour", self.min_shell_colour),
+                ("min_cluster_share", self.min_cluster_share),
+            ],
+        )?;
+        check_positive("recall", "shell", self.shell)?;
         if let Some(sp) = &self.small {
             sp.validate()?;
         }

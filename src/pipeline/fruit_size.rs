@@ -65,16 +65,13 @@ impl SizeParams {
     /// Checks the ranges: `reference_visible` and `keep_share` in [0, 1], `max_ratio` ≥ 1,
     /// `min_references` ≥ 1.
     pub fn validate(&self) -> Result<()> {
-        for (name, v) in [
-            ("reference_visible", self.reference_visible),
-            ("keep_share", self.keep_share),
-        ] {
-            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
-                return Err(Error::InvalidParameter(format!(
-                    "size {name} must lie in [0, 1], got {v}"
-                )));
-            }
-        }
+        super::fruit_points::check_shares(
+            "size",
+            &[
+                ("reference_visible", self.reference_visible),
+                ("keep_share", self.keep_share),
+            ],
+        )?;
         if !(self.max_ratio.is_finite() && self.max_ratio >= 1.0) {
             return Err(Error::InvalidParameter(format!(
                 "size max_ratio must be at least 1, got {}",

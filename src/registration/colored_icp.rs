@@ -249,8 +249,7 @@ pub fn registration_colored_icp(
         }
         let (pairs, d2) = nearest_within(&moved, target.index, max_corr)?;
         let next = result_from(transformation, source.len(), pairs, &d2);
-        let done = (result.fitness - next.fitness).abs() < params.criteria.relative_fitness
-            && (result.inlier_rmse - next.inlier_rmse).abs() < params.criteria.relative_rmse;
+        let done = params.criteria.converged(&result, &next);
         result = next;
         if done {
             break;
@@ -339,8 +338,7 @@ pub fn registration_colored_icp_joint(
         transformation = compose(&update, &transformation);
         let next;
         (moved, corr, next) = evaluate(&transformation)?;
-        let done = (result.fitness - next.fitness).abs() < params.criteria.relative_fitness
-            && (result.inlier_rmse - next.inlier_rmse).abs() < params.criteria.relative_rmse;
+        let done = params.criteria.converged(&result, &next);
         result = next;
         if done {
             break;

@@ -34,6 +34,15 @@ pub struct IcpCriteria {
     pub max_iteration: usize,
 }
 
+impl IcpCriteria {
+    /// Whether an iteration from `prev` to `next` has converged: both |Δfitness| and |Δrmse|
+    /// below their thresholds (Open3D's rule).
+    pub fn converged(&self, prev: &RegistrationResult, next: &RegistrationResult) -> bool {
+        (prev.fitness - next.fitness).abs() < self.relative_fitness
+            && (prev.inlier_rmse - next.inlier_rmse).abs() < self.relative_rmse
+    }
+}
+
 impl Default for IcpCriteria {
     /// Open3D's defaults: 1e-6, 1e-6, 30.
     fn default() -> Self {
@@ -226,8 +235,7 @@ pub fn registration_icp(
         }
         let (pairs, d2) = nearest_within(&moved, target_index, max_corr)?;
         let next = result_from(transformation, source.len(), pairs, &d2);
-        let done = (result.fitness - next.fitness).abs() < params.criteria.relative_fitness
-            && (result.inlier_rmse - next.inlier_rmse).abs() < params.criteria.relative_rmse;
+        let done = params.criteria.converged(&result, &next);
         result = next;
         if done {
             break;

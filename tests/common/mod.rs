@@ -54,6 +54,18 @@ pub fn real_cloud_files(shared: &Path) -> Vec<PathBuf> {
     files
 }
 
+/// The real cloud files the readers accept and that hold points, with their point counts. Some
+/// `.txt` files are notes and some PLYs are deliberately malformed: those are left out.
+pub fn real_clouds(shared: &Path) -> Vec<(PathBuf, usize)> {
+    real_cloud_files(shared)
+        .into_iter()
+        .filter_map(|f| {
+            let n = pomona::io::read_cloud(&f).ok()?.len();
+            (n > 0).then_some((f, n))
+        })
+        .collect()
+}
+
 /// Reads a `.npy` array as f64 (any float or integer dtype), with its shape.
 pub fn npy_f64(path: &Path) -> (Vec<f64>, Vec<usize>) {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
