@@ -289,6 +289,9 @@ fn size_prior_helps_when_right_and_biases_when_wrong() {
 #[path = "../experiments/fruits/breakdown.rs"]
 #[allow(dead_code)]
 mod breakdown;
+#[path = "../experiments/fruits/shape_oracle.rs"]
+#[allow(dead_code)]
+mod shape_oracle;
 
 /// The experiment's error breakdown (ground-truth apple points of the first 4 orchard scenes,
 /// seeds 0–3, lighting alternating front/back) with the first-order and the exact residual, for

@@ -89,6 +89,20 @@ pub struct Breakdown {
     /// estimator; it shows how much of the error an exact axis estimate could remove.
     pub(crate) oracle_cells: [[Acc; 4]; 4],
     pub(crate) oracle_all: [Acc; 4],
+    /// Diagnostic: the exact-shape fit ([`crate::shape_oracle`]) on the two apple inputs
+    /// (`apple, exact` and `apple + noise`), by depth bin and over all bins.
+    /// `[k][input]`, k: exact shape, mean template on the true axis, mean template on the
+    /// spheroid's axis.
+    pub(crate) shape_cells: [[[Acc; 4]; 2]; 4],
+    pub(crate) shape_all: [[Acc; 2]; 4],
+    /// The shape fits and the default estimator on the two apple inputs, by visibility
+    /// (`[visible ≥ 0.5, < 0.5]`, the benchmark's occlusion rows).
+    pub(crate) shape_vis: [[[Acc; 2]; 2]; 4],
+    /// Run the shape fits ([`crate::shape_oracle`]; about a minute more on 4 scenes).
+    pub shape_fits: bool,
+    /// Axis starts of the template's axis search (world frame).
+    pub(crate) axis_grid: Vec<[f64; 3]>,
+    pub(crate) default_vis: [[Acc; 2]; 2],
 }
 
 /// Ray–sphere first intersection parameter for unit-depth direction `d` (z = 1).
@@ -129,6 +143,42 @@ fn estimate(points: &[[f64; 3]], truth: &Sphere, params: &LocateParams) -> Optio
     (best.sphere.center_distance(truth) < 0.5 * truth.radius).then_some(best.sphere)
 }
 
+/// The default estimator's spheroid on one apple's points, retraced through the same stages
+/// as `locate_fruits` (adaptive sphere → window → ray-weighted sphere → spheroid), with the
+/// window size and the ray-weighted sphere it started from.
+fn spheroid_with(
+    points: &[[f64; 3]],
+    truth: &Sphere,
+    params: &LocateParams,
+) -> Option<(pomona::fruit::Spheroid, usize, Sphere)> {
+    let (Some(rp), Some(sp)) = (params.ray_fit, params.spheroid) else {
+        return None;
+    };
+    let base = LocateParams {
+        ray_fit: None,
+        spheroid: None,
+        ..*params
+    };
+    let s0 = estimate(points, truth, &base)?;
+    let all: Vec<usize> = (0..points.len()).collect();
+    let tau = params.spheres.ransac.threshold;
+    let window = inliers_of(points, &all, &s0, (3.0 * tau).max(0.4 * s0.radius));
+    let s1 = fit_ray_weighted(points, &window, [0.0; 3], &s0, &rp)
+        .filter(|f| params.spheres.ransac.radius_ok(f.sphere.radius) && f.inliers.len() > 4)
+        .map_or(s0, |f| f.sphere);
+    fit_spheroid_ray_weighted(points, &window, [0.0; 3], &s1, &rp, &sp)
+        .map(|(sh, _)| (sh, window.len(), s1))
+}
+
+/// [`spheroid_with`]'s spheroid alone.
+fn spheroid_of(
+    points: &[[f64; 3]],
+    truth: &Sphere,
+    params: &LocateParams,
+) -> Option<pomona::fruit::Spheroid> {
+    spheroid_with(points, truth, params).map(|(sh, _, _)| sh)
+}
+
 /// Diagnostic (`POMONA_FRUIT_TAILS=1`): one stderr line per apple for `params` (which must
 /// have a spheroid stage) on its points, with the spheroid's axis and flattening, retraced
 /// through the same stages as `locate_fruits` (adaptive sphere → window → ray-weighted sphere →
@@ -142,9 +192,9 @@ fn tail_line(
     visible: f64,
     z: f64,
 ) {
-    let (Some(rp), Some(sp)) = (params.ray_fit, params.spheroid) else {
+    if params.ray_fit.is_none() || params.spheroid.is_none() {
         return;
-    };
+    }
     let Some(fit) = estimate(points, truth, params) else {
         eprintln!(
             "TAIL{estimator} n={} vis={visible:.2} z={z:.2} missed",
@@ -153,21 +203,7 @@ fn tail_line(
         return;
     };
     let (p, along, lat, ax, dr) = errors(&fit, truth, axis);
-    let base = LocateParams {
-        ray_fit: None,
-        spheroid: None,
-        ..*params
-    };
-    let shape = estimate(points, truth, &base).and_then(|s0| {
-        let all: Vec<usize> = (0..points.len()).collect();
-        let tau = params.spheres.ransac.threshold;
-        let window = inliers_of(points, &all, &s0, (3.0 * tau).max(0.4 * s0.radius));
-        let s1 = fit_ray_weighted(points, &window, [0.0; 3], &s0, &rp)
-            .filter(|f| params.spheres.ransac.radius_ok(f.sphere.radius) && f.inliers.len() > 4)
-            .map_or(s0, |f| f.sphere);
-        fit_spheroid_ray_weighted(points, &window, [0.0; 3], &s1, &rp, &sp)
-            .map(|(sh, _)| (sh, window.len(), s1))
-    });
+    let shape = spheroid_with(points, truth, params);
     let u = scale(truth.center, 1.0 / norm(truth.center));
     let view = dot(axis, u).abs().acos().to_degrees();
     let (axis_err, flat, repro, nw, sph) = shape.map_or(
@@ -189,10 +225,31 @@ fn tail_line(
     );
 }
 
+/// One Markdown row of the breakdown table.
+fn row(o: &mut String, est: &str, name: &str, bin: &str, c: &Acc) {
+    let f = c.found.max(1) as f64;
+    let _ = writeln!(
+        o,
+        "| {est} | {name} | {bin} | {} | {:.1} % | {:.2} | {:+.2} | {:.2} | {:+.2} / {:.2} | {:+.2} | {:.2} |",
+        c.n,
+        100.0 * c.found as f64 / c.n.max(1) as f64,
+        c.pos / f,
+        c.along / f,
+        c.lat / f,
+        c.axial / f,
+        c.axial_abs / f,
+        c.rad / f,
+        c.rad_abs / f
+    );
+}
+
 impl Breakdown {
     /// Adds one scene's scored apples (`min_points` as in the benchmark).
     pub fn add_scene(&mut self, scene: &OrchardScene, min_points: usize) {
         let ne = self.estimators.len();
+        if self.axis_grid.is_empty() {
+            self.axis_grid = crate::shape_oracle::sphere_directions(48);
+        }
         self.cells.resize(ne, Default::default());
         self.all.resize(ne, Default::default());
         let cloud = &scene.cloud;
@@ -212,6 +269,12 @@ impl Breakdown {
             }
         }
         let mut rng = ChaCha8Rng::seed_from_u64(scene.truth.generator.view_seed ^ 0xb7ea_c0de);
+        // Stand-in for the pipeline's typical radius (the median of its well-seen fits).
+        let typical = {
+            let mut r: Vec<f64> = scene.truth.apples.iter().map(|a| a.radius).collect();
+            r.sort_by(f64::total_cmp);
+            r.get(r.len() / 2).copied().unwrap_or(0.04)
+        };
         for a in &scene.truth.apples {
             if a.points_kept < min_points || a.visible_fraction < 0.1 {
                 continue;
@@ -256,7 +319,8 @@ impl Breakdown {
                 .iter()
                 .enumerate()
             {
-                for (k, (_, params)) in self.estimators.iter().enumerate() {
+                let vis_row = usize::from(a.visible_fraction < 0.5);
+                for (k, (name, params)) in self.estimators.iter().enumerate() {
                     let r = if pts.len() >= 5 {
                         estimate(pts, &truth, params).map(|s| errors(&s, &truth, axis))
                     } else {
@@ -264,6 +328,82 @@ impl Breakdown {
                     };
                     self.cells[k][v][bin].add(r);
                     self.all[k][v].add(r);
+                    if v >= 2 && name.contains("(default)") {
+                        self.default_vis[v - 2][vis_row].add(r);
+                    }
+                }
+                if v >= 2 && self.shape_fits {
+                    // The shape fits, in the world frame where the generator's shape lives.
+                    let pose = &scene.truth.sensor.pose;
+                    let world: Vec<[f64; 3]> = pts
+                        .iter()
+                        .map(|&p| add(pose.position, pose.to_world_dir(p)))
+                        .collect();
+                    let depths: Vec<f64> = pts.iter().map(|p| p[2]).collect();
+                    let apple = &scene.apples[a.instance as usize];
+                    let mean = crate::shape_oracle::mean_template(apple);
+                    let est = self
+                        .estimators
+                        .iter()
+                        .find(|(n, _)| n.contains("(default)"))
+                        .and_then(|(_, p)| spheroid_of(pts, &truth, p))
+                        .map(|sh| {
+                            let axis_w = pose.to_world_dir(sh.axis);
+                            [1.0, -1.0].map(|sign| pomona::synth::apple::Apple {
+                                centre: add(pose.position, pose.to_world_dir(sh.center)),
+                                radius: sh.a,
+                                axis: scale(axis_w, sign),
+                                ..mean.clone()
+                            })
+                        });
+                    let fit = |shape: &pomona::synth::apple::Apple| {
+                        crate::shape_oracle::fit(
+                            shape,
+                            &world,
+                            &depths,
+                            pose.position,
+                            kp,
+                            false,
+                            None,
+                        )
+                    };
+                    let searched = est.as_ref().and_then(|[up, _]| {
+                        crate::shape_oracle::fit_axis_search(
+                            up,
+                            &self.axis_grid,
+                            Some((typical, 0.05 * typical)),
+                            &world,
+                            &depths,
+                            pose.position,
+                            kp,
+                        )
+                    });
+                    let fits = [
+                        fit(apple),
+                        fit(&mean),
+                        est.and_then(|[up, down]| match (fit(&up), fit(&down)) {
+                            (Some(u), Some(d)) => Some(if u.3 <= d.3 { u } else { d }),
+                            (u, d) => u.or(d),
+                        }),
+                        searched,
+                    ];
+                    for (k, f) in fits.iter().enumerate() {
+                        let r = f.and_then(|(c, radius, _, _)| {
+                            let d = crate::shape_oracle::to_sensor_dir(
+                                &pose.rotation,
+                                sub(c, apple.centre),
+                            );
+                            let fit = Sphere {
+                                center: add(a.centre, d),
+                                radius,
+                            };
+                            (fit.center_distance(&truth) < 0.5 * truth.radius)
+                                .then(|| errors(&fit, &truth, axis))
+                        });
+                        self.shape_cells[k][v - 2][bin].add(r);
+                        self.shape_all[k][v - 2].add(r);
+                        self.shape_vis[k][v - 2][vis_row].add(r);
+                    }
                 }
                 if let Some((_, dp)) = self
                     .estimators
@@ -369,19 +509,56 @@ impl Breakdown {
                     )
                     .chain(std::iter::once((&all[v], "all".to_string())));
                 for (c, bin) in rows {
-                    let f = c.found.max(1) as f64;
+                    row(&mut o, est, name, &bin, c);
+                }
+            }
+        }
+        const SHAPE_NAMES: [&str; 4] = [
+            "diagnostic: exact shape, centre and scale free, from the truth (reads the truth)",
+            "diagnostic: the generator's mean Fuji shape on the true axis, from the truth (reads the truth)",
+            "the generator's mean Fuji shape on the default's spheroid axis, from its spheroid (optimistic template)",
+            "the generator's mean Fuji shape, axis searched (48 starts over the sphere, then refined; radius prior: the scene's median true radius, sd 5 %, as the scan prior), from the spheroid (optimistic template)",
+        ];
+        if self.shape_all[0].iter().any(|c| c.n > 0) {
+            for (k, est) in SHAPE_NAMES.iter().enumerate() {
+                for (v, name) in VARIANTS[2..].iter().enumerate() {
+                    let rows = self.shape_cells[k][v]
+                        .iter()
+                        .zip(
+                            BINS.iter()
+                                .map(|b| format!("{:.1}–{:.1}", b.0, b.1.min(3.0))),
+                        )
+                        .chain(std::iter::once((&self.shape_all[k][v], "all".to_string())));
+                    for (c, bin) in rows {
+                        row(&mut o, est, name, &bin, c);
+                    }
+                }
+            }
+            let _ = writeln!(
+                o,
+                "\nBy visibility (the benchmark's occlusion rows), on the same apples, position / radius abs (mm): the default estimator against the four shape fits above (exact; mean shape, true axis; mean shape, spheroid axis; mean shape, axis searched).\n"
+            );
+            let _ = writeln!(
+                o,
+                "| input | visible | apples | default | exact shape | mean shape, true axis | mean shape, spheroid axis | mean shape, axis searched |"
+            );
+            let _ = writeln!(o, "|---|---|---|---|---|---|---|---|");
+            let cell = |c: &Acc| {
+                let f = c.found.max(1) as f64;
+                format!("{:.2} / {:.2} ({})", c.pos / f, c.rad_abs / f, c.found)
+            };
+            for (v, name) in VARIANTS[2..].iter().enumerate() {
+                for (k, vis) in ["≥ 0.5", "< 0.5"].iter().enumerate() {
+                    let d = &self.default_vis[v][k];
                     let _ = writeln!(
                         o,
-                        "| {est} | {name} | {bin} | {} | {:.1} % | {:.2} | {:+.2} | {:.2} | {:+.2} / {:.2} | {:+.2} | {:.2} |",
-                        c.n,
-                        100.0 * c.found as f64 / c.n.max(1) as f64,
-                        c.pos / f,
-                        c.along / f,
-                        c.lat / f,
-                        c.axial / f,
-                        c.axial_abs / f,
-                        c.rad / f,
-                        c.rad_abs / f
+                        "| {name} | {vis} | {} | {} | {} | {} | {} | {} |",
+                        d.n,
+                        cell(d),
+                        cell(&self.shape_vis[0][v][k]),
+                        cell(&self.shape_vis[1][v][k]),
+                        cell(&self.shape_vis[2][v][k]),
+                        cell(&self.shape_vis[3][v][k]),
                     );
                 }
             }

@@ -37,6 +37,7 @@
 //! its own centre depth falls in.
 
 mod breakdown;
+mod shape_oracle;
 
 use anyhow::{Context, Result, bail};
 use pomona::fruit::{
@@ -918,6 +919,7 @@ fn main() -> Result<()> {
         }
     );
     let mut parts = breakdown::Breakdown {
+        shape_fits: true,
         estimators: vec![
             (
                 "before (RANSAC + geometric LM, adaptive shell)".into(),
