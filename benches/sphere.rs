@@ -8,11 +8,13 @@
 //! 200k-point tree scan. Benchmarked: `extract_spheres` with the project defaults (τ = 5 mm,
 //! r ∈ [25, 60] mm, p = 0.99), and a single 8 000-point cap with `ransac_sphere`.
 //!
-//! The orchard benchmark (`locate_fruits_*_scan_*`) runs the whole fruit stage,
-//! `locate_fruits` with `LocateParams::default()`, on a synthetic orchard view of up to about
-//! 200 000 points (see `orchard_scan`), and first prints the stage time with one part of the
-//! estimator left out at a time. `cargo bench --bench sphere -- orchard_none` prints only that
-//! breakdown; `RAYON_NUM_THREADS=1` gives the single-core figure, steadier on a loaded machine.
+//! The orchard benchmark (`orchard_every_apple_*`) fits every apple of a synthetic orchard
+//! view of 191 693 points (see `orchard_scan`) as `pomona fruits --model` does
+//! (`pipeline::fruits::fit_scan_fruits`: the first pass, then the scan's own size prior), and
+//! first prints the stage time, the size step's extra cost, and one `locate_fruits` pass with
+//! one part of the estimator left out at a time. `cargo bench --bench sphere -- orchard_none`
+//! prints only that breakdown; `RAYON_NUM_THREADS=1` gives the single-core figure, steadier on
+//! a loaded machine.
 
 use std::hint::black_box;
 
@@ -122,29 +124,21 @@ fn bench_spheres(c: &mut Criterion) {
     });
 }
 
-/// The first orchard view (`pomona synth orchard --seed S`, S = 0, 1, …, camera 0.8 m from the
-/// trunk, front-lit) whose scan holds at least 190 000 points, or else the largest of the first
-/// twelve (the Kinect v2 model has 512 × 424 pixels, and sky and gaps return nothing), with its
-/// ground-truth apple
-/// clusters (one per apple instance with at least 20 points): the "spheres" stage input of
-/// issue 7 item 6 on a 200k-point scan.
+/// The orchard view of the scan benchmark: `pomona synth orchard --seed 9 --distance 1.2
+/// --height 1.7 --lighting front` (Kinect v2 model, 512 × 424 pixels, default canopy),
+/// 191 693 points, with its ground-truth apple clusters (one per apple instance with at least
+/// 20 points). The sensor has 217 088 pixels and sky and canopy gaps return nothing, so no
+/// default-canopy view reaches 200 000 points: of the seeds 0–14 at 0.5–1.5 m, heights 1.1–1.7 m
+/// and azimuths 0–30° tried, this one came closest (seed 9 at 0.8 m, the previous choice: 158 115;
+/// a closer camera returns fewer points, 121 129 at 0.6 m, as the canopy then overfills the
+/// view less evenly and more pixels fall under the 0.5 m minimum range). Only a denser canopy
+/// (`--leaf-density 2`: 199 704) comes nearer, by leaves rather than apples.
 fn orchard_scan() -> (pomona::synth::OrchardScene, Vec<Vec<usize>>) {
-    let mut best: Option<pomona::synth::OrchardScene> = None;
-    for seed in 0..12u64 {
-        let mut p = pomona::synth::OrchardParams::from_seed(seed);
-        p.view.distance = Some(0.8);
-        p.view.lighting = Some(pomona::synth::kinect::Lighting::FrontLit);
-        let scene = pomona::synth::generate(&p).expect("synthetic orchard scene");
-        let n = scene.cloud.len();
-        eprintln!("orchard seed {seed}: {n} points");
-        if best.as_ref().is_none_or(|b| n > b.cloud.len()) {
-            best = Some(scene);
-        }
-        if n >= 190_000 {
-            break;
-        }
-    }
-    let scene = best.expect("at least one scene");
+    let mut p = pomona::synth::OrchardParams::from_seed(9);
+    p.view.distance = Some(1.2);
+    p.view.height = Some(1.7);
+    p.view.lighting = Some(pomona::synth::kinect::Lighting::FrontLit);
+    let scene = pomona::synth::generate(&p).expect("synthetic orchard scene");
     let cloud = &scene.cloud;
     let labels = cloud.labels.as_ref().expect("synthetic labels");
     let inst = cloud.instances.as_ref().expect("synthetic instances");
@@ -192,26 +186,96 @@ fn median_ms(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
     (t[t.len() / 2], cpu[cpu.len() / 2])
 }
 
-/// Issue 7 item 6 on a real-sized scan: every apple of a ~200k-point synthetic orchard view
-/// (Kinect v2 model) located by `locate_fruits` with the project defaults, from (a) the
-/// ground-truth apple points, one cluster per apple (the "spheres" stage alone), and (b) the
-/// R − G colour threshold of the whole scan (threshold, clustering, spheres). Before the
-/// criterion runs it prints the stage cost with one part of the estimator left out at a
-/// time (median of 5 runs, all threads; wall time and the CPU time of all threads), so the
-/// share of each part can be read off.
+/// Runs per row of the breakdown table: `POMONA_BENCH_RUNS` (e.g. 1 under
+/// `valgrind --tool=callgrind`), default 5.
+fn breakdown_runs() -> usize {
+    std::env::var("POMONA_BENCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or(5)
+}
+
+/// Issue 7 item 6 on a real-sized scan: every apple of the orchard view of [`orchard_scan`]
+/// fitted as `pomona fruits --model` fits it (`pipeline::fruits::fit_scan_fruits` with
+/// `FruitOptions::default()`: the first pass, then the scan's own size prior refining the same
+/// candidates), from (a) the ground-truth apple points, one cluster per apple (the "spheres"
+/// stage alone, with the scan's line-of-sight index built inside), and (b) the R − G colour
+/// threshold of the whole scan (threshold, clustering, spheres; the classifier-free path).
+/// Before the criterion runs it prints the cost of the stage and of its parts, with one part
+/// of the estimator left out at a time (median of `POMONA_BENCH_RUNS` runs, all threads; wall
+/// time and the CPU time of all threads), so the share of each part can be read off.
 fn bench_scene(c: &mut Criterion) {
-    use pomona::fruit::{LocateParams, cluster_points, color_fruit_points, locate_fruits};
+    use pomona::fruit::{
+        LocateParams, SightIndex, cluster_points, color_fruit_points, locate_fruits,
+    };
+    use pomona::pipeline::fruits::{FruitOptions, fit_scan_fruits};
     let (scene, clusters) = orchard_scan();
     let cloud = &scene.cloud;
-    let params = LocateParams::default();
+    let opts = FruitOptions::default();
+    let params = opts.locate;
+    let viewpoint = [0.0; 3];
+    let fit_all = |clusters: &[Vec<usize>], opts: &FruitOptions| {
+        let sight = opts
+            .locate
+            .see_through
+            .as_ref()
+            .map(|st| SightIndex::new(&cloud.positions, viewpoint, st.cell));
+        fit_scan_fruits(&cloud.positions, clusters, viewpoint, opts, sight.as_ref()).unwrap()
+    };
     let apple_points: usize = clusters.iter().map(Vec::len).sum();
-    let fruits = locate_fruits(&cloud.positions, &clusters, [0.0; 3], &params).unwrap();
+    let fit = fit_all(&clusters, &opts);
     eprintln!(
-        "orchard scan: {} points, {} apple clusters ({apple_points} points), {} fruits",
+        "orchard scan (seed 9, 1.2 m, front-lit): {} points, {} apple clusters ({apple_points} \
+         points), {} fruits, typical radius {}, scan size prior {}",
         cloud.len(),
         clusters.len(),
-        fruits.len()
+        fit.located.len(),
+        fit.typical_radius
+            .map_or("none".into(), |r| format!("{:.1} mm", r * 1e3)),
+        if fit.prior.is_some() {
+            "ran"
+        } else {
+            "did not run"
+        }
     );
+    let runs = breakdown_runs();
+    let row = |name: &str, f: &mut dyn FnMut()| {
+        let (ms, cpu) = median_ms(runs, f);
+        eprintln!("  {name:<40} {ms:8.1} ms wall {cpu:8.1} ms CPU (all threads)");
+    };
+    row("every apple fitted (first + prior pass)", &mut || {
+        black_box(fit_all(&clusters, &opts));
+    });
+    let first_only = FruitOptions {
+        scan_prior: None,
+        ..opts
+    };
+    row("  first pass alone (--no-scan-prior)", &mut || {
+        black_box(fit_all(&clusters, &first_only));
+    });
+    row("  + size step (scan index, refit)", &mut || {
+        use pomona::pipeline::fruit_size::{FruitContext, refit_oversized};
+        let mut f = fit_all(&clusters, &opts);
+        if let (Some(t), Some(sp)) = (f.typical_radius, opts.size.as_ref()) {
+            let index = pomona::search::NeighborIndex::from_cloud(cloud).unwrap();
+            let mut mask = vec![false; cloud.len()];
+            for &i in clusters.iter().flatten() {
+                mask[i] = true;
+            }
+            let ctx = FruitContext {
+                positions: &cloud.positions,
+                viewpoint,
+                index: &index,
+                sight: None,
+                fruit_mask: &mask,
+            };
+            let lp = f.prior.unwrap_or(params);
+            refit_oversized(&ctx, &mut f.located, t, &lp, sp).unwrap();
+        }
+        black_box(f);
+    });
+    eprintln!("  one locate_fruits pass, by part:");
     let variants: [(&str, LocateParams); 7] = [
         ("default (all parts)", params),
         (
@@ -267,19 +331,18 @@ fn bench_scene(c: &mut Criterion) {
         ),
     ];
     for (name, p) in &variants {
-        let (ms, cpu) = median_ms(5, || {
-            black_box(locate_fruits(&cloud.positions, &clusters, [0.0; 3], p).unwrap());
+        row(&format!("  {name}"), &mut || {
+            black_box(locate_fruits(&cloud.positions, &clusters, viewpoint, p).unwrap());
         });
-        eprintln!("  {name:<32} {ms:8.1} ms wall {cpu:8.1} ms CPU (all threads)");
     }
-    c.bench_function("locate_fruits_200k_scan_truth_clusters", |b| {
-        b.iter(|| locate_fruits(black_box(&cloud.positions), &clusters, [0.0; 3], &params).unwrap())
+    c.bench_function("orchard_every_apple_truth_clusters", |b| {
+        b.iter(|| fit_all(black_box(&clusters), &opts))
     });
-    c.bench_function("locate_fruits_200k_scan_color_threshold", |b| {
+    c.bench_function("orchard_every_apple_color_threshold", |b| {
         b.iter(|| {
             let (rows, _) = color_fruit_points(black_box(cloud), &Default::default()).unwrap();
             let cl = cluster_points(&cloud.positions, &rows, &params.clusters).unwrap();
-            locate_fruits(&cloud.positions, &cl, [0.0; 3], &params).unwrap()
+            fit_all(&cl, &opts)
         })
     });
 }

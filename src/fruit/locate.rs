@@ -378,7 +378,8 @@ pub fn locate_fruits(
 
 /// [`locate_fruits`] with a line-of-sight index the caller already built for these `points`
 /// and `viewpoint` (a scan fitted twice, as by the recall pass, bins it once). An index built
-/// for another slice, viewpoint or cell size is not used; one is built instead.
+/// for another slice, viewpoint or cell size is not used; one is built instead. The same as
+/// [`find_candidates`] then [`refine_candidates`].
 pub fn locate_fruits_with_sight(
     points: &[[f64; 3]],
     clusters: &[Vec<usize>],
@@ -386,21 +387,70 @@ pub fn locate_fruits_with_sight(
     params: &LocateParams,
     sight: Option<&SightIndex>,
 ) -> Result<Vec<LocatedFruit>> {
+    check_refine_params(params)?;
+    let candidates = find_candidates(points, clusters, viewpoint, params, sight)?;
+    refine_candidates(points, &candidates, viewpoint, params)
+}
+
+/// A fruit found by the search stages of [`locate_fruits`] (RANSAC extraction, line-of-sight
+/// test, merge of split fruits, noise-adaptive refit), before the refinement under the
+/// sensor's noise model ([`refine_candidates`]).
+///
+/// Why it is a type of its own: the search does not depend on [`LocateParams::size_prior`], [`LocateParams::ray_fit`],
+/// [`LocateParams::spheroid`], [`LocateParams::visibility`] or
+/// [`LocateParams::blocked_below`]. A caller that fits one scan again with another size prior
+/// (`pipeline::fruits`, the scan's own size prior) refines the same candidates twice and gets
+/// the very result a second full [`locate_fruits`] would give, without a second search (on
+/// the orchard scan of `cargo bench --bench sphere -- orchard_none`, 191 693 points, the search
+/// is about 18 of the 71 ms CPU of one pass; the refinement, mostly the spheroid, is the rest).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FruitCandidate {
+    /// The sphere after the noise-adaptive refit (or RANSAC's, when that refit is off or
+    /// failed): the start of the refinement.
+    pub sphere: Sphere,
+    /// Its support (indices into the points), ascending.
+    pub inliers: Vec<usize>,
+    /// Every point of the clusters it was found in, ascending: the refinement takes its
+    /// window from these.
+    pub pool: Vec<usize>,
+    /// The clusters it was found in (more than one when a split fruit was merged), ascending.
+    pub clusters: Vec<usize>,
+}
+
+fn check_refine_params(params: &LocateParams) -> Result<()> {
     if !(params.blocked_below.is_finite() && (0.0..=1.0).contains(&params.blocked_below)) {
         return Err(Error::InvalidParameter(format!(
             "blocked_below must lie in [0, 1], got {}",
             params.blocked_below
         )));
     }
+    if let Some(sp) = &params.size_prior {
+        sp.validate()?;
+    }
+    Ok(())
+}
+
+/// The search stages of [`locate_fruits_with_sight`]: every sphere in every cluster (RANSAC,
+/// [`super::multi`]) that passes the line-of-sight test ([`LocateParams::see_through`], with
+/// `sight` when it was built for these `points` and `viewpoint`), fruits split across clusters
+/// merged, each refitted with the noise-adaptive shell ([`LocateParams::adaptive_shell`]).
+/// Deterministic for a given [`LocateParams::spheres`] seed. Only `spheres`, `see_through` and
+/// `adaptive_shell` of `params` are used.
+///
+/// Errors on invalid parameters, an index outside `points` or a non-finite point.
+pub fn find_candidates(
+    points: &[[f64; 3]],
+    clusters: &[Vec<usize>],
+    viewpoint: [f64; 3],
+    params: &LocateParams,
+    sight: Option<&SightIndex>,
+) -> Result<Vec<FruitCandidate>> {
     if let Some(k) = params.adaptive_shell
         && !(k.is_finite() && k > 0.0)
     {
         return Err(Error::InvalidParameter(format!(
             "adaptive_shell must be positive, got {k}"
         )));
-    }
-    if let Some(sp) = &params.size_prior {
-        sp.validate()?;
     }
     let found = match &params.see_through {
         Some(st) => {
@@ -420,7 +470,7 @@ pub fn locate_fruits_with_sight(
         None => extract_spheres_with(points, clusters, &params.spheres, &|_, _| true)?,
     };
     // Each fruit's refit is independent: in parallel, collected in order (deterministic).
-    let fruits = found
+    Ok(found
         .fruits
         .into_par_iter()
         .map(|f| {
@@ -431,64 +481,111 @@ pub fn locate_fruits_with_sight(
                 .collect();
             pool.sort_unstable();
             pool.dedup();
-            let (mut sphere, mut inliers) = match params.adaptive_shell {
+            let (sphere, inliers) = match params.adaptive_shell {
                 Some(k) => adaptive_refit(points, &pool, &f, k, &params.spheres)
-                    .unwrap_or((f.sphere, f.inliers.clone())),
-                None => (f.sphere, f.inliers.clone()),
+                    .unwrap_or((f.sphere, f.inliers)),
+                None => (f.sphere, f.inliers),
             };
-            if let Some(rp) = &params.ray_fit {
-                let prior = params.size_prior.map(|s| s.radius());
-                let with_prior = RayNoiseParams {
-                    radius_prior: prior.or(rp.radius_prior),
-                    ..*rp
-                };
-                let window = inliers_of(
-                    points,
-                    &pool,
-                    &sphere,
-                    (3.0 * params.spheres.ransac.threshold).max(0.4 * sphere.radius),
-                );
-                let mut sigma1 = None;
-                if let Some(fit) =
-                    fit_ray_weighted(points, &window, viewpoint, &sphere, &with_prior)
-                    && params.spheres.ransac.radius_ok(fit.sphere.radius)
-                    && fit.inliers.len() > 4
-                {
-                    sphere = fit.sphere;
-                    inliers = fit.inliers;
-                    sigma1 = Some(fit.sigma_at_1m);
-                }
-                if let Some(sp) = &params.spheroid
-                    && let Some((sh, inl)) = best_spheroid(
-                        points,
-                        &window,
-                        viewpoint,
-                        &sphere,
-                        &with_prior,
-                        sp,
-                        sigma1,
-                        &params.spheres,
-                    )
-                {
-                    sphere = Sphere {
-                        center: sh.center,
-                        radius: sh.a,
-                    };
-                    inliers = inl;
-                }
-            }
-            let vis = visible_fraction(points, &inliers, &sphere, viewpoint, &params.visibility);
-            LocatedFruit {
+            FruitCandidate {
                 sphere,
-                rms: rms_of(points, &inliers, &sphere),
                 inliers,
-                visible_fraction: vis,
-                blocked: vis < params.blocked_below,
+                pool,
                 clusters: f.clusters,
             }
         })
-        .collect();
-    Ok(fruits)
+        .collect())
+}
+
+/// The refinement stages of [`locate_fruits_with_sight`] on candidates from
+/// [`find_candidates`] (for the same `points` and `viewpoint`): the ray-weighted sphere
+/// ([`LocateParams::ray_fit`]) and spheroid ([`LocateParams::spheroid`]) with the size prior
+/// [`LocateParams::size_prior`], then the visible fraction and the blocked flag. Fruits come
+/// in the candidates' order. Calling it again with another `size_prior` (or noise model) on the
+/// same candidates is a second pass of [`locate_fruits`] without its search: the same result,
+/// at the refinement's cost alone.
+///
+/// Errors on invalid parameters or a candidate index outside `points`.
+pub fn refine_candidates(
+    points: &[[f64; 3]],
+    candidates: &[FruitCandidate],
+    viewpoint: [f64; 3],
+    params: &LocateParams,
+) -> Result<Vec<LocatedFruit>> {
+    check_refine_params(params)?;
+    if let Some(&bad) = candidates
+        .iter()
+        .flat_map(|c| c.pool.iter().chain(&c.inliers))
+        .find(|&&i| i >= points.len())
+    {
+        return Err(Error::InvalidInput(format!(
+            "candidate point index {bad} is outside the {} points",
+            points.len()
+        )));
+    }
+    Ok(candidates
+        .par_iter()
+        .map(|f| refine_one(points, f, viewpoint, params))
+        .collect())
+}
+
+/// [`refine_candidates`] of one candidate.
+fn refine_one(
+    points: &[[f64; 3]],
+    f: &FruitCandidate,
+    viewpoint: [f64; 3],
+    params: &LocateParams,
+) -> LocatedFruit {
+    let mut sphere = f.sphere;
+    let mut inliers = f.inliers.clone();
+    if let Some(rp) = &params.ray_fit {
+        let prior = params.size_prior.map(|s| s.radius());
+        let with_prior = RayNoiseParams {
+            radius_prior: prior.or(rp.radius_prior),
+            ..*rp
+        };
+        let window = inliers_of(
+            points,
+            &f.pool,
+            &sphere,
+            (3.0 * params.spheres.ransac.threshold).max(0.4 * sphere.radius),
+        );
+        let mut sigma1 = None;
+        if let Some(fit) = fit_ray_weighted(points, &window, viewpoint, &sphere, &with_prior)
+            && params.spheres.ransac.radius_ok(fit.sphere.radius)
+            && fit.inliers.len() > 4
+        {
+            sphere = fit.sphere;
+            inliers = fit.inliers;
+            sigma1 = Some(fit.sigma_at_1m);
+        }
+        if let Some(sp) = &params.spheroid
+            && let Some((sh, inl)) = best_spheroid(
+                points,
+                &window,
+                viewpoint,
+                &sphere,
+                &with_prior,
+                sp,
+                sigma1,
+                &params.spheres,
+            )
+        {
+            sphere = Sphere {
+                center: sh.center,
+                radius: sh.a,
+            };
+            inliers = inl;
+        }
+    }
+    let vis = visible_fraction(points, &inliers, &sphere, viewpoint, &params.visibility);
+    LocatedFruit {
+        sphere,
+        rms: rms_of(points, &inliers, &sphere),
+        inliers,
+        visible_fraction: vis,
+        blocked: vis < params.blocked_below,
+        clusters: f.clusters.clone(),
+    }
 }
 
 #[cfg(test)]

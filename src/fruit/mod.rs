@@ -7,7 +7,10 @@
 //! - [`multi`]: several fruits per cluster (touching apples) by iterative extraction, and
 //!   merging of fruits split across clusters.
 //! - [`locate`]: fruit points → clusters → fruits with a noise-adaptive refit, visible fraction
-//!   and blocked flag; [`visibility`] estimates how much of a fruit's silhouette was seen.
+//!   and blocked flag, in two stages that can be run apart: the search
+//!   ([`locate::find_candidates`]) and the refinement under the sensor's noise model
+//!   ([`locate::refine_candidates`], which a second pass with another size prior reuses the
+//!   search for); [`visibility`] estimates how much of a fruit's silhouette was seen.
 //!
 //! Units are metres; the inlier threshold is a distance, never squared.
 
@@ -21,8 +24,8 @@ pub mod visibility;
 
 pub use evaluate::{AppleMatch, match_spheres};
 pub use locate::{
-    LocateParams, LocatedFruit, SizePrior, cluster_points, color_fruit_points, locate_fruits,
-    locate_fruits_with_sight,
+    FruitCandidate, LocateParams, LocatedFruit, SizePrior, cluster_points, color_fruit_points,
+    find_candidates, locate_fruits, locate_fruits_with_sight, refine_candidates,
 };
 pub use multi::{
     AcceptSphere, FruitSphere, MultiSphereParams, MultiSphereResult, extract_spheres,

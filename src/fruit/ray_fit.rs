@@ -31,8 +31,12 @@
 use super::sphere::Sphere;
 use nalgebra::{Matrix4, Vector4};
 
-/// Both ray-weighted fits stop once a Gauss–Newton step is shorter than this (metres; radians
-/// for the spheroid's axis angles, i.e. 40 nm at a 40 mm radius). The IRLS iteration converges
+/// Both ray-weighted fits stop once a Gauss–Newton step is shorter than this (metres; the
+/// spheroid's step is measured as the largest displacement of its surface, so a turn θ of its
+/// axis counts (a² − b²)/b·θ, nothing on a round fruit whose axis is undefined; it counted θ
+/// itself before, as if a 1-radian turn moved the surface by a metre, and on orchard scenes
+/// 0–3 of seeds 0 and 1000 the change moved one front-lit mean position error by 0.01 mm and
+/// nothing else in the fruits tables). The IRLS iteration converges
 /// linearly, each step about a sixth of the previous one on the orchard apples, so what is
 /// left after the stop is a fraction of a micrometre, a thousandth of the errors reported. It
 /// was 1e-7: on the ground-truth apple points of orchard scenes 0–3 (`--breakdown-scenes 4`),
@@ -134,7 +138,11 @@ fn point_ellipse(e0: f64, e1: f64, y0: f64, y1: f64, warm: &mut f64) -> (f64, f6
             }
             let r0 = (e0 / e1) * (e0 / e1);
             let n0 = r0 * z0;
-            let hi = if g < 0.0 { 0.0 } else { n0.hypot(z1) - 1.0 };
+            let hi = if g < 0.0 {
+                0.0
+            } else {
+                (n0 * n0 + z1 * z1).sqrt() - 1.0
+            };
             let lo = z1 - 1.0;
             let secular = |s: f64| {
                 let (a, b) = (n0 / (s + r0), z1 / (s + 1.0));
@@ -174,7 +182,11 @@ fn point_ellipse(e0: f64, e1: f64, y0: f64, y1: f64, warm: &mut f64) -> (f64, f6
             *warm = s;
             let x0 = r0 * y0 / (s + r0);
             let x1 = y1 / (s + 1.0);
-            ((x0 - y0).hypot(x1 - y1), x0, x1)
+            (
+                ((x0 - y0) * (x0 - y0) + (x1 - y1) * (x1 - y1)).sqrt(),
+                x0,
+                x1,
+            )
         } else {
             *warm = f64::NAN;
             (((y1 - e1).abs()), 0.0, e1)
@@ -185,7 +197,7 @@ fn point_ellipse(e0: f64, e1: f64, y0: f64, y1: f64, warm: &mut f64) -> (f64, f6
         if num < den {
             let t = num / den;
             let (x0, x1) = (e0 * t, e1 * (1.0 - t * t).max(0.0).sqrt());
-            ((x0 - y0).hypot(x1), x0, x1)
+            (((x0 - y0) * (x0 - y0) + x1 * x1).sqrt(), x0, x1)
         } else {
             ((y0 - e0).abs(), e0, 0.0)
         }
@@ -288,6 +300,36 @@ fn residual(
     }
 }
 
+/// Adds w·j·jᵀ (upper triangle only; [`symmetrize`] fills the rest) to `jtj` and w·j·z to
+/// `jte`: the per-point normal-equation update of both ray-weighted fits, without the
+/// temporaries of a full outer product.
+#[inline]
+fn add_weighted_outer<const N: usize>(
+    jtj: &mut nalgebra::SMatrix<f64, N, N>,
+    jte: &mut nalgebra::SVector<f64, N>,
+    w: f64,
+    j: &nalgebra::SVector<f64, N>,
+    z: f64,
+) {
+    for r in 0..N {
+        let wr = w * j[r];
+        for col in r..N {
+            jtj[(r, col)] += wr * j[col];
+        }
+        jte[r] += wr * z;
+    }
+}
+
+/// Copies the upper triangle of `m` into its lower one.
+#[inline]
+fn symmetrize<const N: usize>(m: &mut nalgebra::SMatrix<f64, N, N>) {
+    for r in 0..N {
+        for col in r + 1..N {
+            m[(col, r)] = m[(r, col)];
+        }
+    }
+}
+
 /// Huber weight of a signed residual `z` noise-sigmas long (negative inside), zero beyond the
 /// rejection bounds: the robust loss both ray-weighted fits share.
 fn robust_weight(z: f64, params: &RayNoiseParams) -> f64 {
@@ -385,9 +427,9 @@ pub fn fit_ray_weighted(
             if w == 0.0 {
                 continue;
             }
-            jtj += w * j * j.transpose();
-            jte += w * j * *z;
+            add_weighted_outer(&mut jtj, &mut jte, w, j, *z);
         }
+        symmetrize(&mut jtj);
         if let Some((r0, sr)) = params.radius_prior {
             // The prior in the same units as the data term: residual (r − r₀)/σ_r against
             // data residuals z/σ̂.
@@ -726,18 +768,20 @@ pub fn fit_spheroid_ray_weighted(
                 RayResidual::Exact => {
                     // Envelope theorem: at the fixed nearest point x*, ∂z/∂θ =
                     // (∂F/∂θ)/√(∇Fᵀ Σ ∇F) for the implicit surface F = 0 (F > 0 outside).
-                    let (_, g) = spheroid_implicit(foot, c, a, b, m);
+                    // ∇F is −(∂F/∂c), the first three parameter derivatives.
+                    let jf = spheroid_parameter_gradient(foot, c, a, b, m, e1, e2);
+                    let g = [-jf[0], -jf[1], -jf[2]];
                     let gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
                     let gu = g[0] * u[0] + g[1] * u[1] + g[2] * u[2];
                     let s = (sl * sl * gg + (sd * sd - sl * sl) * gu * gu)
                         .sqrt()
                         .max(1e-300);
-                    spheroid_parameter_gradient(foot, c, a, b, m, e1, e2) / s
+                    jf / s
                 }
             };
-            jtj += w * j * j.transpose();
-            jte += w * j * *z;
+            add_weighted_outer(&mut jtj, &mut jte, w, &j, *z);
         }
+        symmetrize(&mut jtj);
         // Priors, in the data term's units (× σ̂²).
         let s2 = sigma * sigma;
         let (km, ks) = shape.flatten_prior;
@@ -791,12 +835,26 @@ pub fn fit_spheroid_ray_weighted(
         if a.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
+        let b_was = b;
         b = (b + delta[4]).clamp(shape.flatten_bounds.0 * a, shape.flatten_bounds.1 * a);
         if b.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         lambda = (lambda * 0.3).max(1e-9);
-        if delta.norm() < STEP_TOL {
+        // The step as the largest displacement of the surface: the centre and the radii move
+        // it by their own length (b by the change made, after the flattening bounds), a turn
+        // of the axis by θ at most (a² − b²)/b·θ (nothing on a sphere, whose axis is
+        // undefined: that turn need not converge).
+        let db = b - b_was;
+        let turn = (delta[5] * delta[5] + delta[6] * delta[6]).sqrt() * (a * a - b * b).abs() / b;
+        let moved = (delta[0] * delta[0]
+            + delta[1] * delta[1]
+            + delta[2] * delta[2]
+            + delta[3] * delta[3]
+            + db * db
+            + turn * turn)
+            .sqrt();
+        if moved < STEP_TOL {
             break;
         }
     }

@@ -32,6 +32,16 @@
 //! 172 → 174 of 185 apples found; seed 1000's first 4 scenes: radius 2.52 → 1.40 mm, position
 //! 4.79 → 4.23 mm front-lit, 151 → 149 of 160 found.
 //!
+//! The scan-prior pass refines the first pass's candidates again ([`fit_scan_fruits`],
+//! [`crate::fruit::refine_candidates`]) instead of running RANSAC and the line-of-sight test a
+//! second time: the search does not depend on the size prior, so the fruits are the same as
+//! with a second full pass (the fruits tables of seeds 0 and 1000, 4 scenes each, came out
+//! identical). What it saves is the search, about a quarter of a pass: on the 191 693-point
+//! orchard view of `cargo bench --bench sphere -- orchard_none` (54 fruits), under a load of
+//! 5.5–6 on 2 cores, every apple fitted took 131.6–152.3 ms CPU (first pass 75.4–88.4 ms) on
+//! one thread, above the 50 ms of issue 7 item 6: the refinement, mostly the spheroid, costs
+//! about 50 ms CPU per pass.
+//!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
 //! grid would throw most of that away and average the noise across the surface.
@@ -54,7 +64,7 @@ use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::fruit::{
     LocateParams, LocatedFruit, SightIndex, SizePrior, cluster_points, color_fruit_points,
-    locate_fruits_with_sight,
+    find_candidates, refine_candidates,
 };
 use crate::search::NeighborIndex;
 use crate::segment::ColorThresholdParams;
@@ -246,43 +256,30 @@ pub fn find_fruits(
         .see_through
         .as_ref()
         .map(|st| SightIndex::new(&metric.positions, viewpoint, st.cell));
-    let mut located = locate_fruits_with_sight(
+    let fit = fit_scan_fruits(
         &metric.positions,
         &clusters,
         viewpoint,
-        &opts.locate,
+        opts,
         sight.as_ref(),
     )?;
     timings.push(StageTiming {
         stage: "spheres".into(),
-        seconds: t.elapsed().as_secs_f64(),
+        seconds: t.elapsed().as_secs_f64() - fit.prior_seconds,
     });
+    if fit.prior.is_some() {
+        timings.push(StageTiming {
+            stage: "scan size prior".into(),
+            seconds: fit.prior_seconds,
+        });
+    }
+    let ScanFit {
+        mut located,
+        typical_radius: typical,
+        prior: scan_locate,
+        ..
+    } = fit;
     let mut fruit_rows = fruit_rows;
-    // The size step runs on the first pass's fruits, before the recall pass: the recall pass
-    // then sees the corrected spheres, and its small-apple step uses the typical radius.
-    let typical = opts.size.and_then(|sp| typical_radius(&located, &sp));
-    let scan_locate = match (opts.scan_prior, typical) {
-        (Some(rel), Some(t)) if opts.locate.size_prior.is_none() => {
-            let locate = LocateParams {
-                size_prior: Some(SizePrior::new(2.0 * t, rel * 2.0 * t)),
-                ..opts.locate
-            };
-            let tp = Instant::now();
-            located = locate_fruits_with_sight(
-                &metric.positions,
-                &clusters,
-                viewpoint,
-                &locate,
-                sight.as_ref(),
-            )?;
-            timings.push(StageTiming {
-                stage: "scan size prior".into(),
-                seconds: tp.elapsed().as_secs_f64(),
-            });
-            Some(locate)
-        }
-        _ => None,
-    };
     let locate_params = scan_locate.as_ref().unwrap_or(&opts.locate);
     let recall_on =
         matches!((&prediction, &opts.recall), (Some(_), Some(_))) && metric.colors.is_some();
@@ -361,6 +358,65 @@ pub fn find_fruits(
         size,
         timings,
         warnings,
+    })
+}
+
+/// The fruits of one scan as [`find_fruits`] fits them from its fruit-point clusters, before
+/// the size step and the recall pass: "every apple fitted" (issue 7 item 6). Returned by
+/// [`fit_scan_fruits`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScanFit {
+    /// The located fruits: refitted with the scan's own size prior when it ran
+    /// (`prior` is `Some`), else the first pass's.
+    pub located: Vec<LocatedFruit>,
+    /// The scan's typical fruit radius ([`typical_radius`] of the first pass), when
+    /// [`FruitOptions::size`] is set and the scan has enough well-seen fruits.
+    pub typical_radius: Option<f64>,
+    /// The locate settings with the scan's size prior, when the scan-prior pass ran (later
+    /// stages fit with these).
+    pub prior: Option<LocateParams>,
+    /// Wall time of the scan-prior pass (0 when it did not run), seconds.
+    pub prior_seconds: f64,
+}
+
+/// Fits every fruit of `clusters` (lists of indices into `positions`, metres, seen from
+/// `viewpoint`) with `opts.locate` ([`find_candidates`], then [`refine_candidates`]); then,
+/// when `opts.scan_prior` is set, `opts.locate.size_prior` is `None` and the first pass gives a
+/// typical radius (`opts.size`), refines the *same* candidates again with the scan's own size
+/// prior (mean the typical radius, relative sd `opts.scan_prior`). The search (RANSAC, the
+/// line-of-sight test, the adaptive refit) does not depend on the size prior, so this is the
+/// result a second full [`crate::fruit::locate_fruits`] pass with the prior gives, at the cost
+/// of the refinement alone. `sight` is the scan's line-of-sight index when the caller has one
+/// (see [`crate::fruit::locate_fruits_with_sight`]).
+pub fn fit_scan_fruits(
+    positions: &[[f64; 3]],
+    clusters: &[Vec<usize>],
+    viewpoint: [f64; 3],
+    opts: &FruitOptions,
+    sight: Option<&SightIndex>,
+) -> Result<ScanFit> {
+    let candidates = find_candidates(positions, clusters, viewpoint, &opts.locate, sight)?;
+    let mut located = refine_candidates(positions, &candidates, viewpoint, &opts.locate)?;
+    let typical = opts.size.and_then(|sp| typical_radius(&located, &sp));
+    let mut prior = None;
+    let mut prior_seconds = 0.0;
+    if let (Some(rel), Some(t)) = (opts.scan_prior, typical)
+        && opts.locate.size_prior.is_none()
+    {
+        let locate = LocateParams {
+            size_prior: Some(SizePrior::new(2.0 * t, rel * 2.0 * t)),
+            ..opts.locate
+        };
+        let tp = Instant::now();
+        located = refine_candidates(positions, &candidates, viewpoint, &locate)?;
+        prior_seconds = tp.elapsed().as_secs_f64();
+        prior = Some(locate);
+    }
+    Ok(ScanFit {
+        located,
+        typical_radius: typical,
+        prior,
+        prior_seconds,
     })
 }
 
