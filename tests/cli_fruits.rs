@@ -1,12 +1,16 @@
 //! `pomona fruits` run as a real process on a synthetic orchard view: the colour-threshold
 //! method without a model, JSON and CSV tables, the sphere mesh, and a clear error for a bad
 //! output extension with no file left behind; the model method with and without its recall
-//! pass (which only adds fruits, and here adds found apples); and the model method on every
-//! real cloud of ../shared/data/real, where it must finish and report.
+//! pass (which adds found apples here, and may drop first-pass spheres its shape rules judge
+//! branch spheres), with and without those shape rules (fewer false positives), with and
+//! without the scan size prior; and the model method on every real cloud of
+//! ../shared/data/real, where it must finish and report.
 
 mod common;
 
 use pomona::fruit::{Sphere, match_spheres};
+use pomona::pipeline::fruit_shape::ShapeParams;
+use pomona::pipeline::fruits::{FruitOptions, FruitScene, find_fruits};
 use pomona::synth::kinect::Lighting;
 use pomona::synth::{OrchardParams, generate};
 use std::path::Path;
@@ -111,8 +115,15 @@ fn fruits_model_recall_pass_adds_found_apples() {
     assert!(r["threshold"].as_f64().unwrap().is_finite());
     assert_eq!(r["learned"], true);
     let (a, b) = (centres(&w), centres(&wo));
-    assert_eq!(a.len(), b.len() + r["accepted"].as_u64().unwrap() as usize);
-    assert_eq!(&a[..b.len()], &b[..], "the first-pass fruits changed");
+    // The first-pass fruits come first, as they were, less those the shape rules drop as
+    // branch spheres (pipeline::fruit_shape); the recall pass's own follow.
+    let added = r["accepted"].as_u64().unwrap() as usize;
+    assert!(a.len() >= added && a.len() - added <= b.len());
+    let mut rest = b.iter();
+    assert!(
+        a[..a.len() - added].iter().all(|f| rest.any(|g| g == f)),
+        "the first-pass fruits changed"
+    );
     let truth = scored_truth(&scene);
     let found = |s: &[Sphere]| {
         match_spheres(s, &truth)
@@ -134,6 +145,60 @@ fn fruits_model_recall_pass_adds_found_apples() {
         let r = f["radius"].as_f64().unwrap();
         assert!((0.025..=0.060).contains(&r), "radius {r}");
     }
+}
+
+/// The recall pass's shape rules (`pipeline::fruit_shape`, on by default) drop first-pass
+/// spheres fitted to branch points the classifier labelled apple and keep round candidates of
+/// an apple's uneven colour: on a view none of their settings was chosen on, fewer false
+/// positives (fitted spheres matched to no seen apple) and no fewer apples found than without
+/// them.
+#[test]
+fn fruits_model_shape_rules_drop_branch_spheres() {
+    let Some(model) = common::default_model() else {
+        return;
+    };
+    let model = pomona::pipeline::model::Model::load(&model).unwrap();
+    let mut p = OrchardParams::from_seed(3003);
+    p.view.lighting = Some(Lighting::BackLit);
+    let scene = generate(&p).unwrap();
+    let run = |shape: Option<ShapeParams>| {
+        let mut opts = FruitOptions::default();
+        if let Some(r) = opts.recall.as_mut() {
+            r.shape = shape;
+        }
+        find_fruits(&scene.cloud, Some(&model), &opts).unwrap()
+    };
+    let with = run(Some(ShapeParams::default()));
+    let without = run(None);
+    let seen: Vec<Sphere> = scene
+        .truth
+        .apples
+        .iter()
+        .filter(|t| t.points_kept > 0)
+        .map(|t| Sphere {
+            center: t.centre,
+            radius: t.radius,
+        })
+        .collect();
+    let truth = scored_truth(&scene);
+    let tally = |fs: &FruitScene| {
+        let s: Vec<Sphere> = fs.located.iter().map(|f| f.sphere).collect();
+        let found = match_spheres(&s, &truth)
+            .0
+            .iter()
+            .filter(|m| m.fruit.is_some())
+            .count();
+        (found, match_spheres(&s, &seen).1)
+    };
+    let ((fw, pw), (fo, po)) = (tally(&with), tally(&without));
+    let dropped = with.recall.as_ref().unwrap().dropped_first.len();
+    eprintln!(
+        "of {} scored apples: without the shape rules {fo} found, {po} false positives; with them {fw} found, {pw} false positives ({dropped} first-pass spheres dropped)",
+        truth.len()
+    );
+    assert!(dropped > 0, "no first-pass sphere dropped");
+    assert!(pw < po, "false positives {po} -> {pw}");
+    assert!(fw >= fo, "apples found {fo} -> {fw}");
 }
 
 /// The scan's own size prior (on by default) fits the apples of a tree closer to their true

@@ -362,8 +362,17 @@ impl Diagnosis {
                         gt[k.id() as usize] += 1;
                     }
                 }
+                let shape = pomona::pipeline::fruit_shape::shape_evidence(
+                    &cloud.positions,
+                    &c.fruit.inliers,
+                    &s,
+                    [0.0; 3],
+                );
                 eprintln!(
-                    "CAND gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1}",
+                    "CAND small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1}",
+                    u8::from(c.small),
+                    shape.curvature[0],
+                    shape.curvature[1],
                     gt[0],
                     gt[1],
                     gt[2],
@@ -607,6 +616,7 @@ fn fp_lines(
         let s = f.sphere;
         // Shell colour as the recall pass measures it (8 mm shell, sensor-facing half).
         let (mut shell, mut red) = (0usize, 0usize);
+        let mut shell_labels = [0usize; 4];
         for (j, p) in cloud.positions.iter().enumerate() {
             let d = [p[0] - s.center[0], p[1] - s.center[1], p[2] - s.center[2]];
             let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
@@ -614,6 +624,11 @@ fn fp_lines(
                 && -(d[0] * s.center[0] + d[1] * s.center[1] + d[2] * s.center[2]) > 0.0
             {
                 shell += 1;
+                if let Some(l) = fs.prediction.as_ref().and_then(|p| p.labels.get(j))
+                    && (0..4).contains(l)
+                {
+                    shell_labels[*l as usize] += 1;
+                }
                 if let Some(c) = colours.get(j)
                     && (c[0] * 255.0).round() - (c[1] * 255.0).round() > thr
                 {
@@ -627,8 +642,14 @@ fn fp_lines(
                 gt[c.id() as usize] += 1;
             }
         }
+        let shape = pomona::pipeline::fruit_shape::shape_evidence(
+            &cloud.positions,
+            &f.inliers,
+            &s,
+            [0.0; 3],
+        );
         eprintln!(
-            "FRUIT tp={} z={:.2} r={:.4} inl={} vis={:.2} rms={:.4} shell={} shellcol={:.2} gt={:?}",
+            "FRUIT tp={} z={:.2} r={:.4} inl={} vis={:.2} rms={:.4} shell={} shellcol={:.2} gt={:?} curv={:.2},{:.2} shl={:?}",
             u8::from(used[k].is_some()),
             s.center[2],
             s.radius,
@@ -637,7 +658,10 @@ fn fp_lines(
             f.rms,
             shell,
             red as f64 / shell.max(1) as f64,
-            gt
+            gt,
+            shape.curvature[0],
+            shape.curvature[1],
+            shell_labels
         );
         if used[k].is_some() {
             continue;

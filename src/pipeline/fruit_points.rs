@@ -33,6 +33,13 @@
 //!    These settings were chosen on the first 4 scenes of seeds 0 and 1000 of the fruits
 //!    experiment (inlier minimum 12 / 15, shell colour 0.6 / 0.7 / 0.8, τ 6 / 8 / 10 mm,
 //!    band 10 / 15 / 25 %).
+//! 6. **Shape** ([`RecallParams::shape`], [`super::fruit_shape`]): the curvature of a sphere's
+//!    inliers tells an apple (curved both ways) from a branch, the trunk or a post (curved one
+//!    way or flat). First-pass fruits of many inliers on such a surface and without the fruit
+//!    colour around them are dropped ([`RecallResult::dropped_first`]: most false positives of
+//!    the model path were spheres on branch points the classifier labelled apple); a
+//!    candidate's shell-colour minimum is raised when its surface is not curved both ways and
+//!    lowered when it is (an apple is only partly of the fruit colour).
 //!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
@@ -43,6 +50,7 @@
 
 use serde::Serialize;
 
+use super::fruit_shape::{ShapeEvidence, ShapeParams, shape_evidence};
 use super::predict::ScenePrediction;
 use crate::class::Class;
 use crate::cloud::PointCloud;
@@ -75,6 +83,11 @@ pub struct RecallParams {
     pub min_cluster_share: f64,
     /// The step for small, mostly hidden apples ([`SmallParams`]); `None` leaves it out.
     pub small: Option<SmallParams>,
+    /// The shape rules ([`super::fruit_shape`]): first-pass fruits on a surface curved one way
+    /// only (a branch, the trunk) and without the fruit colour around them are dropped
+    /// ([`RecallResult::dropped_first`]), and a candidate's shell-colour minimum follows its
+    /// curvature. `None` leaves them out.
+    pub shape: Option<ShapeParams>,
 }
 
 /// The recall pass's step for small, mostly hidden apples: the fruit-coloured points no sphere
@@ -176,6 +189,7 @@ impl Default for RecallParams {
             min_shell_colour: 0.6,
             min_cluster_share: 0.3,
             small: Some(SmallParams::default()),
+            shape: Some(ShapeParams::default()),
         }
     }
 }
@@ -195,6 +209,9 @@ impl RecallParams {
         check_positive("recall", "shell", self.shell)?;
         if let Some(sp) = &self.small {
             sp.validate()?;
+        }
+        if let Some(sh) = &self.shape {
+            sh.validate()?;
         }
         Ok(())
     }
@@ -220,6 +237,8 @@ pub struct CandidateEvidence {
     pub roundness: f64,
     /// Inliers as a share of the candidate points of the clusters the sphere was found in.
     pub cluster_share: f64,
+    /// The curvature of the inliers' surface ([`super::fruit_shape::shape_evidence`]).
+    pub shape: ShapeEvidence,
 }
 
 /// One candidate of the second pass, kept or not.
@@ -248,6 +267,9 @@ pub struct RecallResult {
     pub candidates: Vec<RecallCandidate>,
     /// Median R − G of the points the classifier labelled apple and leaf, when it labelled any.
     pub medians: (Option<f64>, Option<f64>),
+    /// The first-pass fruits (indices into the `first` given to [`recall_fruits`]) the shape
+    /// rules ([`RecallParams::shape`]) judge branch spheres, ascending; the caller drops them.
+    pub dropped_first: Vec<usize>,
 }
 
 impl RecallResult {
@@ -318,6 +340,15 @@ pub fn recall_fruits(
         _ => (color_threshold(cloud, &params.fallback)?.threshold, false),
     };
     let fruit_colour: Vec<bool> = rg.iter().map(|&d| d > threshold).collect();
+    let mut dropped_first = Vec::new();
+    if let Some(sh) = &params.shape {
+        for (k, f) in first.iter().enumerate() {
+            let e = evidence_of(cloud, index, f, viewpoint, pred, &rg, &fruit_colour, params);
+            if sh.drops_first(&e.shape, e.inliers, e.shell_colour) {
+                dropped_first.push(k);
+            }
+        }
+    }
 
     // Points the first pass explains: its inliers and everything inside its spheres' shells.
     let mut explained = vec![false; n];
@@ -377,8 +408,11 @@ pub fn recall_fruits(
             params,
         );
         evidence.cluster_share = fruit.inliers.len() as f64 / pool.max(1) as f64;
-        let accepted = evidence.shell_colour >= params.min_shell_colour
-            && evidence.cluster_share >= params.min_cluster_share;
+        let need = params.shape.map_or(params.min_shell_colour, |sh| {
+            sh.shell_colour_needed(&evidence, params.min_shell_colour, false)
+        });
+        let accepted =
+            evidence.shell_colour >= need && evidence.cluster_share >= params.min_cluster_share;
         candidates.push(RecallCandidate {
             fruit,
             evidence,
@@ -412,6 +446,7 @@ pub fn recall_fruits(
         candidate_points,
         candidates,
         medians,
+        dropped_first,
     })
 }
 
@@ -506,8 +541,11 @@ fn small_candidates(
             params,
         );
         evidence.cluster_share = fruit.inliers.len() as f64 / pool.max(1) as f64;
-        let accepted = evidence.shell_colour >= sp.min_shell_colour
-            && evidence.cluster_share >= sp.min_cluster_share;
+        let need = params.shape.map_or(sp.min_shell_colour, |sh| {
+            sh.shell_colour_needed(&evidence, sp.min_shell_colour, true)
+        });
+        let accepted =
+            evidence.shell_colour >= need && evidence.cluster_share >= sp.min_cluster_share;
         out.push(RecallCandidate {
             fruit,
             evidence,
@@ -569,6 +607,7 @@ fn evidence_of(
         mean_rg: sum_rg / ni,
         roundness: roundness(&cloud.positions, &fruit.inliers, &s, viewpoint),
         cluster_share: 0.0,
+        shape: shape_evidence(&cloud.positions, &fruit.inliers, &s, viewpoint),
     }
 }
 
@@ -808,38 +847,56 @@ pub(super) mod tests {
         assert_eq!(with.accepted().count(), 2);
     }
 
-    #[test]
-    fn a_green_shell_rejects_the_candidate() {
+    /// The scene with apple A's points beyond `deg` from the ray turned green (a leaf hugs
+    /// it): the red cap left is (1 − cos deg)/(1 − cos 70°) of its visible shell.
+    fn hugged_scene(deg: f64) -> (PointCloud, ScenePrediction, Vec<LocatedFruit>) {
         let (mut cloud, pred, first) = scene();
-        // A leaf hugs apple A: its points beyond 45° from the ray turn green, so the red cap
-        // left is (1 − cos 45°)/(1 − cos 70°) = 0.45 of the visible shell.
         let green = [0.12, 0.45, 0.10];
         let a = [0.0, 0.0, 1.0];
         let colors = cloud.colors.as_mut().unwrap();
         for (p, c) in cloud.positions.iter().zip(colors.iter_mut()) {
             let d = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
             let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            if (dist - 0.04).abs() < 1e-9 && -d[2] / dist < 45f64.to_radians().cos() {
+            if (dist - 0.04).abs() < 1e-9 && -d[2] / dist < deg.to_radians().cos() {
                 *c = green;
             }
         }
+        (cloud, pred, first)
+    }
+
+    fn run_recall(
+        (cloud, pred, first): &(PointCloud, ScenePrediction, Vec<LocatedFruit>),
+        params: &RecallParams,
+    ) -> RecallResult {
+        recall_fruits(
+            cloud,
+            &NeighborIndex::from_cloud(cloud).unwrap(),
+            pred,
+            first,
+            [0.0; 3],
+            &LocateParams::default(),
+            None,
+            None,
+            None,
+            params,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_green_shell_rejects_the_candidate() {
+        // 45°: a red share of 0.45 (without the shape rules, which lower the bar for a round
+        // candidate).
+        let s = hugged_scene(45.0);
         let run = |min_shell_colour: f64| {
-            recall_fruits(
-                &cloud,
-                &NeighborIndex::from_cloud(&cloud).unwrap(),
-                &pred,
-                &first,
-                [0.0; 3],
-                &LocateParams::default(),
-                None,
-                None,
-                None,
+            run_recall(
+                &s,
                 &RecallParams {
                     min_shell_colour,
+                    shape: None,
                     ..RecallParams::default()
                 },
             )
-            .unwrap()
         };
         let strict = run(RecallParams::default().min_shell_colour);
         assert_eq!(strict.candidates.len(), 1, "{:?}", strict.candidates);
@@ -849,6 +906,79 @@ pub(super) mod tests {
         assert_eq!(strict.accepted().count(), 0);
         let loose = run(0.3);
         assert_eq!(loose.accepted().count(), 1);
+    }
+
+    /// A round candidate half of the fruit colour (a leaf hugs it beyond 50°: red share
+    /// (1 − cos 50°)/(1 − cos 70°) = 0.54) is kept by the shape rules and not without them.
+    #[test]
+    fn a_round_candidate_needs_less_fruit_colour() {
+        let s = hugged_scene(50.0);
+        let without = run_recall(
+            &s,
+            &RecallParams {
+                shape: None,
+                ..RecallParams::default()
+            },
+        );
+        assert_eq!(without.candidates.len(), 1, "{:?}", without.candidates);
+        let e = without.candidates[0].evidence;
+        assert!((0.45..0.6).contains(&e.shell_colour), "{e:?}");
+        assert_eq!(without.accepted().count(), 0);
+        let with = run_recall(&s, &RecallParams::default());
+        assert!(with.candidates[0].evidence.shape.curvature[0] > 0.6);
+        assert_eq!(with.accepted().count(), 1, "{:?}", with.candidates);
+        assert!(with.dropped_first.is_empty());
+    }
+
+    /// A first-pass fruit laid against a branch (a grey-green cylinder of the apple's radius,
+    /// its band within 5 mm of the sphere labelled apple) is dropped by the shape rules; the true first-pass apple B is not.
+    #[test]
+    fn a_first_pass_sphere_on_a_branch_is_dropped() {
+        let (mut cloud, mut pred, mut first) = scene();
+        let (r, axis) = (0.04, [0.0, -0.3, 1.0]);
+        let mut band = Vec::new();
+        for i in 0..100 {
+            for j in 0..40 {
+                let x = -0.1 + 0.002 * i as f64;
+                let a = (j as f64 / 39.0 - 0.5) * 140f64.to_radians();
+                let p = [x, axis[1] + r * a.sin(), axis[2] - r * a.cos()];
+                // The inliers of a sphere of radius r centred on the axis: its 5 mm band.
+                // The classifier called the band apple and the rest of the branch branch.
+                let d = (x * x + r * r).sqrt() - r;
+                let label = if d < 0.005 {
+                    band.push(cloud.positions.len());
+                    Class::Apple
+                } else {
+                    Class::Branch
+                };
+                cloud.positions.push(p);
+                cloud.colors.as_mut().unwrap().push([0.22, 0.25, 0.15]);
+                pred.labels.push(label.id());
+                pred.point_segments.push(-1);
+            }
+        }
+        first.push(LocatedFruit {
+            sphere: Sphere {
+                center: axis,
+                radius: r,
+            },
+            inliers: band,
+            rms: 0.002,
+            visible_fraction: 0.5,
+            blocked: false,
+            clusters: vec![1],
+        });
+        let s = (cloud, pred, first);
+        let with = run_recall(&s, &RecallParams::default());
+        assert_eq!(with.dropped_first, vec![1]);
+        let without = run_recall(
+            &s,
+            &RecallParams {
+                shape: None,
+                ..RecallParams::default()
+            },
+        );
+        assert!(without.dropped_first.is_empty());
     }
 
     #[test]
@@ -918,6 +1048,13 @@ pub(super) mod tests {
                 small: Some(SmallParams {
                     min_inliers: 4,
                     ..SmallParams::default()
+                }),
+                ..RecallParams::default()
+            },
+            RecallParams {
+                shape: Some(ShapeParams {
+                    curved_shell_colour: 1.2,
+                    ..ShapeParams::default()
                 }),
                 ..RecallParams::default()
             },

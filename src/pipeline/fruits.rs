@@ -323,6 +323,12 @@ pub fn find_fruits(
                 typical,
                 rp,
             )?;
+            // The first-pass fruits the shape rules judge branch spheres (fruit_shape).
+            for &k in r.dropped_first.iter().rev() {
+                if k < located.len() {
+                    located.remove(k);
+                }
+            }
             for f in r.accepted() {
                 fruit_rows.extend_from_slice(&f.inliers);
                 located.push(f.clone());

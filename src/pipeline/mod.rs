@@ -10,6 +10,7 @@
 
 pub mod evaluate;
 pub mod fruit_points;
+pub mod fruit_shape;
 pub mod fruit_size;
 pub mod fruits;
 pub mod model;

@@ -1,0 +1,300 @@
+//! Shape evidence of a fitted sphere (issue 7 item 5): is the surface it was fitted to doubly
+//! curved like an apple, or curved in one direction only like a branch, the trunk or a post?
+//!
+//! On the fruits experiment most false positives of `pomona fruits --model` are spheres fitted
+//! to points of a branch or the trunk that the classifier labelled apple: a sphere of an apple's
+//! radius laid against a cylinder of similar radius holds the band of the cylinder within τ of
+//! it, 100–300 points, and neither its colour nor its inlier count tells it from an apple. Its
+//! surface does: along the cylinder's axis it is straight. [`shape_evidence`] fits a quadratic
+//! height field to the inliers in their own tangent frame (the two larger principal axes of
+//! their positions, the height along the third, oriented toward the sensor) and reports its two
+//! principal curvatures, each multiplied by the sphere's radius (about 1 and 1 on an apple, 0
+//! and r / R on a cylinder of radius R, 0 and 0 on a leaf).
+
+//!
+//! [`ShapeParams`] turns the evidence into the recall pass's rules
+//! ([`super::fruit_points::RecallParams::shape`], on by default):
+//!
+//! - a first-pass fruit of at least [`ShapeParams::first_min_inliers`] inliers whose surface is
+//!   not doubly curved (κ_min·r < [`ShapeParams::curved`]) and whose shell is not mostly of
+//!   the fruit colour (< [`ShapeParams::first_shell_colour`]) is dropped as a branch sphere;
+//! - a recall candidate of at least [`ShapeParams::flat_min_inliers`] inliers that is not doubly
+//!   curved needs a shell colour of [`ShapeParams::flat_shell_colour`] (posts, soil and twigs
+//!   of the fruit colour);
+//! - a recall candidate that is doubly curved (and no more than
+//!   [`ShapeParams::max_curvature`]: a twig is curved far more tightly than an apple), with at
+//!   least [`ShapeParams::low_min_shell_points`] shell points and explaining at least
+//!   [`ShapeParams::low_min_cluster_share`] of its cluster, needs only
+//!   [`ShapeParams::curved_shell_colour`] (main step) or
+//!   [`ShapeParams::curved_small_shell_colour`] (small-apple step): an apple's own colour is
+//!   not uniform (on the fruits experiment about half of a missed apple's points were above
+//!   the scan's R − G threshold), so a round surface half of the fruit colour is an apple.
+//!
+//! The settings were chosen on the first 4 scenes of seeds 0, 1000 and 2000 of the fruits
+//! experiment (`--diagnose`: every sphere's curvature, shell colour and truth), and the last
+//! three (`max_curvature`, `low_min_shell_points`, `low_min_cluster_share`) after looking at
+//! the false positives of scenes 4–7 of seed 0 too.
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::fruit::Sphere;
+
+/// Settings of the shape rules (module docs). The shares are of the sensor-facing shell points
+/// with the scan's fruit colour, as [`super::fruit_points::CandidateEvidence::shell_colour`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShapeParams {
+    /// A surface is doubly curved when its smaller normalised curvature
+    /// ([`ShapeEvidence::curvature`]) is at least this. Default 0.3.
+    pub curved: f64,
+    /// ... and its larger normalised curvature at most this (a sphere's cap gives about 1–1.5,
+    /// a twig of radius r / 8 gives 8). Default 2.5.
+    pub max_curvature: f64,
+    /// A doubly curved candidate needs at least this many sensor-facing shell points for the
+    /// lower shell-colour minimum. Default 10.
+    pub low_min_shell_points: usize,
+    /// ... and at least this cluster share
+    /// ([`super::fruit_points::CandidateEvidence::cluster_share`]). Default 0.6.
+    pub low_min_cluster_share: f64,
+    /// A first-pass fruit with at least this many inliers that is not doubly curved is judged
+    /// by its shell colour. Default 50.
+    pub first_min_inliers: usize,
+    /// ... and dropped when its shell colour is below this. Default 0.6.
+    pub first_shell_colour: f64,
+    /// A recall candidate with at least this many inliers that is not doubly curved needs
+    /// [`Self::flat_shell_colour`]. Default 40.
+    pub flat_min_inliers: usize,
+    /// Shell-colour minimum of such a candidate. Default 0.8.
+    pub flat_shell_colour: f64,
+    /// Shell-colour minimum of a doubly curved candidate of the recall pass's main step (in
+    /// place of [`super::fruit_points::RecallParams::min_shell_colour`] when lower). Default
+    /// 0.45.
+    pub curved_shell_colour: f64,
+    /// The same for the small-apple step (in place of
+    /// [`super::fruit_points::SmallParams::min_shell_colour`] when lower). Default 0.6.
+    pub curved_small_shell_colour: f64,
+}
+
+impl Default for ShapeParams {
+    fn default() -> Self {
+        ShapeParams {
+            curved: 0.3,
+            max_curvature: 2.5,
+            low_min_shell_points: 10,
+            low_min_cluster_share: 0.6,
+            first_min_inliers: 50,
+            first_shell_colour: 0.6,
+            flat_min_inliers: 40,
+            flat_shell_colour: 0.8,
+            curved_shell_colour: 0.45,
+            curved_small_shell_colour: 0.6,
+        }
+    }
+}
+
+impl ShapeParams {
+    /// Checks the ranges: `curved` ≤ `max_curvature`, both finite; the shares in [0, 1].
+    pub fn validate(&self) -> Result<()> {
+        super::fruit_points::check_shares(
+            "recall shape",
+            &[
+                ("first_shell_colour", self.first_shell_colour),
+                ("flat_shell_colour", self.flat_shell_colour),
+                ("curved_shell_colour", self.curved_shell_colour),
+                ("curved_small_shell_colour", self.curved_small_shell_colour),
+                ("low_min_cluster_share", self.low_min_cluster_share),
+            ],
+        )?;
+        if !(self.curved.is_finite() && self.max_curvature.is_finite())
+            || self.max_curvature < self.curved
+        {
+            return Err(Error::InvalidParameter(format!(
+                "recall shape needs finite curved <= max_curvature, got {} and {}",
+                self.curved, self.max_curvature
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether `e` says doubly curved like an apple: the smaller curvature at least
+    /// [`Self::curved`], the larger at most [`Self::max_curvature`] (an undefined curvature
+    /// does not).
+    pub fn is_curved(&self, e: &ShapeEvidence) -> bool {
+        e.curvature[0] >= self.curved && e.curvature[1] <= self.max_curvature
+    }
+
+    /// Whether a first-pass fruit of `inliers` inliers, shape `e` and shell colour
+    /// `shell_colour` is dropped as a branch sphere.
+    pub fn drops_first(&self, e: &ShapeEvidence, inliers: usize, shell_colour: f64) -> bool {
+        inliers >= self.first_min_inliers
+            && !self.is_curved(e)
+            && shell_colour < self.first_shell_colour
+    }
+
+    /// The shell-colour minimum of a recall candidate with evidence `c`, when the step's own
+    /// minimum is `base` (`small`: the small-apple step).
+    pub fn shell_colour_needed(
+        &self,
+        c: &super::fruit_points::CandidateEvidence,
+        base: f64,
+        small: bool,
+    ) -> f64 {
+        let e = &c.shape;
+        if self.is_curved(e) {
+            if c.shell_points >= self.low_min_shell_points
+                && c.cluster_share >= self.low_min_cluster_share
+            {
+                let curved = if small {
+                    self.curved_small_shell_colour
+                } else {
+                    self.curved_shell_colour
+                };
+                curved.min(base)
+            } else {
+                base
+            }
+        } else if c.inliers >= self.flat_min_inliers {
+            self.flat_shell_colour.max(base)
+        } else {
+            base
+        }
+    }
+}
+
+/// What [`shape_evidence`] measured on a sphere's inliers.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ShapeEvidence {
+    /// Inliers used.
+    pub points: usize,
+    /// The principal curvatures of the inliers' quadratic height field (positive: convex
+    /// toward the sensor), times the sphere's radius, ascending: about [1, 1] on a sphere's
+    /// cap, [0, r / R] on a cylinder of radius R. NaN when there are too few points or the fit
+    /// is degenerate.
+    pub curvature: [f64; 2],
+}
+
+impl ShapeEvidence {
+    /// The smaller normalised curvature over the larger one (1 on a sphere, 0 on a cylinder);
+    /// NaN when either is undefined or the larger is not positive.
+    pub fn isotropy(&self) -> f64 {
+        let [lo, hi] = self.curvature;
+        if hi > 0.0 { lo / hi } else { f64::NAN }
+    }
+}
+
+/// The shape evidence of `sphere` from `inliers` (indices into `positions`), seen from
+/// `viewpoint` (see the module docs). Fewer than 8 points, or points all on a line, give NaN
+/// curvatures.
+pub fn shape_evidence(
+    positions: &[[f64; 3]],
+    inliers: &[usize],
+    sphere: &Sphere,
+    viewpoint: [f64; 3],
+) -> ShapeEvidence {
+    use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
+    let nan = ShapeEvidence {
+        points: inliers.len(),
+        curvature: [f64::NAN; 2],
+    };
+    let pts: Vec<Vector3<f64>> = inliers
+        .iter()
+        .filter_map(|&i| positions.get(i))
+        .map(|p| Vector3::from(*p))
+        .collect();
+    if pts.len() < 8 {
+        return nan;
+    }
+    let n = pts.len() as f64;
+    let mean = pts.iter().sum::<Vector3<f64>>() / n;
+    let mut cov = Matrix3::zeros();
+    for p in &pts {
+        let d = p - mean;
+        cov += d * d.transpose();
+    }
+    let eig = nalgebra::SymmetricEigen::new(cov / n);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let (e1, e2) = (
+        eig.eigenvectors.column(order[0]).into_owned(),
+        eig.eigenvectors.column(order[1]).into_owned(),
+    );
+    let mut normal = eig.eigenvectors.column(order[2]).into_owned();
+    if eig.eigenvalues[order[1]] <= 0.0 {
+        return nan;
+    }
+    if normal.dot(&(Vector3::from(viewpoint) - mean)) < 0.0 {
+        normal = -normal;
+    }
+    // h = a + b u + c v + d u² + e uv + f v², by the normal equations (scaled by the spread).
+    let scale = eig.eigenvalues[order[0]].sqrt().max(1e-9);
+    let mut ata = Matrix6::zeros();
+    let mut atb = Vector6::zeros();
+    for p in &pts {
+        let d = p - mean;
+        let (u, v, h) = (
+            d.dot(&e1) / scale,
+            d.dot(&e2) / scale,
+            d.dot(&normal) / scale,
+        );
+        let row = Vector6::new(1.0, u, v, u * u, u * v, v * v);
+        ata += row * row.transpose();
+        atb += row * h;
+    }
+    let Some(x) = ata.cholesky().map(|c| c.solve(&atb)) else {
+        return nan;
+    };
+    // Height field h(u, v): the Hessian [[2d, e], [e, 2f]] (in 1/scale units); convex toward
+    // the sensor means h falls away from the apex, so the curvature is minus the Hessian.
+    let (hd, he, hf) = (2.0 * x[3], x[4], 2.0 * x[5]);
+    let tr = -(hd + hf);
+    let det = hd * hf - he * he;
+    let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
+    let k = |v: f64| v / scale * sphere.radius;
+    let (lo, hi) = (k(tr / 2.0 - disc), k(tr / 2.0 + disc));
+    if !(lo.is_finite() && hi.is_finite()) {
+        return nan;
+    }
+    ShapeEvidence {
+        points: pts.len(),
+        curvature: [lo, hi],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sphere_cap_is_curved_both_ways_a_cylinder_one_way() {
+        let r = 0.04;
+        let c = [0.0, 0.0, 1.0];
+        let cap = super::super::fruit_points::tests::cap(c, r);
+        let idx: Vec<usize> = (0..cap.len()).collect();
+        let s = Sphere {
+            center: c,
+            radius: r,
+        };
+        let e = shape_evidence(&cap, &idx, &s, [0.0; 3]);
+        assert!(
+            e.curvature[0] > 0.6 && e.isotropy() > 0.8,
+            "sphere cap {e:?}"
+        );
+        // The band of a cylinder of radius r along x (axis through c) within ±20 mm of c.
+        let mut band = Vec::new();
+        for i in 0..21 {
+            for j in 0..40 {
+                let x = -0.02 + 0.002 * i as f64;
+                let a = (j as f64 / 39.0 - 0.5) * 140f64.to_radians();
+                band.push([x, r * a.sin(), 1.0 - r * a.cos()]);
+            }
+        }
+        let idx: Vec<usize> = (0..band.len()).collect();
+        let e = shape_evidence(&band, &idx, &s, [0.0; 3]);
+        assert!(
+            e.curvature[0].abs() < 0.1 && e.curvature[1] > 0.6 && e.isotropy() < 0.15,
+            "cylinder band {e:?}"
+        );
+        let few = shape_evidence(&band, &idx[..5], &s, [0.0; 3]);
+        assert!(few.curvature[0].is_nan() && few.isotropy().is_nan());
+    }
+}
