@@ -118,7 +118,9 @@ fn fruits_model_recall_pass_adds_found_apples() {
     // The first-pass fruits come first, as they were, less those the shape rules drop as
     // branch spheres (pipeline::fruit_shape); the recall pass's own follow.
     let added = r["accepted"].as_u64().unwrap() as usize;
-    assert!(a.len() >= added && a.len() - added <= b.len());
+    let dropped = r["dropped_first"].as_u64().unwrap() as usize;
+    assert!(a.len() >= added && dropped <= b.len());
+    assert_eq!(a.len() - added, b.len() - dropped, "first-pass fruits kept");
     let mut rest = b.iter();
     assert!(
         a[..a.len() - added].iter().all(|f| rest.any(|g| g == f)),

@@ -94,6 +94,8 @@ struct RecallReport {
     candidate_points: usize,
     candidates: usize,
     accepted: usize,
+    /// First-pass spheres the shape rules dropped as branch spheres (not in `fruits`).
+    dropped_first: usize,
 }
 
 #[derive(Serialize)]
@@ -245,6 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 candidate_points: r.candidate_points.len(),
                 candidates: r.candidates.len(),
                 accepted: r.accepted().count(),
+                dropped_first: r.dropped_first.len(),
             }),
             timings: &scene.timings,
             warnings: &scene.warnings,
@@ -274,7 +277,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     if let Some(r) = &scene.recall {
         println!(
-            "  recall pass: R − G > {:.1} ({}), {} candidate points, {} candidate spheres, {} kept",
+            "  recall pass: R − G > {:.1} ({}), {} candidate points, {} candidate spheres, {} kept; {} first-pass spheres dropped as branch-shaped",
             r.threshold,
             if r.learned {
                 "from the classifier's apple and leaf points"
@@ -283,7 +286,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             },
             r.candidate_points.len(),
             r.candidates.len(),
-            r.accepted().count()
+            r.accepted().count(),
+            r.dropped_first.len()
         );
     }
     for f in scene.fruits.iter().take(20) {
