@@ -397,7 +397,7 @@ pub fn recall_fruits(
             continue;
         }
         let pool: usize = fruit.clusters.iter().map(|&c| clusters[c].len()).sum();
-        let mut evidence = evidence_of(
+        let evidence = evidence_of(
             cloud,
             index,
             &fruit,
@@ -407,18 +407,14 @@ pub fn recall_fruits(
             &fruit_colour,
             params,
         );
-        evidence.cluster_share = fruit.inliers.len() as f64 / pool.max(1) as f64;
-        let need = params.shape.map_or(params.min_shell_colour, |sh| {
-            sh.shell_colour_needed(&evidence, params.min_shell_colour, false)
-        });
-        let accepted =
-            evidence.shell_colour >= need && evidence.cluster_share >= params.min_cluster_share;
-        candidates.push(RecallCandidate {
+        candidates.push(judged(
             fruit,
             evidence,
-            accepted,
-            small: false,
-        });
+            pool,
+            params.shape,
+            (params.min_shell_colour, params.min_cluster_share),
+            false,
+        ));
     }
     if let (Some(t), Some(sp)) = (typical, &params.small) {
         let small = small_candidates(
@@ -530,7 +526,7 @@ fn small_candidates(
             continue;
         }
         let pool: usize = fruit.clusters.iter().map(|&c| clusters[c].len()).sum();
-        let mut evidence = evidence_of(
+        let evidence = evidence_of(
             cloud,
             index,
             &fruit,
@@ -540,20 +536,41 @@ fn small_candidates(
             fruit_colour,
             params,
         );
-        evidence.cluster_share = fruit.inliers.len() as f64 / pool.max(1) as f64;
-        let need = params.shape.map_or(sp.min_shell_colour, |sh| {
-            sh.shell_colour_needed(&evidence, sp.min_shell_colour, true)
-        });
-        let accepted =
-            evidence.shell_colour >= need && evidence.cluster_share >= sp.min_cluster_share;
-        out.push(RecallCandidate {
+        out.push(judged(
             fruit,
             evidence,
-            accepted,
-            small: true,
-        });
+            pool,
+            params.shape,
+            (sp.min_shell_colour, sp.min_cluster_share),
+            true,
+        ));
     }
     Ok(out)
+}
+
+/// A candidate judged on its evidence, the same way in the main pass and the small-apple step:
+/// its cluster share is its inliers over `pool` (the points of its clusters); it is accepted
+/// when its shell colour reaches `min_shell` (as the shape rules adjust it, for the step named
+/// by `small`) and its cluster share reaches `min_share`.
+fn judged(
+    fruit: LocatedFruit,
+    mut evidence: CandidateEvidence,
+    pool: usize,
+    shape: Option<ShapeParams>,
+    (min_shell, min_share): (f64, f64),
+    small: bool,
+) -> RecallCandidate {
+    evidence.cluster_share = fruit.inliers.len() as f64 / pool.max(1) as f64;
+    let need = shape.map_or(min_shell, |sh| {
+        sh.shell_colour_needed(&evidence, min_shell, small)
+    });
+    let accepted = evidence.shell_colour >= need && evidence.cluster_share >= min_share;
+    RecallCandidate {
+        fruit,
+        evidence,
+        accepted,
+        small,
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
