@@ -199,6 +199,19 @@ fn fruits_model_shape_rules_drop_branch_spheres() {
         truth.len()
     );
     assert!(dropped > 0, "no first-pass sphere dropped");
+    // The dropped fruits come with the evidence they were judged on: each meets the drop
+    // rule, is gone from the result, and is one of the fruits the run without the rules kept
+    // (the first pass is the same in both runs).
+    let r = with.recall.as_ref().unwrap();
+    assert_eq!(r.dropped.len(), dropped);
+    let sh = ShapeParams::default();
+    for d in &r.dropped {
+        let e = &d.evidence;
+        assert!(sh.drops_first(&e.shape, e.inliers, e.shell_colour), "{e:?}");
+        assert!(!d.accepted && e.shape.curvature_se[0] >= 0.0, "{e:?}");
+        assert!(!with.located.iter().any(|f| f.sphere == d.fruit.sphere));
+        assert!(without.located.iter().any(|f| f.sphere == d.fruit.sphere));
+    }
     assert!(pw < po, "false positives {po} -> {pw}");
     assert!(fw >= fo, "apples found {fo} -> {fw}");
 }

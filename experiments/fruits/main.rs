@@ -369,7 +369,9 @@ impl Diagnosis {
                     [0.0; 3],
                 );
                 eprintln!(
-                    "CAND small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1}",
+                    "CAND se={:.2},{:.2} small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1}",
+                    shape.curvature_se[0],
+                    shape.curvature_se[1],
                     u8::from(c.small),
                     shape.curvature[0],
                     shape.curvature[1],
@@ -403,6 +405,30 @@ impl Diagnosis {
         for i in 0..cloud.len() {
             if labels[i] == apple && inst[i] >= 0 {
                 rows_of.entry(inst[i]).or_default().push(i);
+            }
+        }
+        if let Some(r) = &fs.recall {
+            for c in &r.dropped {
+                let s = c.fruit.sphere;
+                let hit = scene.truth.apples.iter().find(|a| {
+                    a.points_kept > 0
+                        && Sphere::center_distance(&s, &truth_sphere(a)) < 0.5 * a.radius
+                });
+                let e = &c.evidence;
+                eprintln!(
+                    "DROP tp={} z={:.2} inl={} shell={} shellcol={:.2} curv={:.2},{:.2} se={:.2},{:.2} by-instance [{}] truth-pts {}",
+                    u8::from(hit.is_some()),
+                    s.center[2],
+                    e.inliers,
+                    e.shell_points,
+                    e.shell_colour,
+                    e.shape.curvature[0],
+                    e.shape.curvature[1],
+                    e.shape.curvature_se[0],
+                    e.shape.curvature_se[1],
+                    instances_of(&c.fruit.inliers, inst, labels),
+                    hit.map_or(0, |a| a.points_kept)
+                );
             }
         }
         fp_lines(scene, found, fs);
@@ -649,7 +675,7 @@ fn fp_lines(
             [0.0; 3],
         );
         eprintln!(
-            "FRUIT tp={} z={:.2} r={:.4} inl={} vis={:.2} rms={:.4} shell={} shellcol={:.2} gt={:?} curv={:.2},{:.2} shl={:?}",
+            "FRUIT tp={} z={:.2} r={:.4} inl={} vis={:.2} rms={:.4} shell={} shellcol={:.2} gt={:?} curv={:.2},{:.2} se={:.2},{:.2} shl={:?}",
             u8::from(used[k].is_some()),
             s.center[2],
             s.radius,
@@ -661,6 +687,8 @@ fn fp_lines(
             gt,
             shape.curvature[0],
             shape.curvature[1],
+            shape.curvature_se[0],
+            shape.curvature_se[1],
             shell_labels
         );
         if used[k].is_some() {

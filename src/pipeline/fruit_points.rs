@@ -37,7 +37,8 @@
 //!    inliers tells an apple (curved both ways) from a branch, the trunk or a post (curved one
 //!    way or flat). First-pass fruits of many inliers on such a surface and without the fruit
 //!    colour around them are dropped ([`RecallResult::dropped_first`]: most false positives of
-//!    the model path were spheres on branch points the classifier labelled apple); a
+//!    the model path were spheres on branch points the classifier labelled apple; they are
+//!    reported with their evidence in [`RecallResult::dropped`]); a
 //!    candidate's shell-colour minimum is raised when its surface is not curved both ways and
 //!    lowered when it is (an apple is only partly of the fruit colour).
 //!
@@ -270,6 +271,8 @@ pub struct RecallResult {
     /// The first-pass fruits (indices into the `first` given to [`recall_fruits`]) the shape
     /// rules ([`RecallParams::shape`]) judge branch spheres, ascending; the caller drops them.
     pub dropped_first: Vec<usize>,
+    /// The dropped first-pass fruits with their evidence, in the order of `dropped_first`.
+    pub dropped: Vec<RecallCandidate>,
 }
 
 impl RecallResult {
@@ -341,11 +344,18 @@ pub fn recall_fruits(
     };
     let fruit_colour: Vec<bool> = rg.iter().map(|&d| d > threshold).collect();
     let mut dropped_first = Vec::new();
+    let mut dropped = Vec::new();
     if let Some(sh) = &params.shape {
         for (k, f) in first.iter().enumerate() {
             let e = evidence_of(cloud, index, f, viewpoint, pred, &rg, &fruit_colour, params);
             if sh.drops_first(&e.shape, e.inliers, e.shell_colour) {
                 dropped_first.push(k);
+                dropped.push(RecallCandidate {
+                    fruit: f.clone(),
+                    evidence: e,
+                    accepted: false,
+                    small: false,
+                });
             }
         }
     }
@@ -443,6 +453,7 @@ pub fn recall_fruits(
         candidates,
         medians,
         dropped_first,
+        dropped,
     })
 }
 

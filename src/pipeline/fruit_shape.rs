@@ -34,6 +34,18 @@
 //! experiment (`--diagnose`: every sphere's curvature, shell colour and truth), and the last
 //! three (`max_curvature`, `low_min_shell_points`, `low_min_cluster_share`) after looking at
 //! the false positives of scenes 4–7 of seed 0 too.
+//!
+//! **Tried and left out** (session 10, `--diagnose` prints every dropped first-pass fruit as
+//! a `DROP` line with [`ShapeEvidence::curvature_se`]): of the 21 first-pass fruits the rule
+//! above dropped on the first 4 scenes of seeds 1000 and 3000, 3 were true apples, 66–192
+//! inliers at 1.77–1.96 m with κ_min uncertain (κ_min + 2 se ≥ 0.45) and κ_max 1.08–1.48. Keeping
+//! a fruit whose κ_min is uncertain (κ_min + 2 se ≥ 0.3) while κ_max ≤ 1.6 found those 3
+//! (seed 3000: 222 → 225 of 240, false positives 20 → 20) but on the held-out views found
+//! no apple and kept branch and leaf spheres (seed 0, 8 scenes: 365 of 389 found either way,
+//! false positives 24 → 27; seed 2000: 193 of 197, 9 → 10): their κ_min is as uncertain
+//! (se 0.13–0.33 at 0.95–1.5 m). The same with the standard error the sensor's depth noise
+//! alone would give (1.5 mm × z²) instead of the residual scatter: seed 3000 +2 apples,
+//! seed 0 false positives 24 → 28.
 
 use serde::Serialize;
 
@@ -171,6 +183,10 @@ pub struct ShapeEvidence {
     /// cap, [0, r / R] on a cylinder of radius R. NaN when there are too few points or the fit
     /// is degenerate.
     pub curvature: [f64; 2],
+    /// First-order standard errors of the two curvatures (same units), from the residual
+    /// scatter of the height field: large on few or noisy points (a 60-point cap at 1.9 m),
+    /// where the curvature says little. NaN when the curvatures are.
+    pub curvature_se: [f64; 2],
 }
 
 impl ShapeEvidence {
@@ -195,6 +211,7 @@ pub fn shape_evidence(
     let nan = ShapeEvidence {
         points: inliers.len(),
         curvature: [f64::NAN; 2],
+        curvature_se: [f64::NAN; 2],
     };
     let pts: Vec<Vector3<f64>> = inliers
         .iter()
@@ -240,9 +257,10 @@ pub fn shape_evidence(
         ata += row * row.transpose();
         atb += row * h;
     }
-    let Some(x) = ata.cholesky().map(|c| c.solve(&atb)) else {
+    let Some(chol) = ata.cholesky() else {
         return nan;
     };
+    let x = chol.solve(&atb);
     // Height field h(u, v): the Hessian [[2d, e], [e, 2f]] (in 1/scale units); convex toward
     // the sensor means h falls away from the apex, so the curvature is minus the Hessian.
     let (hd, he, hf) = (2.0 * x[3], x[4], 2.0 * x[5]);
@@ -250,13 +268,52 @@ pub fn shape_evidence(
     let det = hd * hf - he * he;
     let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
     let k = |v: f64| v / scale * sphere.radius;
-    let (lo, hi) = (k(tr / 2.0 - disc), k(tr / 2.0 + disc));
-    if !(lo.is_finite() && hi.is_finite()) {
+    let (lo, hi) = (tr / 2.0 - disc, tr / 2.0 + disc);
+    if !(k(lo).is_finite() && k(hi).is_finite()) {
         return nan;
     }
+    // Standard errors: the residual variance of the height field times (AᵀA)⁻¹ gives the
+    // covariance of (d, e, f); a principal curvature λ with unit direction w moves by
+    // −2(w_u² δd + w_u w_v δe + w_v² δf) to first order.
+    let mut rss = 0.0;
+    for p in &pts {
+        let dp = p - mean;
+        let (u, v, h) = (
+            dp.dot(&e1) / scale,
+            dp.dot(&e2) / scale,
+            dp.dot(&normal) / scale,
+        );
+        let row = Vector6::new(1.0, u, v, u * u, u * v, v * v);
+        rss += (h - row.dot(&x)).powi(2);
+    }
+    let sigma2 = rss / (n - 6.0).max(1.0);
+    let inv = chol.inverse();
+    // sqrt(gᵀ (AᵀA)⁻¹ g) for the principal curvature λ (1/scale units per unit height noise).
+    let spread = |lambda: f64| -> f64 {
+        // (K − λI) w = 0 with K = −[[hd, he], [he, hf]].
+        let a = (he, -hd - lambda);
+        let b = (-hf - lambda, he);
+        let (wu, wv) = if a.0.hypot(a.1) >= b.0.hypot(b.1) {
+            a
+        } else {
+            b
+        };
+        let norm = wu.hypot(wv);
+        let (wu, wv) = if norm > 1e-12 {
+            (wu / norm, wv / norm)
+        } else {
+            (1.0, 0.0)
+        };
+        let g = nalgebra::Vector3::new(-2.0 * wu * wu, -2.0 * wu * wv, -2.0 * wv * wv);
+        let c = inv.fixed_view::<3, 3>(3, 3);
+        (g.transpose() * c * g)[(0, 0)].max(0.0).sqrt()
+    };
+    let (s_lo, s_hi) = (spread(lo), spread(hi));
+    let sd = sigma2.sqrt();
     ShapeEvidence {
         points: pts.len(),
-        curvature: [lo, hi],
+        curvature: [k(lo), k(hi)],
+        curvature_se: [k(s_lo * sd), k(s_hi * sd)],
     }
 }
 
@@ -296,5 +353,40 @@ mod tests {
         );
         let few = shape_evidence(&band, &idx[..5], &s, [0.0; 3]);
         assert!(few.curvature[0].is_nan() && few.isotropy().is_nan());
+    }
+
+    /// The standard errors of the curvatures grow with the noise and shrink with the points.
+    #[test]
+    fn curvature_standard_errors_follow_the_noise() {
+        let r = 0.04;
+        let c = [0.0, 0.0, 1.0];
+        let s = Sphere {
+            center: c,
+            radius: r,
+        };
+        let cap = super::super::fruit_points::tests::cap(c, r);
+        // A deterministic ±1.5 mm depth ripple on every point.
+        let noisy: Vec<[f64; 3]> = cap
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                [
+                    p[0],
+                    p[1],
+                    p[2] + 0.0015 * ((i * 7919 % 13) as f64 / 6.0 - 1.0),
+                ]
+            })
+            .collect();
+        let all: Vec<usize> = (0..cap.len()).collect();
+        let exact = shape_evidence(&cap, &all, &s, [0.0; 3]);
+        let many = shape_evidence(&noisy, &all, &s, [0.0; 3]);
+        let few_idx: Vec<usize> = (0..cap.len()).step_by(cap.len() / 40).collect();
+        let few = shape_evidence(&noisy, &few_idx, &s, [0.0; 3]);
+        assert!(exact.curvature_se[0] < 0.01, "{exact:?}");
+        assert!(
+            many.curvature_se[0] > exact.curvature_se[0]
+                && few.curvature_se[0] > 2.0 * many.curvature_se[0],
+            "{exact:?} {many:?} {few:?}"
+        );
     }
 }
