@@ -204,7 +204,9 @@ fn breakdown_runs() -> usize {
 /// threshold of the whole scan (threshold, clustering, spheres; the classifier-free path).
 /// Before the criterion runs it prints the cost of the stage and of its parts, with one part
 /// of the estimator left out at a time (median of `POMONA_BENCH_RUNS` runs, all threads; wall
-/// time and the CPU time of all threads), so the share of each part can be read off.
+/// time and the CPU time of all threads), so the share of each part can be read off, and the
+/// residual evaluations per fit of the ray-weighted sphere and spheroid fits of one run
+/// ([`pomona::fruit::fit_counts`]), with how many stopped at their round cap.
 fn bench_scene(c: &mut Criterion) {
     use pomona::fruit::{
         LocateParams, SightIndex, cluster_points, color_fruit_points, locate_fruits,
@@ -224,7 +226,9 @@ fn bench_scene(c: &mut Criterion) {
         fit_scan_fruits(&cloud.positions, clusters, viewpoint, opts, sight.as_ref()).unwrap()
     };
     let apple_points: usize = clusters.iter().map(Vec::len).sum();
+    let counts0 = pomona::fruit::ray_fit::fit_counts();
     let fit = fit_all(&clusters, &opts);
+    let counts1 = pomona::fruit::ray_fit::fit_counts();
     eprintln!(
         "orchard scan (seed 9, 1.2 m, front-lit): {} points, {} apple clusters ({apple_points} \
          points), {} fruits, typical radius {}, scan size prior {}",
@@ -239,6 +243,19 @@ fn bench_scene(c: &mut Criterion) {
             "did not run"
         }
     );
+    // Evaluations of all residuals per fit (the start and every trial step), and the fits that
+    // stopped at the round cap, of the one run above.
+    for (name, a, b) in [
+        ("ray-weighted sphere", counts0.0, counts1.0),
+        ("spheroid", counts0.1, counts1.1),
+    ] {
+        let fits = b.fits - a.fits;
+        eprintln!(
+            "  {name:<20} {fits:4} fits, {:5.2} evaluations per fit, {} stopped at the cap",
+            (b.evaluations - a.evaluations) as f64 / fits.max(1) as f64,
+            b.capped - a.capped
+        );
+    }
     let runs = breakdown_runs();
     let row = |name: &str, f: &mut dyn FnMut()| {
         let (ms, cpu) = median_ms(runs, f);

@@ -28,7 +28,7 @@ use super::multi::{FruitSphere, MultiSphereParams, extract_spheres_with};
 use super::ransac::inliers_of;
 use super::ray_fit::{
     RayNoiseParams, Spheroid, SpheroidParams, fit_ray_weighted, fit_spheroid_ray_weighted,
-    spheroid_cost,
+    fit_spheroid_ray_weighted_from, spheroid_cost,
 };
 use super::sphere::{Sphere, fit_geometric};
 use super::visibility::{SeeThroughParams, SightIndex, VisibilityParams, visible_fraction};
@@ -278,7 +278,8 @@ const AXIS_START_MARGIN: f64 = 3.0;
 /// The spheroid fit of one fruit over `window`, from the sphere `sphere`: from `shape.up`, and
 /// with [`SpheroidParams::axis_starts`] (and the sphere fit's noise scale `sigma1`) also from
 /// the two axes orthogonal to it, along the view ray and across it, keeping the acceptable fit
-/// of the lowest [`spheroid_cost`]. A fit is acceptable when its equatorial radius is within
+/// of the lowest [`spheroid_cost`]. With `start` (an earlier pass's spheroid of the same fruit)
+/// the fit from `shape.up` starts from it instead of from `sphere`. A fit is acceptable when its equatorial radius is within
 /// the radius bounds, it keeps more than 4 inliers and its centre stays within a quarter radius
 /// of the sphere's (a fit that ran off along the degenerate depth direction is not kept).
 #[allow(clippy::too_many_arguments)]
@@ -291,23 +292,26 @@ fn best_spheroid(
     sp: &SpheroidParams,
     sigma1: Option<f64>,
     spheres: &MultiSphereParams,
+    start: Option<&Spheroid>,
 ) -> Option<(Spheroid, Vec<usize>)> {
-    let fit = |shape: &SpheroidParams| {
-        fit_spheroid_ray_weighted(points, window, viewpoint, sphere, rp, shape).filter(
-            |(sh, inl)| {
-                spheres.ransac.radius_ok(sh.a)
-                    && inl.len() > 4
-                    && Sphere::center_distance(
-                        &Sphere {
-                            center: sh.center,
-                            radius: sh.a,
-                        },
-                        sphere,
-                    ) < 0.25 * sphere.radius
-            },
-        )
+    let fit = |shape: &SpheroidParams, start: Option<&Spheroid>| {
+        match start {
+            Some(s) => fit_spheroid_ray_weighted_from(points, window, viewpoint, s, rp, shape),
+            None => fit_spheroid_ray_weighted(points, window, viewpoint, sphere, rp, shape),
+        }
+        .filter(|(sh, inl)| {
+            spheres.ransac.radius_ok(sh.a)
+                && inl.len() > 4
+                && Sphere::center_distance(
+                    &Sphere {
+                        center: sh.center,
+                        radius: sh.a,
+                    },
+                    sphere,
+                ) < 0.25 * sphere.radius
+        })
     };
-    let first = fit(sp);
+    let first = fit(sp, start);
     let Some(sigma) = sigma1.filter(|_| sp.axis_starts) else {
         return first;
     };
@@ -338,7 +342,7 @@ fn best_spheroid(
             axis_prior: None,
             ..*sp
         };
-        if let Some(f) = fit(&shape) {
+        if let Some(f) = fit(&shape, None) {
             let c = cost(&f);
             if best
                 .as_ref()
@@ -400,7 +404,9 @@ pub fn locate_fruits_with_sight(
 /// [`LocateParams::spheroid`], [`LocateParams::visibility`] or
 /// [`LocateParams::blocked_below`]. A caller that fits one scan again with another size prior
 /// (`pipeline::fruits`, the scan's own size prior) refines the same candidates twice and gets
-/// the very result a second full [`locate_fruits`] would give, without a second search (on
+/// the result a second full [`locate_fruits`] would give (the same with
+/// [`refine_candidates`]; up to the fits' stopping tolerances when [`refine_candidates_from`]
+/// starts them from the first pass's), without a second search (on
 /// the orchard scan of `cargo bench --bench sphere -- orchard_none`, 191 693 points, the search
 /// is about 18 of the 71 ms CPU of one pass; the refinement, mostly the spheroid, is the rest).
 #[derive(Debug, Clone, PartialEq)]
@@ -502,7 +508,8 @@ pub fn find_candidates(
 /// [`LocateParams::size_prior`], then the visible fraction and the blocked flag. Fruits come
 /// in the candidates' order. Calling it again with another `size_prior` (or noise model) on the
 /// same candidates is a second pass of [`locate_fruits`] without its search: the same result,
-/// at the refinement's cost alone.
+/// at the refinement's cost alone ([`refine_candidates_from`] also starts that pass's fits
+/// from the first pass's).
 ///
 /// Errors on invalid parameters or a candidate index outside `points`.
 pub fn refine_candidates(
@@ -511,6 +518,42 @@ pub fn refine_candidates(
     viewpoint: [f64; 3],
     params: &LocateParams,
 ) -> Result<Vec<LocatedFruit>> {
+    Ok(
+        refine_candidates_from(points, candidates, viewpoint, params, None)?
+            .into_iter()
+            .map(|r| r.fruit)
+            .collect(),
+    )
+}
+
+/// A fruit refined by [`refine_candidates_from`], with the fits it came from, so that a later
+/// pass over the same candidate can start from them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefinedFruit {
+    /// The located fruit, as [`refine_candidates`] gives it.
+    pub fruit: LocatedFruit,
+    /// The ray-weighted sphere fit ([`LocateParams::ray_fit`]) when it ran and was kept.
+    pub ray_sphere: Option<Sphere>,
+    /// The spheroid ([`LocateParams::spheroid`]) when it ran and was kept.
+    pub spheroid: Option<Spheroid>,
+}
+
+/// [`refine_candidates`], keeping each fruit's ray-weighted sphere and spheroid; with `starts`
+/// (an earlier call's result on the same `candidates`, one per candidate, e.g. without the size
+/// prior), each fit starts from the earlier one of its candidate instead of from the
+/// candidate's sphere. The fits converge to the same optimum from either start up to their
+/// stopping tolerances where the optimum is well defined, in fewer steps (the scan-prior pass
+/// of `pipeline::fruits`: see `cargo bench --bench sphere -- orchard`).
+///
+/// Errors on invalid parameters, a candidate index outside `points`, or `starts` of another
+/// length than `candidates`.
+pub fn refine_candidates_from(
+    points: &[[f64; 3]],
+    candidates: &[FruitCandidate],
+    viewpoint: [f64; 3],
+    params: &LocateParams,
+    starts: Option<&[RefinedFruit]>,
+) -> Result<Vec<RefinedFruit>> {
     check_refine_params(params)?;
     if let Some(&bad) = candidates
         .iter()
@@ -522,21 +565,33 @@ pub fn refine_candidates(
             points.len()
         )));
     }
+    if let Some(st) = starts
+        && st.len() != candidates.len()
+    {
+        return Err(Error::InvalidInput(format!(
+            "{} starts for {} candidates",
+            st.len(),
+            candidates.len()
+        )));
+    }
     Ok(candidates
         .par_iter()
-        .map(|f| refine_one(points, f, viewpoint, params))
+        .enumerate()
+        .map(|(k, f)| refine_one(points, f, viewpoint, params, starts.map(|s| &s[k])))
         .collect())
 }
 
-/// [`refine_candidates`] of one candidate.
+/// [`refine_candidates_from`] of one candidate.
 fn refine_one(
     points: &[[f64; 3]],
     f: &FruitCandidate,
     viewpoint: [f64; 3],
     params: &LocateParams,
-) -> LocatedFruit {
+    start: Option<&RefinedFruit>,
+) -> RefinedFruit {
     let mut sphere = f.sphere;
     let mut inliers = f.inliers.clone();
+    let (mut ray_sphere, mut spheroid) = (None, None);
     if let Some(rp) = &params.ray_fit {
         let prior = params.size_prior.map(|s| s.radius());
         let with_prior = RayNoiseParams {
@@ -550,13 +605,15 @@ fn refine_one(
             (3.0 * params.spheres.ransac.threshold).max(0.4 * sphere.radius),
         );
         let mut sigma1 = None;
-        if let Some(fit) = fit_ray_weighted(points, &window, viewpoint, &sphere, &with_prior)
+        let init = start.and_then(|s| s.ray_sphere).unwrap_or(sphere);
+        if let Some(fit) = fit_ray_weighted(points, &window, viewpoint, &init, &with_prior)
             && params.spheres.ransac.radius_ok(fit.sphere.radius)
             && fit.inliers.len() > 4
         {
             sphere = fit.sphere;
             inliers = fit.inliers;
             sigma1 = Some(fit.sigma_at_1m);
+            ray_sphere = Some(sphere);
         }
         if let Some(sp) = &params.spheroid
             && let Some((sh, inl)) = best_spheroid(
@@ -568,6 +625,7 @@ fn refine_one(
                 sp,
                 sigma1,
                 &params.spheres,
+                start.and_then(|s| s.spheroid.as_ref()),
             )
         {
             sphere = Sphere {
@@ -575,16 +633,21 @@ fn refine_one(
                 radius: sh.a,
             };
             inliers = inl;
+            spheroid = Some(sh);
         }
     }
     let vis = visible_fraction(points, &inliers, &sphere, viewpoint, &params.visibility);
-    LocatedFruit {
-        sphere,
-        rms: rms_of(points, &inliers, &sphere),
-        inliers,
-        visible_fraction: vis,
-        blocked: vis < params.blocked_below,
-        clusters: f.clusters.clone(),
+    RefinedFruit {
+        fruit: LocatedFruit {
+            sphere,
+            rms: rms_of(points, &inliers, &sphere),
+            inliers,
+            visible_fraction: vis,
+            blocked: vis < params.blocked_below,
+            clusters: f.clusters.clone(),
+        },
+        ray_sphere,
+        spheroid,
     }
 }
 

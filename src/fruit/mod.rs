@@ -24,8 +24,9 @@ pub mod visibility;
 
 pub use evaluate::{AppleMatch, match_spheres};
 pub use locate::{
-    FruitCandidate, LocateParams, LocatedFruit, SizePrior, cluster_points, color_fruit_points,
-    find_candidates, locate_fruits, locate_fruits_with_sight, refine_candidates,
+    FruitCandidate, LocateParams, LocatedFruit, RefinedFruit, SizePrior, cluster_points,
+    color_fruit_points, find_candidates, locate_fruits, locate_fruits_with_sight,
+    refine_candidates, refine_candidates_from,
 };
 pub use multi::{
     AcceptSphere, FruitSphere, MultiSphereParams, MultiSphereResult, extract_spheres,
@@ -35,8 +36,8 @@ pub use ransac::{
     RansacParams, Score, SphereFit, inliers_of, iterations_for, ransac_sphere, ransac_sphere_subset,
 };
 pub use ray_fit::{
-    RayFit, RayNoiseParams, Spheroid, SpheroidParams, fit_ray_weighted, fit_spheroid_ray_weighted,
-    spheroid_cost,
+    FitCounts, RayFit, RayNoiseParams, Spheroid, SpheroidParams, fit_counts, fit_ray_weighted,
+    fit_spheroid_ray_weighted, fit_spheroid_ray_weighted_from, spheroid_cost,
 };
 pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
 pub use visibility::{SeeThroughParams, SightIndex, VisibilityParams, visible_fraction};

@@ -22,26 +22,33 @@
 //! the ray, radius −1.46 mm first-order; −0.45 / −0.20 mm exact). The scale σ₁ is not taken
 //! from a data sheet but estimated from the residuals (1.4826·MAD of the normalised residuals);
 //! only the *form* of the noise model (exponent γ, lateral-to-depth ratio) is a sensor
-//! parameter. Iteratively reweighted least squares: each round fixes the Huber weights at the
-//! current shape and takes a Gauss–Newton step (the exact residual's gradient is the one at
-//! the fixed nearest point, by the envelope theorem), with an optional radius prior; points
-//! beyond `reject`·σ̂ normalised residual get weight 0 (leaves and flying pixels in the same
-//! cluster).
+//! parameter. Both fits (sphere and spheroid) are Levenberg–Marquardt on the robust cost (Huber
+//! loss of the normalised residuals, constant beyond the rejection bounds, plus the priors) at
+//! a fixed noise scale σ̂: the Gauss–Newton model uses the Huber (IRLS) weights at the current
+//! shape, the exact residual's gradient is the one at the fixed nearest point (envelope
+//! theorem), a trial step is accepted only when the cost drops (λ / 3, else λ × 10 and retry),
+//! and σ̂ is re-estimated after each accepted step but adopted only while it still moves by
+//! more than [`SIGMA_TOL`]. Points beyond `reject`·σ̂ normalised residual get weight 0 (leaves
+//! and flying pixels in the same cluster). On the orchard view of `cargo bench --bench sphere
+//! -- orchard` (54 fruits, first pass and scan-prior pass) the sphere fit takes 3.5 and the
+//! spheroid 7.4 evaluations of all residuals per fit, 20 of the 108 spheroid fits stopping
+//! at the cap of 12 trial steps (the former iteration, a Gauss–Newton step per round with σ̂
+//! and the weights re-estimated every round and no step acceptance: 6.5 and 12.5, 92 capped).
+//! The capped ones are partial views whose optimum lies along a long shallow valley (larger
+//! and flatter, the centre further back), which they are still descending.
 
 use super::sphere::Sphere;
 use nalgebra::{Matrix4, Vector4};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// Both ray-weighted fits stop once a Gauss–Newton step is shorter than this (metres; the
+/// Both ray-weighted fits stop once an accepted step is shorter than this (metres; the
 /// spheroid's step is measured as the largest displacement of its surface, so a turn θ of its
-/// axis counts (a² − b²)/b·θ, nothing on a round fruit whose axis is undefined; it counted θ
-/// itself before, as if a 1-radian turn moved the surface by a metre, and on orchard scenes
-/// 0–3 of seeds 0 and 1000 the change moved one front-lit mean position error by 0.01 mm and
-/// nothing else in the fruits tables). The IRLS iteration converges
-/// linearly, each step about a sixth of the previous one on the orchard apples, so what is
-/// left after the stop is a fraction of a micrometre, a thousandth of the errors reported. It
-/// was 1e-7: on the ground-truth apple points of orchard scenes 0–3 (`--breakdown-scenes 4`),
-/// 1e-6 changed the mean position and radius errors by at most 0.07 mm either way and cut the
-/// rounds by a sixth; a tighter value only buys rounds.
+/// axis counts (a² − b²)/b·θ, nothing on a round fruit whose axis is undefined), or when the
+/// decrease the next step predicts is below [`COST_TOL`]. It was chosen for the former
+/// iteration (no step acceptance, σ̂ re-estimated every round): on the ground-truth apple points
+/// of orchard scenes 0–3 (`--breakdown-scenes 4`), 1e-6 against 1e-7 changed the mean
+/// position and radius errors by at most 0.07 mm either way. With step acceptance most fits
+/// now end on [`COST_TOL`] first.
 const STEP_TOL: f64 = 1e-6;
 
 /// The sensor's noise model and the robust loss of [`fit_ray_weighted`].
@@ -63,12 +70,20 @@ pub struct RayNoiseParams {
     /// inliers): a one-sided bound for fruit whose stalk cavity and calyx dip below the
     /// convex shape. Default 3.5 (= `reject`, symmetric).
     pub reject_inside: f64,
-    /// IRLS rounds at most, of the sphere fit and of the spheroid fit alike. Default 12.
+    /// Trial steps at most (each one evaluation of every residual), of the sphere fit and of
+    /// the spheroid fit alike. Default 12: on the orchard bench view the sphere fits never
+    /// reach it and 20 of 108 spheroid fits do (see the module documentation).
     pub rounds: usize,
     /// Optional Gaussian radius prior (mean r₀, standard deviation σ_r), metres.
     pub radius_prior: Option<(f64, f64)>,
     /// The sphere fit's residual. Default [`RayResidual::Exact`].
     pub residual: RayResidual,
+    /// When set, a fit over more points than this fits every k-th of them (k the smallest
+    /// stride that leaves at most this many, in the order given) and only classifies all of
+    /// them as inliers or not at the end: a cheaper, coarser fit, e.g. a pilot pass whose fits
+    /// are refined again on all the points (`pipeline::fruits`' first pass when the scan-prior
+    /// pass follows it). Default `None`.
+    pub max_points: Option<usize>,
 }
 
 impl Default for RayNoiseParams {
@@ -82,6 +97,7 @@ impl Default for RayNoiseParams {
             rounds: 12,
             radius_prior: None,
             residual: RayResidual::Exact,
+            max_points: None,
         }
     }
 }
@@ -380,9 +396,120 @@ fn viewed_points(
     Some((pts, rays))
 }
 
+/// Levenberg–Marquardt damping of both ray-weighted fits: the start, the factor it is divided
+/// by after an accepted step and multiplied by after a rejected one, and its bounds (a step
+/// still rejected at the upper bound means no descent is left: the fit has converged).
+const LAMBDA0: f64 = 1e-2;
+const LAMBDA_DOWN: f64 = 3.0;
+const LAMBDA_UP: f64 = 10.0;
+const LAMBDA_MIN: f64 = 1e-9;
+const LAMBDA_MAX: f64 = 1e8;
+
+/// Both ray-weighted fits re-estimate the noise scale σ̂ (1.4826·MAD of the normalised
+/// residuals) after every accepted step, but adopt it (which changes the cost being minimised)
+/// only when it moved by more than this fraction; once it holds still, the cost is fixed and
+/// the Levenberg–Marquardt iteration converges on it. The MAD of a few hundred residuals has a
+/// standard error of about 5 % itself; at 1 % it moved by more at nearly every step on the
+/// orchard apples and the cost never held still.
+const SIGMA_TOL: f64 = 0.05;
+
+/// Both ray-weighted fits stop when the decrease of the robust cost that the next step
+/// predicts (its quadratic model) is below this, in units of the cost (half a χ²): a step
+/// that gains 0.01 moves the estimate by about 0.14 of its standard error. At 1e-6 the
+/// orchard fits spent most of their last evaluations on trial steps predicted to gain 0.001–0.04
+/// that the cost then rejected (the approximate spheroid distance and the rejection kink
+/// make the model inexact at that scale).
+const COST_TOL: f64 = 1e-2;
+
+/// The robust loss ρ of a signed normalised residual `t` (units of σ̂): Huber (½t² within
+/// `huber`, linear beyond), constant beyond the rejection bounds (at its value there), so the
+/// cost is continuous and rejected points do not pull. Its IRLS weight ρ'(t)/t is
+/// [`robust_weight`].
+fn robust_rho(t: f64, params: &RayNoiseParams) -> f64 {
+    let h = params.huber;
+    let rho = |t: f64| {
+        if t <= h {
+            0.5 * t * t
+        } else {
+            h * t - 0.5 * h * h
+        }
+    };
+    if kept(t, params) {
+        rho(t.abs())
+    } else {
+        rho(if t > 0.0 {
+            params.reject
+        } else {
+            params.reject_inside
+        })
+    }
+}
+
+/// `idx` thinned to at most `max` by a fixed stride (all of it without `max`).
+fn thinned(idx: &[usize], max: Option<usize>) -> std::borrow::Cow<'_, [usize]> {
+    match max {
+        Some(n) if n > 0 && idx.len() > n => {
+            let k = idx.len().div_ceil(n);
+            std::borrow::Cow::Owned(idx.iter().step_by(k).copied().collect())
+        }
+        _ => std::borrow::Cow::Borrowed(idx),
+    }
+}
+
+/// 1.4826·median |z| of the residuals `z` (the MAD scale about zero), using `scratch`.
+fn mad_scale(z: impl Iterator<Item = f64>, scratch: &mut Vec<f64>) -> Option<f64> {
+    scratch.clear();
+    scratch.extend(z.map(f64::abs));
+    median(scratch).map(|m| 1.4826 * m)
+}
+
+/// Counts of the fits one of the ray-weighted estimators has run in this process, for
+/// profiling (`cargo bench --bench sphere -- orchard` prints them): how many fits, how many
+/// evaluations of all their residuals (the unit of their cost: the start and every trial
+/// step), and how many stopped at the cap [`RayNoiseParams::rounds`] instead of converging.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FitCounts {
+    /// Fits run.
+    pub fits: usize,
+    /// Residual evaluations over all of them.
+    pub evaluations: usize,
+    /// Fits stopped by the round cap.
+    pub capped: usize,
+}
+
+struct Counters([AtomicUsize; 3]);
+
+static SPHERE_COUNTERS: Counters = Counters([const { AtomicUsize::new(0) }; 3]);
+static SPHEROID_COUNTERS: Counters = Counters([const { AtomicUsize::new(0) }; 3]);
+
+fn count_fit(c: &Counters, evaluations: usize, capped: bool) {
+    c.0[0].fetch_add(1, Ordering::Relaxed);
+    c.0[1].fetch_add(evaluations, Ordering::Relaxed);
+    c.0[2].fetch_add(usize::from(capped), Ordering::Relaxed);
+}
+
+impl Counters {
+    fn read(&self) -> FitCounts {
+        FitCounts {
+            fits: self.0[0].load(Ordering::Relaxed),
+            evaluations: self.0[1].load(Ordering::Relaxed),
+            capped: self.0[2].load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// The counts of [`fit_ray_weighted`] and of [`fit_spheroid_ray_weighted`] (with
+/// [`fit_spheroid_ray_weighted_from`]) run so far in this process, all threads; subtract two
+/// readings to count one stage.
+pub fn fit_counts() -> (FitCounts, FitCounts) {
+    (SPHERE_COUNTERS.read(), SPHEROID_COUNTERS.read())
+}
+
 /// Fits a sphere to `points[idx]` seen from `viewpoint`, starting from `init`, under the noise
-/// model of [`RayNoiseParams`] (see the module documentation). `None` with fewer than 5 points,
-/// a point at the viewpoint, or a non-finite result.
+/// model of [`RayNoiseParams`] (see the module documentation): Levenberg–Marquardt on the
+/// robust cost at a fixed noise scale σ̂, which is re-estimated (MAD) after an accepted step
+/// only while it still changes ([`SIGMA_TOL`]). `None` with fewer than 5 points, a point at the
+/// viewpoint, or a non-finite result.
 pub fn fit_ray_weighted(
     points: &[[f64; 3]],
     idx: &[usize],
@@ -393,6 +520,8 @@ pub fn fit_ray_weighted(
     if idx.len() < 5 || !init.is_finite() || idx.iter().any(|&i| i >= points.len()) {
         return None;
     }
+    let all = idx;
+    let idx = &*thinned(all, params.max_points);
     let (pts, rays) = viewed_points(points, idx, viewpoint)?;
     let noise: Vec<(f64, f64)> = rays.iter().map(|r| noise_at(r.1, params)).collect();
     let mut x = Vector4::new(
@@ -403,57 +532,129 @@ pub fn fit_ray_weighted(
     );
     // Each point's root of the previous evaluation (warm start of the nearest-point search).
     let mut warm = vec![f64::NAN; pts.len()];
-    let mut eval = |x: &Vector4<f64>| -> Vec<(f64, Vector4<f64>)> {
-        pts.iter()
-            .zip(&rays)
-            .zip(&noise)
-            .zip(warm.iter_mut())
-            .map(|(((q, (u, _)), n), w)| residual(q, u, *n, x, params, w))
-            .collect()
+    let eval = |x: &Vector4<f64>, out: &mut Vec<(f64, Vector4<f64>)>, warm: &mut [f64]| {
+        out.clear();
+        out.extend(
+            pts.iter()
+                .zip(&rays)
+                .zip(&noise)
+                .zip(warm.iter_mut())
+                .map(|(((q, (u, _)), n), w)| residual(q, u, *n, x, params, w)),
+        );
     };
-    let mut sigma = f64::NAN;
-    for _round in 0..params.rounds.max(1) {
-        let res = eval(&x);
-        let mut zabs: Vec<f64> = res.iter().map(|(z, _)| z.abs()).collect();
-        sigma = 1.4826 * median(&mut zabs)?;
-        if !(sigma > 0.0 && sigma.is_finite()) {
-            break;
-        }
-        // Weighted Gauss–Newton step with weights fixed at the current sphere.
-        let mut jtj = Matrix4::<f64>::zeros();
-        let mut jte = Vector4::<f64>::zeros();
-        for (z, j) in &res {
-            let w = robust_weight(z / sigma, params);
-            if w == 0.0 {
-                continue;
+    let prior_cost = |x: &Vector4<f64>| {
+        params
+            .radius_prior
+            .map_or(0.0, |(r0, sr)| 0.5 * ((x[3] - r0) / sr).powi(2))
+    };
+    // The robust cost times σ̂² (the units of the normal equations below).
+    let cost_of = |res: &[(f64, Vector4<f64>)], x: &Vector4<f64>, sigma: f64| {
+        sigma
+            * sigma
+            * (res
+                .iter()
+                .map(|(z, _)| robust_rho(z / sigma, params))
+                .sum::<f64>()
+                + prior_cost(x))
+    };
+    let mut res = Vec::with_capacity(pts.len());
+    let mut trial = Vec::with_capacity(pts.len());
+    let mut scratch = Vec::with_capacity(pts.len());
+    eval(&x, &mut res, &mut warm);
+    let mut evals = 1;
+    let mut sigma = mad_scale(res.iter().map(|r| r.0), &mut scratch);
+    let mut capped = false;
+    if sigma.is_some_and(|s| s > 0.0 && s.is_finite()) {
+        let mut s = sigma.unwrap_or(1.0);
+        let mut cost = cost_of(&res, &x, s);
+        let mut lambda = LAMBDA0;
+        'steps: loop {
+            let mut jtj = Matrix4::<f64>::zeros();
+            let mut jte = Vector4::<f64>::zeros();
+            for (z, j) in &res {
+                let w = robust_weight(z / s, params);
+                if w == 0.0 {
+                    continue;
+                }
+                add_weighted_outer(&mut jtj, &mut jte, w, j, *z);
             }
-            add_weighted_outer(&mut jtj, &mut jte, w, j, *z);
+            symmetrize(&mut jtj);
+            if let Some((r0, sr)) = params.radius_prior {
+                // The prior in the same units as the data term: residual (r − r₀)/σ_r against
+                // data residuals z/σ̂.
+                let w = s * s / (sr * sr);
+                jtj[(3, 3)] += w;
+                jte[3] += w * (x[3] - r0);
+            }
+            loop {
+                if evals > params.rounds.max(1) {
+                    capped = true;
+                    break 'steps;
+                }
+                let mut damped = jtj;
+                for k in 0..4 {
+                    damped[(k, k)] += lambda * jtj[(k, k)].max(1e-12) + 1e-12;
+                }
+                let mut delta = damped.cholesky()?.solve(&(-jte));
+                // A step may not shrink the radius below a tenth of itself (the exact residual
+                // is strongly curved where rays graze the sphere).
+                if x[3] + delta[3] < 0.1 * x[3] {
+                    delta *= 0.9 * x[3] / (-delta[3]);
+                }
+                let predicted = -(jte.dot(&delta) + 0.5 * delta.dot(&(jtj * delta)));
+                if predicted.partial_cmp(&(COST_TOL * s * s)) != Some(std::cmp::Ordering::Greater) {
+                    break 'steps;
+                }
+                let next = x + delta;
+                if !next.iter().all(|v| v.is_finite()) || next[3] <= 0.0 {
+                    return None;
+                }
+                eval(&next, &mut trial, &mut warm);
+                evals += 1;
+                let next_cost = cost_of(&trial, &next, s);
+                if next_cost < cost {
+                    x = next;
+                    std::mem::swap(&mut res, &mut trial);
+                    cost = next_cost;
+                    lambda = (lambda / LAMBDA_DOWN).max(LAMBDA_MIN);
+                    let mut rescaled = false;
+                    if let Some(ns) = mad_scale(res.iter().map(|r| r.0), &mut scratch)
+                        && ns > 0.0
+                        && ns.is_finite()
+                        && (ns / s - 1.0).abs() > SIGMA_TOL
+                    {
+                        s = ns;
+                        cost = cost_of(&res, &x, s);
+                        rescaled = true;
+                    }
+                    if delta.norm() < STEP_TOL && !rescaled {
+                        break 'steps;
+                    }
+                    break;
+                }
+                lambda *= LAMBDA_UP;
+                if lambda > LAMBDA_MAX {
+                    break 'steps;
+                }
+            }
         }
-        symmetrize(&mut jtj);
-        if let Some((r0, sr)) = params.radius_prior {
-            // The prior in the same units as the data term: residual (r − r₀)/σ_r against
-            // data residuals z/σ̂.
-            let w = 1.0 / (sr * sr) * (sigma * sigma);
-            jtj[(3, 3)] += w;
-            jte[3] += w * (x[3] - r0);
-        }
-        let mut delta = jtj.cholesky()?.solve(&(-jte));
-        // A step may not shrink the radius below a tenth of itself (the exact residual is
-        // strongly curved where rays graze the sphere).
-        if x[3] + delta[3] < 0.1 * x[3] {
-            delta *= 0.9 * x[3] / (-delta[3]);
-        }
-        x += delta;
-        if !x.iter().all(|v| v.is_finite()) || x[3] <= 0.0 {
-            return None;
-        }
-        if delta.norm() < STEP_TOL {
-            break;
-        }
+        sigma = mad_scale(res.iter().map(|r| r.0), &mut scratch)
+            .filter(|v| *v > 0.0 && v.is_finite())
+            .or(Some(s));
     }
-    let res = eval(&x);
+    count_fit(&SPHERE_COUNTERS, evals, capped);
+    let sigma = sigma.unwrap_or(f64::NAN);
     let sigma_ok = sigma.is_finite() && sigma > 0.0;
-    let mut inliers: Vec<usize> = idx
+    if all.len() > idx.len() {
+        // Thinned: every point classified at the fitted sphere.
+        let (pts, rays) = viewed_points(points, all, viewpoint)?;
+        res.clear();
+        res.extend(pts.iter().zip(&rays).map(|(q, (u, rho))| {
+            let mut w = f64::NAN;
+            residual(q, u, noise_at(*rho, params), &x, params, &mut w)
+        }));
+    }
+    let mut inliers: Vec<usize> = all
         .iter()
         .zip(&res)
         .filter(|(_, (z, _))| !sigma_ok || kept(z / sigma, params))
@@ -656,13 +857,9 @@ fn spheroid_distance(
 
 /// Fits an oblate spheroid to `points[idx]` seen from `viewpoint`, starting from the sphere
 /// `init` (a = b = r would leave the axis undefined, so the start is b/a at the prior mean,
-/// volume-preserving, about `shape.up`), with the noise model and robust loss of `params`.
-/// Seven unknowns (centre, a, b, two axis angles re-linearised each round), Gauss–Newton with
-/// numerical derivatives (of the residual, or with the exact residual of the implicit surface
-/// at the fixed nearest point), Levenberg damping, IRLS weights as in [`fit_ray_weighted`], and
-/// the flattening and axis priors of `shape`; at most `params.rounds` rounds (it was twice
-/// that: on orchard scenes 0–3 the extra rounds moved the mean errors by under 0.1 mm either
-/// way, and cost over a third of the fruit stage). `None` on too few points or a failed solve.
+/// volume-preserving, about `shape.up`), with the noise model and robust loss of `params`:
+/// [`fit_spheroid_ray_weighted_from`] from that start. `None` on too few points or a failed
+/// solve.
 pub fn fit_spheroid_ray_weighted(
     points: &[[f64; 3]],
     idx: &[usize],
@@ -671,22 +868,89 @@ pub fn fit_spheroid_ray_weighted(
     params: &RayNoiseParams,
     shape: &SpheroidParams,
 ) -> Option<(Spheroid, Vec<usize>)> {
-    if idx.len() < 8 || !init.is_finite() || idx.iter().any(|&i| i >= points.len()) {
+    if !init.is_finite() {
         return None;
     }
+    let k0 = shape.flatten_prior.0;
+    let a = init.radius / k0.cbrt();
+    let start = Spheroid {
+        center: init.center,
+        a,
+        b: a * k0,
+        axis: unit(shape.up)?,
+    };
+    fit_spheroid_ray_weighted_from(points, idx, viewpoint, &start, params, shape)
+}
+
+/// The state of the spheroid fit: centre (relative to the viewpoint), equatorial radius a,
+/// flattening k = b/a (kept within [`SpheroidParams::flatten_bounds`]), unit axis m.
+#[derive(Debug, Clone, Copy)]
+struct Shape {
+    c: [f64; 3],
+    a: f64,
+    k: f64,
+    m: [f64; 3],
+}
+
+/// Fits an oblate spheroid to `points[idx]` seen from `viewpoint`, starting from `start` (e.g.
+/// an earlier fit of the same fruit; b/a is clamped into the flattening bounds), with the noise
+/// model and robust loss of `params` and the flattening and axis priors of `shape`.
+///
+/// Seven unknowns: the centre, a, the flattening k = b/a and two axis angles (re-linearised at
+/// every step). Levenberg–Marquardt on the robust cost at a fixed noise scale σ̂ (Huber, zero
+/// weight beyond the rejection bounds, plus the priors): a trial step is accepted when that cost
+/// drops (λ / 3), else λ × 10 and retry from the same point. The flattening bounds are handled
+/// inside the step: a step that would leave them is replaced by the one with k on the bound and
+/// the other six unknowns solved for with k fixed there. σ̂ is re-estimated after each accepted
+/// step and adopted only while it still moves by more than [`SIGMA_TOL`]. It stops when a step
+/// moves the surface by less than [`STEP_TOL`], the predicted decrease is below [`COST_TOL`],
+/// or after `params.rounds` trial steps. The Jacobian is analytic for the exact residual (the
+/// implicit surface's gradient at the fixed nearest point) and by central differences for the
+/// first-order one. `None` on too few points or a failed solve.
+pub fn fit_spheroid_ray_weighted_from(
+    points: &[[f64; 3]],
+    idx: &[usize],
+    viewpoint: [f64; 3],
+    start: &Spheroid,
+    params: &RayNoiseParams,
+    shape: &SpheroidParams,
+) -> Option<(Spheroid, Vec<usize>)> {
+    spheroid_fit_counted(points, idx, viewpoint, start, params, shape).map(|(s, i, _, _)| (s, i))
+}
+
+/// [`fit_spheroid_ray_weighted_from`] with its evaluation count and whether it stopped at the
+/// cap (as [`fit_counts`] counts them).
+fn spheroid_fit_counted(
+    points: &[[f64; 3]],
+    idx: &[usize],
+    viewpoint: [f64; 3],
+    start: &Spheroid,
+    params: &RayNoiseParams,
+    shape: &SpheroidParams,
+) -> Option<(Spheroid, Vec<usize>, usize, bool)> {
+    let (lo, hi) = shape.flatten_bounds;
+    if idx.len() < 8
+        || !(start.center.iter().all(|v| v.is_finite()) && start.a > 0.0 && start.b > 0.0)
+        || !(lo > 0.0 && lo <= hi && hi.is_finite())
+        || idx.iter().any(|&i| i >= points.len())
+    {
+        return None;
+    }
+    let all = idx;
+    let idx = &*thinned(all, params.max_points);
     let (pts, rays) = viewed_points(points, idx, viewpoint)?;
     let noise: Vec<(f64, f64)> = rays.iter().map(|r| noise_at(r.1, params)).collect();
-    let k0 = shape.flatten_prior.0;
-    let mut c = [
-        init.center[0] - viewpoint[0],
-        init.center[1] - viewpoint[1],
-        init.center[2] - viewpoint[2],
-    ];
-    let mut a = init.radius / k0.cbrt();
-    let mut b = a * k0;
     let up = unit(shape.up)?;
-    let mut m = up;
-    let mut sigma = f64::NAN;
+    let mut st = Shape {
+        c: [
+            start.center[0] - viewpoint[0],
+            start.center[1] - viewpoint[1],
+            start.center[2] - viewpoint[2],
+        ],
+        a: start.a,
+        k: (start.b / start.a).clamp(lo, hi),
+        m: unit(start.axis)?,
+    };
     let noise_shape = |n: [f64; 3], u: &[f64; 3], rho: f64| {
         let cos = n[0] * u[0] + n[1] * u[1] + n[2] * u[2];
         let sd = rho.powf(params.depth_exponent);
@@ -697,187 +961,292 @@ pub fn fit_spheroid_ray_weighted(
     };
     // Each point's root of the previous evaluation (warm start of the nearest-point search).
     let mut warm = vec![f64::NAN; pts.len()];
-    // Per point: the normalised residual z (units of σ₁) at the current shape and (exact
-    // residual) the nearest surface point.
-    let residuals = |c: [f64; 3], a: f64, b: f64, m: [f64; 3], warm: &mut [f64]| {
-        pts.iter()
-            .zip(&rays)
-            .zip(&noise)
-            .zip(warm.iter_mut())
-            .map(|(((q, (u, rho)), &(sd, sl)), w)| match params.residual {
+    // Per point: the normalised residual z (units of σ₁) at a shape and (exact residual) the
+    // nearest surface point.
+    let eval = |st: &Shape, out: &mut Vec<(f64, [f64; 3])>, warm: &mut [f64]| {
+        let (c, a, b, m) = (st.c, st.a, st.k * st.a, st.m);
+        out.clear();
+        out.extend(pts.iter().zip(&rays).zip(&noise).zip(warm.iter_mut()).map(
+            |(((q, (u, rho)), &(sd, sl)), w)| match params.residual {
                 RayResidual::FirstOrder => {
                     let (e, n) = spheroid_residual(q, c, a, b, m);
                     (e / noise_shape(n, u, *rho), [0.0; 3])
                 }
                 RayResidual::Exact => spheroid_distance(q, u, sd, sl, c, a, b, m, w),
-            })
-            .collect::<Vec<(f64, [f64; 3])>>()
+            },
+        ));
     };
-    let mut lambda = 1e-3;
-    for _round in 0..params.rounds.max(1) {
-        let (e1, e2) = perp_basis(m);
-        // Parameter vector: dc (3), da, db, dα, dβ with m' = normalize(m + α e1 + β e2).
-        let moved = |dx: &[f64; 7]| {
-            let mm = [
-                m[0] + dx[5] * e1[0] + dx[6] * e2[0],
-                m[1] + dx[5] * e1[1] + dx[6] * e2[1],
-                m[2] + dx[5] * e1[2] + dx[6] * e2[2],
-            ];
-            (
-                [c[0] + dx[0], c[1] + dx[1], c[2] + dx[2]],
-                a + dx[3],
-                b + dx[4],
-                unit(mm).unwrap_or(m),
-            )
-        };
-        let hstep = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-5, 1e-5];
-        // Central differences of f(x) with respect to the 7 parameters, at a fixed point x.
-        let grad = |f: &dyn Fn([f64; 3], f64, f64, [f64; 3]) -> f64| {
-            let mut j = nalgebra::SVector::<f64, 7>::zeros();
-            for k in 0..7 {
-                let mut dp = [0.0; 7];
-                let mut dm = [0.0; 7];
-                dp[k] = hstep[k];
-                dm[k] = -hstep[k];
-                let (cp, ap, bp, mp) = moved(&dp);
-                let (cm, am, bm, mm) = moved(&dm);
-                j[k] = (f(cp, ap, bp, mp) - f(cm, am, bm, mm)) / (2.0 * hstep[k]);
-            }
-            j
-        };
-        let res = residuals(c, a, b, m, &mut warm);
-        let mut zabs: Vec<f64> = res.iter().map(|(z, _)| z.abs()).collect();
-        sigma = 1.4826 * median(&mut zabs)?;
-        if !(sigma > 0.0 && sigma.is_finite()) {
-            break;
-        }
-        let mut jtj = nalgebra::SMatrix::<f64, 7, 7>::zeros();
-        let mut jte = nalgebra::SVector::<f64, 7>::zeros();
-        for (((q, (u, rho)), &(sd, sl)), (z, foot)) in pts.iter().zip(&rays).zip(&noise).zip(&res) {
-            let w = robust_weight(z / sigma, params);
-            if w == 0.0 {
-                continue;
-            }
-            // The gradient of z with respect to the parameters.
-            let j = match params.residual {
-                RayResidual::FirstOrder => {
-                    let (_, n) = spheroid_residual(q, c, a, b, m);
-                    grad(&|cc, aa, bb, mm| spheroid_residual(q, cc, aa, bb, mm).0)
-                        / noise_shape(n, u, *rho)
-                }
-                RayResidual::Exact => {
-                    // Envelope theorem: at the fixed nearest point x*, ∂z/∂θ =
-                    // (∂F/∂θ)/√(∇Fᵀ Σ ∇F) for the implicit surface F = 0 (F > 0 outside).
-                    // ∇F is −(∂F/∂c), the first three parameter derivatives.
-                    let jf = spheroid_parameter_gradient(foot, c, a, b, m, e1, e2);
-                    let g = [-jf[0], -jf[1], -jf[2]];
-                    let gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
-                    let gu = g[0] * u[0] + g[1] * u[1] + g[2] * u[2];
-                    let s = (sl * sl * gg + (sd * sd - sl * sl) * gu * gu)
-                        .sqrt()
-                        .max(1e-300);
-                    jf / s
-                }
-            };
-            add_weighted_outer(&mut jtj, &mut jte, w, &j, *z);
-        }
-        symmetrize(&mut jtj);
-        // Priors, in the data term's units (× σ̂²).
-        let s2 = sigma * sigma;
-        let (km, ks) = shape.flatten_prior;
-        // Flattening: (b − k₀a)/(σ_k a).
-        {
-            let r = (b - km * a) / (ks * a);
-            let mut j = nalgebra::SVector::<f64, 7>::zeros();
-            j[3] = -km / (ks * a) - r / a;
-            j[4] = 1.0 / (ks * a);
-            jtj += s2 * j * j.transpose();
-            jte += s2 * j * r;
-        }
+    let (km, ks) = shape.flatten_prior;
+    // The priors' cost (half a χ²).
+    let prior_cost = |st: &Shape| {
+        let mut p = 0.5 * ((st.k - km) / ks).powi(2);
         if let Some(sa) = shape.axis_prior {
-            // The axis' offset from `up` in the tangent plane (e1, e2) of m, where the step
-            // (dα, dβ) moves it: residuals (dα − t₁, dβ − t₂)/σ_a, t = the components of up.
-            let s = if up[0] * m[0] + up[1] * m[1] + up[2] * m[2] < 0.0 {
-                -1.0
-            } else {
-                1.0
-            };
-            let t1 = s * (up[0] * e1[0] + up[1] * e1[1] + up[2] * e1[2]);
-            let t2 = s * (up[0] * e2[0] + up[1] * e2[1] + up[2] * e2[2]);
-            let w = s2 / (sa * sa);
-            jtj[(5, 5)] += w;
-            jtj[(6, 6)] += w;
-            jte[5] -= w * t1;
-            jte[6] -= w * t2;
+            let d = up[0] * st.m[0] + up[1] * st.m[1] + up[2] * st.m[2];
+            p += 0.5 * (1.0 - d * d).max(0.0) / (sa * sa);
         }
         if let Some((r0, sr)) = params.radius_prior {
-            let w = s2 / (sr * sr);
-            jtj[(3, 3)] += w;
-            jte[3] += w * (a - r0);
+            p += 0.5 * ((st.a - r0) / sr).powi(2);
         }
-        let mut damped = jtj;
-        for k in 0..7 {
-            damped[(k, k)] += lambda * jtj[(k, k)].max(1e-12) + 1e-12;
+        p
+    };
+    // The robust cost times σ̂² (the units of the normal equations below).
+    let cost_of = |res: &[(f64, [f64; 3])], st: &Shape, sigma: f64| {
+        sigma
+            * sigma
+            * (res
+                .iter()
+                .map(|(z, _)| robust_rho(z / sigma, params))
+                .sum::<f64>()
+                + prior_cost(st))
+    };
+    let mut res = Vec::with_capacity(pts.len());
+    let mut trial = Vec::with_capacity(pts.len());
+    let mut scratch = Vec::with_capacity(pts.len());
+    eval(&st, &mut res, &mut warm);
+    let mut evals = 1;
+    let mut capped = false;
+    let mut sigma = mad_scale(res.iter().map(|r| r.0), &mut scratch)?;
+    if sigma > 0.0 && sigma.is_finite() {
+        let mut s = sigma;
+        let mut cost = cost_of(&res, &st, s);
+        let mut lambda = LAMBDA0;
+        'steps: loop {
+            let (e1, e2) = perp_basis(st.m);
+            let (c, a, b, m) = (st.c, st.a, st.k * st.a, st.m);
+            let (jtj, jte) = {
+                let mut jtj = nalgebra::SMatrix::<f64, 7, 7>::zeros();
+                let mut jte = nalgebra::SVector::<f64, 7>::zeros();
+                // Parameter vector of the first-order residual's differences: dc (3), da, db,
+                // dα, dβ with m' = normalize(m + α e1 + β e2).
+                let moved = |dx: &[f64; 7]| {
+                    let mm = [
+                        m[0] + dx[5] * e1[0] + dx[6] * e2[0],
+                        m[1] + dx[5] * e1[1] + dx[6] * e2[1],
+                        m[2] + dx[5] * e1[2] + dx[6] * e2[2],
+                    ];
+                    (
+                        [c[0] + dx[0], c[1] + dx[1], c[2] + dx[2]],
+                        a + dx[3],
+                        b + dx[4],
+                        unit(mm).unwrap_or(m),
+                    )
+                };
+                let hstep = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-5, 1e-5];
+                let grad = |f: &dyn Fn([f64; 3], f64, f64, [f64; 3]) -> f64| {
+                    let mut j = nalgebra::SVector::<f64, 7>::zeros();
+                    for k in 0..7 {
+                        let mut dp = [0.0; 7];
+                        let mut dm = [0.0; 7];
+                        dp[k] = hstep[k];
+                        dm[k] = -hstep[k];
+                        let (cp, ap, bp, mp) = moved(&dp);
+                        let (cm, am, bm, mm) = moved(&dm);
+                        j[k] = (f(cp, ap, bp, mp) - f(cm, am, bm, mm)) / (2.0 * hstep[k]);
+                    }
+                    j
+                };
+                for (((q, (u, rho)), &(sd, sl)), (z, foot)) in
+                    pts.iter().zip(&rays).zip(&noise).zip(&res)
+                {
+                    let w = robust_weight(z / s, params);
+                    if w == 0.0 {
+                        continue;
+                    }
+                    // The gradient of z with respect to (c, a, b, α, β).
+                    let mut j = match params.residual {
+                        RayResidual::FirstOrder => {
+                            let (_, n) = spheroid_residual(q, c, a, b, m);
+                            grad(&|cc, aa, bb, mm| spheroid_residual(q, cc, aa, bb, mm).0)
+                                / noise_shape(n, u, *rho)
+                        }
+                        RayResidual::Exact => {
+                            // Envelope theorem: at the fixed nearest point x*, ∂z/∂θ =
+                            // (∂F/∂θ)/√(∇Fᵀ Σ ∇F) for the implicit surface F = 0 (F > 0
+                            // outside). ∇F is −(∂F/∂c), the first three parameter derivatives.
+                            let jf = spheroid_parameter_gradient(foot, c, a, b, m, e1, e2);
+                            let g = [-jf[0], -jf[1], -jf[2]];
+                            let gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+                            let gu = g[0] * u[0] + g[1] * u[1] + g[2] * u[2];
+                            let s = (sl * sl * gg + (sd * sd - sl * sl) * gu * gu)
+                                .sqrt()
+                                .max(1e-300);
+                            jf / s
+                        }
+                    };
+                    // To (c, a, k, α, β): b = k·a.
+                    let jb = j[4];
+                    j[3] += st.k * jb;
+                    j[4] = a * jb;
+                    add_weighted_outer(&mut jtj, &mut jte, w, &j, *z);
+                }
+                symmetrize(&mut jtj);
+                // Priors, in the data term's units (× σ̂²).
+                let s2 = s * s;
+                // Flattening: (k − k₀)/σ_k.
+                jtj[(4, 4)] += s2 / (ks * ks);
+                jte[4] += s2 * (st.k - km) / (ks * ks);
+                if let Some(sa) = shape.axis_prior {
+                    // The axis' offset from `up` in the tangent plane (e1, e2) of m, where the
+                    // step (dα, dβ) moves it: residuals (dα − t₁, dβ − t₂)/σ_a, t = the
+                    // components of up.
+                    let sg = if up[0] * m[0] + up[1] * m[1] + up[2] * m[2] < 0.0 {
+                        -1.0
+                    } else {
+                        1.0
+                    };
+                    let t1 = sg * (up[0] * e1[0] + up[1] * e1[1] + up[2] * e1[2]);
+                    let t2 = sg * (up[0] * e2[0] + up[1] * e2[1] + up[2] * e2[2]);
+                    let w = s2 / (sa * sa);
+                    jtj[(5, 5)] += w;
+                    jtj[(6, 6)] += w;
+                    jte[5] -= w * t1;
+                    jte[6] -= w * t2;
+                }
+                if let Some((r0, sr)) = params.radius_prior {
+                    let w = s2 / (sr * sr);
+                    jtj[(3, 3)] += w;
+                    jte[3] += w * (a - r0);
+                }
+                (jtj, jte)
+            };
+            loop {
+                if evals > params.rounds.max(1) {
+                    capped = true;
+                    break 'steps;
+                }
+                let mut damped = jtj;
+                for k in 0..7 {
+                    damped[(k, k)] += lambda * jtj[(k, k)].max(1e-12) + 1e-12;
+                }
+                let mut delta = damped.cholesky()?.solve(&(-jte));
+                // A step that leaves the flattening bounds: k on the bound, the other six
+                // unknowns solved with it fixed there.
+                let kn = st.k + delta[4];
+                if !(lo..=hi).contains(&kn) {
+                    let dk = kn.clamp(lo, hi) - st.k;
+                    let mut rhs = -jte;
+                    for r in 0..7 {
+                        rhs[r] -= damped[(r, 4)] * dk;
+                        damped[(r, 4)] = 0.0;
+                        damped[(4, r)] = 0.0;
+                    }
+                    damped[(4, 4)] = 1.0;
+                    rhs[4] = dk;
+                    delta = damped.cholesky()?.solve(&rhs);
+                }
+                if !delta.iter().all(|v| v.is_finite()) {
+                    return None;
+                }
+                let predicted = -(jte.dot(&delta) + 0.5 * delta.dot(&(jtj * delta)));
+                if predicted.partial_cmp(&(COST_TOL * s * s)) != Some(std::cmp::Ordering::Greater) {
+                    break 'steps;
+                }
+                let next = Shape {
+                    c: [st.c[0] + delta[0], st.c[1] + delta[1], st.c[2] + delta[2]],
+                    a: st.a + delta[3],
+                    k: (st.k + delta[4]).clamp(lo, hi),
+                    m: unit([
+                        m[0] + delta[5] * e1[0] + delta[6] * e2[0],
+                        m[1] + delta[5] * e1[1] + delta[6] * e2[1],
+                        m[2] + delta[5] * e1[2] + delta[6] * e2[2],
+                    ])?,
+                };
+                // Also rejects NaN.
+                if next.a.partial_cmp(&(0.1 * st.a)) != Some(std::cmp::Ordering::Greater) {
+                    lambda *= LAMBDA_UP;
+                    if lambda > LAMBDA_MAX {
+                        break 'steps;
+                    }
+                    continue;
+                }
+                eval(&next, &mut trial, &mut warm);
+                evals += 1;
+                let next_cost = cost_of(&trial, &next, s);
+                if next_cost < cost {
+                    // The step as the largest displacement of the surface: the centre and the
+                    // radii move it by their own length, a turn of the axis by θ at most
+                    // (a² − b²)/b·θ (nothing on a sphere, whose axis is undefined: that turn
+                    // need not converge).
+                    let db = next.k * next.a - b;
+                    let turn = (delta[5] * delta[5] + delta[6] * delta[6]).sqrt()
+                        * (a * a - b * b).abs()
+                        / b;
+                    let moved = (delta[0] * delta[0]
+                        + delta[1] * delta[1]
+                        + delta[2] * delta[2]
+                        + delta[3] * delta[3]
+                        + db * db
+                        + turn * turn)
+                        .sqrt();
+                    st = next;
+                    std::mem::swap(&mut res, &mut trial);
+                    cost = next_cost;
+                    lambda = (lambda / LAMBDA_DOWN).max(LAMBDA_MIN);
+                    let mut rescaled = false;
+                    if let Some(ns) = mad_scale(res.iter().map(|r| r.0), &mut scratch)
+                        && ns > 0.0
+                        && ns.is_finite()
+                        && (ns / s - 1.0).abs() > SIGMA_TOL
+                    {
+                        s = ns;
+                        cost = cost_of(&res, &st, s);
+                        rescaled = true;
+                    }
+                    if moved < STEP_TOL && !rescaled {
+                        break 'steps;
+                    }
+                    break;
+                }
+                lambda *= LAMBDA_UP;
+                if lambda > LAMBDA_MAX {
+                    break 'steps;
+                }
+            }
         }
-        let delta = damped.cholesky()?.solve(&(-jte));
-        if !delta.iter().all(|v| v.is_finite()) {
-            return None;
-        }
-        c = [c[0] + delta[0], c[1] + delta[1], c[2] + delta[2]];
-        a += delta[3];
-        let nm = [
-            m[0] + delta[5] * e1[0] + delta[6] * e2[0],
-            m[1] + delta[5] * e1[1] + delta[6] * e2[1],
-            m[2] + delta[5] * e1[2] + delta[6] * e2[2],
-        ];
-        m = unit(nm)?;
-        // Also rejects NaN.
-        if a.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-            return None;
-        }
-        let b_was = b;
-        b = (b + delta[4]).clamp(shape.flatten_bounds.0 * a, shape.flatten_bounds.1 * a);
-        if b.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-            return None;
-        }
-        lambda = (lambda * 0.3).max(1e-9);
-        // The step as the largest displacement of the surface: the centre and the radii move
-        // it by their own length (b by the change made, after the flattening bounds), a turn
-        // of the axis by θ at most (a² − b²)/b·θ (nothing on a sphere, whose axis is
-        // undefined: that turn need not converge).
-        let db = b - b_was;
-        let turn = (delta[5] * delta[5] + delta[6] * delta[6]).sqrt() * (a * a - b * b).abs() / b;
-        let moved = (delta[0] * delta[0]
-            + delta[1] * delta[1]
-            + delta[2] * delta[2]
-            + delta[3] * delta[3]
-            + db * db
-            + turn * turn)
-            .sqrt();
-        if moved < STEP_TOL {
-            break;
-        }
+        sigma = mad_scale(res.iter().map(|r| r.0), &mut scratch)
+            .filter(|v| *v > 0.0 && v.is_finite())
+            .unwrap_or(s);
     }
+    count_fit(&SPHEROID_COUNTERS, evals, capped);
     let sigma_ok = sigma.is_finite() && sigma > 0.0;
-    let mut inliers: Vec<usize> = idx
+    if all.len() > idx.len() {
+        // Thinned: every point classified at the fitted shape.
+        let (pts, rays) = viewed_points(points, all, viewpoint)?;
+        let (c, a, b, m) = (st.c, st.a, st.k * st.a, st.m);
+        res.clear();
+        res.extend(pts.iter().zip(&rays).map(|(q, (u, rho))| {
+            let (sd, sl) = noise_at(*rho, params);
+            match params.residual {
+                RayResidual::FirstOrder => {
+                    let (e, n) = spheroid_residual(q, c, a, b, m);
+                    (e / noise_shape(n, u, *rho), [0.0; 3])
+                }
+                RayResidual::Exact => {
+                    let mut w = f64::NAN;
+                    spheroid_distance(q, u, sd, sl, c, a, b, m, &mut w)
+                }
+            }
+        }));
+    }
+    let mut inliers: Vec<usize> = all
         .iter()
-        .zip(residuals(c, a, b, m, &mut warm))
+        .zip(&res)
         .filter(|(_, (z, _))| !sigma_ok || kept(z / sigma, params))
         .map(|(&i, _)| i)
         .collect();
     inliers.sort_unstable();
     let s = Spheroid {
         center: [
-            c[0] + viewpoint[0],
-            c[1] + viewpoint[1],
-            c[2] + viewpoint[2],
+            st.c[0] + viewpoint[0],
+            st.c[1] + viewpoint[1],
+            st.c[2] + viewpoint[2],
         ],
-        a,
-        b,
-        axis: m,
+        a: st.a,
+        b: st.k * st.a,
+        axis: st.m,
     };
-    (s.center.iter().all(|v| v.is_finite()) && a.is_finite() && b.is_finite())
-        .then_some((s, inliers))
+    (s.center.iter().all(|v| v.is_finite()) && s.a.is_finite() && s.b.is_finite())
+        .then_some((s, inliers, evals, capped))
 }
 
 /// The robust cost of the spheroid `s` on `points[idx]` seen from `viewpoint`, at the noise
@@ -903,29 +1272,12 @@ pub fn spheroid_cost(
         s.center[1] - viewpoint[1],
         s.center[2] - viewpoint[2],
     ];
-    let h = params.huber;
-    let rho = |t: f64| {
-        if t <= h {
-            0.5 * t * t
-        } else {
-            h * t - 0.5 * h * h
-        }
-    };
     let mut cost = 0.0;
     for (q, (u, range)) in pts.iter().zip(&rays) {
         let (sd, sl) = noise_at(*range, params);
         let mut warm = f64::NAN;
         let (z, _) = spheroid_distance(q, u, sd, sl, c, s.a, s.b, s.axis, &mut warm);
-        let t = z / sigma_at_1m;
-        cost += if kept(t, params) {
-            rho(t.abs())
-        } else {
-            rho(if t > 0.0 {
-                params.reject
-            } else {
-                params.reject_inside
-            })
-        };
+        cost += robust_rho(z / sigma_at_1m, params);
     }
     let (km, ks) = shape.flatten_prior;
     cost += 0.5 * ((s.b - km * s.a) / (ks * s.a)).powi(2);
@@ -1055,6 +1407,154 @@ mod tests {
         };
         assert!((cost(&truth, &with_prior) - c0 - 2.0).abs() < 1e-9);
         assert!(spheroid_cost(&pts, &idx, [0.0; 3], &truth, 0.0, &params, &shape).is_none());
+    }
+
+    /// The visible half (facing the origin) of the spheroid `t` on a θ × φ grid, each point
+    /// moved along its ray by a deterministic pseudo-random range error of standard deviation
+    /// about `sd1`·ρ² (ρ its range).
+    fn seen_half(t: &Spheroid, sd1: f64) -> Vec<[f64; 3]> {
+        let (e1, e2) = perp_basis(t.axis);
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut gauss = || {
+            // Sum of 4 uniforms, rescaled to unit variance.
+            let mut acc = 0.0;
+            for _ in 0..4 {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                acc += (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            }
+            acc * 3f64.sqrt()
+        };
+        let mut pts = Vec::new();
+        for i in 1..40 {
+            let th = std::f64::consts::PI * i as f64 / 40.0;
+            for j in 0..80 {
+                let ph = std::f64::consts::TAU * j as f64 / 80.0;
+                let (s, c) = th.sin_cos();
+                let p: [f64; 3] = std::array::from_fn(|k| {
+                    t.center[k]
+                        + t.a * s * (ph.cos() * e1[k] + ph.sin() * e2[k])
+                        + t.b * c * t.axis[k]
+                });
+                let (_, g) = spheroid_implicit(&p, t.center, t.a, t.b, t.axis);
+                if g[0] * p[0] + g[1] * p[1] + g[2] * p[2] < 0.0 {
+                    let rho = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                    let f = 1.0 + sd1 * rho * gauss();
+                    pts.push([p[0] * f, p[1] * f, p[2] * f]);
+                }
+            }
+        }
+        pts
+    }
+
+    /// The Levenberg–Marquardt spheroid fit converges (stops before its cap) on a noisy view
+    /// of an oblate spheroid from a sphere start 3 mm off, close to the truth; started again
+    /// from its own result it stops within three evaluations at the same shape; and on a
+    /// sphere (b/a = 1, the flattening bound) it keeps b/a within the bounds.
+    #[test]
+    fn spheroid_fit_converges_and_restarts_cheaply() {
+        let truth = Spheroid {
+            center: [0.05, -0.02, 1.4],
+            a: 0.042,
+            b: 0.038,
+            axis: unit([0.1, -1.0, 0.2]).unwrap(),
+        };
+        let pts = seen_half(&truth, 0.0015);
+        let idx: Vec<usize> = (0..pts.len()).collect();
+        let params = RayNoiseParams::default();
+        let shape = SpheroidParams::default();
+        let k0 = shape.flatten_prior.0;
+        let r = 0.040;
+        let start = Spheroid {
+            center: [
+                truth.center[0] + 0.003,
+                truth.center[1],
+                truth.center[2] + 0.002,
+            ],
+            a: r / k0.cbrt(),
+            b: r / k0.cbrt() * k0,
+            axis: shape.up,
+        };
+        let (s, inl, evals, capped) =
+            spheroid_fit_counted(&pts, &idx, [0.0; 3], &start, &params, &shape).unwrap();
+        assert!(
+            !capped && evals <= params.rounds,
+            "{evals} evaluations, capped {capped}"
+        );
+        let dc = (0..3)
+            .map(|k| (s.center[k] - truth.center[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(dc < 1e-3, "centre off by {dc}");
+        assert!((s.a - truth.a).abs() < 1e-3, "a {} vs {}", s.a, truth.a);
+        assert!((s.b - truth.b).abs() < 1.5e-3, "b {} vs {}", s.b, truth.b);
+        assert!(inl.len() > pts.len() * 9 / 10);
+        let (s2, _, evals2, capped2) =
+            spheroid_fit_counted(&pts, &idx, [0.0; 3], &s, &params, &shape).unwrap();
+        assert!(!capped2 && evals2 <= 3, "restart: {evals2} evaluations");
+        let moved = (0..3)
+            .map(|k| (s2.center[k] - s.center[k]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            + (s2.a - s.a).abs()
+            + (s2.b - s.b).abs();
+        assert!(moved < 5e-5, "restart moved the shape by {moved}");
+        let ball = Spheroid {
+            b: truth.a,
+            ..truth
+        };
+        let pts = seen_half(&ball, 0.0015);
+        let idx: Vec<usize> = (0..pts.len()).collect();
+        let (s, _, evals, capped) =
+            spheroid_fit_counted(&pts, &idx, [0.0; 3], &start, &params, &shape).unwrap();
+        let k = s.b / s.a;
+        assert!(
+            (shape.flatten_bounds.0..=shape.flatten_bounds.1).contains(&k),
+            "b/a {k} outside the bounds"
+        );
+        assert!(!capped, "sphere: {evals} evaluations, capped");
+        assert!((s.a - ball.a).abs() < 1.5e-3, "sphere a {}", s.a);
+    }
+
+    /// A thinned fit ([`RayNoiseParams::max_points`]) still classifies every point: its
+    /// inliers are indices of the full set, nearly all of it on a clean view.
+    #[test]
+    fn thinned_fits_classify_every_point() {
+        let truth = Spheroid {
+            center: [0.0, 0.0, 1.2],
+            a: 0.04,
+            b: 0.038,
+            axis: [0.0, -1.0, 0.0],
+        };
+        let pts = seen_half(&truth, 0.0015);
+        let idx: Vec<usize> = (0..pts.len()).collect();
+        let params = RayNoiseParams {
+            max_points: Some(200),
+            ..RayNoiseParams::default()
+        };
+        let init = Sphere {
+            center: [0.001, 0.0, 1.201],
+            radius: 0.039,
+        };
+        let fit = fit_ray_weighted(&pts, &idx, [0.0; 3], &init, &params).unwrap();
+        assert!(pts.len() > 1000 && fit.inliers.len() > pts.len() * 9 / 10);
+        let (s, inl) = fit_spheroid_ray_weighted(
+            &pts,
+            &idx,
+            [0.0; 3],
+            &fit.sphere,
+            &params,
+            &SpheroidParams::default(),
+        )
+        .unwrap();
+        assert!(
+            inl.len() > pts.len() * 9 / 10,
+            "{} of {}",
+            inl.len(),
+            pts.len()
+        );
+        assert!((s.a - truth.a).abs() < 1.5e-3);
     }
 
     /// The analytic parameter gradient of the implicit spheroid matches central differences of

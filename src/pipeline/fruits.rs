@@ -33,14 +33,23 @@
 //! 4.79 → 4.23 mm front-lit, 151 → 149 of 160 found.
 //!
 //! The scan-prior pass refines the first pass's candidates again ([`fit_scan_fruits`],
-//! [`crate::fruit::refine_candidates`]) instead of running RANSAC and the line-of-sight test a
-//! second time: the search does not depend on the size prior, so the fruits are the same as
-//! with a second full pass (the fruits tables of seeds 0 and 1000, 4 scenes each, came out
-//! identical). What it saves is the search, about a quarter of a pass: on the 191 693-point
-//! orchard view of `cargo bench --bench sphere -- orchard_none` (54 fruits), under a load of
-//! 5.5–6 on 2 cores, every apple fitted took 131.6–152.3 ms CPU (first pass 75.4–88.4 ms) on
-//! one thread, above the 50 ms of issue 7 item 6: the refinement, mostly the spheroid, costs
-//! about 50 ms CPU per pass.
+//! [`crate::fruit::refine_candidates_from`]) instead of running RANSAC and the line-of-sight
+//! test a second time: the search does not depend on the size prior, so the fruits are the
+//! same as with a second full pass (the fruits tables of seeds 0 and 1000, 4 scenes each, came
+//! out identical). Its fits start from the first pass's (same candidate), and the first pass is
+//! then a pilot whose fits use at most 250 points each (a fixed stride; every point still
+//! classified as inlier or not, so the typical radius sees the same counts); without a typical
+//! radius the first pass is refined again on all the points. On the orchard view of `cargo
+//! bench --bench sphere -- orchard`, with the Levenberg–Marquardt refits of `fruit::ray_fit`,
+//! the two passes' fits take 3.5 (sphere) and 7.4 (spheroid) evaluations of their residuals
+//! per fit, against 6.5 and 12.5 before, the pilot's on at most 250 points. On `cargo run --release --example fruits -- --scenes 4 --seed S
+//! --min-points 30 --breakdown-scenes 0 --model models/default.json`, with the
+//! Levenberg–Marquardt refits of `fruit::ray_fit` (seeds 0 / 1000, before → after): found
+//! 175 → 173 / 151 → 153 of 185 / 160, false positives 10 → 10 / 10 → 10, front-lit position
+//! 3.98 → 3.55 / 4.28 → 3.88 mm, radius 1.35 → 1.24 / 1.42 → 1.37 mm. On the 191 693-point
+//! orchard view of `cargo bench --bench sphere -- orchard` (54 fruits), every apple fitted
+//! took 61.0–63.4 ms CPU against 107.9–108.9 ms for the code before, measured in turn under a
+//! load of 3.8–6.9 on 2 cores (criterion 54.7–60.6 against 106.1–111.4 ms).
 //!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
@@ -63,9 +72,13 @@ use crate::class::Class;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::fruit::{
-    LocateParams, LocatedFruit, SightIndex, SizePrior, cluster_points, color_fruit_points,
-    find_candidates, refine_candidates,
+    LocateParams, LocatedFruit, RayNoiseParams, SightIndex, SizePrior, cluster_points,
+    color_fruit_points, find_candidates, refine_candidates_from,
 };
+
+/// The most points each fit of the first pass uses when the scan-prior pass refines it again
+/// on all the points ([`fit_scan_fruits`]).
+const PILOT_POINTS: usize = 250;
 use crate::search::NeighborIndex;
 use crate::segment::ColorThresholdParams;
 
@@ -386,13 +399,16 @@ pub struct ScanFit {
 }
 
 /// Fits every fruit of `clusters` (lists of indices into `positions`, metres, seen from
-/// `viewpoint`) with `opts.locate` ([`find_candidates`], then [`refine_candidates`]); then,
+/// `viewpoint`) with `opts.locate` ([`find_candidates`], then
+/// [`crate::fruit::refine_candidates`]: a pilot on at most 250 points per fit, `PILOT_POINTS`,
+/// when the scan-prior pass may follow, see the module documentation); then,
 /// when `opts.scan_prior` is set, `opts.locate.size_prior` is `None` and the first pass gives a
 /// typical radius (`opts.size`), refines the *same* candidates again with the scan's own size
 /// prior (mean the typical radius, relative sd `opts.scan_prior`). The search (RANSAC, the
 /// line-of-sight test, the adaptive refit) does not depend on the size prior, so this is the
-/// result a second full [`crate::fruit::locate_fruits`] pass with the prior gives, at the cost
-/// of the refinement alone. `sight` is the scan's line-of-sight index when the caller has one
+/// result a second full [`crate::fruit::locate_fruits`] pass with the prior gives (up to the
+/// fits' stopping tolerances, as they start from the first pass's), at the cost of the
+/// refinement alone. `sight` is the scan's line-of-sight index when the caller has one
 /// (see [`crate::fruit::locate_fruits_with_sight`]).
 pub fn fit_scan_fruits(
     positions: &[[f64; 3]],
@@ -402,10 +418,43 @@ pub fn fit_scan_fruits(
     sight: Option<&SightIndex>,
 ) -> Result<ScanFit> {
     let candidates = find_candidates(positions, clusters, viewpoint, &opts.locate, sight)?;
-    let mut located = refine_candidates(positions, &candidates, viewpoint, &opts.locate)?;
+    // When the scan-prior pass may follow, the first pass is a pilot: its fits use at most
+    // PILOT_POINTS points each (every point still counted as inlier or not), and the pass
+    // after it, on all the points, starts from them.
+    let pilot = (opts.scan_prior.is_some() && opts.locate.size_prior.is_none())
+        .then_some(opts.locate.ray_fit)
+        .flatten()
+        .map(|rp| LocateParams {
+            ray_fit: Some(RayNoiseParams {
+                max_points: Some(PILOT_POINTS),
+                ..rp
+            }),
+            ..opts.locate
+        });
+    let first = refine_candidates_from(
+        positions,
+        &candidates,
+        viewpoint,
+        pilot.as_ref().unwrap_or(&opts.locate),
+        None,
+    )?;
+    let mut located: Vec<LocatedFruit> = first.iter().map(|r| r.fruit.clone()).collect();
     let typical = opts.size.and_then(|sp| typical_radius(&located, &sp));
     let mut prior = None;
     let mut prior_seconds = 0.0;
+    if pilot.is_some() && typical.is_none() {
+        // No scan-prior pass after the pilot: the first pass again on all the points.
+        located = refine_candidates_from(
+            positions,
+            &candidates,
+            viewpoint,
+            &opts.locate,
+            Some(&first),
+        )?
+        .into_iter()
+        .map(|r| r.fruit)
+        .collect();
+    }
     if let (Some(rel), Some(t)) = (opts.scan_prior, typical)
         && opts.locate.size_prior.is_none()
     {
@@ -414,7 +463,10 @@ pub fn fit_scan_fruits(
             ..opts.locate
         };
         let tp = Instant::now();
-        located = refine_candidates(positions, &candidates, viewpoint, &locate)?;
+        located = refine_candidates_from(positions, &candidates, viewpoint, &locate, Some(&first))?
+            .into_iter()
+            .map(|r| r.fruit)
+            .collect();
         prior_seconds = tp.elapsed().as_secs_f64();
         prior = Some(locate);
     }
