@@ -31,9 +31,12 @@
 //! more than [`SIGMA_TOL`]. Points beyond `reject`·σ̂ normalised residual get weight 0 (leaves
 //! and flying pixels in the same cluster). On the orchard view of `cargo bench --bench sphere
 //! -- orchard` (54 fruits, first pass and scan-prior pass) the sphere fit takes 3.5 and the
-//! spheroid 7.4 evaluations of all residuals per fit, 20 of the 108 spheroid fits stopping
-//! at the cap of 12 trial steps (the former iteration, a Gauss–Newton step per round with σ̂
-//! and the weights re-estimated every round and no step acceptance: 6.5 and 12.5, 92 capped).
+//! spheroid 7.4 evaluations of all residuals per fit (the start and every trial step; a fit
+//! on thinned points, [`RayNoiseParams::max_points`], also classifies all its points once at
+//! the end), 20 of the 108 spheroid fits stopping at the cap of 12 trial steps. The former
+//! iteration (a Gauss–Newton step per round with σ̂ and the weights re-estimated every round,
+//! no step acceptance, and one more evaluation after the last round), counted on the same
+//! run: 7.4 and 11.8 evaluations per fit, 4 sphere and 67 spheroid fits at the 12-round cap.
 //! The capped ones are partial views whose optimum lies along a long shallow valley (larger
 //! and flatter, the centre further back), which they are still descending.
 

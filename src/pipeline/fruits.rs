@@ -42,8 +42,9 @@
 //! radius the first pass is refined again on all the points. On the orchard view of `cargo
 //! bench --bench sphere -- orchard`, with the Levenberg–Marquardt refits of `fruit::ray_fit`,
 //! the two passes' fits take 3.5 (sphere) and 7.4 (spheroid) evaluations of their residuals
-//! per fit, against 6.5 and 12.5 before, the pilot's on at most 250 points. On `cargo run --release --example fruits -- --scenes 4 --seed S
-//! --min-points 30 --breakdown-scenes 0 --model models/default.json`, with the
+//! per fit, against 7.4 and 11.8 before, the pilot's on at most 250 points. On `cargo run
+//! --release --example fruits -- --scenes 4 --seed S --min-points 30 --breakdown-scenes 0
+//! --model models/default.json`, with the
 //! Levenberg–Marquardt refits of `fruit::ray_fit` (seeds 0 / 1000, before → after): found
 //! 175 → 173 / 151 → 153 of 185 / 160, false positives 10 → 10 / 10 → 10, front-lit position
 //! 3.98 → 3.55 / 4.28 → 3.88 mm, radius 1.35 → 1.24 / 1.42 → 1.37 mm. On the 191 693-point
