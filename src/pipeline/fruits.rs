@@ -76,12 +76,12 @@ use crate::fruit::{
     LocateParams, LocatedFruit, RayNoiseParams, SightIndex, SizePrior, cluster_points,
     color_fruit_points, find_candidates, refine_candidates_from,
 };
+use crate::search::NeighborIndex;
+use crate::segment::ColorThresholdParams;
 
 /// The most points each fit of the first pass uses when the scan-prior pass refines it again
 /// on all the points ([`fit_scan_fruits`]).
 const PILOT_POINTS: usize = 250;
-use crate::search::NeighborIndex;
-use crate::segment::ColorThresholdParams;
 
 /// Which points are taken as fruit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
