@@ -33,6 +33,24 @@
 //!    These settings were chosen on the first 4 scenes of seeds 0 and 1000 of the fruits
 //!    experiment (inlier minimum 12 / 15, shell colour 0.6 / 0.7 / 0.8, τ 6 / 8 / 10 mm,
 //!    band 10 / 15 / 25 %).
+//!
+//!    **Why some pure 20–29-point apple clusters get no sphere** (session 10; fruits
+//!    experiment `--scenes 4 --seed 1000 / 3000 --min-points 30 --breakdown-scenes 0 --model
+//!    models/default.json --diagnose`, on 28562b9): the three such missed apples' clusters (29,
+//!    23 and 20 points) do reach this step's RANSAC, but its spheres on so few points (15–27
+//!    inliers, τ 8 mm) lie 0.6–1.5 r from the apple, and the line-of-sight test, which
+//!    judges RANSAC's sphere before any refinement (ball 0.5 r, at most 3 points seen through
+//!    under 80 inliers), sees 7–41 scan points through them: rejected, correctly for those
+//!    spheres. Without the test, the refined sphere (noise-adaptive shell, ray-weighted fit,
+//!    spheroid) of two of them lies on the apple. **Tried and left out**: the test on the
+//!    refined sphere instead (every RANSAC sphere of the step refined, then tested): on
+//!    28562b9 seed 1000 151 → 151 of 160 found, false positives 10 → 9; seed 3000 222 → 223
+//!    of 240, 20 → 21; held out, seed 0 (8 scenes) 365 → 366 of 389, 24 → 24, seed 2000 193
+//!    of 197, 9 either way; the test on the sphere after the adaptive refit alone changed
+//!    nothing. On 5b0c97f (Levenberg–Marquardt refits) it changed nothing on any of the four
+//!    (seed 1000 153 / FP 10, 3000 222 / 23, 0 364 / 21, 2000 192 / 11 either way), and
+//!    refining the spheres the test would reject cost time (on 28562b9 the fruit stage took
+//!    212 → 224–227 ms a scene, one thread, seed 3000 scenes 0–1, load 5.5–7.5).
 //! 6. **Shape** ([`RecallParams::shape`], [`super::fruit_shape`]): the curvature of a sphere's
 //!    inliers tells an apple (curved both ways) from a branch, the trunk or a post (curved one
 //!    way or flat). First-pass fruits of many inliers on such a surface and without the fruit
