@@ -271,6 +271,9 @@ fn bench_scene(c: &mut Criterion) {
     row("  first pass alone (--no-scan-prior)", &mut || {
         black_box(fit_all(&clusters, &first_only));
     });
+    row("  scan index alone (shared with recall)", &mut || {
+        black_box(pomona::search::NeighborIndex::from_cloud(cloud).unwrap());
+    });
     row("  + size step (scan index, refit)", &mut || {
         use pomona::pipeline::fruit_size::{FruitContext, refit_oversized};
         let mut f = fit_all(&clusters, &opts);
