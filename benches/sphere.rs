@@ -276,7 +276,20 @@ fn bench_scene(c: &mut Criterion) {
     });
     row("  + size step (scan index, refit)", &mut || {
         use pomona::pipeline::fruit_size::{FruitContext, refit_oversized};
-        let mut f = fit_all(&clusters, &opts);
+        // As `pipeline::fruits` does: one line-of-sight index of the scan for both.
+        let sight = opts
+            .locate
+            .see_through
+            .as_ref()
+            .map(|st| SightIndex::new(&cloud.positions, viewpoint, st.cell));
+        let mut f = fit_scan_fruits(
+            &cloud.positions,
+            &clusters,
+            viewpoint,
+            &opts,
+            sight.as_ref(),
+        )
+        .unwrap();
         if let (Some(t), Some(sp)) = (f.typical_radius, opts.size.as_ref()) {
             let index = pomona::search::NeighborIndex::from_cloud(cloud).unwrap();
             let mut mask = vec![false; cloud.len()];
@@ -287,11 +300,12 @@ fn bench_scene(c: &mut Criterion) {
                 positions: &cloud.positions,
                 viewpoint,
                 index: &index,
-                sight: None,
+                sight: sight.as_ref(),
                 fruit_mask: &mask,
             };
             let lp = f.prior.unwrap_or(params);
-            refit_oversized(&ctx, &mut f.located, t, &lp, sp).unwrap();
+            let report = refit_oversized(&ctx, &mut f.located, t, &lp, sp).unwrap();
+            black_box(report);
         }
         black_box(f);
     });
