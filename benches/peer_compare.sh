@@ -8,6 +8,7 @@
 #   SKIP_BENCH=1 bash benches/peer_compare.sh   # reuse the last criterion results
 #   ONLY=issue4 bash benches/peer_compare.sh    # FPFH and region growing only
 #   ONLY=issue2 bash benches/peer_compare.sh    # voxel, SOR, normals only
+#   ONLY=issue7 bash benches/peer_compare.sh    # fruit spheres only
 #   REPEAT=3 PCL_REPEAT=2 ...                   # peer repetitions (PCL's defaults to REPEAT)
 # CARGO_TARGET_DIR is honoured (criterion results and bench inputs are read from there).
 #
@@ -19,6 +20,15 @@
 # Region growing: the PCL tutorial parameters (dist 10, point colour 6, region colour 5, k 30,
 # min 600) on the same cloud; both sides time search-tree build + growth + merging (PCL's
 # core_ms, TicToc around extract()).
+#
+# Fruit spheres (issue 7 item 6): the sphere bench's orchard scan (191,693 points, 56 apple
+# clusters), every apple fitted as `pomona fruits --model` fits it (criterion
+# orchard_every_apple_truth_clusters: multi-sphere RANSAC, line-of-sight test, ray-weighted
+# sphere and spheroid refits, the scan-prior pass) against PCL SACSegmentation SPHERE with
+# coefficient optimisation, one sphere per cluster (pcl_extra sphere, tau 5 mm, r 25-60 mm,
+# 1000 iterations, single-threaded), its core_ms summed over the clusters the bench writes to
+# $CARGO_TARGET_DIR/bench_data/orchard_clusters. PCL does less work per cluster.
+# PCL_EXTRA overrides the pcl_extra path (e.g. a copy built elsewhere with its build.sh).
 #
 # Inputs: ../shared/data/real/Open3D/examples/test_data/fragment.pcd (113,662 points) and the
 # synthetic 1M-point cloud the bench writes to target/bench_data/cloud_1m.ply.
@@ -45,6 +55,34 @@ trap 'rm -rf "$OUT"' EXIT
 
 echo "machine: $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
 ONLY=${ONLY:-all}
+
+if [[ "$ONLY" == issue7 || "$ONLY" == all ]]; then
+    PCLX=${PCL_EXTRA:-$PEERS/pcl_extra/pcl_extra}
+    [[ -x "$PCLX" ]] || { echo "missing $PCLX (bash ../shared/peers/pcl_extra/build.sh)" >&2; exit 1; }
+    if [[ -z "${SKIP_BENCH:-}" ]]; then
+        echo "load before our bench: $(cut -d' ' -f1-3 /proc/loadavg)"
+        cargo bench --bench sphere -- "${CRIT_ARGS[@]}" orchard_every_apple_truth 2>&1 | grep -E 'ms wall|wrote|time:' || true
+    fi
+    CL="$TGT/bench_data/orchard_clusters"
+    [[ -d "$CL" ]] || { echo "missing $CL (run the sphere bench first)" >&2; exit 1; }
+    echo "load before PCL: $(cut -d' ' -f1-3 /proc/loadavg)"
+    for _ in $(seq "$REPEAT"); do
+        for f in "$CL"/c*.pcd; do
+            "$PCLX" sphere "$f" -thresh 0.005 -rmin 0.025 -rmax 0.06 -max_it 1000
+        done | python3 -c 'import json,sys; print(sum(json.loads(l)["core_ms"] for l in sys.stdin if l.strip()))' >>"$OUT/sphere.txt"
+    done
+    python3 - "$TGT/criterion" "$OUT" "$CL" <<'EOF'
+import glob, json, os, statistics, sys
+crit, out, cl = sys.argv[1:4]
+ours = json.load(open(os.path.join(crit, "orchard_every_apple_truth_clusters", "new", "estimates.json")))["median"]["point_estimate"] / 1e6
+sums = [float(l) for l in open(os.path.join(out, "sphere.txt")) if l.strip()]
+t = statistics.median(sums)
+n = len(glob.glob(os.path.join(cl, "c*.pcd")))
+print(f"{'benchmark':44} {'pomona ms':>10} {'peer ms':>10} {'peer/pomona':>12}")
+print(f"{'every apple fitted, orchard 191,693 pts':44} {ours:10.1f} {t:10.1f} {t / ours:12.2f}  PCL 1.13 SAC sphere, 1 per cluster x {n}, 1 thread, median of {len(sums)}")
+EOF
+fi
+[[ "$ONLY" == issue7 ]] && exit 0
 
 if [[ "$ONLY" != issue2 ]]; then
     KINECT="$ROOT/../shared/oracles/b_rgbgrow/input_finite.ply"

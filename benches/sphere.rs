@@ -207,12 +207,42 @@ fn breakdown_runs() -> usize {
 /// time and the CPU time of all threads), so the share of each part can be read off, and the
 /// residual evaluations per fit of the ray-weighted sphere and spheroid fits of one run
 /// ([`pomona::fruit::fit_counts`]), with how many stopped at their round cap.
+/// Writes each apple cluster of the orchard scan (metres, sensor frame) to
+/// `$CARGO_TARGET_DIR/bench_data/orchard_clusters/cNN.pcd` (`target/` when unset), the input of
+/// the PCL peer (`pcl_extra sphere`, one SACSegmentation SPHERE with coefficient optimisation
+/// per cluster) in `ONLY=issue7 bash benches/peer_compare.sh`.
+fn write_peer_clusters(cloud: &pomona::PointCloud, clusters: &[Vec<usize>]) {
+    let root = std::env::var_os("CARGO_TARGET_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target"));
+    let dir = root.join("bench_data/orchard_clusters");
+    let _ = std::fs::remove_dir_all(&dir);
+    if let Err(e) = std::fs::create_dir_all(&dir) {
+        eprintln!("sphere bench: could not create {} ({e})", dir.display());
+        return;
+    }
+    for (k, c) in clusters.iter().enumerate() {
+        let part =
+            pomona::PointCloud::from_positions(c.iter().map(|&i| cloud.positions[i]).collect());
+        if let Err(e) = pomona::io::write_cloud(&dir.join(format!("c{k:02}.pcd")), &part) {
+            eprintln!("sphere bench: could not write the peer input ({e})");
+            return;
+        }
+    }
+    eprintln!(
+        "sphere bench: wrote {} clusters to {} (PCL peer input)",
+        clusters.len(),
+        dir.display()
+    );
+}
+
 fn bench_scene(c: &mut Criterion) {
     use pomona::fruit::{
         LocateParams, SightIndex, cluster_points, color_fruit_points, locate_fruits,
     };
     use pomona::pipeline::fruits::{FruitOptions, fit_scan_fruits};
     let (scene, clusters) = orchard_scan();
+    write_peer_clusters(&scene.cloud, &clusters);
     let cloud = &scene.cloud;
     let opts = FruitOptions::default();
     let params = opts.locate;
