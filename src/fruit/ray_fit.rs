@@ -466,6 +466,44 @@ fn mad_scale(z: impl Iterator<Item = f64>, scratch: &mut Vec<f64>) -> Option<f64
     median(scratch).map(|m| 1.4826 * m)
 }
 
+/// The MAD scale of `z` ([`mad_scale`]) when it is a usable one (positive and finite).
+fn valid_scale(z: impl Iterator<Item = f64>, scratch: &mut Vec<f64>) -> Option<f64> {
+    mad_scale(z, scratch).filter(|v| *v > 0.0 && v.is_finite())
+}
+
+/// The new noise scale of both Levenberg–Marquardt loops after an accepted step: the MAD scale
+/// of the residuals `z` when it moved from `s` by more than [`SIGMA_TOL`], else `None` (the
+/// cost stays comparable between steps).
+fn rescaled(z: impl Iterator<Item = f64>, s: f64, scratch: &mut Vec<f64>) -> Option<f64> {
+    valid_scale(z, scratch).filter(|ns| (ns / s - 1.0).abs() > SIGMA_TOL)
+}
+
+/// Σ ρ(z/σ) over the normalised residuals `z` (ρ the robust loss [`robust_rho`]).
+fn robust_sum(z: impl Iterator<Item = f64>, sigma: f64, params: &RayNoiseParams) -> f64 {
+    z.map(|z| robust_rho(z / sigma, params)).sum()
+}
+
+/// `jtj` with Levenberg–Marquardt damping λ on its diagonal (relative, with a floor).
+fn damped<const N: usize>(
+    jtj: &nalgebra::SMatrix<f64, N, N>,
+    lambda: f64,
+) -> nalgebra::SMatrix<f64, N, N> {
+    let mut d = *jtj;
+    for k in 0..N {
+        d[(k, k)] += lambda * jtj[(k, k)].max(1e-12) + 1e-12;
+    }
+    d
+}
+
+/// The decrease of the quadratic model ½‖J δ + e‖² for the step `delta`.
+fn predicted_decrease<const N: usize>(
+    jtj: &nalgebra::SMatrix<f64, N, N>,
+    jte: &nalgebra::SVector<f64, N>,
+    delta: &nalgebra::SVector<f64, N>,
+) -> f64 {
+    -(jte.dot(delta) + 0.5 * delta.dot(&(jtj * delta)))
+}
+
 /// Counts of the fits one of the ray-weighted estimators has run in this process, for
 /// profiling (`cargo bench --bench sphere -- orchard` prints them): how many fits, how many
 /// evaluations of all their residuals (the unit of their cost: the start and every trial
@@ -552,13 +590,7 @@ pub fn fit_ray_weighted(
     };
     // The robust cost times σ̂² (the units of the normal equations below).
     let cost_of = |res: &[(f64, Vector4<f64>)], x: &Vector4<f64>, sigma: f64| {
-        sigma
-            * sigma
-            * (res
-                .iter()
-                .map(|(z, _)| robust_rho(z / sigma, params))
-                .sum::<f64>()
-                + prior_cost(x))
+        sigma * sigma * (robust_sum(res.iter().map(|r| r.0), sigma, params) + prior_cost(x))
     };
     let mut res = Vec::with_capacity(pts.len());
     let mut trial = Vec::with_capacity(pts.len());
@@ -594,17 +626,14 @@ pub fn fit_ray_weighted(
                     capped = true;
                     break 'steps;
                 }
-                let mut damped = jtj;
-                for k in 0..4 {
-                    damped[(k, k)] += lambda * jtj[(k, k)].max(1e-12) + 1e-12;
-                }
+                let damped = damped(&jtj, lambda);
                 let mut delta = damped.cholesky()?.solve(&(-jte));
                 // A step may not shrink the radius below a tenth of itself (the exact residual
                 // is strongly curved where rays graze the sphere).
                 if x[3] + delta[3] < 0.1 * x[3] {
                     delta *= 0.9 * x[3] / (-delta[3]);
                 }
-                let predicted = -(jte.dot(&delta) + 0.5 * delta.dot(&(jtj * delta)));
+                let predicted = predicted_decrease(&jtj, &jte, &delta);
                 if predicted.partial_cmp(&(COST_TOL * s * s)) != Some(std::cmp::Ordering::Greater) {
                     break 'steps;
                 }
@@ -620,17 +649,12 @@ pub fn fit_ray_weighted(
                     std::mem::swap(&mut res, &mut trial);
                     cost = next_cost;
                     lambda = (lambda / LAMBDA_DOWN).max(LAMBDA_MIN);
-                    let mut rescaled = false;
-                    if let Some(ns) = mad_scale(res.iter().map(|r| r.0), &mut scratch)
-                        && ns > 0.0
-                        && ns.is_finite()
-                        && (ns / s - 1.0).abs() > SIGMA_TOL
-                    {
+                    let rescale = rescaled(res.iter().map(|r| r.0), s, &mut scratch);
+                    if let Some(ns) = rescale {
                         s = ns;
                         cost = cost_of(&res, &x, s);
-                        rescaled = true;
                     }
-                    if delta.norm() < STEP_TOL && !rescaled {
+                    if delta.norm() < STEP_TOL && rescale.is_none() {
                         break 'steps;
                     }
                     break;
@@ -641,9 +665,7 @@ pub fn fit_ray_weighted(
                 }
             }
         }
-        sigma = mad_scale(res.iter().map(|r| r.0), &mut scratch)
-            .filter(|v| *v > 0.0 && v.is_finite())
-            .or(Some(s));
+        sigma = valid_scale(res.iter().map(|r| r.0), &mut scratch).or(Some(s));
     }
     count_fit(&SPHERE_COUNTERS, evals, capped);
     let sigma = sigma.unwrap_or(f64::NAN);
@@ -921,6 +943,39 @@ pub fn fit_spheroid_ray_weighted_from(
     spheroid_fit_counted(points, idx, viewpoint, start, params, shape).map(|(s, i, _, _)| (s, i))
 }
 
+/// The standard deviation of the first-order (Sampson) spheroid residual of a point at range
+/// `rho` on the unit ray `u`, where the surface normal is `n` (units of σ₁).
+fn first_order_sd(n: [f64; 3], u: &[f64; 3], rho: f64, params: &RayNoiseParams) -> f64 {
+    let cos = n[0] * u[0] + n[1] * u[1] + n[2] * u[2];
+    let sd = rho.powf(params.depth_exponent);
+    let sl = params.lateral_ratio * rho;
+    (sd * sd * cos * cos + sl * sl * (1.0 - cos * cos))
+        .sqrt()
+        .max(1e-12)
+}
+
+/// One point's normalised spheroid residual (units of σ₁) under `params.residual`, and (exact
+/// residual) the nearest surface point: `q` relative to the viewpoint on the unit ray `u` at
+/// range `rho`, with noise `(σ_d, σ_l)` ([`noise_at`]), the spheroid `(c, a, b, m)` and the
+/// nearest-point search's warm start `warm`.
+fn spheroid_point_residual(
+    q: &[f64; 3],
+    u: &[f64; 3],
+    rho: f64,
+    (sd, sl): (f64, f64),
+    (c, a, b, m): ([f64; 3], f64, f64, [f64; 3]),
+    params: &RayNoiseParams,
+    warm: &mut f64,
+) -> (f64, [f64; 3]) {
+    match params.residual {
+        RayResidual::FirstOrder => {
+            let (e, n) = spheroid_residual(q, c, a, b, m);
+            (e / first_order_sd(n, u, rho, params), [0.0; 3])
+        }
+        RayResidual::Exact => spheroid_distance(q, u, sd, sl, c, a, b, m, warm),
+    }
+}
+
 /// [`fit_spheroid_ray_weighted_from`] with its evaluation count and whether it stopped at the
 /// cap (as [`fit_counts`] counts them).
 fn spheroid_fit_counted(
@@ -954,14 +1009,6 @@ fn spheroid_fit_counted(
         k: (start.b / start.a).clamp(lo, hi),
         m: unit(start.axis)?,
     };
-    let noise_shape = |n: [f64; 3], u: &[f64; 3], rho: f64| {
-        let cos = n[0] * u[0] + n[1] * u[1] + n[2] * u[2];
-        let sd = rho.powf(params.depth_exponent);
-        let sl = params.lateral_ratio * rho;
-        (sd * sd * cos * cos + sl * sl * (1.0 - cos * cos))
-            .sqrt()
-            .max(1e-12)
-    };
     // Each point's root of the previous evaluation (warm start of the nearest-point search).
     let mut warm = vec![f64::NAN; pts.len()];
     // Per point: the normalised residual z (units of σ₁) at a shape and (exact residual) the
@@ -970,12 +1017,8 @@ fn spheroid_fit_counted(
         let (c, a, b, m) = (st.c, st.a, st.k * st.a, st.m);
         out.clear();
         out.extend(pts.iter().zip(&rays).zip(&noise).zip(warm.iter_mut()).map(
-            |(((q, (u, rho)), &(sd, sl)), w)| match params.residual {
-                RayResidual::FirstOrder => {
-                    let (e, n) = spheroid_residual(q, c, a, b, m);
-                    (e / noise_shape(n, u, *rho), [0.0; 3])
-                }
-                RayResidual::Exact => spheroid_distance(q, u, sd, sl, c, a, b, m, w),
+            |(((q, (u, rho)), &n), w)| {
+                spheroid_point_residual(q, u, *rho, n, (c, a, b, m), params, w)
             },
         ));
     };
@@ -994,13 +1037,7 @@ fn spheroid_fit_counted(
     };
     // The robust cost times σ̂² (the units of the normal equations below).
     let cost_of = |res: &[(f64, [f64; 3])], st: &Shape, sigma: f64| {
-        sigma
-            * sigma
-            * (res
-                .iter()
-                .map(|(z, _)| robust_rho(z / sigma, params))
-                .sum::<f64>()
-                + prior_cost(st))
+        sigma * sigma * (robust_sum(res.iter().map(|r| r.0), sigma, params) + prior_cost(st))
     };
     let mut res = Vec::with_capacity(pts.len());
     let mut trial = Vec::with_capacity(pts.len());
@@ -1060,7 +1097,7 @@ fn spheroid_fit_counted(
                         RayResidual::FirstOrder => {
                             let (_, n) = spheroid_residual(q, c, a, b, m);
                             grad(&|cc, aa, bb, mm| spheroid_residual(q, cc, aa, bb, mm).0)
-                                / noise_shape(n, u, *rho)
+                                / first_order_sd(n, u, *rho, params)
                         }
                         RayResidual::Exact => {
                             // Envelope theorem: at the fixed nearest point x*, ∂z/∂θ =
@@ -1117,10 +1154,7 @@ fn spheroid_fit_counted(
                     capped = true;
                     break 'steps;
                 }
-                let mut damped = jtj;
-                for k in 0..7 {
-                    damped[(k, k)] += lambda * jtj[(k, k)].max(1e-12) + 1e-12;
-                }
+                let mut damped = damped(&jtj, lambda);
                 let mut delta = damped.cholesky()?.solve(&(-jte));
                 // A step that leaves the flattening bounds: k on the bound, the other six
                 // unknowns solved with it fixed there.
@@ -1140,7 +1174,7 @@ fn spheroid_fit_counted(
                 if !delta.iter().all(|v| v.is_finite()) {
                     return None;
                 }
-                let predicted = -(jte.dot(&delta) + 0.5 * delta.dot(&(jtj * delta)));
+                let predicted = predicted_decrease(&jtj, &jte, &delta);
                 if predicted.partial_cmp(&(COST_TOL * s * s)) != Some(std::cmp::Ordering::Greater) {
                     break 'steps;
                 }
@@ -1185,17 +1219,12 @@ fn spheroid_fit_counted(
                     std::mem::swap(&mut res, &mut trial);
                     cost = next_cost;
                     lambda = (lambda / LAMBDA_DOWN).max(LAMBDA_MIN);
-                    let mut rescaled = false;
-                    if let Some(ns) = mad_scale(res.iter().map(|r| r.0), &mut scratch)
-                        && ns > 0.0
-                        && ns.is_finite()
-                        && (ns / s - 1.0).abs() > SIGMA_TOL
-                    {
+                    let rescale = rescaled(res.iter().map(|r| r.0), s, &mut scratch);
+                    if let Some(ns) = rescale {
                         s = ns;
                         cost = cost_of(&res, &st, s);
-                        rescaled = true;
                     }
-                    if moved < STEP_TOL && !rescaled {
+                    if moved < STEP_TOL && rescale.is_none() {
                         break 'steps;
                     }
                     break;
@@ -1206,9 +1235,7 @@ fn spheroid_fit_counted(
                 }
             }
         }
-        sigma = mad_scale(res.iter().map(|r| r.0), &mut scratch)
-            .filter(|v| *v > 0.0 && v.is_finite())
-            .unwrap_or(s);
+        sigma = valid_scale(res.iter().map(|r| r.0), &mut scratch).unwrap_or(s);
     }
     count_fit(&SPHEROID_COUNTERS, evals, capped);
     let sigma_ok = sigma.is_finite() && sigma > 0.0;
@@ -1218,17 +1245,16 @@ fn spheroid_fit_counted(
         let (c, a, b, m) = (st.c, st.a, st.k * st.a, st.m);
         res.clear();
         res.extend(pts.iter().zip(&rays).map(|(q, (u, rho))| {
-            let (sd, sl) = noise_at(*rho, params);
-            match params.residual {
-                RayResidual::FirstOrder => {
-                    let (e, n) = spheroid_residual(q, c, a, b, m);
-                    (e / noise_shape(n, u, *rho), [0.0; 3])
-                }
-                RayResidual::Exact => {
-                    let mut w = f64::NAN;
-                    spheroid_distance(q, u, sd, sl, c, a, b, m, &mut w)
-                }
-            }
+            let mut w = f64::NAN;
+            spheroid_point_residual(
+                q,
+                u,
+                *rho,
+                noise_at(*rho, params),
+                (c, a, b, m),
+                params,
+                &mut w,
+            )
         }));
     }
     let mut inliers: Vec<usize> = all
