@@ -244,16 +244,20 @@ pub fn shape_evidence(
     }
     // h = a + b u + c v + d u² + e uv + f v², by the normal equations (scaled by the spread).
     let scale = eig.eigenvalues[order[0]].sqrt().max(1e-9);
-    let mut ata = Matrix6::zeros();
-    let mut atb = Vector6::zeros();
-    for p in &pts {
+    // A point's design row (1, u, v, u², uv, v²) and height h, in the tangent frame.
+    let row_of = |p: &Vector3<f64>| {
         let d = p - mean;
         let (u, v, h) = (
             d.dot(&e1) / scale,
             d.dot(&e2) / scale,
             d.dot(&normal) / scale,
         );
-        let row = Vector6::new(1.0, u, v, u * u, u * v, v * v);
+        (Vector6::new(1.0, u, v, u * u, u * v, v * v), h)
+    };
+    let mut ata = Matrix6::zeros();
+    let mut atb = Vector6::zeros();
+    for p in &pts {
+        let (row, h) = row_of(p);
         ata += row * row.transpose();
         atb += row * h;
     }
@@ -277,13 +281,7 @@ pub fn shape_evidence(
     // −2(w_u² δd + w_u w_v δe + w_v² δf) to first order.
     let mut rss = 0.0;
     for p in &pts {
-        let dp = p - mean;
-        let (u, v, h) = (
-            dp.dot(&e1) / scale,
-            dp.dot(&e2) / scale,
-            dp.dot(&normal) / scale,
-        );
-        let row = Vector6::new(1.0, u, v, u * u, u * v, v * v);
+        let (row, h) = row_of(p);
         rss += (h - row.dot(&x)).powi(2);
     }
     let sigma2 = rss / (n - 6.0).max(1.0);
