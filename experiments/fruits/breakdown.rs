@@ -136,7 +136,11 @@ fn errors(fit: &Sphere, truth: &Sphere, axis: [f64; 3]) -> (f64, f64, f64, f64, 
 
 /// The estimator under test on one apple's points: the largest fruit `locate_fruits` finds in
 /// the single cluster, if its centre is within r/2 of the truth.
-fn estimate(points: &[[f64; 3]], truth: &Sphere, params: &LocateParams) -> Option<Sphere> {
+pub(crate) fn estimate(
+    points: &[[f64; 3]],
+    truth: &Sphere,
+    params: &LocateParams,
+) -> Option<Sphere> {
     let all: Vec<usize> = (0..points.len()).collect();
     let fruits = locate_fruits(points, &[all], [0.0; 3], params).ok()?;
     let best = fruits.iter().max_by_key(|f| f.inliers.len())?;

@@ -36,6 +36,7 @@
 //! neither a hit nor a false positive, and an unmatched sphere is a false positive of the table
 //! its own centre depth falls in.
 
+mod bound;
 mod breakdown;
 mod shape_oracle;
 
@@ -67,6 +68,21 @@ const DEPTH_RANGE: [f64; 2] = [0.8, 2.0];
 
 fn in_range(z: f64) -> bool {
     (DEPTH_RANGE[0]..=DEPTH_RANGE[1]).contains(&z)
+}
+
+/// A seen apple is scored when it has at least `min_points` returned points and at least 10 %
+/// of its silhouette visible.
+fn is_scored(a: &pomona::synth::orchard::AppleTruth, min_points: usize) -> bool {
+    a.points_kept >= min_points && a.visible_fraction >= 0.1
+}
+
+/// The two rows (of Mai's four conditions) an apple counts in: its view's lighting, and
+/// occluded < 50 % or > 50 % by its ground-truth blocked flag.
+fn condition_rows(lighting: Lighting, blocked: bool) -> [usize; 2] {
+    [
+        if lighting == Lighting::FrontLit { 0 } else { 1 },
+        if blocked { 3 } else { 2 },
+    ]
 }
 
 #[derive(Default, Clone)]
@@ -149,6 +165,9 @@ struct Args {
     /// The size prior of the extra fitting-floor table and breakdown rows (`--size-prior
     /// MEAN_DIAM,SD_DIAM` in metres, or `fuji`, the default: the generator's own distribution).
     size_prior: pomona::fruit::SizePrior,
+    /// Write the information bound of every scored apple instead of the tables (`--bound`,
+    /// to `experiments/results/fruit_bound.md` unless `-o` names another file than fruits.md).
+    bound: bool,
 }
 
 fn parse_args() -> Result<Args> {
@@ -164,6 +183,7 @@ fn parse_args() -> Result<Args> {
         no_size: false,
         no_scan_prior: false,
         size_prior: pomona::fruit::SizePrior::fuji(),
+        bound: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -181,10 +201,14 @@ fn parse_args() -> Result<Args> {
             "--no-size" => a.no_size = true,
             "--no-scan-prior" => a.no_scan_prior = true,
             "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
+            "--bound" => a.bound = true,
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-size --no-scan-prior --size-prior MEAN,SD|fuji)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound)"
             ),
         }
+    }
+    if a.bound && a.out == Path::new("experiments/results/fruits.md") {
+        a.out = PathBuf::from("experiments/results/fruit_bound.md");
     }
     Ok(a)
 }
@@ -757,7 +781,7 @@ fn score(tally: &mut Tally, scene: &pomona::synth::OrchardScene, found: &Found, 
         if a.points_kept == 0 {
             continue;
         }
-        let scored = a.points_kept >= min_points && a.visible_fraction >= 0.1;
+        let scored = is_scored(a, min_points);
         if !scored {
             tally.unscored += 1;
         }
@@ -826,9 +850,9 @@ fn score(tally: &mut Tally, scene: &pomona::synth::OrchardScene, found: &Found, 
         let hit = m
             .fruit
             .map(|_| (m.position_error * 1e3, m.radius_error.abs() * 1e3));
-        let light_row = if lighting == Lighting::FrontLit { 0 } else { 1 };
-        part.rows[light_row].add(hit);
-        part.rows[if is_blocked { 3 } else { 2 }].add(hit);
+        for r in condition_rows(lighting, is_blocked) {
+            part.rows[r].add(hit);
+        }
         if let Some(f) = m.fruit {
             part.blocked_total += 1;
             if found.blocked[f] == is_blocked {
@@ -1027,6 +1051,7 @@ fn main() -> Result<()> {
         ],
         ..breakdown::Breakdown::default()
     };
+    let mut bounds = args.bound.then(bound::Bounds::default);
     let t0 = Instant::now();
     let mut diagnosis = Diagnosis::default();
     let mut seeds = Vec::new();
@@ -1048,6 +1073,10 @@ fn main() -> Result<()> {
             Lighting::BackLit
         });
         let scene = generate(&p)?;
+        if let Some(b) = bounds.as_mut() {
+            b.add_scene(&scene, args.min_points);
+            continue;
+        }
         let found = color_method(&scene, &params)?;
         let by_model = match &model {
             Some(m) => {
@@ -1103,6 +1132,9 @@ fn main() -> Result<()> {
         if i < args.breakdown_scenes {
             parts.add_scene(&scene, args.min_points);
         }
+    }
+    if let Some(b) = &bounds {
+        return b.write(&args, &seeds, &skipped, t0.elapsed().as_secs_f64());
     }
     if args.diagnose {
         diagnosis.print("all scenes");

@@ -14,6 +14,7 @@
 //!
 //! Units are metres; the inlier threshold is a distance, never squared.
 
+pub mod bound;
 pub mod evaluate;
 pub mod locate;
 pub mod multi;
