@@ -3,6 +3,7 @@
 //! ```sh
 //! cargo run --release --example fruits                 # writes experiments/results/fruits.md
 //! cargo run --release --example fruits -- --scenes 8   # a quicker, smaller run
+//! cargo run --release --example fruits -- --bound      # the information bound: fruit_bound.md
 //! ```
 //!
 //! Scenes: `pomona::synth` orchard views (Kinect v2 model, depth noise σ = 1.5 mm·z², flying
