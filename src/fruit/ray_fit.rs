@@ -39,6 +39,47 @@
 //! run: 7.4 and 11.8 evaluations per fit, 4 sphere and 67 spheroid fits at the 12-round cap.
 //! The capped ones are partial views whose optimum lies along a long shallow valley (larger
 //! and flatter, the centre further back), which they are still descending.
+//!
+//! **The apples the model path lost with these fits (issue 7 item 5; a diagnosis, no change made
+//! for it).** `cargo run --release --example fruits -- --scenes 24 --seed 0 --min-points 30
+//! --breakdown-scenes 0 --model models/default.json --diagnose` found 1155 of 1218 apples with the
+//! former iteration (commit c573b30) and 1149 with these fits: 14 lost, 8 gained. None is an apple
+//! the search had fitted within r/2 that a refit then moved off. Where they went:
+//! - 11 of the 14 are lost in the recall pass of `pipeline::fruit_points`. For 6, the candidate on
+//!   the apple (0.03–0.34 r from it) is still there but its refitted sphere now falls on the wrong
+//!   side of a hard threshold: shell colour 0.62 → 0.55, 0.82 → 0.79 (needed 0.8), 0.63 → 0.55 (the
+//!   radius 49.7 → 52.5 mm on a candidate with 10 branch points), and the shape rule's κ_min·r 0.70
+//!   → 0.28 and 0.82 → 0.01 (inliers 64 → 62 and 34 → 37), which `pipeline::fruit_shape` itself
+//!   gives a standard error of 0.40 and 0.44; one more is now proposed by the small-apple step,
+//!   whose shell-colour minimum is 0.8 (0.69; 0.70 in the main step before). For the other 5, no
+//!   candidate is proposed any more, because the first pass's spheres leave other points
+//!   unexplained.
+//! - 1 is a first-pass fruit that the shape rules now drop (κ_min·r 0.41 → 0.02, 66 → 69 inliers,
+//!   shell colour 0.51).
+//! - 2 are first-pass spheres on clusters shared with a neighbour and leaves. Traced on these fits:
+//!   one keeps no ray-weighted sphere in either pass and its spheroid leaves the radius bound (a =
+//!   119 / 67 mm without / with the scan prior), so the fruit keeps the RANSAC sphere, 0.72 r off
+//!   (0.63 r after the size step). The other's scan-prior sphere fit moves 33 mm sideways onto the
+//!   neighbour's and the leaf points (0.51 → 0.73 r; 0.53 r after the size step). Traced on the
+//!   former iteration too: its fits made the same moves there (a ray-weighted sphere of r = 161
+//!   / 65 mm, not kept; the same 33 mm sideways move), and it kept the two apples only through
+//!   the size step's refits (`pipeline::fruit_size`), which ended 0.46 r and 0.31 r from them,
+//!   against 0.63 r and 0.53 r now.
+//!
+//! Of the 8 gained, 4 are first-pass spheres on such shared clusters and 4 are recall candidates.
+//! The distributions do not move (before / after, all depths): fitted spheres matched to an apple
+//! 1279 / 1277, their median κ_min·r 1.18 / 1.19 (below 0.3: 126 / 122); recall candidates on an
+//! apple 237 / 238, accepted 219 / 215. 14 lost against 8 gained is itself weak evidence of a real
+//! loss (a sign test gives p = 0.29). With the fits run to full convergence (`COST_TOL` 1e-7, 200
+//! steps; the 9 scenes with losses), 8 of the same 10 apples stay lost, so the early stop is not
+//! the cause either. On the ground-truth apple points (the fitting-floor table of the same two
+//! runs) the change found 1200 → 1205. What loses apples is hard thresholds in the recall pass and
+//! the shape rules. They act on statistics (shell colour, curvature) whose noise is as large as the
+//! changes the refits make, so which apples cross them moves with any change to the fits. A guard
+//! tried for the sideways move, which dropped the ray-weighted sphere when its centre moved more
+//! than 0.25 r (the spheroid's bound) from the search's sphere, made things worse on the same 24
+//! scenes: 1141 found, front-lit position 4.57 mm against 4.25 mm (fitting floor 1209 found,
+//! front-lit 4.04 mm against 3.95 mm). It was not kept.
 
 use super::sphere::Sphere;
 use nalgebra::{Matrix4, Vector4};
