@@ -70,16 +70,17 @@
 //! The distributions do not move (before / after, all depths): fitted spheres matched to an apple
 //! 1279 / 1277, their median κ_min·r 1.18 / 1.19 (below 0.3: 126 / 122); recall candidates on an
 //! apple 237 / 238, accepted 219 / 215. 14 lost against 8 gained is itself weak evidence of a real
-//! loss (a sign test gives p = 0.29). With the fits run to full convergence (`COST_TOL` 1e-7, 200
-//! steps; the 9 scenes with losses), 8 of the same 10 apples stay lost, so the early stop is not
-//! the cause either. On the ground-truth apple points (the fitting-floor table of the same two
-//! runs) the change found 1200 → 1205. What loses apples is hard thresholds in the recall pass and
-//! the shape rules. They act on statistics (shell colour, curvature) whose noise is as large as the
-//! changes the refits make, so which apples cross them moves with any change to the fits. A guard
-//! tried for the sideways move, which dropped the ray-weighted sphere when its centre moved more
-//! than 0.25 r (the spheroid's bound) from the search's sphere, made things worse on the same 24
-//! scenes: 1141 found, front-lit position 4.57 mm against 4.25 mm (fitting floor 1209 found,
-//! front-lit 4.04 mm against 3.95 mm). It was not kept.
+//! loss (a sign test gives p = 0.29), and on other seeds (`--scenes 8`, the same arguments) the
+//! change found more or as many: seed 1000 392 → 397 of 412, seed 3000 438 → 438 of 471. With the
+//! fits run to full convergence (`COST_TOL` 1e-7, 200 steps; the 9 scenes with losses), 8 of the
+//! same 10 apples stay lost, so the early stop is not the cause either. On the ground-truth apple
+//! points (the fitting-floor table of the same two runs) the change found 1200 → 1205. What loses
+//! apples is hard thresholds in the recall pass and the shape rules. They act on statistics (shell
+//! colour, curvature) whose noise is as large as the changes the refits make, so which apples cross
+//! them moves with any change to the fits. A guard tried for the sideways move, which dropped the
+//! ray-weighted sphere when its centre moved more than 0.25 r (the spheroid's bound) from the
+//! search's sphere, made things worse on the same 24 scenes: 1141 found, front-lit position 4.57 mm
+//! against 4.25 mm (fitting floor 1209 found, front-lit 4.04 mm against 3.95 mm). It was not kept.
 
 use super::sphere::Sphere;
 use nalgebra::{Matrix4, Vector4};
