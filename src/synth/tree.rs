@@ -306,7 +306,7 @@ pub fn grow(params: &TreeParams, rng: &mut ChaCha8Rng) -> Tree {
                 }
             }
             let Some(c) = placed else { break };
-            let axis = normalize(add(sub(spur, c), scale(random_unit(rng), 0.25)));
+            let axis = normalize(add(normalize(sub(spur, c)), scale(random_unit(rng), 0.25)));
             let side = normalize([c[0], c[1], 0.0]);
             let sun_side = normalize(add(light, side));
             cluster.push(Apple::random(rng, c, d, axis, sun_side));
@@ -394,5 +394,54 @@ pub fn grow(params: &TreeParams, rng: &mut ChaCha8Rng) -> Tree {
         leaves,
         apples,
         light,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// Apples hang from their spur: every fruit stalk leaves its apple's cavity outwards, close to
+    /// the apple's stalk axis, and almost no apple hangs stalk-down. (An earlier version added a
+    /// 0.25 m random vector to the unnormalised 6–8 cm centre-to-spur vector, so the axes were
+    /// nearly uniform: median tilt 77° from up, 215 of 573 apples stalk-down, and their stalks
+    /// ran through the fruit.)
+    #[test]
+    fn apples_hang_from_their_spurs() {
+        let (mut tilts, mut stalks) = (Vec::new(), 0usize);
+        for seed in 0..3u64 {
+            let tree = grow(&TreeParams::default(), &mut ChaCha8Rng::seed_from_u64(seed));
+            assert!(!tree.apples.is_empty());
+            for a in &tree.apples {
+                tilts.push(a.axis[2].clamp(-1.0, 1.0).acos().to_degrees());
+                let top = axpy(a.centre, a.radius * (a.flatten - a.cavity_depth), a.axis);
+                let Some(s) = tree
+                    .branches
+                    .iter()
+                    .find(|b| b.kind == BranchKind::Stalk && norm(sub(b.points[0], top)) < 1e-12)
+                else {
+                    continue;
+                };
+                stalks += 1;
+                let st = normalize(sub(s.points[2], top));
+                let angle = dot(st, a.axis).clamp(-1.0, 1.0).acos().to_degrees();
+                assert!(angle < 45.0, "stalk {angle:.0}° off its apple's axis");
+            }
+        }
+        assert!(
+            stalks * 10 >= tilts.len() * 9,
+            "{stalks} stalks for {} apples",
+            tilts.len()
+        );
+        tilts.sort_by(f64::total_cmp);
+        let median = tilts[tilts.len() / 2];
+        let down = tilts.iter().filter(|&&t| t > 90.0).count();
+        assert!(median < 40.0, "median tilt from up {median:.0}°");
+        assert!(
+            down * 100 <= tilts.len(),
+            "{down} of {} apples stalk-down",
+            tilts.len()
+        );
     }
 }
