@@ -65,7 +65,7 @@ fn predict_demo_scene_metres_and_millimetres() {
     );
     // Coverage and quality against the ground truth: the tree points get a tree class, not
     // `other` (before absorption, 5,729 of 26,627 did), and most of them the right one
-    // (measured 95.6 % labelled, 85.2 % correct).
+    // (measured 95.5 % labelled, 85.6 % correct on the hanging-apple demo scene; 95.6 % and 85.2 % before).
     let truth = input.labels.as_ref().unwrap();
     let cm = pomona::pipeline::evaluate::point_confusion(truth, labels).unwrap();
     let tree = cm.total() as f64;
