@@ -26,7 +26,6 @@ use anyhow::Result;
 use pomona::fruit::bound::{BoundParams, SphereBound, fit_depths_ml, sphere_bound};
 use pomona::fruit::{LocateParams, SizePrior, Sphere};
 use pomona::synth::OrchardScene;
-use pomona::synth::kinect::pixel_dir;
 use pomona::synth::vecmath::{dot, gauss, norm, scale, sub};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -269,33 +268,17 @@ const MC_HEADER: &str = "| apples | bound: mean ‖e‖ (mm) | estimator: mean �
 impl Bounds {
     /// Adds one scene's scored apples (the main tables' rules, any depth).
     pub fn add_scene(&mut self, scene: &OrchardScene, min_points: usize) {
-        let cloud = &scene.cloud;
-        let (Some(labels), Some(inst)) = (&cloud.labels, &cloud.instances) else {
+        let Some(ap) = crate::breakdown::ApplePixels::of(scene) else {
             return;
         };
-        let Some(pixel) = cloud.fields.iter().find(|f| f.name == "pixel") else {
-            return;
-        };
+        let (by, typical) = (&ap.by, ap.typical);
         let kp = &scene.truth.sensor.params;
         self.noise_at_1m = kp.noise_at_1m;
-        let intr = kp.intrinsics();
-        let w = scene.frame.width;
         let lighting = scene.truth.sensor.light.lighting;
-        let mut by: std::collections::BTreeMap<i32, Vec<usize>> = Default::default();
-        for i in 0..cloud.len() {
-            if labels[i] == pomona::Class::Apple.id() && inst[i] >= 0 {
-                by.entry(inst[i]).or_default().push(i);
-            }
-        }
         // The breakdown's noise stream and order, so the `sphere + noise` points of its first
         // scenes are the same points.
         let view_seed = scene.truth.generator.view_seed;
         let mut rng = ChaCha8Rng::seed_from_u64(view_seed ^ 0xb7ea_c0de);
-        let typical = {
-            let mut r: Vec<f64> = scene.truth.apples.iter().map(|a| a.radius).collect();
-            r.sort_by(f64::total_cmp);
-            r.get(r.len() / 2).copied().unwrap_or(0.04)
-        };
         let base = LocateParams {
             spheroid: None,
             ..LocateParams::default()
@@ -323,13 +306,7 @@ impl Bounds {
                 continue;
             };
             let truth = crate::truth_sphere(a);
-            let dirs: Vec<[f64; 3]> = idx
-                .iter()
-                .map(|&i| {
-                    let px = pixel.values[i] as usize;
-                    pixel_dir(intr, (px % w) as f64, (px / w) as f64)
-                })
-                .collect();
+            let dirs = ap.rays(idx);
             let noisy: Vec<[f64; 3]> = dirs
                 .iter()
                 .filter_map(|&d| {

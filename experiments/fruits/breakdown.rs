@@ -247,6 +247,57 @@ fn row(o: &mut String, est: &str, name: &str, bin: &str, c: &Acc) {
     );
 }
 
+/// A scene's ground-truth apple points grouped by instance, with their pixel rays: what the
+/// breakdown and the bound (`--bound`) both start from.
+pub(crate) struct ApplePixels<'a> {
+    /// The scan's `pixel` field: each point's row-major pixel index.
+    pub pixel: &'a [f64],
+    /// The point indices of each apple instance (points labelled apple with an instance).
+    pub by: std::collections::BTreeMap<i32, Vec<usize>>,
+    /// The median true radius of the scene's apples, a stand-in for the pipeline's typical
+    /// radius (the median of its well-seen fits).
+    pub typical: f64,
+    intrinsics: (f64, f64, f64, f64),
+    width: usize,
+}
+
+impl<'a> ApplePixels<'a> {
+    /// `None` when the scan has no labels, instances or pixel field.
+    pub fn of(scene: &'a OrchardScene) -> Option<Self> {
+        let cloud = &scene.cloud;
+        let (Some(labels), Some(inst)) = (&cloud.labels, &cloud.instances) else {
+            return None;
+        };
+        let pixel = &cloud.fields.iter().find(|f| f.name == "pixel")?.values;
+        let mut by: std::collections::BTreeMap<i32, Vec<usize>> = Default::default();
+        for i in 0..cloud.len() {
+            if labels[i] == pomona::Class::Apple.id() && inst[i] >= 0 {
+                by.entry(inst[i]).or_default().push(i);
+            }
+        }
+        let mut r: Vec<f64> = scene.truth.apples.iter().map(|a| a.radius).collect();
+        r.sort_by(f64::total_cmp);
+        Some(ApplePixels {
+            pixel,
+            by,
+            typical: r.get(r.len() / 2).copied().unwrap_or(0.04),
+            intrinsics: scene.truth.sensor.params.intrinsics(),
+            width: scene.frame.width,
+        })
+    }
+
+    /// The pixel ray (direction with unit depth) of each point in `idx`.
+    pub fn rays(&self, idx: &[usize]) -> Vec<[f64; 3]> {
+        let w = self.width;
+        idx.iter()
+            .map(|&i| {
+                let px = self.pixel[i] as usize;
+                pixel_dir(self.intrinsics, (px % w) as f64, (px / w) as f64)
+            })
+            .collect()
+    }
+}
+
 impl Breakdown {
     /// Adds one scene's scored apples (`min_points` as in the benchmark).
     pub fn add_scene(&mut self, scene: &OrchardScene, min_points: usize) {
@@ -257,28 +308,12 @@ impl Breakdown {
         self.cells.resize(ne, Default::default());
         self.all.resize(ne, Default::default());
         let cloud = &scene.cloud;
-        let (Some(labels), Some(inst)) = (&cloud.labels, &cloud.instances) else {
+        let Some(ap) = ApplePixels::of(scene) else {
             return;
         };
-        let Some(pixel) = cloud.fields.iter().find(|f| f.name == "pixel") else {
-            return;
-        };
+        let (pixel, by, typical) = (ap.pixel, &ap.by, ap.typical);
         let kp = &scene.truth.sensor.params;
-        let intr = kp.intrinsics();
-        let w = scene.frame.width;
-        let mut by: std::collections::BTreeMap<i32, Vec<usize>> = Default::default();
-        for i in 0..cloud.len() {
-            if labels[i] == pomona::Class::Apple.id() && inst[i] >= 0 {
-                by.entry(inst[i]).or_default().push(i);
-            }
-        }
         let mut rng = ChaCha8Rng::seed_from_u64(scene.truth.generator.view_seed ^ 0xb7ea_c0de);
-        // Stand-in for the pipeline's typical radius (the median of its well-seen fits).
-        let typical = {
-            let mut r: Vec<f64> = scene.truth.apples.iter().map(|a| a.radius).collect();
-            r.sort_by(f64::total_cmp);
-            r.get(r.len() / 2).copied().unwrap_or(0.04)
-        };
         for a in &scene.truth.apples {
             if a.points_kept < min_points || a.visible_fraction < 0.1 {
                 continue;
@@ -296,13 +331,7 @@ impl Breakdown {
             let axis = [dot(rot[0], wa), dot(rot[1], wa), dot(rot[2], wa)];
             let z = norm(a.centre);
             let bin = BINS.iter().position(|b| z >= b.0 && z < b.1).unwrap_or(3);
-            let dirs: Vec<[f64; 3]> = idx
-                .iter()
-                .map(|&i| {
-                    let px = pixel.values[i] as usize;
-                    pixel_dir(intr, (px % w) as f64, (px / w) as f64)
-                })
-                .collect();
+            let dirs = ap.rays(idx);
             let sph_exact: Vec<[f64; 3]> = dirs
                 .iter()
                 .filter_map(|&d| ray_sphere(d, &truth).map(|t| scale(d, t)))
@@ -316,7 +345,7 @@ impl Breakdown {
             let app_exact: Vec<[f64; 3]> = idx
                 .iter()
                 .zip(&dirs)
-                .map(|(&i, &d)| scale(d, scene.frame.true_depth[pixel.values[i] as usize]))
+                .map(|(&i, &d)| scale(d, scene.frame.true_depth[pixel[i] as usize]))
                 .collect();
             let app_noisy: Vec<[f64; 3]> = idx.iter().map(|&i| cloud.positions[i]).collect();
             for (v, pts) in [sph_exact, sph_noisy, app_exact, app_noisy]
