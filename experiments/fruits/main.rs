@@ -199,12 +199,13 @@ fn parse_args() -> Result<Args> {
             "--breakdown-scenes" => a.breakdown_scenes = val()?.parse()?,
             "--diagnose" => a.diagnose = true,
             "--no-recall" => a.no_recall = true,
+            "--no-shape" => {} // model_method: the recall pass without its shape rules
             "--no-size" => a.no_size = true,
             "--no-scan-prior" => a.no_scan_prior = true,
             "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
             "--bound" => a.bound = true,
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound)"
             ),
         }
     }
@@ -287,6 +288,9 @@ fn model_method(
     };
     if !recall {
         opts.recall = None;
+    }
+    if std::env::args().any(|a| a == "--no-shape") {
+        opts.recall.iter_mut().for_each(|r| r.shape = None); // without the shape rules
     }
     if !size {
         opts.size = None;

@@ -53,12 +53,13 @@
 //!    212 → 224–227 ms a scene, one thread, seed 3000 scenes 0–1, load 5.5–7.5).
 //! 6. **Shape** ([`RecallParams::shape`], [`super::fruit_shape`]): the curvature of a sphere's
 //!    inliers tells an apple (curved both ways) from a branch, the trunk or a post (curved one
-//!    way or flat). First-pass fruits of many inliers on such a surface and without the fruit
-//!    colour around them are dropped ([`RecallResult::dropped_first`]: most false positives of
-//!    the model path were spheres on branch points the classifier labelled apple; they are
-//!    reported with their evidence in [`RecallResult::dropped`]); a
-//!    candidate's shell-colour minimum is raised when its surface is not curved both ways and
-//!    lowered when it is (an apple is only partly of the fruit colour).
+//!    way, flat, or far more one way than the other). First-pass fruits of many inliers on
+//!    such a surface and without the fruit colour around them are dropped
+//!    ([`RecallResult::dropped_first`]: most false positives of the model path were spheres
+//!    on branch points the classifier labelled apple; they are reported with their evidence
+//!    in [`RecallResult::dropped`]); a candidate's shell-colour minimum is raised when its
+//!    surface is not curved both ways and lowered when it is (an apple is only partly of the
+//!    fruit colour).
 //!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in

@@ -16,8 +16,11 @@
 //! ([`super::fruit_points::RecallParams::shape`], on by default):
 //!
 //! - a first-pass fruit of at least [`ShapeParams::first_min_inliers`] inliers whose surface is
-//!   not doubly curved (κ_min·r < [`ShapeParams::curved`]) and whose shell is not mostly of
-//!   the fruit colour (< [`ShapeParams::first_shell_colour`]) is dropped as a branch sphere;
+//!   not doubly curved like an apple ([`ShapeParams::is_curved`]: κ_min·r below
+//!   [`ShapeParams::curved`], κ_max·r above [`ShapeParams::max_curvature`], or the two further
+//!   apart than [`ShapeParams::max_anisotropy`] by more than [`ShapeParams::anisotropy_z`]
+//!   standard errors) and whose shell is not mostly of the fruit colour
+//!   (< [`ShapeParams::first_shell_colour`]) is dropped as a branch sphere;
 //! - a recall candidate of at least [`ShapeParams::flat_min_inliers`] inliers that is not doubly
 //!   curved needs a shell colour of [`ShapeParams::flat_shell_colour`] (posts, soil and twigs
 //!   of the fruit colour);
@@ -35,6 +38,21 @@
 //! three (`max_curvature`, `low_min_shell_points`, `low_min_cluster_share`) after looking at
 //! the false positives of scenes 4–7 of seed 0 too.
 //!
+//! **The anisotropy test** (`max_anisotropy`, `anisotropy_z`; after the hanging-apple
+//! generator, 025cb64, and the model retrained on it, 678fbab). Tuned on seeds 1000 and 2000
+//! (`fruits --scenes 8 --seed S --min-points 30 --breakdown-scenes 0 --model
+//! models/default.json --diagnose`, apples at 0.8–2 m): of the first-pass fruits of at least
+//! 50 inliers with a shell colour below 0.6 that the rules kept, 12 were false positives, all
+//! on branch points, 7 of them with κ_min·r 0.38–0.66 and κ_max·r 1.78–2.46 (κ_max − κ_min
+//! 1.20–2.08; 1.09–1.54 beyond 2 standard errors on 5 of them): a sphere on a bent branch or
+//! a fork. The 46 true apples among them had κ_max − κ_min ≤ 1.21, at most 0.68 beyond 2
+//! standard errors (their own shapes are not spheres: 0.24 on 874 points is 11 standard
+//! errors, so a significance test alone would drop apples). With the test the rules drop 6
+//! more first-pass fruits, all false positives (5 of them on the tuning seeds): seed 1000
+//! 385 of 407 found either way, false positives 33 → 29; seed 2000 371 of 395, 25 → 24;
+//! held out, seed 3000 443 of 472, 24 → 23. Without any shape rule (`fruits --no-shape`)
+//! the same runs give 387 / 47 and 371 / 33 (seeds 1000, 2000).
+//!
 //! **Tried and left out** (session 10, `--diagnose` prints every dropped first-pass fruit as
 //! a `DROP` line with [`ShapeEvidence::curvature_se`]): of the 21 first-pass fruits the rule
 //! above dropped on the first 4 scenes of seeds 1000 and 3000, 3 were true apples, 66–192
@@ -46,6 +64,25 @@
 //! (se 0.13–0.33 at 0.95–1.5 m). The same with the standard error the sensor's depth noise
 //! alone would give (1.5 mm × z²) instead of the residual scatter: seed 3000 +2 apples,
 //! seed 0 false positives 24 → 28.
+//!
+//! **Tried and left out** (after the hanging-apple generator; seeds 1000 / 2000, 8 scenes
+//! each, the command above, figures "found of 407 / 395, false positives" against 385 / 33
+//! and 371 / 25 with the default rules):
+//! - a z-test on a recall candidate's flatness: the 0.8 shell-colour minimum of a candidate
+//!   that is not doubly curved only when κ_min·r + 2 se < [`ShapeParams::curved`] (else the
+//!   step's own minimum): 387 / 34, 372 / 26: three apples more for two false positives more;
+//! - the first-pass drop rule with the shell colour weighed by its number of points (dropped
+//!   only when shell colour + 2·√(0.6·0.4 / shell points) < 0.6): 386 / 35, 371 / 26;
+//! - a z-test on the drop itself (kept when κ_min·r + z se ≥ 0.3), judged from the `DROP`
+//!   lines of the default run only: of the 21 fruits dropped on the two seeds, z = 2 would
+//!   keep 3 true apples and 7 false positives, z = 1 2 apples and 4 false positives (the
+//!   first-pass false positives' κ_min is as uncertain as the apples');
+//! - the drop rule extended to first-pass fruits of 20–49 inliers (not doubly curved, shell
+//!   colour below 0.5; their shells are mostly 0–0.35 of the fruit colour, the true apples'
+//!   0.5 and more): 385 / 22, 371 / 14 on the tuning seeds, but held out, seed 3000, 443 → 441
+//!   of 472 found (false positives 24 → 18): two apples at 2.0 m of 26 and 30 inliers (κ_min
+//!   se 0.55–0.9, shell colour 0.32 / 0.48) were dropped. The same with any shape and a shell
+//!   colour below 0.25 gave 385 / 22 and 371 / 15 and was not run on seed 3000.
 
 use serde::Serialize;
 
@@ -62,6 +99,15 @@ pub struct ShapeParams {
     /// ... and its larger normalised curvature at most this (a sphere's cap gives about 1–1.5,
     /// a twig of radius r / 8 gives 8). Default 2.5.
     pub max_curvature: f64,
+    /// ... and the two curvatures differ by no more than this beyond
+    /// [`Self::anisotropy_z`] standard errors: κ_max − κ_min − z·√(se_min² + se_max²) ≤ this.
+    /// A sphere laid on a bent branch or a branch fork is curved both ways but much more
+    /// across the branch (κ 0.4–0.7 and 1.8–2.5); an apple's two curvatures differ less
+    /// (module docs). Default 1.0.
+    pub max_anisotropy: f64,
+    /// Standard errors ([`ShapeEvidence::curvature_se`]) by which the curvature difference
+    /// must exceed [`Self::max_anisotropy`] to count against a surface. Default 2.
+    pub anisotropy_z: f64,
     /// A doubly curved candidate needs at least this many sensor-facing shell points for the
     /// lower shell-colour minimum. Default 10.
     pub low_min_shell_points: usize,
@@ -92,6 +138,8 @@ impl Default for ShapeParams {
         ShapeParams {
             curved: 0.3,
             max_curvature: 2.5,
+            max_anisotropy: 1.0,
+            anisotropy_z: 2.0,
             low_min_shell_points: 10,
             low_min_cluster_share: 0.6,
             first_min_inliers: 50,
@@ -105,7 +153,8 @@ impl Default for ShapeParams {
 }
 
 impl ShapeParams {
-    /// Checks the ranges: `curved` ≤ `max_curvature`, both finite; the shares in [0, 1].
+    /// Checks the ranges: `curved` ≤ `max_curvature`, both finite; `max_anisotropy` and
+    /// `anisotropy_z` finite and not negative; the shares in [0, 1].
     pub fn validate(&self) -> Result<()> {
         super::fruit_points::check_shares(
             "recall shape",
@@ -125,14 +174,28 @@ impl ShapeParams {
                 self.curved, self.max_curvature
             )));
         }
+        if !(self.max_anisotropy.is_finite()
+            && self.max_anisotropy >= 0.0
+            && self.anisotropy_z.is_finite()
+            && self.anisotropy_z >= 0.0)
+        {
+            return Err(Error::InvalidParameter(format!(
+                "recall shape needs finite, non-negative max_anisotropy and anisotropy_z, got {} and {}",
+                self.max_anisotropy, self.anisotropy_z
+            )));
+        }
         Ok(())
     }
 
     /// Whether `e` says doubly curved like an apple: the smaller curvature at least
-    /// [`Self::curved`], the larger at most [`Self::max_curvature`] (an undefined curvature
-    /// does not).
+    /// [`Self::curved`], the larger at most [`Self::max_curvature`], and the two not
+    /// significantly further apart than [`Self::max_anisotropy`] (an undefined curvature
+    /// does not; an undefined standard error leaves the last test out).
     pub fn is_curved(&self, e: &ShapeEvidence) -> bool {
-        e.curvature[0] >= self.curved && e.curvature[1] <= self.max_curvature
+        let [lo, hi] = e.curvature;
+        let spread = e.curvature_se[0].hypot(e.curvature_se[1]);
+        let anisotropic = hi - lo - self.anisotropy_z * spread > self.max_anisotropy;
+        lo >= self.curved && hi <= self.max_curvature && !anisotropic
     }
 
     /// Whether a first-pass fruit of `inliers` inliers, shape `e` and shell colour
@@ -351,6 +414,55 @@ mod tests {
         );
         let few = shape_evidence(&band, &idx[..5], &s, [0.0; 3]);
         assert!(few.curvature[0].is_nan() && few.isotropy().is_nan());
+    }
+
+    /// A surface curved both ways but far more across than along (a sphere on a bent branch)
+    /// is not apple-like when the difference is beyond its standard errors, and is when they
+    /// are too large to tell; an apple-like cap is either way.
+    #[test]
+    fn a_significantly_anisotropic_surface_is_not_curved_like_an_apple() {
+        let sh = ShapeParams::default();
+        let ev = |curvature: [f64; 2], curvature_se: [f64; 2]| ShapeEvidence {
+            points: 150,
+            curvature,
+            curvature_se,
+        };
+        // Seed 1000's branch spheres: κ 0.51 / 1.80, se 0.06 / 0.08 (difference 1.29 − 0.2).
+        let branch = ev([0.51, 1.80], [0.06, 0.08]);
+        assert!(!sh.is_curved(&branch));
+        assert!(sh.drops_first(&branch, 150, 0.4));
+        assert!(!sh.drops_first(&branch, 150, 0.7));
+        // The same curvatures on a few noisy points: not significant.
+        assert!(sh.is_curved(&ev([0.51, 1.80], [0.3, 0.3])));
+        // Apple-like: κ 1.11 / 1.83 on 730 points (se 0.04 / 0.08), and a round cap.
+        assert!(sh.is_curved(&ev([1.11, 1.83], [0.04, 0.08])));
+        assert!(sh.is_curved(&ev([1.0, 1.1], [0.01, 0.01])));
+        // An undefined standard error leaves the test out.
+        assert!(sh.is_curved(&ev([0.51, 1.80], [f64::NAN; 2])));
+        let off = ShapeParams {
+            max_anisotropy: f64::MAX,
+            ..sh
+        };
+        assert!(off.is_curved(&branch));
+        for bad in [-0.1, f64::NAN] {
+            assert!(
+                ShapeParams {
+                    max_anisotropy: bad,
+                    ..sh
+                }
+                .validate()
+                .is_err()
+            );
+            assert!(
+                ShapeParams {
+                    anisotropy_z: bad,
+                    ..sh
+                }
+                .validate()
+                .is_err()
+            );
+        }
+        assert!(sh.validate().is_ok());
     }
 
     /// The standard errors of the curvatures grow with the noise and shrink with the points.
