@@ -156,8 +156,8 @@ fn fruits_model_recall_pass_adds_found_apples() {
 /// them. The view must be one where the rules fire: since the hanging-apple generator and the
 /// model retrained on it, seed 3003 back-lit (this test's view before) drops nothing; front-lit
 /// it drops 2 spheres, 9 → 7 false positives, 50 of 51 apples found either way. Over seeds
-/// 3000–3008, both lightings (18 views), the rules are not a pure gain: 1041 → 1031 apples
-/// found, 75 → 57 false positives.
+/// 3000–3008, both lightings (18 views), the rules were not a pure gain before 1370cbe's
+/// anisotropy test (not re-measured since): 1041 → 1031 apples found, 75 → 57 false positives.
 #[test]
 fn fruits_model_shape_rules_drop_branch_spheres() {
     let Some(model) = common::default_model() else {
