@@ -21,7 +21,7 @@
 # min 600) on the same cloud; both sides time search-tree build + growth + merging (PCL's
 # core_ms, TicToc around extract()).
 #
-# Fruit spheres (issue 7 item 6): the sphere bench's orchard scan (191,693 points, 56 apple
+# Fruit spheres (issue 7 item 6): the sphere bench's orchard scan (191,518 points, 53 apple
 # clusters), every apple fitted as `pomona fruits --model` fits it (criterion
 # orchard_every_apple_truth_clusters: multi-sphere RANSAC, line-of-sight test, ray-weighted
 # sphere and spheroid refits, the scan-prior pass) against PCL SACSegmentation SPHERE with
@@ -79,7 +79,7 @@ sums = [float(l) for l in open(os.path.join(out, "sphere.txt")) if l.strip()]
 t = statistics.median(sums)
 n = len(glob.glob(os.path.join(cl, "c*.pcd")))
 print(f"{'benchmark':44} {'pomona ms':>10} {'peer ms':>10} {'peer/pomona':>12}")
-print(f"{'every apple fitted, orchard 191,693 pts':44} {ours:10.1f} {t:10.1f} {t / ours:12.2f}  PCL 1.13 SAC sphere, 1 per cluster x {n}, 1 thread, median of {len(sums)}")
+print(f"{'every apple fitted, orchard seed-9 scan':44} {ours:10.1f} {t:10.1f} {t / ours:12.2f}  PCL 1.13 SAC sphere, 1 per cluster x {n}, 1 thread, median of {len(sums)}")
 EOF
 fi
 [[ "$ONLY" == issue7 ]] && exit 0

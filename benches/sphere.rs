@@ -9,7 +9,7 @@
 //! r ∈ [25, 60] mm, p = 0.99), and a single 8 000-point cap with `ransac_sphere`.
 //!
 //! The orchard benchmark (`orchard_every_apple_*`) fits every apple of a synthetic orchard
-//! view of 191 693 points (see `orchard_scan`) as `pomona fruits --model` does
+//! view of 191 518 points (see `orchard_scan`) as `pomona fruits --model` does
 //! (`pipeline::fruits::fit_scan_fruits`: the first pass, then the scan's own size prior), and
 //! first prints the stage time, the size step's extra cost, and one `locate_fruits` pass with
 //! one part of the estimator left out at a time. `cargo bench --bench sphere -- orchard_none`
@@ -126,7 +126,7 @@ fn bench_spheres(c: &mut Criterion) {
 
 /// The orchard view of the scan benchmark: `pomona synth orchard --seed 9 --distance 1.2
 /// --height 1.7 --lighting front` (Kinect v2 model, 512 × 424 pixels, default canopy),
-/// 191 693 points, with its ground-truth apple clusters (one per apple instance with at least
+/// 191 518 points, with its ground-truth apple clusters (one per apple instance with at least
 /// 20 points). The sensor has 217 088 pixels and sky and canopy gaps return nothing, so no
 /// default-canopy view reaches 200 000 points: of the seeds 0–14 at 0.5–1.5 m, heights 1.1–1.7 m
 /// and azimuths 0–30° tried, this one came closest (seed 9 at 0.8 m, the previous choice: 158 115;
