@@ -585,13 +585,7 @@ impl Bounds {
             1e3 * self.noise_at_1m,
         );
         out.push_str(&self.markdown());
-        if let Some(parent) = args.out.parent() {
-            std::fs::create_dir_all(parent)?;
-        }
-        pomona::atomic::write_bytes_atomic(&args.out, out.as_bytes())?;
-        print!("{out}");
-        eprintln!("wrote {}", args.out.display());
-        Ok(())
+        crate::write_results(&args.out, &out)
     }
 }
 

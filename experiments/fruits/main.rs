@@ -262,6 +262,17 @@ fn color_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> R
 }
 
 /// A true apple as the sphere the fits are scored against (its centre and nominal radius).
+/// Writes a results file (atomically, its folder created) and echoes it to stdout.
+fn write_results(path: &Path, text: &str) -> Result<()> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    pomona::atomic::write_bytes_atomic(path, text.as_bytes())?;
+    print!("{text}");
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
 fn truth_sphere(a: &pomona::synth::orchard::AppleTruth) -> Sphere {
     Sphere {
         center: a.centre,
@@ -1267,11 +1278,5 @@ fn main() -> Result<()> {
         );
         out.push_str(&parts.markdown());
     }
-    if let Some(parent) = args.out.parent() {
-        std::fs::create_dir_all(parent)?;
-    }
-    pomona::atomic::write_bytes_atomic(&args.out, out.as_bytes())?;
-    print!("{out}");
-    eprintln!("wrote {}", args.out.display());
-    Ok(())
+    write_results(&args.out, &out)
 }
