@@ -25,6 +25,7 @@
 //! so the tails of the error can be told apart (`repro` > 0 marks the apples where the
 //! spheroid was rejected and the ray-weighted sphere kept).
 
+use pomona::fruit::bound::front_intersection;
 use pomona::fruit::{
     LmParams, LocateParams, Sphere, SpheroidParams, fit_geometric, fit_ray_weighted,
     fit_spheroid_ray_weighted, inliers_of, locate_fruits,
@@ -103,18 +104,6 @@ pub struct Breakdown {
     /// Axis starts of the template's axis search (world frame).
     pub(crate) axis_grid: Vec<[f64; 3]>,
     pub(crate) default_vis: [[Acc; 2]; 2],
-}
-
-/// Ray–sphere first intersection parameter for unit-depth direction `d` (z = 1).
-fn ray_sphere(d: [f64; 3], s: &Sphere) -> Option<f64> {
-    let dd = dot(d, d);
-    let b = dot(d, s.center);
-    let disc = b * b - dd * (dot(s.center, s.center) - s.radius * s.radius);
-    if disc < 0.0 {
-        return None;
-    }
-    let t = (b - disc.sqrt()) / dd;
-    (t > 0.0).then_some(t)
 }
 
 /// Signed errors of `fit` against `truth` (mm): position, along the sensor→centre ray
@@ -334,12 +323,13 @@ impl Breakdown {
             let dirs = ap.rays(idx);
             let sph_exact: Vec<[f64; 3]> = dirs
                 .iter()
-                .filter_map(|&d| ray_sphere(d, &truth).map(|t| scale(d, t)))
+                .filter_map(|&d| front_intersection([0.0; 3], d, &truth).map(|t| scale(d, t)))
                 .collect();
             let sph_noisy: Vec<[f64; 3]> = dirs
                 .iter()
                 .filter_map(|&d| {
-                    ray_sphere(d, &truth).map(|t| scale(d, t + kp.sigma(t) * gauss(&mut rng)))
+                    front_intersection([0.0; 3], d, &truth)
+                        .map(|t| scale(d, t + kp.sigma(t) * gauss(&mut rng)))
                 })
                 .collect();
             let app_exact: Vec<[f64; 3]> = idx

@@ -51,6 +51,7 @@
 //!   little lateral noise that would only raise the bound.
 
 use super::sphere::Sphere;
+use crate::vec3::{axpy, dot, sub};
 use nalgebra::{Matrix3, Matrix4, SymmetricEigen, Vector4};
 
 /// Options of [`sphere_bound`].
@@ -91,14 +92,6 @@ impl SphereBound {
     }
 }
 
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
 /// The ray parameter t > 0 of the first intersection of o + t·d with the sphere, or `None` when
 /// the ray misses it (or meets it only behind the origin). `d` need not be a unit vector.
 pub fn front_intersection(origin: [f64; 3], dir: [f64; 3], sphere: &Sphere) -> Option<f64> {
@@ -125,12 +118,7 @@ pub fn depth_gradient(
     sphere: &Sphere,
     t: f64,
 ) -> Option<[f64; 4]> {
-    let p = [
-        origin[0] + t * dir[0],
-        origin[1] + t * dir[1],
-        origin[2] + t * dir[2],
-    ];
-    let pc = sub(p, sphere.center);
+    let pc = sub(axpy(origin, t, dir), sphere.center);
     let den = dot(pc, dir);
     let g = [pc[0] / den, pc[1] / den, pc[2] / den, sphere.radius / den];
     (den != 0.0 && g.iter().all(|v| v.is_finite())).then_some(g)
