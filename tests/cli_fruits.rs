@@ -3,12 +3,14 @@
 //! output extension with no file left behind; the model method with and without its recall
 //! pass (which adds found apples here, and may drop first-pass spheres its shape rules judge
 //! branch spheres), with and without those shape rules (fewer false positives), with and
-//! without the scan size prior; and the model method on every real cloud of
-//! ../shared/data/real, where it must finish and report.
+//! without its session-12 steps (chroma rules, dropped spheres' points offered again,
+//! fixed-radius proposals: more apples found), with and without the scan size prior; and the
+//! model method on every real cloud of ../shared/data/real, where it must finish and report.
 
 mod common;
 
 use pomona::fruit::{Sphere, match_spheres};
+use pomona::pipeline::fruit_points::ChromaParams;
 use pomona::pipeline::fruit_shape::ShapeParams;
 use pomona::pipeline::fruits::{FruitOptions, FruitScene, find_fruits};
 use pomona::synth::kinect::Lighting;
@@ -218,6 +220,74 @@ fn fruits_model_shape_rules_drop_branch_spheres() {
     }
     assert!(pw < po, "false positives {po} -> {pw}");
     assert!(fw >= fo, "apples found {fo} -> {fw}");
+}
+
+/// The recall pass's session-12 steps (`pipeline::fruit_points`, step 7, on by default): the
+/// chromatic-redness rules (`RecallParams::chroma`), the points of dropped first-pass spheres
+/// offered again (`RecallParams::reoffer_dropped`) and the small-apple step's fixed-radius
+/// proposals (`SmallParams::fixed_radius`, `pipeline::fruit_fixed`). On a back-lit view none
+/// of their settings was chosen on (seed 3001, scene 1 of the held-out seed 3000 of the fruits
+/// experiment) they find more of the scored apples, with no more false positives (fitted
+/// spheres matched to no seen apple), and every candidate they keep meets the chroma minimum.
+#[test]
+fn fruits_model_recall_steps_find_hidden_apples() {
+    let Some(model) = common::default_model() else {
+        return;
+    };
+    let model = pomona::pipeline::model::Model::load(&model).unwrap();
+    let mut p = OrchardParams::from_seed(3001);
+    p.view.lighting = Some(Lighting::BackLit);
+    let scene = generate(&p).unwrap();
+    let run = |on: bool| {
+        let mut opts = FruitOptions::default();
+        if !on && let Some(r) = opts.recall.as_mut() {
+            r.chroma = None;
+            r.reoffer_dropped = false;
+            if let Some(s) = r.small.as_mut() {
+                s.fixed_radius = false;
+            }
+        }
+        find_fruits(&scene.cloud, Some(&model), &opts).unwrap()
+    };
+    let (with, without) = (run(true), run(false));
+    let seen: Vec<Sphere> = scene
+        .truth
+        .apples
+        .iter()
+        .filter(|t| t.points_kept > 0)
+        .map(|t| Sphere {
+            center: t.centre,
+            radius: t.radius,
+        })
+        .collect();
+    let truth = scored_truth(&scene);
+    let tally = |fs: &FruitScene| {
+        let s: Vec<Sphere> = fs.located.iter().map(|f| f.sphere).collect();
+        let found = match_spheres(&s, &truth)
+            .0
+            .iter()
+            .filter(|m| m.fruit.is_some())
+            .count();
+        (found, match_spheres(&s, &seen).1)
+    };
+    let ((fw, pw), (fo, po)) = (tally(&with), tally(&without));
+    eprintln!(
+        "of {} scored apples: without the steps {fo} found, {po} false positives; with them {fw} found, {pw} false positives",
+        truth.len()
+    );
+    let r = with.recall.as_ref().unwrap();
+    let (m, cp) = (r.chroma_medians.0.unwrap(), ChromaParams::default());
+    for c in r.candidates.iter().filter(|c| c.accepted) {
+        assert!(c.evidence.chroma >= cp.min * m, "{:?}", c.evidence);
+    }
+    assert!(
+        r.candidates
+            .iter()
+            .any(|c| !c.accepted && c.rejected_by() == Some("chroma")),
+        "the chroma minimum rejected nothing"
+    );
+    assert!(fw > fo, "apples found {fo} -> {fw}");
+    assert!(pw <= po, "false positives {po} -> {pw}");
 }
 
 /// The scan's own size prior (on by default) fits the apples of a tree closer to their true

@@ -409,7 +409,7 @@ impl Diagnosis {
                     [0.0; 3],
                 );
                 eprintln!(
-                    "CAND se={:.2},{:.2} small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1}",
+                    "CAND se={:.2},{:.2} small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1} need={:.2},{:.2} why={} typ={:.4} chroma={:.3} cmed={:.3}",
                     shape.curvature_se[0],
                     shape.curvature_se[1],
                     u8::from(c.small),
@@ -437,7 +437,13 @@ impl Diagnosis {
                     c.fruit.visible_fraction,
                     c.fruit.rms,
                     s.radius,
-                    r.threshold
+                    r.threshold,
+                    c.shell_needed,
+                    c.share_needed,
+                    c.rejected_by().unwrap_or("-"),
+                    fs.typical_radius.unwrap_or(f64::NAN),
+                    e.chroma,
+                    r.chroma_medians.0.unwrap_or(f64::NAN)
                 );
             }
         }

@@ -60,6 +60,46 @@
 //!    in [`RecallResult::dropped`]); a candidate's shell-colour minimum is raised when its
 //!    surface is not curved both ways and lowered when it is (an apple is only partly of the
 //!    fruit colour).
+//! 7. **Hidden slivers** (session 12; [`RecallParams::chroma`], [`RecallParams::reoffer_dropped`],
+//!    [`SmallParams::fixed_radius`]). Most apples the pass still missed were slivers (10–30 %
+//!    visible, 15–60 points) seen through leaves: their candidate spheres lay on the apple but
+//!    were rejected, or no sphere was proposed at all. On a sliver the curvature of the shape
+//!    rules is undetermined (standard errors 0.3–2), so the shell-colour minimum stays at the
+//!    step's (0.6, or 0.8 from 40 inliers / in the small step), while a sliver's shell holds
+//!    the leaves around it (0.45–0.8 fruit colour). Three steps:
+//!    - **Chromatic redness** ([`ChromaParams`]): R − G falls with the light, bark and posts
+//!      pass the R − G threshold as well as apples do; (R − G)/(R + G + B) of a candidate's
+//!      inliers, relative to the median of the classifier's apple points, separates them:
+//!      on the candidates of seeds 1000 and 2000 (8 scenes each) those within r/2 of an apple
+//!      had ratios mostly ≥ 0.7, the others mostly ≤ 0.8 (ratio ≥ 0.9: 98 and 11; < 0.6: 5 and
+//!      192). A candidate below 0.6 is rejected; one at 0.8 or above needs only a shell colour
+//!      of 0.45 (main step) or 0.6 (small step; 0.45 there kept 3 false candidates for 1 true
+//!      one).
+//!    - **Dropped spheres' points offered again**: the points of a first-pass fruit the shape
+//!      rules drop were still "explained" by it, so an apple under a sphere that straddled it
+//!      and a branch (or a true apple dropped) could not be found again.
+//!    - **Fixed-radius proposals** ([`super::fruit_fixed`]): a small-step cluster RANSAC gives
+//!      no sphere is fitted with the radius fixed at r̃ (the centre alone, from a start r̃
+//!      behind the points), then tested, refined and judged as every small-step candidate.
+//!
+//!    Chosen on seeds 1000 and 2000 (`fruits --scenes 8 --seed S --min-points 30
+//!    --breakdown-scenes 0 --model models/default.json --diagnose`, the `CAND` lines now name
+//!    the rejecting rule), apples at 0.8–2 m found and false positives, before → after: seed
+//!    1000 385 → 395 of 407, 29 → 29; seed 2000 371 → 375 of 395, 24 → 22. Held out: seed 3000 (4 scenes) 226 → 231 of 240 (back-lit 95.7 → 98.3 %,
+//!    over 50 % occluded 87.3 → 92.2 %), false positives 12 → 12; seed 0 (8 scenes) 365 → 370 of
+//!    385 (back-lit 92.9 → 95.1 %, over 50 % occluded 89.2 → 91.6 %), 31 → 31; mean position
+//!    error over 50 % occluded 4.68 → 4.81 and 4.31 → 4.39 mm (harder apples found). The
+//!    held-out seeds were looked at three times (the R − G rule below with the radius rule,
+//!    an intermediate version, these rules), so they are not strictly held out for the radius
+//!    rule's removal. Ablations on the tuning seeds of the intermediate version (small-step
+//!    apple-red minimum 0.45, radius rule on): offering dropped points again +3 / +0 apples,
+//!    +2 / +1 false positives; the fixed-radius proposals +1 / +2 apples, +2 / +2.
+//!    **Tried and left out**: rejecting candidates larger than 1.1 r̃ (chosen on the tuning
+//!    seeds: 5 fewer false positives there; held out it rejected 3 true apples of 180–725
+//!    inliers at 1.10–1.22 r̃, and with the chroma minimum it changed nothing on the tuning
+//!    seeds); lowering the shell-colour minimum by the inliers' R − G reaching the apple
+//!    median instead of the chroma (seeds 1000 / 2000: +2 / +2 apples, false positives equal;
+//!    the chroma rules with the other two steps: see above).
 //!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
@@ -108,6 +148,69 @@ pub struct RecallParams {
     /// ([`RecallResult::dropped_first`]), and a candidate's shell-colour minimum follows its
     /// curvature. `None` leaves them out.
     pub shape: Option<ShapeParams>,
+    /// The chromatic-redness rules ([`ChromaParams`], module docs, step 7): candidates as red
+    /// as the scan's apples need less fruit colour around them, candidates far less red are
+    /// rejected. `None` leaves them out.
+    pub chroma: Option<ChromaParams>,
+    /// The points of the first-pass fruits the shape rules drop are candidate points again
+    /// (not explained by the dropped sphere), and a candidate near a dropped fruit is not its
+    /// duplicate (module docs, step 7). Default true.
+    pub reoffer_dropped: bool,
+}
+
+/// The chromatic-redness rules of the recall pass (module docs, step 7), on the inliers' mean
+/// (R − G)/(R + G + B) ([`CandidateEvidence::chroma`]) relative to the median of the points the
+/// classifier labelled apple ([`RecallResult::chroma_medians`], the scan's own apple colour;
+/// the rules need such points).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChromaParams {
+    /// A candidate whose chroma reaches this share of the apple median is apple-red.
+    /// Default 0.8.
+    pub red: f64,
+    /// An apple-red candidate of the main step needs only this shell colour (when lower than
+    /// what the step and the shape rules ask). Default 0.45.
+    pub red_shell_colour: f64,
+    /// The same for the small-apple step ([`SmallParams`]). Default 0.6.
+    pub red_small_shell_colour: f64,
+    /// A candidate whose chroma is below this share of the apple median is rejected. Default
+    /// 0.6.
+    pub min: f64,
+}
+
+impl Default for ChromaParams {
+    fn default() -> Self {
+        ChromaParams {
+            red: 0.8,
+            red_shell_colour: 0.45,
+            red_small_shell_colour: 0.6,
+            min: 0.6,
+        }
+    }
+}
+
+impl ChromaParams {
+    /// Checks the ranges: the shell colours in [0, 1], `red` and `min` finite and not
+    /// negative, `min` ≤ `red`.
+    pub fn validate(&self) -> Result<()> {
+        check_shares(
+            "recall chroma",
+            &[
+                ("red_shell_colour", self.red_shell_colour),
+                ("red_small_shell_colour", self.red_small_shell_colour),
+            ],
+        )?;
+        if !(self.red.is_finite()
+            && self.min.is_finite()
+            && 0.0 <= self.min
+            && self.min <= self.red)
+        {
+            return Err(Error::InvalidParameter(format!(
+                "recall chroma needs finite 0 <= min <= red, got {} and {}",
+                self.min, self.red
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// The recall pass's step for small, mostly hidden apples: the fruit-coloured points no sphere
@@ -132,6 +235,10 @@ pub struct SmallParams {
     pub min_shell_colour: f64,
     /// Cluster-share minimum (stricter than [`RecallParams::min_cluster_share`]). Default 0.6.
     pub min_cluster_share: f64,
+    /// A cluster RANSAC gives no sphere is fitted with the radius fixed at the typical one
+    /// ([`super::fruit_fixed`]); the sphere must keep `min_inliers` within `threshold` and
+    /// pass the line-of-sight test. Default true.
+    pub fixed_radius: bool,
 }
 
 impl Default for SmallParams {
@@ -144,6 +251,7 @@ impl Default for SmallParams {
             band: 0.15,
             min_shell_colour: 0.8,
             min_cluster_share: 0.6,
+            fixed_radius: true,
         }
     }
 }
@@ -210,13 +318,15 @@ impl Default for RecallParams {
             min_cluster_share: 0.3,
             small: Some(SmallParams::default()),
             shape: Some(ShapeParams::default()),
+            chroma: Some(ChromaParams::default()),
+            reoffer_dropped: true,
         }
     }
 }
 
 impl RecallParams {
     /// Checks the ranges: `colour_split`, `min_shell_colour` and `min_cluster_share` in [0, 1],
-    /// `shell` finite and positive.
+    /// `shell` finite and positive, the sub-settings'.
     pub fn validate(&self) -> Result<()> {
         check_shares(
             "recall",
@@ -227,6 +337,9 @@ impl RecallParams {
             ],
         )?;
         check_positive("recall", "shell", self.shell)?;
+        if let Some(c) = &self.chroma {
+            c.validate()?;
+        }
         if let Some(sp) = &self.small {
             sp.validate()?;
         }
@@ -250,6 +363,9 @@ pub struct CandidateEvidence {
     pub shell_colour: f64,
     /// Mean R − G of the inliers (u8 units).
     pub mean_rg: f64,
+    /// Mean chromatic redness (R − G)/(R + G + B) of the inliers: R − G with the brightness
+    /// divided out, so that it does not fall with the light as R − G does.
+    pub chroma: f64,
     /// Roundness of the inliers seen from the sensor: the ratio of the smaller to the larger
     /// standard deviation of their positions projected on the plane perpendicular to the ray
     /// through the centre (about 1 for the disc of a visible cap, small for the band a sphere
@@ -272,6 +388,35 @@ pub struct RecallCandidate {
     pub accepted: bool,
     /// Found by the small-apple step ([`SmallParams`]).
     pub small: bool,
+    /// The shell-colour minimum it was judged against (the step's own, as the shape rules
+    /// adjust it; [`super::fruit_shape::ShapeParams::shell_colour_needed`]).
+    pub shell_needed: f64,
+    /// The cluster-share minimum it was judged against.
+    pub share_needed: f64,
+    /// Whether its chroma passed [`ChromaParams::min`] (true without the rule).
+    pub colour_ok: bool,
+}
+
+impl RecallCandidate {
+    /// Which rule rejected it (for diagnostics): `None` when kept, else `"chroma"`,
+    /// `"shell-colour"`, `"cluster-share"` or `"both"` (the last two); `"dropped"` for a
+    /// first-pass fruit the shape rules drop ([`RecallResult::dropped`]).
+    pub fn rejected_by(&self) -> Option<&'static str> {
+        if self.accepted {
+            return None;
+        }
+        if !self.colour_ok {
+            return Some("chroma");
+        }
+        let colour = self.evidence.shell_colour < self.shell_needed;
+        let share = self.evidence.cluster_share < self.share_needed;
+        Some(match (colour, share) {
+            (true, true) => "both",
+            (true, false) => "shell-colour",
+            (false, true) => "cluster-share",
+            (false, false) => "dropped",
+        })
+    }
 }
 
 /// Result of [`recall_fruits`].
@@ -287,6 +432,8 @@ pub struct RecallResult {
     pub candidates: Vec<RecallCandidate>,
     /// Median R − G of the points the classifier labelled apple and leaf, when it labelled any.
     pub medians: (Option<f64>, Option<f64>),
+    /// The same for the chromatic redness ([`CandidateEvidence::chroma`]).
+    pub chroma_medians: (Option<f64>, Option<f64>),
     /// The first-pass fruits (indices into the `first` given to [`recall_fruits`]) the shape
     /// rules ([`RecallParams::shape`]) judge branch spheres, ascending; the caller drops them.
     pub dropped_first: Vec<usize>,
@@ -357,6 +504,16 @@ pub fn recall_fruits(
         median_of(of_class(Class::Apple)),
         median_of(of_class(Class::Leaf)),
     );
+    let chroma_class = |c: Class| -> Option<f64> {
+        let cols = cloud.colors.as_ref()?;
+        median_of(
+            (0..n)
+                .filter(|&i| pred.labels[i] == c.id())
+                .map(|i| chroma_of(&cols[i]))
+                .collect(),
+        )
+    };
+    let chroma_medians = (chroma_class(Class::Apple), chroma_class(Class::Leaf));
     let (threshold, learned) = match medians {
         (Some(a), Some(l)) if a > l => (l + params.colour_split * (a - l), true),
         _ => (color_threshold(cloud, &params.fallback)?.threshold, false),
@@ -374,12 +531,27 @@ pub fn recall_fruits(
                     evidence: e,
                     accepted: false,
                     small: false,
+                    shell_needed: 0.0,
+                    share_needed: 0.0,
+                    colour_ok: true,
                 });
             }
         }
     }
 
-    // Points the first pass explains: its inliers and everything inside its spheres' shells.
+    // Points the first pass explains: its inliers and everything inside its spheres' shells
+    // (not those of the fruits the shape rules drop, with `reoffer_dropped`).
+    let kept_first: Vec<LocatedFruit> = if params.reoffer_dropped {
+        first
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| !dropped_first.contains(k))
+            .map(|(_, f)| f.clone())
+            .collect()
+    } else {
+        first.to_vec()
+    };
+    let first = &kept_first[..];
     let mut explained = vec![false; n];
     for f in first {
         for &i in &f.inliers {
@@ -415,6 +587,11 @@ pub fn recall_fruits(
     let clusters = cluster_points(&cloud.positions, &candidate_points, &locate.clusters)?;
     let found = locate_fruits_with_sight(&cloud.positions, &clusters, viewpoint, locate, sight)?;
 
+    let judge = Judge {
+        shape: params.shape,
+        apple_chroma: chroma_medians.0.filter(|m| *m > 0.0),
+        chroma: params.chroma,
+    };
     let merge = locate.spheres.merge_factor;
     let mut candidates = Vec::new();
     for fruit in found {
@@ -440,7 +617,7 @@ pub fn recall_fruits(
             fruit,
             evidence,
             pool,
-            params.shape,
+            &judge,
             (params.min_shell_colour, params.min_cluster_share),
             false,
         ));
@@ -462,6 +639,7 @@ pub fn recall_fruits(
             &fruit_colour,
             params,
             sp,
+            &judge,
         )?;
         candidates.extend(small);
     }
@@ -471,6 +649,7 @@ pub fn recall_fruits(
         candidate_points,
         candidates,
         medians,
+        chroma_medians,
         dropped_first,
         dropped,
     })
@@ -496,6 +675,7 @@ fn small_candidates(
     fruit_colour: &[bool],
     params: &RecallParams,
     sp: &SmallParams,
+    judge: &Judge,
 ) -> Result<Vec<RecallCandidate>> {
     let n = cloud.len();
     let mut taken = vec![false; n];
@@ -543,7 +723,19 @@ fn small_candidates(
     lp.spheres.ransac.radius_min = lo;
     lp.spheres.ransac.radius_max = hi;
     lp.spheres.max_spheres_per_cluster = 2;
-    let found = locate_fruits_with_sight(&cloud.positions, &clusters, viewpoint, &lp, sight)?;
+    let mut found = locate_fruits_with_sight(&cloud.positions, &clusters, viewpoint, &lp, sight)?;
+    if sp.fixed_radius {
+        found.extend(fixed_radius_fruits(
+            &cloud.positions,
+            &clusters,
+            &found,
+            viewpoint,
+            &lp,
+            sight,
+            typical,
+            sp,
+        )?);
+    }
     let merge = locate.spheres.merge_factor;
     let mut out: Vec<RecallCandidate> = Vec::new();
     for fruit in found {
@@ -570,7 +762,7 @@ fn small_candidates(
             fruit,
             evidence,
             pool,
-            params.shape,
+            judge,
             (sp.min_shell_colour, sp.min_cluster_share),
             true,
         ));
@@ -578,28 +770,126 @@ fn small_candidates(
     Ok(out)
 }
 
+/// The small-apple step's fixed-radius proposals ([`super::fruit_fixed`]): for every cluster of
+/// `clusters` that no fruit of `found` came from, a sphere of radius `typical` fitted to it,
+/// kept when it holds `sp.min_inliers` within `sp.threshold` and passes `lp`'s line-of-sight
+/// test (with `sight` when it was built for these points), then refined with `lp`.
+#[allow(clippy::too_many_arguments)]
+fn fixed_radius_fruits(
+    points: &[[f64; 3]],
+    clusters: &[Vec<usize>],
+    found: &[LocatedFruit],
+    viewpoint: [f64; 3],
+    lp: &LocateParams,
+    sight: Option<&SightIndex>,
+    typical: f64,
+    sp: &SmallParams,
+) -> Result<Vec<LocatedFruit>> {
+    let mut used = vec![false; clusters.len()];
+    for f in found {
+        for &k in &f.clusters {
+            if let Some(u) = used.get_mut(k) {
+                *u = true;
+            }
+        }
+    }
+    let own;
+    let sight = match (&lp.see_through, sight) {
+        (Some(st), Some(x)) if x.built_for(points, viewpoint, st.cell) => Some(x),
+        (Some(st), _) => {
+            own = SightIndex::new(points, viewpoint, st.cell);
+            Some(&own)
+        }
+        (None, _) => None,
+    };
+    let mut cands = Vec::new();
+    for (k, cl) in clusters.iter().enumerate() {
+        if used[k] {
+            continue;
+        }
+        let Some(s) = super::fruit_fixed::fit_fixed_radius(points, cl, viewpoint, typical, 30)
+        else {
+            continue;
+        };
+        let inliers: Vec<usize> = cl
+            .iter()
+            .copied()
+            .filter(|&i| s.residual(&points[i]) < sp.threshold)
+            .collect();
+        if inliers.len() < sp.min_inliers {
+            continue;
+        }
+        if let (Some(st), Some(x)) = (&lp.see_through, sight)
+            && !x.accepts(&s, inliers.len(), st)
+        {
+            continue;
+        }
+        let mut pool = cl.clone();
+        pool.sort_unstable();
+        cands.push(crate::fruit::FruitCandidate {
+            sphere: s,
+            inliers,
+            pool,
+            clusters: vec![k],
+        });
+    }
+    if cands.is_empty() {
+        return Ok(Vec::new());
+    }
+    crate::fruit::refine_candidates(points, &cands, viewpoint, lp)
+}
+
+/// The scan-wide settings every candidate is judged with ([`judged`]).
+struct Judge {
+    /// [`RecallParams::shape`].
+    shape: Option<ShapeParams>,
+    /// The median chroma of the classifier's apple points, when it labelled any.
+    apple_chroma: Option<f64>,
+    /// [`RecallParams::chroma`].
+    chroma: Option<ChromaParams>,
+}
+
 /// A candidate judged on its evidence, the same way in the main pass and the small-apple step:
 /// its cluster share is its inliers over `pool` (the points of its clusters); it is accepted
-/// when its shell colour reaches `min_shell` (as the shape rules adjust it, for the step named
-/// by `small`) and its cluster share reaches `min_share`.
+/// when its chroma is not far below the scan's
+/// apples' ([`ChromaParams::min`]), its shell colour reaches `min_shell` (as the shape rules
+/// adjust it, for the step named by `small`, or the apple-red minimum when its inliers are
+/// about as red as the scan's apples, whichever is lower) and its cluster share reaches
+/// `min_share`.
 fn judged(
     fruit: LocatedFruit,
     mut evidence: CandidateEvidence,
     pool: usize,
-    shape: Option<ShapeParams>,
+    judge: &Judge,
     (min_shell, min_share): (f64, f64),
     small: bool,
 ) -> RecallCandidate {
     evidence.cluster_share = fruit.inliers.len() as f64 / pool.max(1) as f64;
-    let need = shape.map_or(min_shell, |sh| {
+    let mut need = judge.shape.map_or(min_shell, |sh| {
         sh.shell_colour_needed(&evidence, min_shell, small)
     });
-    let accepted = evidence.shell_colour >= need && evidence.cluster_share >= min_share;
+    let mut colour_ok = true;
+    if let (Some(m), Some(cp)) = (judge.apple_chroma, &judge.chroma) {
+        let rel = evidence.chroma / m;
+        if rel >= cp.red {
+            need = need.min(if small {
+                cp.red_small_shell_colour
+            } else {
+                cp.red_shell_colour
+            });
+        }
+        colour_ok = rel >= cp.min;
+    }
+    let accepted =
+        colour_ok && evidence.shell_colour >= need && evidence.cluster_share >= min_share;
     RecallCandidate {
         fruit,
         evidence,
         accepted,
         small,
+        shell_needed: need,
+        share_needed: min_share,
+        colour_ok,
     }
 }
 
@@ -652,10 +942,26 @@ fn evidence_of(
         shell_points: shell,
         shell_colour: red as f64 / shell.max(1) as f64,
         mean_rg: sum_rg / ni,
+        chroma: mean_chroma(cloud, &fruit.inliers),
         roundness: roundness(&cloud.positions, &fruit.inliers, &s, viewpoint),
         cluster_share: 0.0,
         shape: shape_evidence(&cloud.positions, &fruit.inliers, &s, viewpoint),
     }
+}
+
+/// The mean of [`chroma_of`] over `idx` (0 without colours or points).
+fn mean_chroma(cloud: &PointCloud, idx: &[usize]) -> f64 {
+    let Some(cols) = &cloud.colors else {
+        return 0.0;
+    };
+    let sum: f64 = idx.iter().filter_map(|&i| cols.get(i)).map(chroma_of).sum();
+    sum / idx.len().max(1) as f64
+}
+
+/// (R − G)/(R + G + B) of one colour, 0 for black.
+fn chroma_of(c: &[f64; 3]) -> f64 {
+    let s = c[0] + c[1] + c[2];
+    if s > 0.0 { (c[0] - c[1]) / s } else { 0.0 }
 }
 
 /// See [`CandidateEvidence::roundness`]. 0 for fewer than 3 points or a degenerate ray.
@@ -932,8 +1238,8 @@ pub(super) mod tests {
 
     #[test]
     fn a_green_shell_rejects_the_candidate() {
-        // 45°: a red share of 0.45 (without the shape rules, which lower the bar for a round
-        // candidate).
+        // 45°: a red share of 0.45 (without the shape and chroma rules, which lower the bar
+        // for a round or apple-red candidate).
         let s = hugged_scene(45.0);
         let run = |min_shell_colour: f64| {
             run_recall(
@@ -941,6 +1247,7 @@ pub(super) mod tests {
                 &RecallParams {
                     min_shell_colour,
                     shape: None,
+                    chroma: None,
                     ..RecallParams::default()
                 },
             )
@@ -956,25 +1263,64 @@ pub(super) mod tests {
     }
 
     /// A round candidate half of the fruit colour (a leaf hugs it beyond 50°: red share
-    /// (1 − cos 50°)/(1 − cos 70°) = 0.54) is kept by the shape rules and not without them.
+    /// (1 − cos 50°)/(1 − cos 70°) = 0.54) is kept by the shape rules and not without them
+    /// (the chroma rules, which would keep it too, left out).
     #[test]
     fn a_round_candidate_needs_less_fruit_colour() {
         let s = hugged_scene(50.0);
+        let no_chroma = RecallParams {
+            chroma: None,
+            ..RecallParams::default()
+        };
         let without = run_recall(
             &s,
             &RecallParams {
                 shape: None,
-                ..RecallParams::default()
+                ..no_chroma
             },
         );
         assert_eq!(without.candidates.len(), 1, "{:?}", without.candidates);
         let e = without.candidates[0].evidence;
         assert!((0.45..0.6).contains(&e.shell_colour), "{e:?}");
         assert_eq!(without.accepted().count(), 0);
-        let with = run_recall(&s, &RecallParams::default());
+        let with = run_recall(&s, &no_chroma);
         assert!(with.candidates[0].evidence.shape.curvature[0] > 0.6);
         assert_eq!(with.accepted().count(), 1, "{:?}", with.candidates);
         assert!(with.dropped_first.is_empty());
+    }
+
+    /// The chroma rules: a candidate hugged by a leaf beyond 48° (shell colour about
+    /// (1 − cos 48°)/(1 − cos 70°) = 0.5), without the shape rules, is kept when its own points are as red as
+    /// the scan's apple points, and rejected whatever its shell when they are brown (R − G still
+    /// above the threshold, chroma 0.2 of the apples').
+    #[test]
+    fn the_chroma_rules_keep_red_and_reject_brown_candidates() {
+        let params = RecallParams {
+            shape: None,
+            ..RecallParams::default()
+        };
+        let red = run_recall(&hugged_scene(48.0), &params);
+        assert_eq!(red.candidates.len(), 1, "{:?}", red.candidates);
+        let e = red.candidates[0].evidence;
+        assert!(e.shell_colour < params.min_shell_colour, "{e:?}");
+        let m = red.chroma_medians.0.unwrap();
+        assert!((e.chroma / m - 1.0).abs() < 1e-9, "{e:?} {m}");
+        assert_eq!(red.accepted().count(), 1, "{:?}", red.candidates);
+        // Apple A brown: R − G 0.16 (above the threshold), chroma 0.16 / 0.7 = 0.23.
+        let (mut cloud, pred, first) = scene();
+        let a = [0.0, 0.0, 1.0];
+        let colors = cloud.colors.as_mut().unwrap();
+        for (p, c) in cloud.positions.iter().zip(colors.iter_mut()) {
+            let d = ((p[0] - a[0]).powi(2) + (p[1] - a[1]).powi(2) + (p[2] - a[2]).powi(2)).sqrt();
+            if (d - 0.04).abs() < 1e-9 {
+                *c = [0.35, 0.19, 0.16];
+            }
+        }
+        let brown = run_recall(&(cloud, pred, first), &params);
+        assert_eq!(brown.candidates.len(), 1, "{:?}", brown.candidates);
+        let k = &brown.candidates[0];
+        assert!(k.evidence.shell_colour > 0.9, "{:?}", k.evidence);
+        assert!(!k.accepted && k.rejected_by() == Some("chroma"), "{k:?}");
     }
 
     /// A first-pass fruit laid against a branch (a grey-green cylinder of the apple's radius,
@@ -1102,6 +1448,14 @@ pub(super) mod tests {
                 shape: Some(ShapeParams {
                     curved_shell_colour: 1.2,
                     ..ShapeParams::default()
+                }),
+                ..RecallParams::default()
+            },
+            RecallParams {
+                chroma: Some(ChromaParams {
+                    min: 0.9,
+                    red: 0.8,
+                    ..ChromaParams::default()
                 }),
                 ..RecallParams::default()
             },
