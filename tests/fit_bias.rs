@@ -382,7 +382,10 @@ fn orchard_breakdown_first_order_vs_exact() {
         ));
     }
     let mut b = breakdown::Breakdown {
-        estimators,
+        estimators: estimators
+            .into_iter()
+            .map(|(n, p)| (n, p, breakdown::Up::Own))
+            .collect(),
         ..Default::default()
     };
     for seed in 0..4u64 {

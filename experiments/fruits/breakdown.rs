@@ -17,7 +17,11 @@
 //! axis estimate could gain.
 //!
 //! Also, per apple and independent of the view, the least-squares sphere of its whole smooth
-//! surface (area-weighted samples) against the nominal (equatorial caliper) radius.
+//! surface (area-weighted samples) against the nominal (equatorial caliper) radius, and the
+//! axis cues' angles to each apple's true axis: the level camera's −y, gravity from the camera
+//! pose ([`sensor_up`]), and the wood cue (`fruit::axis_cue`) on the true branch points and
+//! on every non-apple point. Each estimator takes its spheroid's "up" from its own settings,
+//! from the pose, or from the wood cue ([`Up`]).
 //!
 //! With `POMONA_FRUIT_TAILS=1`, one `TAIL<k>` line per apple on stderr for estimator k (the
 //! default and those named "default + …", on the scan's own points): point count, visible
@@ -27,8 +31,8 @@
 
 use pomona::fruit::bound::front_intersection;
 use pomona::fruit::{
-    LmParams, LocateParams, Sphere, SpheroidParams, fit_geometric, fit_ray_weighted,
-    fit_spheroid_ray_weighted, inliers_of, locate_fruits,
+    LmParams, LocateParams, Sphere, SpheroidParams, WoodCueParams, WoodIndex, fit_geometric,
+    fit_ray_weighted, fit_spheroid_ray_weighted, inliers_of, locate_fruits,
 };
 use pomona::synth::OrchardScene;
 use pomona::synth::kinect::pixel_dir;
@@ -76,11 +80,34 @@ impl Acc {
     }
 }
 
+/// Gravity's "up" in the sensor frame of `scene`, from its camera pose (world z up): the
+/// direction a robot knows from its arm's kinematics or an IMU, like the intrinsics. It is the
+/// camera's, not any apple's, truth.
+pub fn sensor_up(scene: &OrchardScene) -> [f64; 3] {
+    let r = &scene.truth.sensor.pose.rotation;
+    [r[0][2], r[1][2], r[2][2]]
+}
+
+/// Where an estimator of the breakdown takes its spheroid's "up" from.
+#[derive(Clone, Copy, PartialEq, Debug)]
+pub enum Up {
+    /// Its own settings (`SpheroidParams::up`).
+    Own,
+    /// The scene's gravity (`sensor_up`, from the camera pose).
+    Gravity,
+    /// The scene's gravity and the wood cue (`fruit::axis_cue`) with these settings, among
+    /// the scan's true branch points (a perfect classifier's) around the search's sphere (the
+    /// estimator without its ray-weighted stages): when found, the spheroid starts its axis
+    /// there with the cue's axis prior. The branch labels are the scene's class truth, as the
+    /// apple points of these rows are; no apple's own truth is read.
+    Wood(WoodCueParams),
+}
+
 /// Accumulated breakdown over scenes.
 #[derive(Default, Clone)]
 pub struct Breakdown {
-    /// Estimator names and settings compared.
-    pub estimators: Vec<(String, LocateParams)>,
+    /// Estimator names and settings compared, and where each takes its spheroid's "up" from.
+    pub estimators: Vec<(String, LocateParams, Up)>,
     pub(crate) cells: Vec<[[Acc; 4]; 4]>,
     pub(crate) all: Vec<[Acc; 4]>,
     pub(crate) full_dr: Vec<f64>,
@@ -104,6 +131,13 @@ pub struct Breakdown {
     /// Axis starts of the template's axis search (world frame).
     pub(crate) axis_grid: Vec<[f64; 3]>,
     pub(crate) default_vis: [[Acc; 2]; 2],
+    /// The axis cues against each apple's true axis (degrees), over the scored apples:
+    /// `[level camera −y, gravity from the pose, wood cue on the true branch points, wood cue
+    /// on every non-apple point]`; a wood cue's list holds the apples where it was found, and
+    /// `cue_gravity[k]` gravity's angle on those same apples.
+    pub(crate) cue_angles: [Vec<f64>; 4],
+    pub(crate) cue_gravity: [Vec<f64>; 4],
+    pub(crate) cue_apples: usize,
 }
 
 /// Signed errors of `fit` against `truth` (mm): position, along the sensor→centre ray
@@ -134,6 +168,40 @@ pub(crate) fn estimate(
     let fruits = locate_fruits(points, &[all], [0.0; 3], params).ok()?;
     let best = fruits.iter().max_by_key(|f| f.inliers.len())?;
     (best.sphere.center_distance(truth) < 0.5 * truth.radius).then_some(best.sphere)
+}
+
+/// `params` with the wood cue `w` on one apple's points (see [`Up::Wood`]): the cue among
+/// `wood` around the search's sphere, and when found the spheroid's `up` and axis prior set
+/// from it. `params` itself when its `spheroid` is off or no cue is found.
+fn wood_cued(
+    points: &[[f64; 3]],
+    truth: &Sphere,
+    params: &LocateParams,
+    wood: &WoodIndex,
+    w: &WoodCueParams,
+) -> LocateParams {
+    let Some(sp) = params.spheroid else {
+        return *params;
+    };
+    let base = LocateParams {
+        ray_fit: None,
+        spheroid: None,
+        ..*params
+    };
+    let Some(s0) = estimate(points, truth, &base) else {
+        return *params;
+    };
+    match wood.stalk_direction(s0.center, s0.radius, sp.up, w) {
+        Some(d) => LocateParams {
+            spheroid: Some(SpheroidParams {
+                up: d,
+                axis_prior: Some(w.prior_sd),
+                ..sp
+            }),
+            ..*params
+        },
+        None => *params,
+    }
 }
 
 /// The default estimator's spheroid on one apple's points, retraced through the same stages
@@ -302,6 +370,39 @@ impl Breakdown {
         };
         let (pixel, by, typical) = (ap.pixel, &ap.by, ap.typical);
         let kp = &scene.truth.sensor.params;
+        let up = sensor_up(scene);
+        // The wood cue's indexes: the true branch points (a classifier's branch labels at
+        // best), and every point not labelled apple (leaves included: what a cue without a
+        // classifier would see).
+        let (branch, non_apple) = match &cloud.labels {
+            Some(l) => (
+                (0..cloud.len())
+                    .filter(|&i| l[i] == pomona::Class::Branch.id())
+                    .collect::<Vec<_>>(),
+                (0..cloud.len())
+                    .filter(|&i| l[i] != pomona::Class::Apple.id())
+                    .collect::<Vec<_>>(),
+            ),
+            None => (Vec::new(), Vec::new()),
+        };
+        let cue = WoodCueParams::default();
+        let woods = [
+            WoodIndex::new(&cloud.positions, &branch).ok(),
+            WoodIndex::new(&cloud.positions, &non_apple).ok(),
+        ];
+        let estimators: Vec<(String, LocateParams)> = self
+            .estimators
+            .iter()
+            .map(|(n, p, how)| {
+                let mut p = *p;
+                if *how != Up::Own
+                    && let Some(sp) = p.spheroid.as_mut()
+                {
+                    sp.up = up;
+                }
+                (n.clone(), p)
+            })
+            .collect();
         let mut rng = ChaCha8Rng::seed_from_u64(scene.truth.generator.view_seed ^ 0xb7ea_c0de);
         for a in &scene.truth.apples {
             if a.points_kept < min_points || a.visible_fraction < 0.1 {
@@ -319,6 +420,23 @@ impl Breakdown {
             let wa = scene.apples[a.instance as usize].axis;
             let axis = [dot(rot[0], wa), dot(rot[1], wa), dot(rot[2], wa)];
             let z = norm(a.centre);
+            {
+                // The cues' angles to the true axis (the cue taken at the true centre and
+                // radius: the cue's own error, apart from the fit's).
+                let ang = |d: [f64; 3]| dot(d, axis).clamp(-1.0, 1.0).acos().to_degrees();
+                self.cue_apples += 1;
+                self.cue_angles[0].push(ang([0.0, -1.0, 0.0]));
+                self.cue_angles[1].push(ang(up));
+                for (k, w) in woods.iter().enumerate() {
+                    if let Some(d) = w
+                        .as_ref()
+                        .and_then(|w| w.stalk_direction(a.centre, a.radius, up, &cue))
+                    {
+                        self.cue_angles[2 + k].push(ang(d));
+                        self.cue_gravity[2 + k].push(ang(up));
+                    }
+                }
+            }
             let bin = BINS.iter().position(|b| z >= b.0 && z < b.1).unwrap_or(3);
             let dirs = ap.rays(idx);
             let sph_exact: Vec<[f64; 3]> = dirs
@@ -343,9 +461,13 @@ impl Breakdown {
                 .enumerate()
             {
                 let vis_row = usize::from(a.visible_fraction < 0.5);
-                for (k, (name, params)) in self.estimators.iter().enumerate() {
+                for (k, (name, params)) in estimators.iter().enumerate() {
                     let r = if pts.len() >= 5 {
-                        estimate(pts, &truth, params).map(|s| errors(&s, &truth, axis))
+                        let cued = match (self.estimators[k].2, &woods[0]) {
+                            (Up::Wood(cue), Some(w)) => wood_cued(pts, &truth, params, w, &cue),
+                            _ => *params,
+                        };
+                        estimate(pts, &truth, &cued).map(|s| errors(&s, &truth, axis))
                     } else {
                         None
                     };
@@ -365,8 +487,7 @@ impl Breakdown {
                     let depths: Vec<f64> = pts.iter().map(|p| p[2]).collect();
                     let apple = &scene.apples[a.instance as usize];
                     let mean = crate::shape_oracle::mean_template(apple);
-                    let est = self
-                        .estimators
+                    let est = estimators
                         .iter()
                         .find(|(n, _)| n.contains("(default)"))
                         .and_then(|(_, p)| spheroid_of(pts, &truth, p))
@@ -428,10 +549,7 @@ impl Breakdown {
                         self.shape_vis[k][v - 2][vis_row].add(r);
                     }
                 }
-                if let Some((_, dp)) = self
-                    .estimators
-                    .iter()
-                    .find(|(n, _)| n.contains("(default)"))
+                if let Some((_, dp)) = estimators.iter().find(|(n, _)| n.contains("(default)"))
                     && let Some(sp) = dp.spheroid
                 {
                     let told = LocateParams {
@@ -450,7 +568,7 @@ impl Breakdown {
                     self.oracle_cells[v][bin].add(r);
                     self.oracle_all[v].add(r);
                     if v == 3 && std::env::var_os("POMONA_FRUIT_TAILS").is_some() {
-                        for (k, (name, p)) in self.estimators.iter().enumerate() {
+                        for (k, (name, p)) in estimators.iter().enumerate() {
                             if name.starts_with("default") || name.contains("(default)") {
                                 tail_line(k, pts, &truth, axis, p, a.visible_fraction, z);
                             }
@@ -518,7 +636,7 @@ impl Breakdown {
         let groups = self
             .estimators
             .iter()
-            .map(|(e, _)| e.as_str())
+            .map(|(e, _, _)| e.as_str())
             .enumerate()
             .map(|(k, e)| (e, &self.cells[k], &self.all[k]))
             .chain(has_oracle.then_some((oracle, &self.oracle_cells, &self.oracle_all)));
@@ -587,6 +705,39 @@ impl Breakdown {
             }
         }
         let m = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        if self.cue_apples > 0 {
+            let med = |v: &[f64]| {
+                let mut s = v.to_vec();
+                s.sort_by(f64::total_cmp);
+                s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+            };
+            let _ = writeln!(
+                o,
+                "\nAxis cues against the true axis ({} scored apples; a wood cue taken at the true centre and radius, `fruit::WoodIndex::stalk_direction` with its defaults), angle in degrees:\n\n| cue | found | angle mean / median | gravity's angle on the same apples, mean / median |\n|---|---|---|---|",
+                self.cue_apples
+            );
+            let names = [
+                "the level camera's −y",
+                "gravity from the camera pose",
+                "wood cue, true branch points",
+                "wood cue, every non-apple point (leaves too)",
+            ];
+            for (k, name) in names.iter().enumerate() {
+                let (a, g) = (&self.cue_angles[k], &self.cue_gravity[k]);
+                let same = if k >= 2 {
+                    format!("{:.1} / {:.1}", m(g), med(g))
+                } else {
+                    "".into()
+                };
+                let _ = writeln!(
+                    o,
+                    "| {name} | {:.1} % | {:.1} / {:.1} | {same} |",
+                    100.0 * a.len() as f64 / self.cue_apples as f64,
+                    m(a),
+                    med(a)
+                );
+            }
+        }
         let _ = writeln!(
             o,
             "\nWhole smooth apple surface (area-weighted least-squares sphere, {} apples): radius − nominal {:+.2} mm on average (range {:+.2} to {:+.2}), centre offset {:.2} mm.",

@@ -6,6 +6,12 @@
 //! cargo run --release --example fruits -- --bound      # the information bound: fruit_bound.md
 //! ```
 //!
+//! Each view's spheroid fits take gravity's "up" in the sensor frame from its camera pose (the
+//! camera is pitched by up to about 30°; a robot knows this from its arm or an IMU), unless
+//! `--up level` gives them the library default `[0, −1, 0]`; `--axis-prior SD|none` replaces
+//! the default axis prior about it, `--no-shape-fits` leaves the breakdown's slow shape fits
+//! out.
+//!
 //! Scenes: `pomona::synth` orchard views (Kinect v2 model, depth noise σ = 1.5 mm·z², flying
 //! pixels, grazing dropout), camera 0.8–2.0 m from the trunk, half front-lit and half back-lit
 //! (alternating), test seeds from `--seed` upwards (the parameters were chosen on other seeds,
@@ -169,6 +175,16 @@ struct Args {
     /// Write the information bound of every scored apple instead of the tables (`--bound`,
     /// to `experiments/results/fruit_bound.md` unless `-o` names another file than fruits.md).
     bound: bool,
+    /// Where every path's spheroid takes "up" (its axis start and the axis prior's mean) from
+    /// (`--up pose|level`): `pose`, the scene's gravity in the sensor frame from the camera
+    /// pose (what a robot knows from its arm or an IMU; not per-apple truth), or `level`, the
+    /// library default `[0, −1, 0]` (a level camera). Default `pose`.
+    up_from_pose: bool,
+    /// `--axis-prior SD|none`: replaces the default's axis prior (radians about "up").
+    axis_prior: Option<Option<f64>>,
+    /// Leave the breakdown's shape fits (`shape_oracle`) out (`--no-shape-fits`; about a
+    /// minute less on 4 scenes).
+    no_shape_fits: bool,
 }
 
 fn parse_args() -> Result<Args> {
@@ -185,6 +201,9 @@ fn parse_args() -> Result<Args> {
         no_scan_prior: false,
         size_prior: pomona::fruit::SizePrior::fuji(),
         bound: false,
+        up_from_pose: true,
+        axis_prior: None,
+        no_shape_fits: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -204,8 +223,22 @@ fn parse_args() -> Result<Args> {
             "--no-scan-prior" => a.no_scan_prior = true,
             "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
             "--bound" => a.bound = true,
+            "--no-shape-fits" => a.no_shape_fits = true,
+            "--up" => {
+                a.up_from_pose = match val()?.as_str() {
+                    "pose" => true,
+                    "level" => false,
+                    v => bail!("--up {v}: expected pose or level"),
+                }
+            }
+            "--axis-prior" => {
+                a.axis_prior = Some(match val()?.as_str() {
+                    "none" => None,
+                    v => Some(v.parse()?),
+                })
+            }
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits)"
             ),
         }
     }
@@ -259,6 +292,37 @@ fn color_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> R
     let clusters = cluster_points(pts, &rows, &params.clusters)?;
     let fruits = locate_fruits(pts, &clusters, [0.0; 3], params)?;
     Ok(Found::located(&fruits, t))
+}
+
+/// `params` for one scene: with `from_pose`, the spheroid's "up" is the scene's gravity
+/// ([`sensor_up`]) instead of the level camera's `[0, −1, 0]`.
+fn scene_params(
+    params: &LocateParams,
+    scene: &pomona::synth::OrchardScene,
+    from_pose: bool,
+) -> LocateParams {
+    if !from_pose {
+        return *params;
+    }
+    LocateParams {
+        spheroid: params.spheroid.map(|sp| pomona::fruit::SpheroidParams {
+            up: breakdown::sensor_up(scene),
+            ..sp
+        }),
+        ..*params
+    }
+}
+
+/// The wood cue's settings, for a row name.
+fn cue_text(c: &pomona::fruit::WoodCueParams) -> String {
+    format!(
+        "reach r + {:.0} mm, tilt ≤ {:.2} rad, patch {:.0} mm of ≥ {} points, axis prior {:.2} rad",
+        c.reach * 1e3,
+        c.max_tilt,
+        c.patch * 1e3,
+        c.min_points,
+        c.prior_sd
+    )
 }
 
 /// A true apple as the sphere the fits are scored against (its centre and nominal radius).
@@ -987,7 +1051,11 @@ fn training_trees(model: &Model) -> Result<BTreeSet<u64>> {
 
 fn main() -> Result<()> {
     let args = parse_args()?;
-    let params = LocateParams::default();
+    let mut params = LocateParams::default();
+    if let (Some(prior), Some(sp)) = (args.axis_prior, params.spheroid.as_mut()) {
+        sp.axis_prior = prior;
+    }
+    let cue = pomona::fruit::WoodCueParams::default();
     let model = match &args.model {
         Some(p) => {
             Some(Model::load(p).with_context(|| format!("loading the model {}", p.display()))?)
@@ -1016,8 +1084,31 @@ fn main() -> Result<()> {
             ""
         }
     );
+    use breakdown::Up;
+    let g = if args.up_from_pose {
+        Up::Gravity
+    } else {
+        Up::Own
+    };
+    let not_g = if args.up_from_pose {
+        Up::Own
+    } else {
+        Up::Gravity
+    };
+    let spheroid_with = |f: &dyn Fn(&mut pomona::fruit::SpheroidParams)| LocateParams {
+        spheroid: params.spheroid.map(|mut sp| {
+            f(&mut sp);
+            sp
+        }),
+        ..params
+    };
+    let up_name = if args.up_from_pose {
+        "up = gravity from the camera pose"
+    } else {
+        "up = the level camera's [0, −1, 0]"
+    };
     let mut parts = breakdown::Breakdown {
-        shape_fits: true,
+        shape_fits: !args.no_shape_fits,
         estimators: vec![
             (
                 "before (RANSAC + geometric LM, adaptive shell)".into(),
@@ -1026,6 +1117,7 @@ fn main() -> Result<()> {
                     spheroid: None,
                     ..params
                 },
+                g,
             ),
             (
                 "ray-weighted sphere".into(),
@@ -1033,42 +1125,76 @@ fn main() -> Result<()> {
                     spheroid: None,
                     ..params
                 },
+                g,
             ),
             (
-                "ray-weighted spheroid, b/a prior 0.956 ± 0.05 (default)".into(),
+                format!(
+                    "ray-weighted spheroid, b/a prior 0.956 ± 0.05, axis prior {} about {up_name} (default)",
+                    params
+                        .spheroid
+                        .and_then(|sp| sp.axis_prior)
+                        .map_or("none".into(), |a| format!("{a:.1} rad"))
+                ),
                 params,
+                g,
+            ),
+            (
+                format!(
+                    "default, but {}",
+                    if args.up_from_pose {
+                        "up = the level camera's [0, −1, 0] (no pose)"
+                    } else {
+                        "up = gravity from the camera pose"
+                    }
+                ),
+                params,
+                not_g,
+            ),
+            (
+                "default, but no axis prior".into(),
+                spheroid_with(&|sp| sp.axis_prior = None),
+                g,
+            ),
+            (
+                "default, but axis prior 0.3 rad".into(),
+                spheroid_with(&|sp| sp.axis_prior = Some(0.3)),
+                g,
+            ),
+            (
+                "default, but axis prior 0.5 rad".into(),
+                spheroid_with(&|sp| sp.axis_prior = Some(0.5)),
+                g,
+            ),
+            (
+                format!(
+                    "default + wood cue on the true branch points, gravity up from the pose ({})",
+                    cue_text(&cue)
+                ),
+                params,
+                Up::Wood(cue),
             ),
             (
                 "ray-weighted spheroid, b/a prior 0.90 ± 0.05".into(),
-                LocateParams {
-                    spheroid: Some(pomona::fruit::SpheroidParams {
-                        flatten_prior: (0.90, 0.05),
-                        ..Default::default()
-                    }),
-                    ..params
-                },
+                spheroid_with(&|sp| sp.flatten_prior = (0.90, 0.05)),
+                g,
             ),
-            (format!("default + {prior_text}"), with_prior),
+            (format!("default + {prior_text}"), with_prior, g),
             (
                 "default + axis starts (up, along and across the view ray; lowest robust cost)"
                     .into(),
-                LocateParams {
-                    spheroid: params.spheroid.map(|sp| pomona::fruit::SpheroidParams {
-                        axis_starts: true,
-                        ..sp
-                    }),
-                    ..params
-                },
+                spheroid_with(&|sp| sp.axis_starts = true),
+                g,
             ),
             (
                 format!("default + {prior_text} + axis starts"),
                 LocateParams {
-                    spheroid: params.spheroid.map(|sp| pomona::fruit::SpheroidParams {
+                    spheroid: with_prior.spheroid.map(|sp| pomona::fruit::SpheroidParams {
                         axis_starts: true,
                         ..sp
                     }),
                     ..with_prior
                 },
+                g,
             ),
         ],
         ..breakdown::Breakdown::default()
@@ -1099,6 +1225,9 @@ fn main() -> Result<()> {
             b.add_scene(&scene, args.min_points);
             continue;
         }
+        let base = params;
+        let params = scene_params(&base, &scene, args.up_from_pose);
+        let with_prior = scene_params(&with_prior, &scene, args.up_from_pose);
         let found = color_method(&scene, &params)?;
         let by_model = match &model {
             Some(m) => {
@@ -1166,6 +1295,27 @@ fn main() -> Result<()> {
         out,
         "# Fruit location: Mai et al. 2015 Table 1 on the synthetic orchard\n"
     );
+    let axis_flag = format!(
+        "{}{}",
+        if args.up_from_pose { "" } else { " --up level" },
+        match args.axis_prior {
+            None => String::new(),
+            Some(None) => " --axis-prior none".into(),
+            Some(Some(a)) => format!(" --axis-prior {a}"),
+        }
+    );
+    let axis_text = format!(
+        "sd {}, \"up\" = {}",
+        params
+            .spheroid
+            .and_then(|sp| sp.axis_prior)
+            .map_or("none".into(), |a| format!("{a} rad")),
+        if args.up_from_pose {
+            "gravity in the sensor frame from each view's camera pose (as a robot knows it from its arm or an IMU; `pomona fruits --up`)"
+        } else {
+            "the level camera's [0, −1, 0]"
+        }
+    );
     let model_flag = match &args.model {
         Some(p) => format!(
             " --model {}{}{}{}",
@@ -1195,7 +1345,7 @@ fn main() -> Result<()> {
     };
     let _ = writeln!(
         out,
-        "Written by `cargo run --release --example fruits -- --scenes {} --seed {} --min-points {} --breakdown-scenes {}{model_flag}` \
+        "Written by `cargo run --release --example fruits -- --scenes {} --seed {} --min-points {} --breakdown-scenes {}{model_flag}{axis_flag}` \
          ({:.0} s). Scenes: `pomona::synth` orchard views, seeds {}{skipped_text}, Kinect v2 noise model, \
          camera 0.8–2.0 m from the trunk, lighting alternating front/back. Targets (issue 7): \
          position ≤ 3 mm, radius ≤ 1.5 mm, recognition ≥ 97 % in every condition, \"with Kinect \
@@ -1216,7 +1366,8 @@ fn main() -> Result<()> {
          the noise-adaptive shell → sphere refit weighted by the depth-noise model \
          (σ_d ∝ z², lateral σ = 0.27 σ_d, scale from the residuals' MAD, Huber 2σ̂, rejection \
          3.5σ̂) → oblate spheroid under the same noise model (flattening prior b/a = 0.956 ± 0.05 \
-         from the YCB apple mesh); the reported radius is the spheroid's equatorial radius. \
+         from the YCB apple mesh; its axis starts at \"up\" with a Gaussian prior about it, {axis_text}); \
+         the reported radius is the spheroid's equatorial radius. \
          The tables differ only in which points are fruit.\n",
         args.scenes,
         args.seed,

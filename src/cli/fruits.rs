@@ -1,11 +1,14 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
-//! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]`: the
+//! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]
+//! [--up X,Y,Z]`: the
 //! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
 //! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
 //! classifier missed (the recall pass of `pipeline::fruit_points`). `--size-prior` adds the
 //! cultivar's caliper distribution as a prior on each fruit's radius (`LocateParams::size_prior`);
 //! without it, a scan with enough well-seen fruits is fitted again with their median radius as
-//! the prior (`FruitOptions::scan_prior`; `--no-scan-prior` turns it off).
+//! the prior (`FruitOptions::scan_prior`; `--no-scan-prior` turns it off). `--up` gives
+//! gravity's "up" in the scan's frame (default `0,-1,0`, a level camera with y down), about
+//! which each fruit's axis is expected (`SpheroidParams::up`): give it for a pitched camera.
 //! Lengths in the JSON/CSV are metres, in the scan's own frame. The optional mesh holds one
 //! sphere per fruit in the scan's own units, so it overlays the scan in a viewer (red: visible,
 //! orange: blocked).
@@ -67,6 +70,28 @@ pub struct Args {
     /// scan's well-seen fruits as a prior on the others; used when no `--size-prior` is given).
     #[arg(long)]
     pub no_scan_prior: bool,
+    /// Gravity's "up" in the scan's frame, `X,Y,Z` (any length; normalised): fruit hang, so
+    /// each fruit's axis is expected about it. Default `0,-1,0`, a level camera with y down;
+    /// give the camera's own for a pitched or rolled one (from the arm or an IMU).
+    #[arg(long, value_parser = parse_up, allow_hyphen_values = true)]
+    pub up: Option<[f64; 3]>,
+}
+
+/// `X,Y,Z`: three finite numbers, not all zero; normalised.
+fn parse_up(v: &str) -> Result<[f64; 3], String> {
+    let bad = || format!("`{v}`: expected X,Y,Z, a direction (e.g. 0,-0.94,0.34)");
+    let parts: Vec<f64> = v
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|_| bad()))
+        .collect::<Result<_, _>>()?;
+    let [x, y, z] = parts[..] else {
+        return Err(bad());
+    };
+    let n = (x * x + y * y + z * z).sqrt();
+    if !(n.is_finite() && n > 1e-9) {
+        return Err(bad());
+    }
+    Ok([x / n, y / n, z / n])
 }
 
 /// `fuji` or `MEAN_DIAM,SD_DIAM` (metres, both positive).
@@ -222,6 +247,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     opts.locate.spheres.ransac.seed = args.seed;
     opts.locate.size_prior = args.size_prior;
+    if let (Some(up), Some(sp)) = (args.up, opts.locate.spheroid.as_mut()) {
+        sp.up = up;
+    }
     if args.no_scan_prior {
         opts.scan_prior = None;
     }
@@ -333,7 +361,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::parse_size_prior;
+    use super::{parse_size_prior, parse_up};
+
+    /// `--up` takes three numbers and normalises them; anything else is refused.
+    #[test]
+    fn up_argument() {
+        let u = parse_up("0, -2, 0").unwrap();
+        assert_eq!(u, [0.0, -1.0, 0.0]);
+        let u = parse_up("-0.3,-0.9,0.3").unwrap();
+        assert!(((u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt() - 1.0).abs() < 1e-12);
+        for bad in ["0,0,0", "1,2", "1,2,3,4", "a,b,c", "nan,1,0", ""] {
+            assert!(parse_up(bad).is_err(), "{bad}");
+        }
+    }
 
     /// `--size-prior` takes `fuji` or two positive numbers in metres, and nothing else.
     #[test]

@@ -10,10 +10,12 @@
 //!   and blocked flag, in two stages that can be run apart: the search
 //!   ([`locate::find_candidates`]) and the refinement under the sensor's noise model
 //!   ([`locate::refine_candidates`], which a second pass with another size prior reuses the
-//!   search for); [`visibility`] estimates how much of a fruit's silhouette was seen.
+//!   search for); [`visibility`] estimates how much of a fruit's silhouette was seen;
+//!   [`axis_cue`] finds the wood a fruit hangs from, a cue for its axis.
 //!
 //! Units are metres; the inlier threshold is a distance, never squared.
 
+pub mod axis_cue;
 pub mod bound;
 pub mod evaluate;
 pub mod locate;
@@ -23,6 +25,7 @@ pub mod ray_fit;
 pub mod sphere;
 pub mod visibility;
 
+pub use axis_cue::{WoodCueParams, WoodIndex};
 pub use evaluate::{AppleMatch, match_spheres};
 pub use locate::{
     FruitCandidate, LocateParams, LocatedFruit, RefinedFruit, SizePrior, cluster_points,

@@ -767,17 +767,29 @@ pub struct SpheroidParams {
     pub flatten_prior: (f64, f64),
     /// b/a is kept within these bounds.
     pub flatten_bounds: (f64, f64),
-    /// Starting axis (unit, in the cloud's frame): fruit hang, so "up". Default `[0, −1, 0]`,
-    /// the camera convention of depth sensors (y down in the image).
+    /// Starting axis (unit, in the cloud's frame) and the mean of [`Self::axis_prior`]: fruit
+    /// hang, so gravity's "up". Default `[0, −1, 0]`, the camera convention of depth sensors (y
+    /// down in the image), right for a level camera; a pitched or rolled camera should give
+    /// its own (`pomona fruits --up`; the orchard experiment passes each view's from its
+    /// camera pose).
     pub up: [f64; 3],
     /// Optional Gaussian prior on the axis' tilt from `up` (standard deviation, radians; sign
     /// free). Without it, noise on a nearly round view can turn the axis towards the sensor,
     /// and a flattened shape along the ray then moves the centre towards the sensor by up to
     /// a − b: on exact spheres under Kinect v2 noise at 1.8 m (`tests/fit_bias.rs`) the centre
-    /// lands 1.5 mm towards the sensor without it, 0.35 mm with `Some(0.5)`. Default `None`:
-    /// on the synthetic orchard apples, whose axes point at their spur, `Some(0.5)` measured
-    /// worse (ground-truth apple points of scenes 0–3, 240 apples: mean position error
-    /// 4.89 mm against 4.66 mm without).
+    /// lands 1.5 mm towards the sensor without it, 0.35 mm with `Some(0.5)`. Default
+    /// `Some(0.7)` (session 12): apples hang, so their stalk axes scatter about gravity (on
+    /// the synthetic orchard a mean 32° from it), and a partial noisy view cannot pin the axis
+    /// down by itself. Measured by `cargo run --release --example fruits -- --scenes 4
+    /// --min-points 30 --up level|pose --axis-prior none|0.3|0.5|0.7`, mean position error
+    /// over the scored apples at 0.8–2 m, from the level camera's up without a prior to
+    /// gravity from the camera pose with `Some(0.7)`: ground-truth apple points 2.93 → 2.74
+    /// and 3.10 → 2.98 mm on the tuning seeds 1000 and 2000, 2.99 → 2.93 mm on the held-out
+    /// seed 3000, 3.23 → 3.07 mm on seed 0; the model path 3.21 → 3.13, 3.12 → 3.10, 3.61 →
+    /// 3.41 and 3.49 → 3.53 mm (0.3 and 0.5 were less steady; most of the gain is the prior,
+    /// gravity instead of the level camera's up adding 0.00–0.07 mm). On the previous
+    /// generator, whose axes were nearly random, `Some(0.5)` measured worse (4.89 mm against
+    /// 4.66 mm).
     pub axis_prior: Option<f64>,
     /// Also start the fit from the two axes orthogonal to `up` (along the view ray to the
     /// fruit and across it) and keep the fit of the lowest robust cost
@@ -797,7 +809,7 @@ impl Default for SpheroidParams {
             flatten_prior: (0.956, 0.05),
             flatten_bounds: (0.75, 1.0),
             up: [0.0, -1.0, 0.0],
-            axis_prior: None,
+            axis_prior: Some(0.7),
             axis_starts: false,
         }
     }
@@ -1586,6 +1598,103 @@ mod tests {
         );
         assert!(!capped, "sphere: {evals} evaluations, capped");
         assert!((s.a - ball.a).abs() < 1.5e-3, "sphere a {}", s.a);
+    }
+
+    /// Tilted apples seen by a pitched camera: the generator's Fuji shapes (cavity, calyx,
+    /// ribs; `synth::apple`), their axes 35° from the camera's −y, towards gravity's up in that
+    /// camera's frame (5° off it), seen from one side at 1.5 m with depth noise and the upper
+    /// half hidden. The shape alone misleads the axis (from the level camera's up without a
+    /// prior); the default axis prior (0.7 rad) about gravity brings the axes and the centres
+    /// closer, by a modest margin, as on the orchard benchmark (0.1–0.2 mm there).
+    #[test]
+    fn axis_prior_about_gravity_finds_tilted_apples() {
+        use crate::synth::apple::Apple;
+        use rand::SeedableRng;
+        let tilt = 35f64.to_radians();
+        let axis = [0.0, -tilt.cos(), -tilt.sin()];
+        let gravity = unit([0.0, -(tilt - 0.09).cos(), -(tilt - 0.09).sin()]).unwrap();
+        let params = RayNoiseParams::default();
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut gauss = || {
+            let mut acc = 0.0;
+            for _ in 0..4 {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                acc += (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            }
+            acc * 3f64.sqrt()
+        };
+        let (mut axis_err, mut centre_err) = ([0.0; 2], [0.0; 2]);
+        let n = 32;
+        for seed in 0..n {
+            let mut arng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let c = [0.03, 0.02, 1.5];
+            let apple = Apple::random(&mut arng, c, 0.0855, axis, [1.0, 0.0, 0.0]);
+            let (e1, e2) = perp_basis(apple.axis);
+            let mut pts = Vec::new();
+            for i in 0..30 {
+                let th = std::f64::consts::PI * (i as f64 + 0.5) / 30.0;
+                for j in 0..60 {
+                    let ph = std::f64::consts::TAU * (j as f64 + 0.5) / 60.0;
+                    let r = apple.radius_at(th, ph);
+                    let d: [f64; 3] = std::array::from_fn(|k| {
+                        th.cos() * apple.axis[k] + th.sin() * (ph.cos() * e1[k] + ph.sin() * e2[k])
+                    });
+                    let p: [f64; 3] = std::array::from_fn(|k| c[k] + r * d[k]);
+                    // The side facing the sensor at the origin, its upper half hidden (by
+                    // leaves, say).
+                    if d[0] * p[0] + d[1] * p[1] + d[2] * p[2] < -0.2 * p[2] && p[1] > c[1] {
+                        let rho = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                        let f = 1.0 + 0.0015 * rho * gauss();
+                        pts.push([p[0] * f, p[1] * f, p[2] * f]);
+                    }
+                }
+            }
+            let idx: Vec<usize> = (0..pts.len()).collect();
+            let init = Sphere {
+                center: [c[0], c[1], c[2] + 0.004],
+                radius: 0.041,
+            };
+            let sphere = fit_ray_weighted(&pts, &idx, [0.0; 3], &init, &params)
+                .unwrap()
+                .sphere;
+            for (k, (up, prior)) in [([0.0, -1.0, 0.0], None), (gravity, Some(0.7))]
+                .into_iter()
+                .enumerate()
+            {
+                let shape = SpheroidParams {
+                    up,
+                    axis_prior: prior,
+                    ..SpheroidParams::default()
+                };
+                let (s, _) =
+                    fit_spheroid_ray_weighted(&pts, &idx, [0.0; 3], &sphere, &params, &shape)
+                        .unwrap();
+                let d = (0..3).map(|q| s.axis[q] * apple.axis[q]).sum::<f64>();
+                axis_err[k] += d.abs().min(1.0).acos().to_degrees() / n as f64;
+                centre_err[k] += (0..3)
+                    .map(|q| (s.center[q] - c[q]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+                    * 1e3
+                    / n as f64;
+            }
+        }
+        eprintln!(
+            "mean axis error {:.1}° alone, {:.1}° with the prior; centre {:.2} / {:.2} mm",
+            axis_err[0], axis_err[1], centre_err[0], centre_err[1]
+        );
+        assert_eq!(SpheroidParams::default().axis_prior, Some(0.7));
+        assert!(
+            axis_err[0] > 10.0,
+            "the shape alone found the axes: no test"
+        );
+        assert!(axis_err[1] < axis_err[0] - 0.5, "axes {axis_err:?}");
+        assert!(
+            centre_err[1] < centre_err[0] - 0.05,
+            "centres {centre_err:?}"
+        );
     }
 
     /// A thinned fit ([`RayNoiseParams::max_points`]) still classifies every point: its
