@@ -101,6 +101,28 @@ fn scored_truth(scene: &pomona::synth::OrchardScene) -> Vec<Sphere> {
         .collect()
 }
 
+/// Of `fs`'s spheres: how many scored apples they find, and how many match no seen apple
+/// (false positives).
+fn found_and_false(scene: &pomona::synth::OrchardScene, fs: &FruitScene) -> (usize, usize) {
+    let seen: Vec<Sphere> = scene
+        .truth
+        .apples
+        .iter()
+        .filter(|t| t.points_kept > 0)
+        .map(|t| Sphere {
+            center: t.centre,
+            radius: t.radius,
+        })
+        .collect();
+    let s: Vec<Sphere> = fs.located.iter().map(|f| f.sphere).collect();
+    let found = match_spheres(&s, &scored_truth(scene))
+        .0
+        .iter()
+        .filter(|m| m.fruit.is_some())
+        .count();
+    (found, match_spheres(&s, &seen).1)
+}
+
 /// The recall pass keeps every first-pass fruit as it was, appends its own, and on a back-lit
 /// view (where the classifier misses most) finds more of the true apples.
 #[test]
@@ -178,31 +200,12 @@ fn fruits_model_shape_rules_drop_branch_spheres() {
     };
     let with = run(Some(ShapeParams::default()));
     let without = run(None);
-    let seen: Vec<Sphere> = scene
-        .truth
-        .apples
-        .iter()
-        .filter(|t| t.points_kept > 0)
-        .map(|t| Sphere {
-            center: t.centre,
-            radius: t.radius,
-        })
-        .collect();
-    let truth = scored_truth(&scene);
-    let tally = |fs: &FruitScene| {
-        let s: Vec<Sphere> = fs.located.iter().map(|f| f.sphere).collect();
-        let found = match_spheres(&s, &truth)
-            .0
-            .iter()
-            .filter(|m| m.fruit.is_some())
-            .count();
-        (found, match_spheres(&s, &seen).1)
-    };
+    let tally = |fs: &FruitScene| found_and_false(&scene, fs);
     let ((fw, pw), (fo, po)) = (tally(&with), tally(&without));
     let dropped = with.recall.as_ref().unwrap().dropped_first.len();
     eprintln!(
         "of {} scored apples: without the shape rules {fo} found, {po} false positives; with them {fw} found, {pw} false positives ({dropped} first-pass spheres dropped)",
-        truth.len()
+        scored_truth(&scene).len()
     );
     assert!(dropped > 0, "no first-pass sphere dropped");
     // The dropped fruits come with the evidence they were judged on: each meets the drop
@@ -250,30 +253,11 @@ fn fruits_model_recall_steps_find_hidden_apples() {
         find_fruits(&scene.cloud, Some(&model), &opts).unwrap()
     };
     let (with, without) = (run(true), run(false));
-    let seen: Vec<Sphere> = scene
-        .truth
-        .apples
-        .iter()
-        .filter(|t| t.points_kept > 0)
-        .map(|t| Sphere {
-            center: t.centre,
-            radius: t.radius,
-        })
-        .collect();
-    let truth = scored_truth(&scene);
-    let tally = |fs: &FruitScene| {
-        let s: Vec<Sphere> = fs.located.iter().map(|f| f.sphere).collect();
-        let found = match_spheres(&s, &truth)
-            .0
-            .iter()
-            .filter(|m| m.fruit.is_some())
-            .count();
-        (found, match_spheres(&s, &seen).1)
-    };
+    let tally = |fs: &FruitScene| found_and_false(&scene, fs);
     let ((fw, pw), (fo, po)) = (tally(&with), tally(&without));
     eprintln!(
         "of {} scored apples: without the steps {fo} found, {po} false positives; with them {fw} found, {pw} false positives",
-        truth.len()
+        scored_truth(&scene).len()
     );
     let r = with.recall.as_ref().unwrap();
     let (m, cp) = (r.chroma_medians.0.unwrap(), ChromaParams::default());

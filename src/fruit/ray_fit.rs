@@ -1492,14 +1492,11 @@ mod tests {
         assert!(spheroid_cost(&pts, &idx, [0.0; 3], &truth, 0.0, &params, &shape).is_none());
     }
 
-    /// The visible half (facing the origin) of the spheroid `t` on a θ × φ grid, each point
-    /// moved along its ray by a deterministic pseudo-random range error of standard deviation
-    /// about `sd1`·ρ² (ρ its range).
-    fn seen_half(t: &Spheroid, sd1: f64) -> Vec<[f64; 3]> {
-        let (e1, e2) = perp_basis(t.axis);
+    /// A deterministic, roughly Gaussian unit-variance noise source for the tests (a sum of 4
+    /// xorshift uniforms, rescaled), so the noisy views are the same on every run.
+    fn test_gauss() -> impl FnMut() -> f64 {
         let mut rng = 0x2545_f491_4f6c_dd1du64;
-        let mut gauss = || {
-            // Sum of 4 uniforms, rescaled to unit variance.
+        move || {
             let mut acc = 0.0;
             for _ in 0..4 {
                 rng ^= rng << 13;
@@ -1508,7 +1505,15 @@ mod tests {
                 acc += (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
             }
             acc * 3f64.sqrt()
-        };
+        }
+    }
+
+    /// The visible half (facing the origin) of the spheroid `t` on a θ × φ grid, each point
+    /// moved along its ray by a deterministic pseudo-random range error of standard deviation
+    /// about `sd1`·ρ² (ρ its range).
+    fn seen_half(t: &Spheroid, sd1: f64) -> Vec<[f64; 3]> {
+        let (e1, e2) = perp_basis(t.axis);
+        let mut gauss = test_gauss();
         let mut pts = Vec::new();
         for i in 1..40 {
             let th = std::f64::consts::PI * i as f64 / 40.0;
@@ -1614,17 +1619,7 @@ mod tests {
         let axis = [0.0, -tilt.cos(), -tilt.sin()];
         let gravity = unit([0.0, -(tilt - 0.09).cos(), -(tilt - 0.09).sin()]).unwrap();
         let params = RayNoiseParams::default();
-        let mut rng = 0x2545_f491_4f6c_dd1du64;
-        let mut gauss = || {
-            let mut acc = 0.0;
-            for _ in 0..4 {
-                rng ^= rng << 13;
-                rng ^= rng >> 7;
-                rng ^= rng << 17;
-                acc += (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
-            }
-            acc * 3f64.sqrt()
-        };
+        let mut gauss = test_gauss();
         let (mut axis_err, mut centre_err) = ([0.0; 2], [0.0; 2]);
         let n = 32;
         for seed in 0..n {
