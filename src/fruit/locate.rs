@@ -461,14 +461,8 @@ pub fn find_candidates(
     let found = match &params.see_through {
         Some(st) => {
             st.validate()?;
-            let own;
-            let sight = match sight {
-                Some(x) if x.built_for(points, viewpoint, st.cell) => x,
-                _ => {
-                    own = SightIndex::new(points, viewpoint, st.cell);
-                    &own
-                }
-            };
+            let mut own = None;
+            let sight = SightIndex::reuse_or_build(sight, &mut own, points, viewpoint, st.cell);
             extract_spheres_with(points, clusters, &params.spheres, &|s, n| {
                 sight.accepts(s, n, st)
             })?

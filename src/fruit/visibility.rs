@@ -210,6 +210,22 @@ impl<'a> SightIndex<'a> {
         std::ptr::eq(self.points, points) && self.viewpoint == viewpoint && self.cell == cell
     }
 
+    /// `given` when it was built for exactly these `points`, `viewpoint` and `cell`
+    /// ([`Self::built_for`]), else a new index kept in `own`: callers that may be handed the
+    /// scan's shared index reuse it and build one only when they must.
+    pub fn reuse_or_build<'s>(
+        given: Option<&'s SightIndex<'a>>,
+        own: &'s mut Option<SightIndex<'a>>,
+        points: &'a [[f64; 3]],
+        viewpoint: [f64; 3],
+        cell: f64,
+    ) -> &'s SightIndex<'a> {
+        match given {
+            Some(x) if x.built_for(points, viewpoint, cell) => x,
+            _ => own.insert(SightIndex::new(points, viewpoint, cell)),
+        }
+    }
+
     /// Bins every finite point of `points` seen from `viewpoint` into cells of `cell` radians.
     pub fn new(points: &'a [[f64; 3]], viewpoint: [f64; 3], cell: f64) -> SightIndex<'a> {
         let cell = if cell.is_finite() && cell > 1e-5 {

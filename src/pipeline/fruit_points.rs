@@ -541,16 +541,12 @@ pub fn recall_fruits(
 
     // Points the first pass explains: its inliers and everything inside its spheres' shells
     // (not those of the fruits the shape rules drop, with `reoffer_dropped`).
-    let kept_first: Vec<LocatedFruit> = if params.reoffer_dropped {
-        first
-            .iter()
-            .enumerate()
-            .filter(|(k, _)| !dropped_first.contains(k))
-            .map(|(_, f)| f.clone())
-            .collect()
-    } else {
-        first.to_vec()
-    };
+    let kept_first: Vec<&LocatedFruit> = first
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| !(params.reoffer_dropped && dropped_first.contains(k)))
+        .map(|(_, f)| f)
+        .collect();
     let first = &kept_first[..];
     let mut explained = vec![false; n];
     for f in first {
@@ -663,7 +659,7 @@ fn small_candidates(
     cloud: &PointCloud,
     index: &NeighborIndex,
     pred: &ScenePrediction,
-    first: &[LocatedFruit],
+    first: &[&LocatedFruit],
     main: &[RecallCandidate],
     candidate_points: &[usize],
     main_clusters: &[Vec<usize>],
@@ -793,15 +789,11 @@ fn fixed_radius_fruits(
             }
         }
     }
-    let own;
-    let sight = match (&lp.see_through, sight) {
-        (Some(st), Some(x)) if x.built_for(points, viewpoint, st.cell) => Some(x),
-        (Some(st), _) => {
-            own = SightIndex::new(points, viewpoint, st.cell);
-            Some(&own)
-        }
-        (None, _) => None,
-    };
+    let mut own = None;
+    let sight = lp
+        .see_through
+        .as_ref()
+        .map(|st| SightIndex::reuse_or_build(sight, &mut own, points, viewpoint, st.cell));
     let mut cands = Vec::new();
     for (k, cl) in clusters.iter().enumerate() {
         if used[k] {
