@@ -48,6 +48,68 @@ pub const VARIANTS: [&str; 4] = [
     "apple, exact",
     "apple + noise",
 ];
+/// Tilts (degrees) of the template-axis sensitivity rows (`POMONA_TEMPLATE_SENS=1`).
+pub const SENS_TILTS: [f64; 4] = [5.0, 10.0, 20.0, 30.0];
+/// The library template rows (`fruit::template::fit_template_ray_weighted` with
+/// `FruitShape::fuji()`, started from the default estimator's fit): their names.
+pub const TEMPLATE_ROWS: [&str; 8] = [
+    "diagnostic: template on the true axis (prior 0.02 rad; reads the truth)",
+    "diagnostic: template, true axis tilted 10° (seeded azimuth), prior 10° about it (reads the truth)",
+    "diagnostic: template, true axis tilted 20° (seeded azimuth), prior 20° about it (reads the truth)",
+    "template, gravity up, axis prior 0.35 rad",
+    "template, gravity up, axis prior 0.35 rad, axis search (24 starts on rings about up)",
+    "template, wood cue (true branch points, at the default's sphere) prior 0.2 rad where found, else gravity 0.35 rad",
+    "template where the wood cue is found (prior 0.2 rad), else the default's fit",
+    "template where the wood cue is found (axis held there), else the default's fit",
+];
+
+/// The library template fits of [`TEMPLATE_ROWS`] on one apple's points (sensor frame) from
+/// the default estimator's fit `start`: gravity `up`, the true `axis` (diagnostic rows; `phi`
+/// the seeded azimuth of their tilt) and the wood cue `wood` (when given).
+fn template_fits(
+    pts: &[[f64; 3]],
+    start: &Sphere,
+    up: [f64; 3],
+    axis: [f64; 3],
+    phi: f64,
+    wood: Option<&WoodIndex>,
+) -> Vec<Option<Sphere>> {
+    use pomona::fruit::{RayNoiseParams, TemplateParams, fit_template_ray_weighted};
+    let all: Vec<usize> = (0..pts.len()).collect();
+    let rp = RayNoiseParams::default();
+    let fit = |up: [f64; 3], sd: f64, search: bool, held: bool| {
+        let tp = TemplateParams {
+            up,
+            axis_prior: Some(sd),
+            axis_search: search,
+            fixed_axis: held,
+            ..TemplateParams::default()
+        };
+        fit_template_ray_weighted(pts, &all, [0.0; 3], start, &rp, &tp).map(|f| f.sphere())
+    };
+    let tilted = |deg: f64| {
+        let (e1, e2) = pomona::synth::vecmath::basis(axis);
+        let t = deg.to_radians();
+        let side = add(scale(e1, phi.cos()), scale(e2, phi.sin()));
+        pomona::synth::vecmath::normalize(add(scale(axis, t.cos()), scale(side, t.sin())))
+    };
+    let cue = wood
+        .and_then(|w| w.stalk_direction(start.center, start.radius, up, &WoodCueParams::default()));
+    vec![
+        fit(axis, 0.02, false, false),
+        fit(tilted(10.0), 10f64.to_radians(), false, false),
+        fit(tilted(20.0), 20f64.to_radians(), false, false),
+        fit(up, 0.35, false, false),
+        fit(up, 0.35, true, false),
+        cue.map_or_else(
+            || fit(up, 0.35, false, false),
+            |d| fit(d, 0.2, false, false),
+        ),
+        cue.map_or(Some(*start), |d| fit(d, 0.2, false, false)),
+        cue.map_or(Some(*start), |d| fit(d, 0.2, false, true)),
+    ]
+}
+
 /// Depth bins (true centre depth z, m).
 pub const BINS: [(f64, f64); 4] = [(0.0, 1.2), (1.2, 1.6), (1.6, 2.0), (2.0, 9.0)];
 
@@ -126,6 +188,13 @@ pub struct Breakdown {
     /// The shape fits and the default estimator on the two apple inputs, by visibility
     /// (`[visible ≥ 0.5, < 0.5]`, the benchmark's occlusion rows).
     pub(crate) shape_vis: [[[Acc; 2]; 2]; 4],
+    /// Sensitivity rows (`POMONA_TEMPLATE_SENS=1`), by visibility as `shape_vis`: entry 4 +
+    /// 2·t + f is the mean template on the true axis tilted by [`SENS_TILTS`]`[t]`, its axis
+    /// held (f = 0) or free with a prior of that size about the tilted axis (f = 1).
+    pub(crate) sens_vis: Vec<[[Acc; 2]; 2]>,
+    /// The library's template fit (`fruit::template`, [`TEMPLATE_ROWS`]) on the two apple
+    /// inputs by visibility, `[row][input][visible ≥ 0.5, < 0.5]`.
+    pub(crate) template_vis: Vec<[[Acc; 2]; 2]>,
     /// Run the shape fits ([`crate::shape_oracle`]; about a minute more on 4 scenes).
     pub shape_fits: bool,
     /// Axis starts of the template's axis search (world frame).
@@ -475,6 +544,27 @@ impl Breakdown {
                     self.all[k][v].add(r);
                     if v >= 2 && name.contains("(default)") {
                         self.default_vis[v - 2][vis_row].add(r);
+                        let start = if pts.len() >= 5 {
+                            estimate(pts, &truth, params)
+                        } else {
+                            None
+                        };
+                        let fits = start.map_or_else(
+                            || vec![None; TEMPLATE_ROWS.len()],
+                            |s| {
+                                let phi = std::f64::consts::TAU
+                                    * ((a.instance as f64 * 0.618_033_988_75).fract());
+                                template_fits(pts, &s, up, axis, phi, woods[0].as_ref())
+                            },
+                        );
+                        self.template_vis
+                            .resize(TEMPLATE_ROWS.len(), Default::default());
+                        for (k, f) in fits.iter().enumerate() {
+                            let r = f
+                                .filter(|f| f.center_distance(&truth) < 0.5 * truth.radius)
+                                .map(|f| errors(&f, &truth, axis));
+                            self.template_vis[k][v - 2][vis_row].add(r);
+                        }
                     }
                 }
                 if v >= 2 && self.shape_fits {
@@ -509,6 +599,7 @@ impl Breakdown {
                             kp,
                             false,
                             None,
+                            None,
                         )
                     };
                     let searched = est.as_ref().and_then(|[up, _]| {
@@ -531,6 +622,48 @@ impl Breakdown {
                         }),
                         searched,
                     ];
+                    // Sensitivity (`POMONA_TEMPLATE_SENS=1`): the mean template on the true
+                    // axis tilted by a seeded random angle, the axis held or free with a prior
+                    // of that size about the tilted one.
+                    let sens: Vec<Option<crate::shape_oracle::ShapeFit>> =
+                        if std::env::var_os("POMONA_TEMPLATE_SENS").is_some() {
+                            let mut srng = ChaCha8Rng::seed_from_u64(
+                                scene.truth.generator.view_seed ^ 0x7e3a_5e75 ^ a.instance as u64,
+                            );
+                            let phi =
+                                std::f64::consts::TAU * rand::RngExt::random::<f64>(&mut srng);
+                            SENS_TILTS
+                                .iter()
+                                .flat_map(|&deg| {
+                                    let t = pomona::synth::apple::Apple {
+                                        axis: crate::shape_oracle::tilted(
+                                            apple.axis,
+                                            deg.to_radians(),
+                                            phi,
+                                        ),
+                                        ..mean.clone()
+                                    };
+                                    [false, true].map(|free| {
+                                        crate::shape_oracle::fit(
+                                            &t,
+                                            &world,
+                                            &depths,
+                                            pose.position,
+                                            kp,
+                                            free,
+                                            None,
+                                            Some(deg.to_radians()),
+                                        )
+                                    })
+                                })
+                                .collect()
+                        } else {
+                            Vec::new()
+                        };
+                    let fits: Vec<_> = fits.into_iter().chain(sens).collect();
+                    if self.sens_vis.len() < fits.len() {
+                        self.sens_vis.resize(fits.len(), Default::default());
+                    }
                     for (k, f) in fits.iter().enumerate() {
                         let r = f.and_then(|(c, radius, _, _)| {
                             let d = crate::shape_oracle::to_sensor_dir(
@@ -544,6 +677,10 @@ impl Breakdown {
                             (fit.center_distance(&truth) < 0.5 * truth.radius)
                                 .then(|| errors(&fit, &truth, axis))
                         });
+                        if k >= 4 {
+                            self.sens_vis[k][v - 2][vis_row].add(r);
+                            continue;
+                        }
                         self.shape_cells[k][v - 2][bin].add(r);
                         self.shape_all[k][v - 2].add(r);
                         self.shape_vis[k][v - 2][vis_row].add(r);
@@ -701,6 +838,52 @@ impl Breakdown {
                         cell(&self.shape_vis[2][v][k]),
                         cell(&self.shape_vis[3][v][k]),
                     );
+                }
+            }
+        }
+        if !self.template_vis.is_empty() {
+            let _ = writeln!(
+                o,
+                "\nThe library's template fit (`fruit::template`, `FruitShape::fuji()`: the generator's own mean shape, so optimistic here; centre, equatorial radius and axis free, started from the default's fit), position / radius abs (mm) by visibility, beside the default on the same apples.\n\n| estimator | input | visible | apples | default | template |\n|---|---|---|---|---|---|"
+            );
+            let cell = |c: &Acc| {
+                let f = c.found.max(1) as f64;
+                format!("{:.2} / {:.2} ({})", c.pos / f, c.rad_abs / f, c.found)
+            };
+            for (k, est) in TEMPLATE_ROWS.iter().enumerate() {
+                for (v, name) in VARIANTS[2..].iter().enumerate() {
+                    for (j, vis) in ["≥ 0.5", "< 0.5"].iter().enumerate() {
+                        let d = &self.default_vis[v][j];
+                        let _ = writeln!(
+                            o,
+                            "| {est} | {name} | {vis} | {} | {} | {} |",
+                            d.n,
+                            cell(d),
+                            cell(&self.template_vis[k][v][j]),
+                        );
+                    }
+                }
+            }
+        }
+        if self.sens_vis.len() > 4 {
+            let _ = writeln!(
+                o,
+                "\nSensitivity of the mean template to its axis (`POMONA_TEMPLATE_SENS=1`): the true axis tilted by a seeded random angle (one random azimuth per apple), position / radius abs (mm) by visibility.\n\n| input | visible | tilt | axis held | axis free, prior sd = tilt about the tilted axis |\n|---|---|---|---|---|"
+            );
+            let cell = |c: &Acc| {
+                let f = c.found.max(1) as f64;
+                format!("{:.2} / {:.2} ({})", c.pos / f, c.rad_abs / f, c.found)
+            };
+            for (v, name) in VARIANTS[2..].iter().enumerate() {
+                for (k, vis) in ["≥ 0.5", "< 0.5"].iter().enumerate() {
+                    for (t, deg) in SENS_TILTS.iter().enumerate() {
+                        let _ = writeln!(
+                            o,
+                            "| {name} | {vis} | {deg:.0}° | {} | {} |",
+                            cell(&self.sens_vis[4 + 2 * t][v][k]),
+                            cell(&self.sens_vis[5 + 2 * t][v][k]),
+                        );
+                    }
                 }
             }
         }

@@ -60,8 +60,11 @@ fn residuals(
 pub type ShapeFit = ([f64; 3], f64, [f64; 3], f64);
 
 /// Fits `shape` (its centre, radius and axis the start) to one apple's points: centre and
-/// scale free, and the axis too when `free_axis`. `None` when the normal equations are
-/// singular (too few points) or the fit runs off (centre moved by more than half the radius).
+/// scale free, and the axis too when `free_axis` (with `axis_prior` = Some(sd), a Gaussian
+/// prior of that many radians on its tilt from the start axis). `None` when the normal
+/// equations are singular (too few points) or the fit runs off (centre moved by more than half
+/// the radius).
+#[allow(clippy::too_many_arguments)]
 pub fn fit(
     shape: &Apple,
     points: &[[f64; 3]],
@@ -70,6 +73,7 @@ pub fn fit(
     kp: &KinectParams,
     free_axis: bool,
     radius_prior: Option<(f64, f64)>,
+    axis_prior: Option<f64>,
 ) -> Option<ShapeFit> {
     if points.len() < 8 {
         return None;
@@ -94,6 +98,10 @@ pub fn fit(
         let mut r = residuals(&s, [x[0], x[1], x[2]], x[3], points, depths, eye, kp);
         if let Some((mean, sd)) = radius_prior {
             r.push((x[3] - mean) / sd);
+        }
+        if let (true, Some(sd)) = (free_axis, axis_prior) {
+            r.push(x[4] / sd);
+            r.push(x[5] / sd);
         }
         r
     };
@@ -179,7 +187,7 @@ pub fn fit_axis_search(
                 axis,
                 ..template.clone()
             };
-            fit(&t, points, depths, eye, kp, false, radius_prior)
+            fit(&t, points, depths, eye, kp, false, radius_prior, None)
         })
         .min_by(|a, b| a.3.total_cmp(&b.3))?;
     let t = Apple {
@@ -188,7 +196,7 @@ pub fn fit_axis_search(
         axis: best.2,
         ..template.clone()
     };
-    fit(&t, points, depths, eye, kp, true, radius_prior).or(Some(best))
+    fit(&t, points, depths, eye, kp, true, radius_prior, None).or(Some(best))
 }
 
 /// `n` unit directions spread evenly over the sphere (Fibonacci lattice).
@@ -222,4 +230,12 @@ pub fn mean_template(shape: &Apple) -> Apple {
 /// `rot`.
 pub fn to_sensor_dir(rot: &[[f64; 3]; 3], d: [f64; 3]) -> [f64; 3] {
     [dot(rot[0], d), dot(rot[1], d), dot(rot[2], d)]
+}
+
+/// `axis` tilted by `angle` radians towards the unit direction at azimuth `phi` about it (the
+/// sensitivity rows' perturbed axis).
+pub fn tilted(axis: [f64; 3], angle: f64, phi: f64) -> [f64; 3] {
+    let (e1, e2) = pomona::synth::vecmath::basis(axis);
+    let side = add(scale(e1, phi.cos()), scale(e2, phi.sin()));
+    normalize(add(scale(axis, angle.cos()), scale(side, angle.sin())))
 }

@@ -31,6 +31,7 @@ use super::ray_fit::{
     fit_spheroid_ray_weighted_from, spheroid_cost,
 };
 use super::sphere::{Sphere, fit_geometric};
+use super::template::{TemplateParams, fit_template_ray_weighted};
 use super::visibility::{SeeThroughParams, SightIndex, VisibilityParams, visible_fraction};
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
@@ -73,6 +74,16 @@ pub struct LocateParams {
     /// (which the spheroid starts from). It replaces `ray_fit.radius_prior` in those fits.
     /// Default `None`: a prior for the wrong cultivar biases every radius towards its mean.
     pub size_prior: Option<SizePrior>,
+    /// Optional shape template (`pomona fruits --shape fuji`): after the spheroid (or the
+    /// ray-weighted sphere when the spheroid is off or failed), fit this cultivar shape under
+    /// the same noise model and size prior ([`fit_template_ray_weighted`], its axis about
+    /// [`TemplateParams::up`], which the caller sets like [`SpheroidParams::up`]) and report
+    /// its centre and equatorial radius. Needs `ray_fit`. Kept only when its radius is within
+    /// the radius bounds, it keeps more than 4 inliers and its centre stays within a quarter
+    /// radius of its start. Default `None` (the spheroid): the one preset,
+    /// [`FruitShape::fuji`](super::FruitShape::fuji), is the synthetic orchard generator's own
+    /// mean shape, so a gain measured on that benchmark is optimistic.
+    pub template: Option<TemplateParams>,
 }
 
 /// A Gaussian prior on the fruit size, as growers measure it: the caliper (equatorial)
@@ -158,6 +169,7 @@ impl Default for LocateParams {
             spheroid: Some(SpheroidParams::default()),
             see_through: Some(SeeThroughParams::default()),
             size_prior: None,
+            template: None,
         }
     }
 }
@@ -433,6 +445,9 @@ fn check_refine_params(params: &LocateParams) -> Result<()> {
     if let Some(sp) = &params.size_prior {
         sp.validate()?;
     }
+    if let Some(t) = &params.template {
+        t.shape.validate()?;
+    }
     Ok(())
 }
 
@@ -628,6 +643,18 @@ fn refine_one(
             };
             inliers = inl;
             spheroid = Some(sh);
+        }
+        if let Some(tp) = &params.template
+            && let Some(t) =
+                fit_template_ray_weighted(points, &window, viewpoint, &sphere, &with_prior, tp)
+                    .filter(|t| {
+                        params.spheres.ransac.radius_ok(t.radius)
+                            && t.inliers.len() > 4
+                            && t.sphere().center_distance(&sphere) < 0.25 * sphere.radius
+                    })
+        {
+            sphere = t.sphere();
+            inliers = t.inliers;
         }
     }
     let vis = visible_fraction(points, &inliers, &sphere, viewpoint, &params.visibility);

@@ -11,7 +11,8 @@
 //!   ([`locate::find_candidates`]) and the refinement under the sensor's noise model
 //!   ([`locate::refine_candidates`], which a second pass with another size prior reuses the
 //!   search for); [`visibility`] estimates how much of a fruit's silhouette was seen;
-//!   [`axis_cue`] finds the wood a fruit hangs from, a cue for its axis.
+//!   [`axis_cue`] finds the wood a fruit hangs from, a cue for its axis; [`template`] fits a
+//!   cultivar's shape (stalk cavity, calyx basin, taper) on a cued axis.
 //!
 //! Units are metres; the inlier threshold is a distance, never squared.
 
@@ -23,6 +24,7 @@ pub mod multi;
 pub mod ransac;
 pub mod ray_fit;
 pub mod sphere;
+pub mod template;
 pub mod visibility;
 
 pub use axis_cue::{WoodCueParams, WoodIndex};
@@ -44,4 +46,5 @@ pub use ray_fit::{
     fit_spheroid_ray_weighted, fit_spheroid_ray_weighted_from, spheroid_cost,
 };
 pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
+pub use template::{FruitShape, TemplateFit, TemplateParams, fit_template_ray_weighted};
 pub use visibility::{SeeThroughParams, SightIndex, VisibilityParams, visible_fraction};

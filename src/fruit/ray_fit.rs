@@ -94,7 +94,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 /// of orchard scenes 0–3 (`--breakdown-scenes 4`), 1e-6 against 1e-7 changed the mean
 /// position and radius errors by at most 0.07 mm either way. With step acceptance most fits
 /// now end on [`COST_TOL`] first.
-const STEP_TOL: f64 = 1e-6;
+pub(super) const STEP_TOL: f64 = 1e-6;
 
 /// The sensor's noise model and the robust loss of [`fit_ray_weighted`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -270,7 +270,7 @@ fn point_ellipse(e0: f64, e1: f64, y0: f64, y1: f64, warm: &mut f64) -> (f64, f6
 /// surface point's unit normal and that point relative to `c`. All three lie in the plane of
 /// the line (q, u) and the centre, where the sphere is an ellipse once the noise is whitened.
 #[inline]
-fn sphere_distance(
+pub(super) fn sphere_distance(
     q: &[f64; 3],
     u: &[f64; 3],
     sd: f64,
@@ -317,7 +317,7 @@ fn sphere_distance(
 
 /// The noise σ_d along the ray and σ_l across it of a point at range `rho` (units of σ₁).
 #[inline]
-fn noise_at(rho: f64, p: &RayNoiseParams) -> (f64, f64) {
+pub(super) fn noise_at(rho: f64, p: &RayNoiseParams) -> (f64, f64) {
     let sd = rho.powf(p.depth_exponent).max(1e-12);
     (sd, (p.lateral_ratio * rho).max(1e-6 * sd))
 }
@@ -365,7 +365,7 @@ fn residual(
 /// `jte`: the per-point normal-equation update of both ray-weighted fits, without the
 /// temporaries of a full outer product.
 #[inline]
-fn add_weighted_outer<const N: usize>(
+pub(super) fn add_weighted_outer<const N: usize>(
     jtj: &mut nalgebra::SMatrix<f64, N, N>,
     jte: &mut nalgebra::SVector<f64, N>,
     w: f64,
@@ -383,7 +383,7 @@ fn add_weighted_outer<const N: usize>(
 
 /// Copies the upper triangle of `m` into its lower one.
 #[inline]
-fn symmetrize<const N: usize>(m: &mut nalgebra::SMatrix<f64, N, N>) {
+pub(super) fn symmetrize<const N: usize>(m: &mut nalgebra::SMatrix<f64, N, N>) {
     for r in 0..N {
         for col in r + 1..N {
             m[(col, r)] = m[(r, col)];
@@ -393,7 +393,7 @@ fn symmetrize<const N: usize>(m: &mut nalgebra::SMatrix<f64, N, N>) {
 
 /// Huber weight of a signed residual `z` noise-sigmas long (negative inside), zero beyond the
 /// rejection bounds: the robust loss both ray-weighted fits share.
-fn robust_weight(z: f64, params: &RayNoiseParams) -> f64 {
+pub(super) fn robust_weight(z: f64, params: &RayNoiseParams) -> f64 {
     let t = z.abs();
     if !kept(z, params) {
         0.0
@@ -405,16 +405,16 @@ fn robust_weight(z: f64, params: &RayNoiseParams) -> f64 {
 }
 
 /// Whether a signed normalised residual `z` (units of σ̂) lies within the rejection bounds.
-fn kept(z: f64, params: &RayNoiseParams) -> bool {
+pub(super) fn kept(z: f64, params: &RayNoiseParams) -> bool {
     z < params.reject && z > -params.reject_inside
 }
 
 /// A unit viewing direction and the range along it.
-type Ray = ([f64; 3], f64);
+pub(super) type Ray = ([f64; 3], f64);
 
 /// `points[idx]` relative to `viewpoint`, with each one's unit viewing ray and range: the frame
 /// both ray-weighted fits work in. `None` when a point sits at the viewpoint or is not finite.
-fn viewed_points(
+pub(super) fn viewed_points(
     points: &[[f64; 3]],
     idx: &[usize],
     viewpoint: [f64; 3],
@@ -444,11 +444,11 @@ fn viewed_points(
 /// Levenberg–Marquardt damping of both ray-weighted fits: the start, the factor it is divided
 /// by after an accepted step and multiplied by after a rejected one, and its bounds (a step
 /// still rejected at the upper bound means no descent is left: the fit has converged).
-const LAMBDA0: f64 = 1e-2;
-const LAMBDA_DOWN: f64 = 3.0;
-const LAMBDA_UP: f64 = 10.0;
-const LAMBDA_MIN: f64 = 1e-9;
-const LAMBDA_MAX: f64 = 1e8;
+pub(super) const LAMBDA0: f64 = 1e-2;
+pub(super) const LAMBDA_DOWN: f64 = 3.0;
+pub(super) const LAMBDA_UP: f64 = 10.0;
+pub(super) const LAMBDA_MIN: f64 = 1e-9;
+pub(super) const LAMBDA_MAX: f64 = 1e8;
 
 /// Both ray-weighted fits re-estimate the noise scale σ̂ (1.4826·MAD of the normalised
 /// residuals) after every accepted step, but adopt it (which changes the cost being minimised)
@@ -464,13 +464,13 @@ const SIGMA_TOL: f64 = 0.05;
 /// orchard fits spent most of their last evaluations on trial steps predicted to gain 0.001–0.04
 /// that the cost then rejected (the approximate spheroid distance and the rejection kink
 /// make the model inexact at that scale).
-const COST_TOL: f64 = 1e-2;
+pub(super) const COST_TOL: f64 = 1e-2;
 
 /// The robust loss ρ of a signed normalised residual `t` (units of σ̂): Huber (½t² within
 /// `huber`, linear beyond), constant beyond the rejection bounds (at its value there), so the
 /// cost is continuous and rejected points do not pull. Its IRLS weight ρ'(t)/t is
 /// [`robust_weight`].
-fn robust_rho(t: f64, params: &RayNoiseParams) -> f64 {
+pub(super) fn robust_rho(t: f64, params: &RayNoiseParams) -> f64 {
     let h = params.huber;
     let rho = |t: f64| {
         if t <= h {
@@ -491,7 +491,7 @@ fn robust_rho(t: f64, params: &RayNoiseParams) -> f64 {
 }
 
 /// `idx` thinned to at most `max` by a fixed stride (all of it without `max`).
-fn thinned(idx: &[usize], max: Option<usize>) -> std::borrow::Cow<'_, [usize]> {
+pub(super) fn thinned(idx: &[usize], max: Option<usize>) -> std::borrow::Cow<'_, [usize]> {
     match max {
         Some(n) if n > 0 && idx.len() > n => {
             let k = idx.len().div_ceil(n);
@@ -502,31 +502,35 @@ fn thinned(idx: &[usize], max: Option<usize>) -> std::borrow::Cow<'_, [usize]> {
 }
 
 /// 1.4826·median |z| of the residuals `z` (the MAD scale about zero), using `scratch`.
-fn mad_scale(z: impl Iterator<Item = f64>, scratch: &mut Vec<f64>) -> Option<f64> {
+pub(super) fn mad_scale(z: impl Iterator<Item = f64>, scratch: &mut Vec<f64>) -> Option<f64> {
     scratch.clear();
     scratch.extend(z.map(f64::abs));
     median(scratch).map(|m| 1.4826 * m)
 }
 
 /// The MAD scale of `z` ([`mad_scale`]) when it is a usable one (positive and finite).
-fn valid_scale(z: impl Iterator<Item = f64>, scratch: &mut Vec<f64>) -> Option<f64> {
+pub(super) fn valid_scale(z: impl Iterator<Item = f64>, scratch: &mut Vec<f64>) -> Option<f64> {
     mad_scale(z, scratch).filter(|v| *v > 0.0 && v.is_finite())
 }
 
 /// The new noise scale of both Levenberg–Marquardt loops after an accepted step: the MAD scale
 /// of the residuals `z` when it moved from `s` by more than [`SIGMA_TOL`], else `None` (the
 /// cost stays comparable between steps).
-fn rescaled(z: impl Iterator<Item = f64>, s: f64, scratch: &mut Vec<f64>) -> Option<f64> {
+pub(super) fn rescaled(
+    z: impl Iterator<Item = f64>,
+    s: f64,
+    scratch: &mut Vec<f64>,
+) -> Option<f64> {
     valid_scale(z, scratch).filter(|ns| (ns / s - 1.0).abs() > SIGMA_TOL)
 }
 
 /// Σ ρ(z/σ) over the normalised residuals `z` (ρ the robust loss [`robust_rho`]).
-fn robust_sum(z: impl Iterator<Item = f64>, sigma: f64, params: &RayNoiseParams) -> f64 {
+pub(super) fn robust_sum(z: impl Iterator<Item = f64>, sigma: f64, params: &RayNoiseParams) -> f64 {
     z.map(|z| robust_rho(z / sigma, params)).sum()
 }
 
 /// `jtj` with Levenberg–Marquardt damping λ on its diagonal (relative, with a floor).
-fn damped<const N: usize>(
+pub(super) fn damped<const N: usize>(
     jtj: &nalgebra::SMatrix<f64, N, N>,
     lambda: f64,
 ) -> nalgebra::SMatrix<f64, N, N> {
@@ -538,7 +542,7 @@ fn damped<const N: usize>(
 }
 
 /// The decrease of the quadratic model ½‖J δ + e‖² for the step `delta`.
-fn predicted_decrease<const N: usize>(
+pub(super) fn predicted_decrease<const N: usize>(
     jtj: &nalgebra::SMatrix<f64, N, N>,
     jte: &nalgebra::SVector<f64, N>,
     delta: &nalgebra::SVector<f64, N>,
@@ -815,12 +819,12 @@ impl Default for SpheroidParams {
     }
 }
 
-fn unit(v: [f64; 3]) -> Option<[f64; 3]> {
+pub(super) fn unit(v: [f64; 3]) -> Option<[f64; 3]> {
     let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
     (n > 1e-12 && n.is_finite()).then(|| [v[0] / n, v[1] / n, v[2] / n])
 }
 
-fn perp_basis(m: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+pub(super) fn perp_basis(m: [f64; 3]) -> ([f64; 3], [f64; 3]) {
     let h = if m[0].abs() < 0.9 {
         [1.0, 0.0, 0.0]
     } else {
