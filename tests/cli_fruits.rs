@@ -4,7 +4,9 @@
 //! pass (which adds found apples here, and may drop first-pass spheres its shape rules judge
 //! branch spheres), with and without those shape rules (fewer false positives), with and
 //! without its session-12 steps (chroma rules, dropped spheres' points offered again,
-//! fixed-radius proposals: more apples found), with and without the scan size prior; and the
+//! fixed-radius proposals: more apples found), with and without its session-13 rules
+//! (leaf-coloured first-pass spheres dropped: fewer false positives), with and without the
+//! scan size prior; and the
 //! model method on every real cloud of ../shared/data/real, where it must finish and report.
 
 mod common;
@@ -179,7 +181,9 @@ fn fruits_model_recall_pass_adds_found_apples() {
 /// positives (fitted spheres matched to no seen apple) and no fewer apples found than without
 /// them. The view must be one where the rules fire: since the hanging-apple generator and the
 /// model retrained on it, seed 3003 back-lit (this test's view before) drops nothing; front-lit
-/// it drops 2 spheres, 9 → 7 false positives, 50 of 51 apples found either way. Over seeds
+/// it drops 2 spheres, 9 → 7 false positives, 50 of 51 apples found either way (session 12;
+/// since session 13 the leaf-colour rule of both runs drops 2 more first-pass spheres, and the
+/// shape rules 1: 8 → 6 false positives, 50 → 51 apples found). Over seeds
 /// 3000–3008, both lightings (18 views), the rules were not a pure gain before 1370cbe's
 /// anisotropy test (not re-measured since): 1041 → 1031 apples found, 75 → 57 false positives.
 #[test]
@@ -202,24 +206,38 @@ fn fruits_model_shape_rules_drop_branch_spheres() {
     let without = run(None);
     let tally = |fs: &FruitScene| found_and_false(&scene, fs);
     let ((fw, pw), (fo, po)) = (tally(&with), tally(&without));
-    let dropped = with.recall.as_ref().unwrap().dropped_first.len();
-    eprintln!(
-        "of {} scored apples: without the shape rules {fo} found, {po} false positives; with them {fw} found, {pw} false positives ({dropped} first-pass spheres dropped)",
-        scored_truth(&scene).len()
-    );
-    assert!(dropped > 0, "no first-pass sphere dropped");
-    // The dropped fruits come with the evidence they were judged on: each meets the drop
-    // rule, is gone from the result, and is one of the fruits the run without the rules kept
-    // (the first pass is the same in both runs).
     let r = with.recall.as_ref().unwrap();
-    assert_eq!(r.dropped.len(), dropped);
+    // Since session 13 the recall pass also drops leaf-coloured first-pass fruits
+    // (`ChromaParams::first_split`), with and without the shape rules alike.
+    let by_shape = r.dropped.iter().filter(|d| d.colour_ok).count();
+    eprintln!(
+        "of {} scored apples: without the shape rules {fo} found, {po} false positives; with them {fw} found, {pw} false positives ({by_shape} first-pass spheres dropped by them, {} for their leaf colour)",
+        scored_truth(&scene).len(),
+        r.dropped.len() - by_shape
+    );
+    assert!(
+        by_shape > 0,
+        "no first-pass sphere dropped by the shape rules"
+    );
+    // The dropped fruits come with the evidence they were judged on: each meets its drop
+    // rule and is gone from the result; those the shape rules dropped are fruits the run
+    // without the rules kept (the first pass is the same in both runs), those dropped for
+    // their colour are gone from both.
+    assert_eq!(r.dropped.len(), r.dropped_first.len());
     let sh = ShapeParams::default();
     for d in &r.dropped {
         let e = &d.evidence;
-        assert!(sh.drops_first(&e.shape, e.inliers, e.shell_colour), "{e:?}");
-        assert!(!d.accepted && e.shape.curvature_se[0] >= 0.0, "{e:?}");
+        assert!(!d.accepted, "{e:?}");
         assert!(!with.located.iter().any(|f| f.sphere == d.fruit.sphere));
-        assert!(without.located.iter().any(|f| f.sphere == d.fruit.sphere));
+        let kept_without = without.located.iter().any(|f| f.sphere == d.fruit.sphere);
+        if d.colour_ok {
+            assert!(sh.drops_first(&e.shape, e.inliers, e.shell_colour), "{e:?}");
+            assert!(e.shape.curvature_se[0] >= 0.0, "{e:?}");
+            assert!(kept_without, "{e:?}");
+        } else {
+            assert!(r.first_chroma_min.is_some_and(|m| e.chroma < m), "{e:?}");
+            assert!(!kept_without, "{e:?}");
+        }
     }
     assert!(pw < po, "false positives {po} -> {pw}");
     assert!(fw >= fo, "apples found {fo} -> {fw}");
@@ -272,6 +290,69 @@ fn fruits_model_recall_steps_find_hidden_apples() {
     );
     assert!(fw > fo, "apples found {fo} -> {fw}");
     assert!(pw <= po, "false positives {po} -> {pw}");
+}
+
+/// The recall pass's session-13 rules (`pipeline::fruit_points`, step 8, on by default): a
+/// first-pass fruit whose inliers are leaf-coloured (chroma below 0.3 of the way from the
+/// classifier's leaf median to its apple median, `ChromaParams::first_split`) is dropped, and
+/// the apple-red minimum is not for a candidate whose surface is settled flat
+/// (`ChromaParams::flat_se`). On a back-lit view none of their settings was chosen on (seed
+/// 3003, scene 3 of seed 3000 of the fruits experiment) they leave fewer false positives and
+/// no fewer apples found; every fruit dropped for its colour is below the minimum and matches
+/// no seen apple.
+#[test]
+fn fruits_model_leaf_coloured_first_pass_spheres_are_dropped() {
+    let Some(model) = common::default_model() else {
+        return;
+    };
+    let model = pomona::pipeline::model::Model::load(&model).unwrap();
+    let mut p = OrchardParams::from_seed(3003);
+    p.view.lighting = Some(Lighting::BackLit);
+    let scene = generate(&p).unwrap();
+    let run = |on: bool| {
+        let mut opts = FruitOptions::default();
+        if !on && let Some(c) = opts.recall.as_mut().and_then(|r| r.chroma.as_mut()) {
+            c.first_split = None;
+            c.flat_se = None;
+        }
+        find_fruits(&scene.cloud, Some(&model), &opts).unwrap()
+    };
+    let (with, without) = (run(true), run(false));
+    let tally = |fs: &FruitScene| found_and_false(&scene, fs);
+    let ((fw, pw), (fo, po)) = (tally(&with), tally(&without));
+    let r = with.recall.as_ref().unwrap();
+    let by_colour: Vec<_> = r.dropped.iter().filter(|d| !d.colour_ok).collect();
+    eprintln!(
+        "of {} scored apples: without the rules {fo} found, {po} false positives; with them {fw} found, {pw} false positives ({} first-pass spheres dropped for their colour)",
+        scored_truth(&scene).len(),
+        by_colour.len()
+    );
+    assert!(
+        !by_colour.is_empty(),
+        "no first-pass sphere dropped for its colour"
+    );
+    let min = r.first_chroma_min.unwrap();
+    let seen: Vec<Sphere> = scene
+        .truth
+        .apples
+        .iter()
+        .filter(|t| t.points_kept > 0)
+        .map(|t| Sphere {
+            center: t.centre,
+            radius: t.radius,
+        })
+        .collect();
+    for d in &by_colour {
+        assert!(d.evidence.chroma < min, "{:?}", d.evidence);
+        assert_eq!(d.rejected_by(), Some("chroma"));
+        assert!(
+            match_spheres(&[d.fruit.sphere], &seen).1 == 1,
+            "a dropped sphere was on an apple: {:?}",
+            d.fruit.sphere
+        );
+    }
+    assert!(pw < po, "false positives {po} -> {pw}");
+    assert!(fw >= fo, "apples found {fo} -> {fw}");
 }
 
 /// The scan's own size prior (on by default) fits the apples of a tree closer to their true

@@ -219,6 +219,7 @@ fn parse_args() -> Result<Args> {
             "--diagnose" => a.diagnose = true,
             "--no-recall" => a.no_recall = true,
             "--no-shape" => {} // model_method: the recall pass without its shape rules
+            "--no-session13-recall" => {} // model_method: the recall pass of session 12
             "--no-size" => a.no_size = true,
             "--no-scan-prior" => a.no_scan_prior = true,
             "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
@@ -366,6 +367,18 @@ fn model_method(
     }
     if std::env::args().any(|a| a == "--no-shape") {
         opts.recall.iter_mut().for_each(|r| r.shape = None); // without the shape rules
+    }
+    if std::env::args().any(|a| a == "--no-session13-recall") {
+        // The recall pass as session 12 left it (fruit_points, step 8 off).
+        for r in opts.recall.iter_mut() {
+            if let Some(c) = r.chroma.as_mut() {
+                c.flat_se = None;
+                c.first_split = None;
+            }
+            if let Some(sp) = r.small.as_mut() {
+                sp.min_shell_colour = 0.8;
+            }
+        }
     }
     if !size {
         opts.size = None;
@@ -526,7 +539,7 @@ impl Diagnosis {
                 });
                 let e = &c.evidence;
                 eprintln!(
-                    "DROP tp={} z={:.2} inl={} shell={} shellcol={:.2} curv={:.2},{:.2} se={:.2},{:.2} by-instance [{}] truth-pts {}",
+                    "DROP tp={} z={:.2} inl={} shell={} shellcol={:.2} curv={:.2},{:.2} se={:.2},{:.2} by-instance [{}] truth-pts {} why={} chroma={:.3} cmed={:.3} clmed={:.3}",
                     u8::from(hit.is_some()),
                     s.center[2],
                     e.inliers,
@@ -537,7 +550,11 @@ impl Diagnosis {
                     e.shape.curvature_se[0],
                     e.shape.curvature_se[1],
                     instances_of(&c.fruit.inliers, inst, labels),
-                    hit.map_or(0, |a| a.points_kept)
+                    hit.map_or(0, |a| a.points_kept),
+                    if c.colour_ok { "shape" } else { "leaf-colour" },
+                    e.chroma,
+                    r.chroma_medians.0.unwrap_or(f64::NAN),
+                    r.chroma_medians.1.unwrap_or(f64::NAN)
                 );
             }
         }
@@ -784,8 +801,26 @@ fn fp_lines(
             &s,
             [0.0; 3],
         );
+        // Mean chromatic redness of the inliers over the classifier's apple median (the recall
+        // pass's chroma rules).
+        let chroma = f
+            .inliers
+            .iter()
+            .filter_map(|&i| colours.get(i))
+            .map(|c| {
+                let t = c[0] + c[1] + c[2];
+                if t > 0.0 { (c[0] - c[1]) / t } else { 0.0 }
+            })
+            .sum::<f64>()
+            / f.inliers.len().max(1) as f64;
+        let (cmed, lmed) = fs.recall.as_ref().map_or((f64::NAN, f64::NAN), |r| {
+            (
+                r.chroma_medians.0.unwrap_or(f64::NAN),
+                r.chroma_medians.1.unwrap_or(f64::NAN),
+            )
+        });
         eprintln!(
-            "FRUIT tp={} z={:.2} r={:.4} inl={} vis={:.2} rms={:.4} shell={} shellcol={:.2} gt={:?} curv={:.2},{:.2} se={:.2},{:.2} shl={:?}",
+            "FRUIT tp={} z={:.2} r={:.4} inl={} vis={:.2} rms={:.4} shell={} shellcol={:.2} gt={:?} curv={:.2},{:.2} se={:.2},{:.2} shl={:?} crel={:.2} chroma={:.3} camed={:.3} clmed={:.3}",
             u8::from(used[k].is_some()),
             s.center[2],
             s.radius,
@@ -799,7 +834,11 @@ fn fp_lines(
             shape.curvature[1],
             shape.curvature_se[0],
             shape.curvature_se[1],
-            shell_labels
+            shell_labels,
+            chroma / cmed,
+            chroma,
+            cmed,
+            lmed
         );
         if used[k].is_some() {
             continue;

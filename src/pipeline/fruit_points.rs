@@ -29,7 +29,8 @@
 //!    keeps fewer than the 20 inliers the spheres above need. The candidate points that no
 //!    sphere of step 3 explains are clustered again (down to 12 points) and fitted with a
 //!    lower inlier minimum (15), a wider shell (8 mm) and the radius held within ±15 % of r̃;
-//!    a sphere is kept under stricter evidence (shell colour ≥ 0.8, cluster share ≥ 0.6).
+//!    a sphere is kept under stricter evidence (shell colour ≥ 0.8, 0.7 since step 8,
+//!    cluster share ≥ 0.6).
 //!    These settings were chosen on the first 4 scenes of seeds 0 and 1000 of the fruits
 //!    experiment (inlier minimum 12 / 15, shell colour 0.6 / 0.7 / 0.8, τ 6 / 8 / 10 mm,
 //!    band 10 / 15 / 25 %).
@@ -100,6 +101,55 @@
 //!    seeds); lowering the shell-colour minimum by the inliers' R − G reaching the apple
 //!    median instead of the chroma (seeds 1000 / 2000: +2 / +2 apples, false positives equal;
 //!    the chroma rules with the other two steps: see above).
+//!
+//! 8. **False positives of the model path** (session 13; [`ChromaParams::first_split`],
+//!    [`ChromaParams::flat_se`], [`SmallParams::min_shell_colour`]). On seeds 1000 and 2000
+//!    (8 scenes each, the command above; the fruits example's `FRUIT` lines print each
+//!    fruit's chroma and the two medians) most false positives were first-pass spheres: 20–67
+//!    inliers on leaf points the classifier labelled apple, and 100–190 inliers on dull
+//!    branches, 1.1–1.4 r̃. A chroma minimum 0.3 of the way from the classifier's leaf median
+//!    to its apple median keeps every true first-pass apple (the lowest at 0.40, 0.39 and
+//!    0.36 of the way on seeds 1000, 2000 and 5000) and takes 11 of 28, 7 of 17 and 4 of 17
+//!    of their first-pass false positives at 0.8–2 m. On the fresh seed 5000 the session-12
+//!    chroma rules had added red-branch spheres: 40–280 inliers, not doubly curved with a
+//!    settled curvature (standard error of κ_min 0.07–0.25, against 0.32–0.46 on the true
+//!    apples among those candidates), kept because the apple-red minimum (0.45) overrode the
+//!    shape rules' 0.8. Three changes:
+//!    - **Leaf-coloured first-pass fruits** are dropped ([`ChromaParams::first_split`]: the
+//!      inliers' chroma below 0.3 of the way from the leaf median to the apple median, the
+//!      medians at least 0.05 apart), like the shape rules' branch spheres (their points are
+//!      offered again).
+//!    - **Settled flat candidates** keep the shape rules' minimum however red
+//!      ([`ChromaParams::flat_se`], [`ShapeParams::settled_flat`]).
+//!    - The small-apple step's **shell-colour minimum is 0.7** (was 0.8): with the chroma
+//!      minimum rejecting brown candidates, 0.7 found one apple more on seed 2000 and no
+//!      false positive more on seeds 1000, 2000 and 5000. It also keeps an apple whose
+//!      candidate moves from the main step to the small step when a dropped sphere's points
+//!      are offered again (below).
+//!
+//!    `fruits --scenes 8 --seed S --min-points 30 --breakdown-scenes 0 --model
+//!    models/default.json --diagnose`, with `--no-session13-recall` (the three off) and
+//!    without (the same binary), apples at 0.8–2 m found and false positives: tuning seed 1000
+//!    393 → 393 of 407, 31 → 19; seed 2000 374 → 375 of 395, 22 → 14; seed 5000 (looked at
+//!    for its false positives) 414 → 414 of 432, 31 → 22. Held out (seeds 6000 and 7000, run
+//!    once): 427 → 427 of 446, false positives 31 → 22, and 426 → 426 of 442, 27 → 20;
+//!    recognition per condition unchanged (6000: front-lit 96.7 %, back-lit 94.6 %, occluded
+//!    < 50 % 98.0 %, > 50 % 92.9 %; 7000: 96.2 / 96.6 / 98.9 / 92.4 %), mean position error
+//!    front-lit 3.33 → 3.30 mm and > 50 % occluded 4.56 → 4.53 mm on 6000, the rest and every
+//!    radius error unchanged to 0.01 mm. None of the 20 fruits dropped for their colour there
+//!    lay on an apple. A second look at the held-out seeds (not used to choose): without the
+//!    0.7 minimum, seed 6000 gives 426 of 446 apples and 20 false positives (7000 as above):
+//!    the 0.7 minimum kept 3 more candidates there, 2 on no apple and one on the apple whose
+//!    main-step candidate had moved to the small step.
+//!
+//!    **Measured and left out**, from the `FRUIT` and `CAND` lines of the tuning runs (not
+//!    run): dropping the dull large first-pass spheres (radius above 1.1 r̃ and chroma below
+//!    0.3 of the apple median: 9 false positives on seed 1000, but on seed 5000 a true apple of
+//!    105 inliers at 0.24 and 1.11 r̃, and on seed 2000 one at 0.32); an inlier RMS (or RMS /
+//!    z²) ceiling for spheres fitted over two apples or an apple and a leaf (the true apples
+//!    seen at 0.5–0.8 m have RMS / z² as high); the apple-red minimum at 0.7 of the apple
+//!    median instead of 0.8 (re-judged: +0 / +2 / +1 candidates on apples for +4 / +1 / +5 on
+//!    none).
 //!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
@@ -175,6 +225,25 @@ pub struct ChromaParams {
     /// A candidate whose chroma is below this share of the apple median is rejected. Default
     /// 0.6.
     pub min: f64,
+    /// The apple-red minimum is not for a candidate the shape rules judge flat with a settled
+    /// curvature (module docs, step 8): one of at least
+    /// [`ShapeParams::flat_min_inliers`] inliers, not doubly curved, whose smaller curvature
+    /// has a standard error below this ([`ShapeParams::settled_flat`]); a red branch is as red
+    /// as an apple, and its surface, unlike a sliver's, says it is no apple. `None`: the
+    /// apple-red minimum for every apple-red candidate (session 12). Default `Some(0.3)` (the
+    /// curvature threshold [`ShapeParams::curved`] itself: a smaller error settles the
+    /// question).
+    pub flat_se: Option<f64>,
+    /// **Leaf-coloured first-pass fruits** (module docs, step 8): a first-pass fruit whose
+    /// inliers' chroma lies below this share of the way from the median chroma of the
+    /// classifier's leaf points to that of its apple points is dropped (reported in
+    /// [`RecallResult::dropped`] with [`RecallCandidate::colour_ok`] false): a sphere on points
+    /// of a leaf the classifier labelled apple. `None` leaves the rule out. Default
+    /// `Some(0.3)`.
+    pub first_split: Option<f64>,
+    /// The rule above needs the two medians at least this far apart (chroma units), so that
+    /// it stays out on a scan whose apples are as green as its leaves. Default 0.05.
+    pub first_min_separation: f64,
 }
 
 impl Default for ChromaParams {
@@ -184,21 +253,36 @@ impl Default for ChromaParams {
             red_shell_colour: 0.45,
             red_small_shell_colour: 0.6,
             min: 0.6,
+            flat_se: Some(0.3),
+            first_split: Some(0.3),
+            first_min_separation: 0.05,
         }
     }
 }
 
 impl ChromaParams {
-    /// Checks the ranges: the shell colours in [0, 1], `red` and `min` finite and not
-    /// negative, `min` ≤ `red`.
+    /// Checks the ranges: the shell colours and `first_split` in [0, 1], `red` and `min`
+    /// finite and not negative, `min` ≤ `red`, `flat_se` and `first_min_separation` finite
+    /// and not negative.
     pub fn validate(&self) -> Result<()> {
         check_shares(
             "recall chroma",
             &[
                 ("red_shell_colour", self.red_shell_colour),
                 ("red_small_shell_colour", self.red_small_shell_colour),
+                ("first_split", self.first_split.unwrap_or(0.0)),
             ],
         )?;
+        for (name, v) in [
+            ("flat_se", self.flat_se.unwrap_or(0.0)),
+            ("first_min_separation", self.first_min_separation),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::InvalidParameter(format!(
+                    "recall chroma {name} must be finite and not negative, got {v}"
+                )));
+            }
+        }
         if !(self.red.is_finite()
             && self.min.is_finite()
             && 0.0 <= self.min
@@ -231,7 +315,8 @@ pub struct SmallParams {
     pub threshold: f64,
     /// Radius bounds: r̃·(1 − band) … r̃·(1 + band). Default 0.15.
     pub band: f64,
-    /// Shell-colour minimum (stricter than [`RecallParams::min_shell_colour`]). Default 0.8.
+    /// Shell-colour minimum (stricter than [`RecallParams::min_shell_colour`]). Default 0.7
+    /// (0.8 before session 13, module docs step 8).
     pub min_shell_colour: f64,
     /// Cluster-share minimum (stricter than [`RecallParams::min_cluster_share`]). Default 0.6.
     pub min_cluster_share: f64,
@@ -249,7 +334,7 @@ impl Default for SmallParams {
             min_inliers: 15,
             threshold: 0.008,
             band: 0.15,
-            min_shell_colour: 0.8,
+            min_shell_colour: 0.7,
             min_cluster_share: 0.6,
             fixed_radius: true,
         }
@@ -439,6 +524,9 @@ pub struct RecallResult {
     pub dropped_first: Vec<usize>,
     /// The dropped first-pass fruits with their evidence, in the order of `dropped_first`.
     pub dropped: Vec<RecallCandidate>,
+    /// The chroma below which a first-pass fruit is dropped as leaf-coloured
+    /// ([`ChromaParams::first_split`]), when the rule ran.
+    pub first_chroma_min: Option<f64>,
 }
 
 impl RecallResult {
@@ -519,12 +607,24 @@ pub fn recall_fruits(
         _ => (color_threshold(cloud, &params.fallback)?.threshold, false),
     };
     let fruit_colour: Vec<bool> = rg.iter().map(|&d| d > threshold).collect();
+    let first_chroma_min = params
+        .chroma
+        .and_then(|cp| match (cp.first_split, chroma_medians) {
+            (Some(split), (Some(a), Some(l))) if a - l >= cp.first_min_separation => {
+                Some(l + split * (a - l))
+            }
+            _ => None,
+        });
     let mut dropped_first = Vec::new();
     let mut dropped = Vec::new();
-    if let Some(sh) = &params.shape {
+    if params.shape.is_some() || first_chroma_min.is_some() {
         for (k, f) in first.iter().enumerate() {
             let e = evidence_of(cloud, index, f, viewpoint, pred, &rg, &fruit_colour, params);
-            if sh.drops_first(&e.shape, e.inliers, e.shell_colour) {
+            let leaf_coloured = first_chroma_min.is_some_and(|m| e.chroma < m);
+            let branch = params
+                .shape
+                .is_some_and(|sh| sh.drops_first(&e.shape, e.inliers, e.shell_colour));
+            if leaf_coloured || branch {
                 dropped_first.push(k);
                 dropped.push(RecallCandidate {
                     fruit: f.clone(),
@@ -533,7 +633,7 @@ pub fn recall_fruits(
                     small: false,
                     shell_needed: 0.0,
                     share_needed: 0.0,
-                    colour_ok: true,
+                    colour_ok: !leaf_coloured,
                 });
             }
         }
@@ -648,6 +748,7 @@ pub fn recall_fruits(
         chroma_medians,
         dropped_first,
         dropped,
+        first_chroma_min,
     })
 }
 
@@ -863,7 +964,11 @@ fn judged(
     let mut colour_ok = true;
     if let (Some(m), Some(cp)) = (judge.apple_chroma, &judge.chroma) {
         let rel = evidence.chroma / m;
-        if rel >= cp.red {
+        let settled_flat = match (&judge.shape, cp.flat_se) {
+            (Some(sh), Some(se)) => sh.settled_flat(&evidence, se),
+            _ => false,
+        };
+        if rel >= cp.red && !settled_flat {
             need = need.min(if small {
                 cp.red_small_shell_colour
             } else {
@@ -1315,6 +1420,127 @@ pub(super) mod tests {
         assert!(!k.accepted && k.rejected_by() == Some("chroma"), "{k:?}");
     }
 
+    /// A first-pass fruit on a leaf the classifier labelled apple (a round green cap, so the
+    /// shape rules keep it) is dropped by the leaf-coloured rule ([`ChromaParams::first_split`])
+    /// and kept without it; the true first-pass apple B is kept either way.
+    #[test]
+    fn a_leaf_coloured_first_pass_fruit_is_dropped() {
+        let (mut cloud, mut pred, mut first) = scene();
+        let c = [0.0, 0.3, 1.0];
+        let rows: Vec<usize> = (cloud.len()..cloud.len() + cap(c, 0.03).len()).collect();
+        for p in cap(c, 0.03) {
+            cloud.positions.push(p);
+            cloud.colors.as_mut().unwrap().push([0.12, 0.45, 0.10]);
+            pred.labels.push(Class::Apple.id());
+            pred.point_segments.push(-1);
+        }
+        first.push(LocatedFruit {
+            sphere: Sphere {
+                center: c,
+                radius: 0.03,
+            },
+            inliers: rows,
+            rms: 0.0,
+            visible_fraction: 0.5,
+            blocked: false,
+            clusters: vec![1],
+        });
+        let s = (cloud, pred, first);
+        let with = run_recall(&s, &RecallParams::default());
+        assert_eq!(with.dropped_first, vec![1], "{:?}", with.dropped);
+        let d = &with.dropped[0];
+        assert!(!d.colour_ok && d.rejected_by() == Some("chroma"), "{d:?}");
+        // Leaf median −0.49, apple median (B) 0.57: the minimum 0.3 of the way between.
+        let (a, l) = (
+            with.chroma_medians.0.unwrap(),
+            with.chroma_medians.1.unwrap(),
+        );
+        let m = with.first_chroma_min.unwrap();
+        assert!((m - (l + 0.3 * (a - l))).abs() < 1e-12 && d.evidence.chroma < m);
+        let off = |cp: ChromaParams| {
+            run_recall(
+                &s,
+                &RecallParams {
+                    chroma: Some(cp),
+                    ..RecallParams::default()
+                },
+            )
+        };
+        let without = off(ChromaParams {
+            first_split: None,
+            ..ChromaParams::default()
+        });
+        assert!(without.dropped_first.is_empty() && without.first_chroma_min.is_none());
+        // Medians closer than the separation minimum: the rule stays out.
+        let close = off(ChromaParams {
+            first_min_separation: 2.0,
+            ..ChromaParams::default()
+        });
+        assert!(close.dropped_first.is_empty() && close.first_chroma_min.is_none());
+    }
+
+    /// The apple-red minimum ([`ChromaParams::red_shell_colour`]) is not for a candidate whose
+    /// surface is settled flat ([`ChromaParams::flat_se`]): a 150-inlier red branch sphere
+    /// (curvatures 0.1 and 1.9 with standard errors 0.08 and 0.15) of shell colour 0.64 is kept
+    /// without the rule and rejected with it, while a sliver of the same evidence but an
+    /// unsettled curvature (standard error 0.5) is kept either way.
+    #[test]
+    fn a_settled_flat_candidate_needs_the_flat_shell_colour_however_red() {
+        let fruit = LocatedFruit {
+            sphere: Sphere {
+                center: [0.0, 0.0, 1.5],
+                radius: 0.05,
+            },
+            inliers: (0..150).collect(),
+            rms: 0.003,
+            visible_fraction: 0.6,
+            blocked: false,
+            clusters: vec![0],
+        };
+        let evidence = |se: f64| CandidateEvidence {
+            inliers: 150,
+            class_share: [0.0, 0.0, 1.0, 0.0],
+            shell_points: 160,
+            shell_colour: 0.64,
+            mean_rg: 40.0,
+            chroma: 0.36,
+            roundness: 0.6,
+            cluster_share: 0.0,
+            shape: ShapeEvidence {
+                points: 150,
+                curvature: [0.1, 1.9],
+                curvature_se: [se, 0.15],
+            },
+        };
+        let judge = |flat_se: Option<f64>| Judge {
+            shape: Some(ShapeParams::default()),
+            apple_chroma: Some(0.3),
+            chroma: Some(ChromaParams {
+                flat_se,
+                ..ChromaParams::default()
+            }),
+        };
+        let run = |se: f64, flat_se: Option<f64>| {
+            judged(
+                fruit.clone(),
+                evidence(se),
+                160,
+                &judge(flat_se),
+                (0.6, 0.3),
+                false,
+            )
+        };
+        let branch = run(0.08, Some(0.3));
+        assert!(!branch.accepted && branch.shell_needed == 0.8, "{branch:?}");
+        assert_eq!(branch.rejected_by(), Some("shell-colour"));
+        let session12 = run(0.08, None);
+        assert!(
+            session12.accepted && session12.shell_needed == 0.45,
+            "{session12:?}"
+        );
+        assert!(run(0.5, Some(0.3)).accepted);
+    }
+
     /// A first-pass fruit laid against a branch (a grey-green cylinder of the apple's radius,
     /// its band within 5 mm of the sphere labelled apple) is dropped by the shape rules; the true first-pass apple B is not.
     #[test]
@@ -1447,6 +1673,27 @@ pub(super) mod tests {
                 chroma: Some(ChromaParams {
                     min: 0.9,
                     red: 0.8,
+                    ..ChromaParams::default()
+                }),
+                ..RecallParams::default()
+            },
+            RecallParams {
+                chroma: Some(ChromaParams {
+                    first_split: Some(1.5),
+                    ..ChromaParams::default()
+                }),
+                ..RecallParams::default()
+            },
+            RecallParams {
+                chroma: Some(ChromaParams {
+                    flat_se: Some(f64::NAN),
+                    ..ChromaParams::default()
+                }),
+                ..RecallParams::default()
+            },
+            RecallParams {
+                chroma: Some(ChromaParams {
+                    first_min_separation: -0.1,
                     ..ChromaParams::default()
                 }),
                 ..RecallParams::default()

@@ -198,6 +198,17 @@ impl ShapeParams {
         lo >= self.curved && hi <= self.max_curvature && !anisotropic
     }
 
+    /// Whether the recall candidate `c` is flat by these rules with a settled curvature: at
+    /// least [`Self::flat_min_inliers`] inliers, not doubly curved ([`Self::is_curved`]), and
+    /// the standard error of its smaller curvature below `max_se` (an undefined one is not).
+    /// Such a candidate's shape is evidence against an apple whatever its colour
+    /// ([`super::fruit_points::ChromaParams::flat_se`]).
+    pub fn settled_flat(&self, c: &super::fruit_points::CandidateEvidence, max_se: f64) -> bool {
+        c.inliers >= self.flat_min_inliers
+            && !self.is_curved(&c.shape)
+            && c.shape.curvature_se[0] < max_se
+    }
+
     /// Whether a first-pass fruit of `inliers` inliers, shape `e` and shell colour
     /// `shell_colour` is dropped as a branch sphere.
     pub fn drops_first(&self, e: &ShapeEvidence, inliers: usize, shell_colour: f64) -> bool {
