@@ -7,7 +7,8 @@ mod common;
 
 use pomona::Class;
 use pomona::fruit::{
-    LocateParams, Sphere, cluster_points, color_fruit_points, locate_fruits, match_spheres,
+    FruitShape, LocateParams, Sphere, TemplateParams, cluster_points, color_fruit_points,
+    locate_fruits, match_spheres,
 };
 use pomona::segment::ColorThresholdParams;
 use pomona::synth::kinect::Lighting;
@@ -87,6 +88,80 @@ fn truth_segments_give_located_apples() {
     assert!(rad[rad.len() / 2] < 4.0);
     assert!(vis_err < 0.2, "visible fraction error {vis_err}");
 }
+
+/// The template path (`LocateParams::template`, the Fuji shape) told each apple's true axis
+/// (a tight prior about it) beats the default spheroid on the ground-truth apple points of a
+/// 1.6 m view, on the mean position error of the apples both find: the template's shape and
+/// axis handling work inside `locate_fruits`. This is a check of the fit, not an estimator
+/// (the axis is the truth's; no cue gives it that well, see `experiments/fruits`' breakdown).
+/// Measured when written (seed 21, 93 apples): spheroid 3.16 mm, template 1.96 mm.
+#[test]
+fn template_on_the_true_axis_beats_the_spheroid() {
+    let s = scene(21, 1.6, Lighting::FrontLit);
+    let cloud = &s.cloud;
+    let labels = cloud.labels.as_ref().unwrap();
+    let inst = cloud.instances.as_ref().unwrap();
+    let mut by: BTreeMap<i32, Vec<usize>> = BTreeMap::new();
+    for i in 0..cloud.len() {
+        if labels[i] == Class::Apple.id() && inst[i] >= 0 {
+            by.entry(inst[i]).or_default().push(i);
+        }
+    }
+    let rot = &s.truth.sensor.pose.rotation;
+    let (mut sum_default, mut sum_template, mut n) = (0.0, 0.0, 0usize);
+    for a in &s.truth.apples {
+        let Some(idx) = by.get(&a.instance) else {
+            continue;
+        };
+        if a.points_kept < 30 || a.visible_fraction < 0.1 || idx.len() < 30 {
+            continue;
+        }
+        let wa = s.apples[a.instance as usize].axis;
+        let axis = [0, 1, 2].map(|k| rot[k][0] * wa[0] + rot[k][1] * wa[1] + rot[k][2] * wa[2]);
+        let spheroid = LocateParams::default();
+        let template = LocateParams {
+            template: Some(TemplateParams {
+                shape: FruitShape::fuji(),
+                up: axis,
+                axis_prior: Some(0.02),
+                ..TemplateParams::default()
+            }),
+            ..spheroid
+        };
+        let truth = Sphere {
+            center: a.centre,
+            radius: a.radius,
+        };
+        let err = |p: &LocateParams| {
+            let f =
+                locate_fruits(&cloud.positions, std::slice::from_ref(idx), [0.0; 3], p).unwrap();
+            f.iter()
+                .max_by_key(|f| f.inliers.len())
+                .map(|f| f.sphere.center_distance(&truth))
+                .filter(|&d| d < 0.5 * truth.radius)
+        };
+        if let (Some(d), Some(t)) = (err(&spheroid), err(&template)) {
+            sum_default += d * 1e3;
+            sum_template += t * 1e3;
+            n += 1;
+        }
+    }
+    let (d, t) = (
+        sum_default / n.max(1) as f64,
+        sum_template / n.max(1) as f64,
+    );
+    eprintln!("{n} apples: mean position spheroid {d:.2} mm, template on the true axis {t:.2} mm");
+    assert!(n >= 15, "only {n} apples");
+    assert!(
+        t < d - MARGIN_MM,
+        "template {t:.2} mm vs spheroid {d:.2} mm"
+    );
+}
+
+/// How much lower the template's mean position error must be than the spheroid's in
+/// [`template_on_the_true_axis_beats_the_spheroid`] (mm): half the gap measured when the test
+/// was written.
+const MARGIN_MM: f64 = 0.6;
 
 /// The colour-threshold path runs on a whole scan and finds most apples of a front-lit view.
 #[test]

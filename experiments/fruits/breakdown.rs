@@ -52,7 +52,7 @@ pub const VARIANTS: [&str; 4] = [
 pub const SENS_TILTS: [f64; 4] = [5.0, 10.0, 20.0, 30.0];
 /// The library template rows (`fruit::template::fit_template_ray_weighted` with
 /// `FruitShape::fuji()`, started from the default estimator's fit): their names.
-pub const TEMPLATE_ROWS: [&str; 8] = [
+pub const TEMPLATE_ROWS: [&str; 10] = [
     "diagnostic: template on the true axis (prior 0.02 rad; reads the truth)",
     "diagnostic: template, true axis tilted 10° (seeded azimuth), prior 10° about it (reads the truth)",
     "diagnostic: template, true axis tilted 20° (seeded azimuth), prior 20° about it (reads the truth)",
@@ -61,13 +61,18 @@ pub const TEMPLATE_ROWS: [&str; 8] = [
     "template, wood cue (true branch points, at the default's sphere) prior 0.2 rad where found, else gravity 0.35 rad",
     "template where the wood cue is found (prior 0.2 rad), else the default's fit",
     "template where the wood cue is found (axis held there), else the default's fit",
+    "template (gravity, prior 0.35 rad) where its axis ends within 25° of gravity, else the default's fit",
+    "template (gravity, prior 0.35 rad) where its robust cost is below the default spheroid's (same points and σ̂), else the default's fit",
 ];
 
 /// The library template fits of [`TEMPLATE_ROWS`] on one apple's points (sensor frame) from
 /// the default estimator's fit `start`: gravity `up`, the true `axis` (diagnostic rows; `phi`
 /// the seeded azimuth of their tilt) and the wood cue `wood` (when given).
+#[allow(clippy::too_many_arguments)]
 fn template_fits(
     pts: &[[f64; 3]],
+    truth: &Sphere,
+    params: &LocateParams,
     start: &Sphere,
     up: [f64; 3],
     axis: [f64; 3],
@@ -77,7 +82,7 @@ fn template_fits(
     use pomona::fruit::{RayNoiseParams, TemplateParams, fit_template_ray_weighted};
     let all: Vec<usize> = (0..pts.len()).collect();
     let rp = RayNoiseParams::default();
-    let fit = |up: [f64; 3], sd: f64, search: bool, held: bool| {
+    let fit_full = |up: [f64; 3], sd: f64, search: bool, held: bool| {
         let tp = TemplateParams {
             up,
             axis_prior: Some(sd),
@@ -85,8 +90,24 @@ fn template_fits(
             fixed_axis: held,
             ..TemplateParams::default()
         };
-        fit_template_ray_weighted(pts, &all, [0.0; 3], start, &rp, &tp).map(|f| f.sphere())
+        fit_template_ray_weighted(pts, &all, [0.0; 3], start, &rp, &tp)
     };
+    let fit = |up: [f64; 3], sd: f64, search: bool, held: bool| {
+        fit_full(up, sd, search, held).map(|f| f.sphere())
+    };
+    let gravity = fit_full(up, 0.35, false, false);
+    let near_up = gravity.as_ref().map(|f| {
+        (
+            f.sphere(),
+            dot(f.axis, up).clamp(-1.0, 1.0).acos() < 25f64.to_radians(),
+        )
+    });
+    let cheaper = gravity.as_ref().and_then(|f| {
+        let sh = spheroid_of(pts, truth, params)?;
+        let sp = params.spheroid?;
+        let c = pomona::fruit::spheroid_cost(pts, &all, [0.0; 3], &sh, f.sigma_at_1m, &rp, &sp)?;
+        Some((f.sphere(), f.cost < c))
+    });
     let tilted = |deg: f64| {
         let (e1, e2) = pomona::synth::vecmath::basis(axis);
         let t = deg.to_radians();
@@ -107,6 +128,8 @@ fn template_fits(
         ),
         cue.map_or(Some(*start), |d| fit(d, 0.2, false, false)),
         cue.map_or(Some(*start), |d| fit(d, 0.2, false, true)),
+        near_up.map(|(f, ok)| if ok { f } else { *start }),
+        cheaper.map_or(Some(*start), |(f, ok)| Some(if ok { f } else { *start })),
     ]
 }
 
@@ -469,6 +492,11 @@ impl Breakdown {
                 {
                     sp.up = up;
                 }
+                if *how != Up::Own
+                    && let Some(t) = p.template.as_mut()
+                {
+                    t.up = up;
+                }
                 (n.clone(), p)
             })
             .collect();
@@ -554,7 +582,16 @@ impl Breakdown {
                             |s| {
                                 let phi = std::f64::consts::TAU
                                     * ((a.instance as f64 * 0.618_033_988_75).fract());
-                                template_fits(pts, &s, up, axis, phi, woods[0].as_ref())
+                                template_fits(
+                                    pts,
+                                    &truth,
+                                    params,
+                                    &s,
+                                    up,
+                                    axis,
+                                    phi,
+                                    woods[0].as_ref(),
+                                )
                             },
                         );
                         self.template_vis

@@ -185,6 +185,9 @@ struct Args {
     /// Leave the breakdown's shape fits (`shape_oracle`) out (`--no-shape-fits`; about a
     /// minute less on 4 scenes).
     no_shape_fits: bool,
+    /// `--shape spheroid|fuji`: every path's final fit, the spheroid (default) or the Fuji
+    /// template (`LocateParams::template`, axis prior 0.35 rad about the same "up").
+    shape: Option<pomona::fruit::FruitShape>,
 }
 
 fn parse_args() -> Result<Args> {
@@ -204,6 +207,7 @@ fn parse_args() -> Result<Args> {
         up_from_pose: true,
         axis_prior: None,
         no_shape_fits: false,
+        shape: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -225,6 +229,13 @@ fn parse_args() -> Result<Args> {
             "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
             "--bound" => a.bound = true,
             "--no-shape-fits" => a.no_shape_fits = true,
+            "--shape" => {
+                a.shape = match val()?.as_str() {
+                    "spheroid" => None,
+                    "fuji" => Some(pomona::fruit::FruitShape::fuji()),
+                    v => bail!("--shape {v}: expected spheroid or fuji"),
+                }
+            }
             "--up" => {
                 a.up_from_pose = match val()?.as_str() {
                     "pose" => true,
@@ -239,7 +250,7 @@ fn parse_args() -> Result<Args> {
                 })
             }
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji)"
             ),
         }
     }
@@ -309,6 +320,10 @@ fn scene_params(
         spheroid: params.spheroid.map(|sp| pomona::fruit::SpheroidParams {
             up: breakdown::sensor_up(scene),
             ..sp
+        }),
+        template: params.template.map(|t| pomona::fruit::TemplateParams {
+            up: breakdown::sensor_up(scene),
+            ..t
         }),
         ..*params
     }
@@ -1094,6 +1109,11 @@ fn main() -> Result<()> {
     if let (Some(prior), Some(sp)) = (args.axis_prior, params.spheroid.as_mut()) {
         sp.axis_prior = prior;
     }
+    params.template = args.shape.map(|shape| pomona::fruit::TemplateParams {
+        shape,
+        axis_prior: Some(0.35),
+        ..Default::default()
+    });
     let cue = pomona::fruit::WoodCueParams::default();
     let model = match &args.model {
         Some(p) => {
@@ -1335,7 +1355,8 @@ fn main() -> Result<()> {
         "# Fruit location: Mai et al. 2015 Table 1 on the synthetic orchard\n"
     );
     let axis_flag = format!(
-        "{}{}",
+        "{}{}{}",
+        if args.shape.is_some() { " --shape fuji" } else { "" },
         if args.up_from_pose { "" } else { " --up level" },
         match args.axis_prior {
             None => String::new(),
