@@ -20,8 +20,14 @@
 //! surface (area-weighted samples) against the nominal (equatorial caliper) radius, and the
 //! axis cues' angles to each apple's true axis: the level camera's −y, gravity from the camera
 //! pose ([`sensor_up`]), and the wood cue (`fruit::axis_cue`) on the true branch points and
-//! on every non-apple point. Each estimator takes its spheroid's "up" from its own settings,
-//! from the pose, or from the wood cue ([`Up`]).
+//! on every non-apple point, and the streak cue (`fruit::streak_axis`, on the scan's colours;
+//! alone and combined with gravity). Each estimator takes its spheroid's "up" from its own
+//! settings, from the pose, or from the wood cue ([`Up`]).
+//!
+//! With `POMONA_STREAK_SWEEP=1`, one `STREAK` line per streak-cue setting and condition on
+//! stderr (the knobs of [`streak_variants`]); with `POMONA_STREAK_ONLY=1` the breakdown
+//! computes the axis cues only and skips every fit (a quick cue measurement; its fit tables
+//! are then empty).
 //!
 //! With `POMONA_FRUIT_TAILS=1`, one `TAIL<k>` line per apple on stderr for estimator k (the
 //! default and those named "default + …", on the scan's own points): point count, visible
@@ -30,12 +36,13 @@
 //! spheroid was rejected and the ray-weighted sphere kept).
 
 use pomona::fruit::bound::front_intersection;
+use pomona::fruit::streak_axis::{AxisPrior, ColourMeasure, StreakParams, streak_axis};
 use pomona::fruit::{
     LmParams, LocateParams, Sphere, SpheroidParams, WoodCueParams, WoodIndex, fit_geometric,
     fit_ray_weighted, fit_spheroid_ray_weighted, inliers_of, locate_fruits,
 };
 use pomona::synth::OrchardScene;
-use pomona::synth::kinect::pixel_dir;
+use pomona::synth::kinect::{Lighting, pixel_dir};
 use pomona::synth::vecmath::{add, dot, gauss, norm, scale, sub};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -230,6 +237,76 @@ pub struct Breakdown {
     pub(crate) cue_angles: [Vec<f64>; 4],
     pub(crate) cue_gravity: [Vec<f64>; 4],
     pub(crate) cue_apples: usize,
+    /// The streak cue (`fruit::streak_axis`) on every scored apple, for each of
+    /// [`streak_variants`] (only the default unless `POMONA_STREAK_SWEEP` is set).
+    pub(crate) streak: Vec<StreakRec>,
+}
+
+/// One scored apple's streak cue, taken at the true centre and radius on the scan's points
+/// and colours (the cue's own error, apart from the fit's).
+#[derive(Clone)]
+pub(crate) struct StreakRec {
+    /// Index into [`streak_variants`].
+    variant: usize,
+    /// Unsigned angle to the true axis (degrees), when the cue was found.
+    angle: Option<f64>,
+    /// Gravity's angle to the true axis on the same apple (degrees).
+    gravity: f64,
+    back_lit: bool,
+    visible: f64,
+    /// The cue's spread (its confidence, degrees; 90 when not found).
+    spread: f64,
+}
+
+/// A streak-cue setting of [`streak_variants`]: name, settings, and the gravity prior (sd in
+/// rad, pair dependence) it is combined with, if any.
+pub(crate) type StreakVariant = (String, StreakParams, Option<(f64, f64)>);
+
+/// A row of the streak cue's table: its name and which apples it keeps.
+type StreakRow<'a> = (&'a str, &'a dyn Fn(&StreakRec) -> bool);
+
+/// The streak cue's settings compared, with the gravity prior it is combined with (sd in
+/// rad, pair dependence) if any: the streaks alone, combined with gravity, then (with
+/// `POMONA_STREAK_SWEEP` set) the knobs one at a time.
+pub(crate) fn streak_variants() -> Vec<StreakVariant> {
+    let d = StreakParams::default();
+    let mut v = vec![
+        ("streaks alone".to_string(), d, None),
+        (
+            "streaks + gravity prior 0.45 rad, pair dependence 10".to_string(),
+            d,
+            Some((0.45, 10.0)),
+        ),
+    ];
+    if std::env::var_os("POMONA_STREAK_SWEEP").is_some() {
+        for reach in [1.6, 2.4, 4.5] {
+            v.push((format!("reach {reach}"), StreakParams { reach, ..d }, None));
+        }
+        for width in [0.0007, 0.0015] {
+            v.push((format!("width {width}"), StreakParams { width, ..d }, None));
+        }
+        v.push((
+            "no outlier rule".to_string(),
+            StreakParams { outlier: 10.0, ..d },
+            None,
+        ));
+        for (n, m) in [
+            ("chromaticity", ColourMeasure::Chromaticity),
+            ("log R/G", ColourMeasure::LogRedGreen),
+        ] {
+            v.push((n.to_string(), StreakParams { measure: m, ..d }, None));
+        }
+        for (sd, k) in [
+            (0.45, 3.0),
+            (0.45, 30.0),
+            (0.3, 10.0),
+            (0.6, 10.0),
+            (0.6, 3.0),
+        ] {
+            v.push((format!("prior {sd} dep {k}"), d, Some((sd, k))));
+        }
+    }
+    v
 }
 
 /// Signed errors of `fit` against `truth` (mm): position, along the sensor→centre ray
@@ -533,6 +610,37 @@ impl Breakdown {
                         self.cue_gravity[2 + k].push(ang(up));
                     }
                 }
+                if let Some(colors) = &cloud.colors {
+                    let back_lit = scene.truth.sensor.light.lighting == Lighting::BackLit;
+                    for (variant, (_, sp, pr)) in streak_variants().iter().enumerate() {
+                        let prior = pr.map(|(sd, k)| AxisPrior {
+                            up,
+                            sd,
+                            pair_dependence: k,
+                        });
+                        let s = streak_axis(
+                            &cloud.positions,
+                            colors,
+                            idx,
+                            a.centre,
+                            a.radius,
+                            Some([0.0; 3]),
+                            prior.as_ref(),
+                            sp,
+                        );
+                        self.streak.push(StreakRec {
+                            variant,
+                            angle: s.map(|s| dot(s.axis, axis).abs().min(1.0).acos().to_degrees()),
+                            gravity: ang(up),
+                            back_lit,
+                            visible: a.visible_fraction,
+                            spread: s.map_or(90.0, |s| s.spread.to_degrees()),
+                        });
+                    }
+                }
+            }
+            if std::env::var_os("POMONA_STREAK_ONLY").is_some() {
+                continue;
             }
             let bin = BINS.iter().position(|b| z >= b.0 && z < b.1).unwrap_or(3);
             let dirs = ap.rays(idx);
@@ -797,6 +905,92 @@ impl Breakdown {
         }
     }
 
+    /// The streak cue's row of the axis-cue table, then its split by lighting, visibility
+    /// and confidence (unsigned angles: the cue has no sign; gravity's are signed, as above),
+    /// and with `POMONA_STREAK_SWEEP` one line per knob setting on stderr.
+    fn streak_rows(&self, o: &mut String, med: impl Fn(&[f64]) -> f64, m: impl Fn(&[f64]) -> f64) {
+        let stats = |recs: &[&StreakRec]| {
+            let a: Vec<f64> = recs.iter().filter_map(|r| r.angle).collect();
+            let g: Vec<f64> = recs
+                .iter()
+                .filter(|r| r.angle.is_some())
+                .map(|r| r.gravity)
+                .collect();
+            let within = a.iter().filter(|x| **x <= 15.0).count();
+            (recs.len(), a, g, within)
+        };
+        let variants = streak_variants();
+        let of = |v: usize, keep: &dyn Fn(&StreakRec) -> bool| {
+            stats(
+                &self
+                    .streak
+                    .iter()
+                    .filter(|r| r.variant == v && keep(r))
+                    .collect::<Vec<_>>(),
+            )
+        };
+        for (v, (name, _, _)) in variants.iter().enumerate().take(2) {
+            let (n, a, g, _) = of(v, &|_| true);
+            if n == 0 {
+                return;
+            }
+            let _ = writeln!(
+                o,
+                "| streak cue (`fruit::streak_axis`, defaults, unsigned): {name} | {:.1} % | {:.1} / {:.1} | {:.1} / {:.1} |",
+                100.0 * a.len() as f64 / n as f64,
+                m(&a),
+                med(&a),
+                m(&g),
+                med(&g)
+            );
+        }
+        let _ = writeln!(
+            o,
+            "\nThe streak cue by condition (at the true centre and radius, on the scan's points and colours; unsigned angle in degrees; \"≤ 15°\": share of all the row's apples with the cue found within 15° of the true axis; spread: the cue's confidence, `StreakAxis::spread`):\n\n| cue | apples | n | found | angle mean / median | ≤ 15° | gravity on the same apples, mean / median |\n|---|---|---|---|---|---|---|"
+        );
+        let rows: [StreakRow; 8] = [
+            ("all", &|_| true),
+            ("front-lit", &|r| !r.back_lit),
+            ("back-lit", &|r| r.back_lit),
+            ("visible ≥ 0.5", &|r| r.visible >= 0.5),
+            ("visible < 0.5", &|r| r.visible < 0.5),
+            ("spread ≤ 10°", &|r| r.spread <= 10.0),
+            ("front-lit, spread ≤ 10°", &|r| {
+                !r.back_lit && r.spread <= 10.0
+            }),
+            ("spread ≤ 15°", &|r| r.spread <= 15.0),
+        ];
+        for (v, (vname, _, _)) in variants.iter().enumerate().take(2) {
+            for (name, keep) in rows {
+                let (n, a, g, w) = of(v, keep);
+                let _ = writeln!(
+                    o,
+                    "| {vname} | {name} | {n} | {:.1} % | {:.1} / {:.1} | {:.1} % | {:.1} / {:.1} |",
+                    100.0 * a.len() as f64 / n.max(1) as f64,
+                    m(&a),
+                    med(&a),
+                    100.0 * w as f64 / n.max(1) as f64,
+                    m(&g),
+                    med(&g)
+                );
+            }
+        }
+        if variants.len() > 1 {
+            for (v, (name, _, _)) in variants.iter().enumerate() {
+                for (cond, keep) in rows.iter().take(5) {
+                    let (n, a, _, w) = of(v, keep);
+                    eprintln!(
+                        "STREAK {name:>16} | {cond:>14} | n {n:3} found {:5.1} % | mean {:5.1} median {:5.1} | <=15 {:5.1} %",
+                        100.0 * a.len() as f64 / n.max(1) as f64,
+                        m(&a),
+                        med(&a),
+                        100.0 * w as f64 / n.max(1) as f64
+                    );
+                }
+            }
+        }
+    }
+
     /// The breakdown as Markdown.
     pub fn markdown(&self) -> String {
         let mut o = String::new();
@@ -957,6 +1151,7 @@ impl Breakdown {
                     med(a)
                 );
             }
+            self.streak_rows(&mut o, med, m);
         }
         let _ = writeln!(
             o,

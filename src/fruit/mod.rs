@@ -24,6 +24,7 @@ pub mod multi;
 pub mod ransac;
 pub mod ray_fit;
 pub mod sphere;
+pub mod streak_axis;
 pub mod template;
 pub mod visibility;
 
