@@ -1356,7 +1356,11 @@ fn main() -> Result<()> {
     );
     let axis_flag = format!(
         "{}{}{}",
-        if args.shape.is_some() { " --shape fuji" } else { "" },
+        if args.shape.is_some() {
+            " --shape fuji"
+        } else {
+            ""
+        },
         if args.up_from_pose { "" } else { " --up level" },
         match args.axis_prior {
             None => String::new(),

@@ -305,7 +305,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     if let Some(r) = &scene.recall {
         println!(
-            "  recall pass: R − G > {:.1} ({}), {} candidate points, {} candidate spheres, {} kept; {} first-pass spheres dropped as branch-shaped",
+            "  recall pass: R − G > {:.1} ({}), {} candidate points, {} candidate spheres, {} kept; {} first-pass spheres dropped ({} branch-shaped, {} leaf-coloured)",
             r.threshold,
             if r.learned {
                 "from the classifier's apple and leaf points"
@@ -315,7 +315,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             r.candidate_points.len(),
             r.candidates.len(),
             r.accepted().count(),
-            r.dropped_first.len()
+            r.dropped_first.len(),
+            r.dropped.iter().filter(|d| d.colour_ok).count(),
+            r.dropped.iter().filter(|d| !d.colour_ok).count()
         );
     }
     for f in scene.fruits.iter().take(20) {

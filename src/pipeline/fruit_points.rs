@@ -520,7 +520,8 @@ pub struct RecallResult {
     /// The same for the chromatic redness ([`CandidateEvidence::chroma`]).
     pub chroma_medians: (Option<f64>, Option<f64>),
     /// The first-pass fruits (indices into the `first` given to [`recall_fruits`]) the shape
-    /// rules ([`RecallParams::shape`]) judge branch spheres, ascending; the caller drops them.
+    /// rules ([`RecallParams::shape`]) judge branch spheres or the chroma rule
+    /// ([`ChromaParams::first_split`]) judges leaf-coloured, ascending; the caller drops them.
     pub dropped_first: Vec<usize>,
     /// The dropped first-pass fruits with their evidence, in the order of `dropped_first`.
     pub dropped: Vec<RecallCandidate>,
