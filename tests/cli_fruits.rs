@@ -125,6 +125,13 @@ fn found_and_false(scene: &pomona::synth::OrchardScene, fs: &FruitScene) -> (usi
     (found, match_spheres(&s, &seen).1)
 }
 
+/// The orchard view of `seed` under `lighting` (the generator's own view otherwise).
+fn orchard_view(seed: u64, lighting: Lighting) -> pomona::synth::OrchardScene {
+    let mut p = OrchardParams::from_seed(seed);
+    p.view.lighting = Some(lighting);
+    generate(&p).unwrap()
+}
+
 /// The recall pass keeps every first-pass fruit as it was, appends its own, and on a back-lit
 /// view (where the classifier misses most) finds more of the true apples.
 #[test]
@@ -132,9 +139,7 @@ fn fruits_model_recall_pass_adds_found_apples() {
     let Some(model) = common::default_model() else {
         return;
     };
-    let mut p = OrchardParams::from_seed(2);
-    p.view.lighting = Some(Lighting::BackLit);
-    let scene = generate(&p).unwrap();
+    let scene = orchard_view(2, Lighting::BackLit);
     let (w, wo) = with_and_without(&scene, &model, "--no-recall");
     assert!(wo["recall"].is_null());
     let r = &w["recall"];
@@ -192,9 +197,7 @@ fn fruits_model_shape_rules_drop_branch_spheres() {
         return;
     };
     let model = pomona::pipeline::model::Model::load(&model).unwrap();
-    let mut p = OrchardParams::from_seed(3003);
-    p.view.lighting = Some(Lighting::FrontLit);
-    let scene = generate(&p).unwrap();
+    let scene = orchard_view(3003, Lighting::FrontLit);
     let run = |shape: Option<ShapeParams>| {
         let mut opts = FruitOptions::default();
         if let Some(r) = opts.recall.as_mut() {
@@ -256,9 +259,7 @@ fn fruits_model_recall_steps_find_hidden_apples() {
         return;
     };
     let model = pomona::pipeline::model::Model::load(&model).unwrap();
-    let mut p = OrchardParams::from_seed(3001);
-    p.view.lighting = Some(Lighting::BackLit);
-    let scene = generate(&p).unwrap();
+    let scene = orchard_view(3001, Lighting::BackLit);
     let run = |on: bool| {
         let mut opts = FruitOptions::default();
         if !on && let Some(r) = opts.recall.as_mut() {
@@ -306,9 +307,7 @@ fn fruits_model_leaf_coloured_first_pass_spheres_are_dropped() {
         return;
     };
     let model = pomona::pipeline::model::Model::load(&model).unwrap();
-    let mut p = OrchardParams::from_seed(3003);
-    p.view.lighting = Some(Lighting::BackLit);
-    let scene = generate(&p).unwrap();
+    let scene = orchard_view(3003, Lighting::BackLit);
     let run = |on: bool| {
         let mut opts = FruitOptions::default();
         if !on && let Some(c) = opts.recall.as_mut().and_then(|r| r.chroma.as_mut()) {

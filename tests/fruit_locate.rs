@@ -39,14 +39,8 @@ fn scored_truth(s: &pomona::synth::OrchardScene) -> Vec<(Sphere, f64)> {
         .collect()
 }
 
-/// Ground-truth apple points, one cluster per instance, at 1.0 m front-lit: nearly every apple
-/// is found, and the errors stay within what the fitting floor measured on the benchmark
-/// (median position < 6 mm, median |radius error| < 4 mm), and the visible fraction estimate
-/// tracks the truth (mean absolute error < 0.2).
-#[test]
-fn truth_segments_give_located_apples() {
-    let s = scene(11, 1.0, Lighting::FrontLit);
-    let cloud = &s.cloud;
+/// The ground-truth apple points of `cloud`, by instance.
+fn apple_instances(cloud: &pomona::cloud::PointCloud) -> BTreeMap<i32, Vec<usize>> {
     let labels = cloud.labels.as_ref().unwrap();
     let inst = cloud.instances.as_ref().unwrap();
     let mut by: BTreeMap<i32, Vec<usize>> = BTreeMap::new();
@@ -55,6 +49,18 @@ fn truth_segments_give_located_apples() {
             by.entry(inst[i]).or_default().push(i);
         }
     }
+    by
+}
+
+/// Ground-truth apple points, one cluster per instance, at 1.0 m front-lit: nearly every apple
+/// is found, and the errors stay within what the fitting floor measured on the benchmark
+/// (median position < 6 mm, median |radius error| < 4 mm), and the visible fraction estimate
+/// tracks the truth (mean absolute error < 0.2).
+#[test]
+fn truth_segments_give_located_apples() {
+    let s = scene(11, 1.0, Lighting::FrontLit);
+    let cloud = &s.cloud;
+    let by = apple_instances(cloud);
     let params = LocateParams::default();
     let clusters: Vec<Vec<usize>> = by.into_values().filter(|c| c.len() >= 20).collect();
     let fruits = locate_fruits(&cloud.positions, &clusters, [0.0; 3], &params).unwrap();
@@ -99,14 +105,7 @@ fn truth_segments_give_located_apples() {
 fn template_on_the_true_axis_beats_the_spheroid() {
     let s = scene(21, 1.6, Lighting::FrontLit);
     let cloud = &s.cloud;
-    let labels = cloud.labels.as_ref().unwrap();
-    let inst = cloud.instances.as_ref().unwrap();
-    let mut by: BTreeMap<i32, Vec<usize>> = BTreeMap::new();
-    for i in 0..cloud.len() {
-        if labels[i] == Class::Apple.id() && inst[i] >= 0 {
-            by.entry(inst[i]).or_default().push(i);
-        }
-    }
+    let by = apple_instances(cloud);
     let rot = &s.truth.sensor.pose.rotation;
     let (mut sum_default, mut sum_template, mut n) = (0.0, 0.0, 0usize);
     for a in &s.truth.apples {

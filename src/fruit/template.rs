@@ -793,21 +793,7 @@ mod tests {
             );
         }
         assert!((f.profile(PI / 2.0).0 - 1.0).abs() < 1e-6);
-        let a = Apple {
-            centre: [0.0; 3],
-            radius: 0.04,
-            axis: [0.0, 0.0, 1.0],
-            flatten: f.flatten,
-            cavity_depth: f.cavity_depth,
-            cavity_width: f.cavity_width,
-            calyx_depth: f.calyx_depth,
-            rib: 0.0,
-            rib_phase: 0.0,
-            taper: f.taper,
-            blush_dir: [1.0, 0.0, 0.0],
-            blush: 0.5,
-            noise_seed: 0,
-        };
+        let a = fuji_apple([0.0; 3], 0.04, [0.0, 0.0, 1.0]);
         for i in 0..=50 {
             let t = PI * i as f64 / 50.0;
             assert!((a.radius_at(t, 0.3) - 0.04 * f.profile(t).0).abs() < 1e-12);
