@@ -74,7 +74,8 @@ pub struct LocateParams {
     /// (which the spheroid starts from). It replaces `ray_fit.radius_prior` in those fits.
     /// Default `None`: a prior for the wrong cultivar biases every radius towards its mean.
     pub size_prior: Option<SizePrior>,
-    /// Optional shape template (`pomona fruits --shape fuji`): after the spheroid (or the
+    /// Optional shape template (the fruits experiment's `--shape fuji`; the CLI has no option
+    /// for it, since no axis cue makes it pay, see `fruit::template`): after the spheroid (or the
     /// ray-weighted sphere when the spheroid is off or failed), fit this cultivar shape under
     /// the same noise model and size prior ([`fit_template_ray_weighted`], its axis about
     /// [`TemplateParams::up`], which the caller sets like [`SpheroidParams::up`]) and report

@@ -12,7 +12,9 @@
 //!   ([`locate::refine_candidates`], which a second pass with another size prior reuses the
 //!   search for); [`visibility`] estimates how much of a fruit's silhouette was seen;
 //!   [`axis_cue`] finds the wood a fruit hangs from, a cue for its axis; [`template`] fits a
-//!   cultivar's shape (stalk cavity, calyx basin, taper) on a cued axis.
+//!   cultivar's shape (stalk cavity, calyx basin, taper) on a cued axis; [`streak_axis`]
+//!   estimates the axis from a fruit's meridian streaks. Neither is used by default: both were
+//!   measured and did not lower the error (README "Known shortcomings").
 //!
 //! Units are metres; the inlier threshold is a distance, never squared.
 

@@ -11,12 +11,21 @@
 //! *true* axis halves the default spheroid's position error; on the spheroid's own axis it
 //! gains nothing. The axis is the missing piece: this fit takes it from a prior.
 //!
+//! **Measured, not adopted** (ground-truth points, seed 1000, position mm, visible ≥ 0.5 / < 0.5;
+//! the default spheroid 1.79 / 4.25): the template started on the true axis 1.18 / 2.09, on it
+//! tilted by 10° 1.38 / 2.65 and by 20° 1.76 / 3.02, about gravity (prior 0.35 rad) 3.04 / 4.45.
+//! It needs an axis within about 10–20°, which neither gravity, the wood cue nor the streak
+//! cue ([`super::streak_axis`]) gives; on the model path it was worse in 18 of 20 seed ×
+//! condition cells. So [`super::LocateParams::template`] defaults to `None`.
+//!
 //! The fit: six unknowns, the centre c, the scale s (the equatorial radius, half the caliper
 //! diameter) and two axis angles (the axis m re-linearised at every step), minimising the
-//! robust cost of the first-order (Sampson) residuals F/σ_F of the radial implicit function
-//! F(p) = ‖p − c‖ − s·g(θ), θ the polar angle of p − c from the stalk end and g the unit
-//! profile ([`FruitShape::profile`]), σ_F the noise of F under the sensor model of
-//! [`RayNoiseParams`] (σ_d along the pixel ray, σ_l across it, σ̂ estimated from the residuals'
+//! robust cost of the residuals of the radial implicit function F(p) = ‖p − c‖ − s·g(θ), θ the
+//! polar angle of p − c from the stalk end and g the unit profile ([`FruitShape::profile`]):
+//! with the noise model's default [`RayResidual::Exact`], the exact Mahalanobis distance to the
+//! sphere of the local radius s·g(θ); with `FirstOrder`, F/σ_F (measured worse on the true axis:
+//! 1.53 / 2.68 mm against 1.18 / 2.09 mm, visible ≥ 0.5 / < 0.5, seed 1000). σ_F and the
+//! Mahalanobis metric are the noise under the sensor model of [`RayNoiseParams`] (σ_d along the pixel ray, σ_l across it, σ̂ estimated from the residuals'
 //! MAD), plus a Gaussian prior on the axis' tilt from a given "up" ([`TemplateParams`]) and the
 //! optional radius prior of the noise model. The loop is the one of the ray-weighted sphere and
 //! spheroid (Levenberg–Marquardt with step acceptance at a fixed σ̂, re-estimated after each
