@@ -103,10 +103,9 @@ fn scored_truth(scene: &pomona::synth::OrchardScene) -> Vec<Sphere> {
         .collect()
 }
 
-/// Of `fs`'s spheres: how many scored apples they find, and how many match no seen apple
-/// (false positives).
-fn found_and_false(scene: &pomona::synth::OrchardScene, fs: &FruitScene) -> (usize, usize) {
-    let seen: Vec<Sphere> = scene
+/// Every apple of `scene` that returned at least one point, as a sphere.
+fn seen_truth(scene: &pomona::synth::OrchardScene) -> Vec<Sphere> {
+    scene
         .truth
         .apples
         .iter()
@@ -115,7 +114,13 @@ fn found_and_false(scene: &pomona::synth::OrchardScene, fs: &FruitScene) -> (usi
             center: t.centre,
             radius: t.radius,
         })
-        .collect();
+        .collect()
+}
+
+/// Of `fs`'s spheres: how many scored apples they find, and how many match no seen apple
+/// (false positives).
+fn found_and_false(scene: &pomona::synth::OrchardScene, fs: &FruitScene) -> (usize, usize) {
+    let seen = seen_truth(scene);
     let s: Vec<Sphere> = fs.located.iter().map(|f| f.sphere).collect();
     let found = match_spheres(&s, &scored_truth(scene))
         .0
@@ -331,16 +336,7 @@ fn fruits_model_leaf_coloured_first_pass_spheres_are_dropped() {
         "no first-pass sphere dropped for its colour"
     );
     let min = r.first_chroma_min.unwrap();
-    let seen: Vec<Sphere> = scene
-        .truth
-        .apples
-        .iter()
-        .filter(|t| t.points_kept > 0)
-        .map(|t| Sphere {
-            center: t.centre,
-            radius: t.radius,
-        })
-        .collect();
+    let seen = seen_truth(&scene);
     for d in &by_colour {
         assert!(d.evidence.chroma < min, "{:?}", d.evidence);
         assert_eq!(d.rejected_by(), Some("chroma"));
