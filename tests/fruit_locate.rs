@@ -189,6 +189,8 @@ fn color_threshold_path_finds_apples() {
 /// the mesh's area-weighted least-squares sphere radius.
 struct YcbView {
     name: String,
+    fruit: &'static str,
+    view: usize,
     cloud: pomona::cloud::PointCloud,
     viewpoint: [f64; 3],
     range: f64,
@@ -226,6 +228,8 @@ fn ycb_views(shared: &std::path::Path) -> Vec<YcbView> {
                     .sqrt();
                 out.push(YcbView {
                     name: format!("{fruit} view{view} noise{noise}mm"),
+                    fruit,
+                    view,
                     cloud,
                     viewpoint,
                     range,
@@ -373,4 +377,54 @@ fn ycb_radius_vs_reject_inside() {
         }
         eprintln!("reject inside {inside}: {ok}/12 within 1 mm, worst {worst:.2} mm |{line}");
     }
+}
+
+/// Shared-gated: why the YCB apple's side views miss issue 7's 1 mm (item 5), and that our fit
+/// is not the reason. For each of the 12 views, the least-squares sphere of the *exact* visible
+/// surface (the oracle's noise-free samples `full_sample.ply` at `view*_visible_idx.npy`, the
+/// points the noisy views were made from) is the best any sphere fit to that view can do; its
+/// radius minus the whole mesh's best-fit radius is the view's own gap, which no estimator of a
+/// sphere from those points removes. Measured: apple views 0 and 1 (side views) +1.58 and +1.63 mm
+/// (scipy gives the same); every other view within 0.9 mm. The test asserts that our fit on the
+/// noisy view comes within 0.35 mm of that exact visible sphere (so the miss is the data's), and
+/// prints both.
+#[test]
+fn ycb_partial_views_match_the_visible_surface() {
+    let Some(shared) = common::shared_dir("ycb_partial_views_match_the_visible_surface") else {
+        return;
+    };
+    let views = ycb_views(&shared);
+    let default_inside = pomona::fruit::RayNoiseParams::default().reject_inside;
+    let mut worst_vs_visible: f64 = 0.0;
+    for v in &views {
+        let dir = shared.join("oracles/c_ycb").join(v.fruit);
+        let full = pomona::io::read_cloud(&dir.join("full_sample.ply")).unwrap();
+        let (idx, _) = common::npy_i64(&dir.join(format!("view{}_visible_idx.npy", v.view)));
+        let idx: Vec<usize> = idx.into_iter().map(|i| i as usize).collect();
+        let start = pomona::fruit::fit_algebraic(&full.positions, &idx).expect("a start");
+        let exact = pomona::fruit::fit_geometric(
+            &full.positions,
+            &idx,
+            &start,
+            &pomona::fruit::LmParams::default(),
+        )
+        .expect("a least-squares sphere")
+        .sphere;
+        let ours = ycb_fit(v, default_inside).sphere;
+        let gap = (exact.radius - v.mesh_radius) * 1e3;
+        let vs_visible = (ours.radius - exact.radius) * 1e3;
+        eprintln!(
+            "{}: exact visible surface's sphere {gap:+.2} mm from the mesh's; ours {:+.2} mm from \
+             the mesh's, {vs_visible:+.2} mm from the visible surface's",
+            v.name,
+            (ours.radius - v.mesh_radius) * 1e3
+        );
+        worst_vs_visible = worst_vs_visible.max(vs_visible.abs());
+    }
+    eprintln!("worst |ours − exact visible sphere| {worst_vs_visible:.2} mm");
+    assert_eq!(views.len(), 12);
+    assert!(
+        worst_vs_visible <= 0.35,
+        "a fit {worst_vs_visible:.2} mm from the exact visible surface's sphere"
+    );
 }
