@@ -18,12 +18,25 @@
 //! plain maximum-likelihood fit (`fruit::bound::fit_depths_ml`, started at the truth) against
 //! the no-prior bound.
 //!
+//! A second report bounds the same apples with the generator's own surface
+//! ([`pomona::fruit::shape_bound`]): its true shape and axis known, the axis unknown with the
+//! gravity prior (the generator's distribution of axes about up, measured on every apple of the
+//! scenes), the shape unknown with smooth stand-ins for the generator's uniform shape priors,
+//! and both; each with the three size priors. Beside it, the default estimator (spheroid, up
+//! from the pose, the same size prior) on each apple's own returned points (the ground-truth
+//! points path), and a verdict per condition against the 3 mm target.
+//!
 //! The scoring is the main tables' (`is_scored`, `condition_rows`, `in_range` of main.rs); the
 //! depth bins are the breakdown's ([`crate::breakdown::BINS`], by the distance to the centre).
 
 use crate::breakdown::{BINS, estimate};
 use anyhow::Result;
+use nalgebra::{Matrix2, SMatrix};
 use pomona::fruit::bound::{BoundParams, SphereBound, fit_depths_ml, sphere_bound};
+use pomona::fruit::shape_bound::{
+    N_PARAMS, ShapePrior, ShapePriorKind, ShapedFruit, Unknowns, generator_shape_sd, shape_bound,
+    shape_information,
+};
 use pomona::fruit::{LocateParams, SizePrior, Sphere};
 use pomona::synth::OrchardScene;
 use pomona::synth::vecmath::{dot, gauss, norm, scale, sub};
@@ -83,6 +96,29 @@ struct AppleBound {
     est: [Option<(f64, f64)>; 3],
     /// The seeded Monte Carlo of [`MC_DRAWS`] noise draws (no prior).
     mc: Option<Mc>,
+    /// The generator-shape bound's inputs and the estimators on the apple's own points.
+    shape: ShapeApple,
+}
+
+/// One apple's inputs to the bound with its shape and axis unknown ([`shape_bound`]), and
+/// what the estimators achieve on its ground-truth points.
+#[derive(Clone)]
+struct ShapeApple {
+    /// Its information J (`fruit::shape_bound`'s 13 parameters) along its rays.
+    info: SMatrix<f64, N_PARAMS, N_PARAMS>,
+    /// Rays that met the generator's surface, and rays that did not (or grazed it).
+    rays: usize,
+    skipped: usize,
+    /// True nominal radius (m).
+    radius: f64,
+    /// ∂u/∂(α, β): the world tilt chart u of the axis (rotation vector from up, world x and y
+    /// components, rad) against the fruit's axis rotations, by central differences.
+    chart: Matrix2<f64>,
+    /// The radius prior sd of each size prior (as the sphere bound's).
+    radius_sd: [Option<f64>; 3],
+    /// Per size prior: the default estimator's position error (mm) on the apple's own returned
+    /// points (the ground-truth points path), when it found it (a centre within r/2).
+    gt: [Option<f64>; 3],
 }
 
 /// Draws of the per-apple Monte Carlo: fresh `sphere + noise` views of the same rays, each fitted
@@ -127,6 +163,18 @@ pub struct Bounds {
     apples: Vec<AppleBound>,
     /// The scenes' depth noise at 1 m (m).
     noise_at_1m: f64,
+    /// The tilt u (world rotation vector from up to the axis, x and y, rad) of every apple the
+    /// generator made in the scenes (their trees and neighbours, seen or not).
+    tilts: Vec<[f64; 2]>,
+}
+
+/// The tilt chart u(a) of a world axis a: the rotation vector from up (world z) to a, its
+/// x and y components (θ/sin θ)·(−a_y, a_x), θ the angle from up.
+fn tilt(a: [f64; 3]) -> [f64; 2] {
+    let s = a[0].hypot(a[1]);
+    let theta = s.atan2(a[2]);
+    let k = if s > 1e-12 { theta / s } else { 1.0 };
+    [-a[1] * k, a[0] * k]
 }
 
 /// A group of apples' means.
@@ -265,6 +313,127 @@ fn mc_row<'a>(o: &mut String, label: &str, apples: impl Iterator<Item = &'a Appl
 
 const MC_HEADER: &str = "| apples | bound: mean ‖e‖ (mm) | estimator: mean ‖e‖ (mm) | ML fit from the truth: mean ‖e‖ (mm) | estimator efficiency, Σ bound mean ‖e‖ / Σ achieved | ML efficiency, the same | estimator, Σ tr J⁻¹ / Σ mean ‖e‖² | ML, the same | bound: radius mean abs (mm) | estimator: radius mean abs (mm) | ML: radius mean abs (mm) | estimator radius efficiency | ML radius efficiency |";
 
+/// The bounds with the generator's shape ([`shape_bound`]), in table order: name, unknowns,
+/// shape prior (when the shape is unknown). The axis prior (gravity) applies whenever the axis
+/// is unknown.
+const SHAPE_ROWS: [(&str, Unknowns, Option<ShapePriorKind>); 5] = [
+    ("(a) true shape and axis known", Unknowns::Pose, None),
+    (
+        "(a′) axis known, shape unknown (Gaussian shape prior)",
+        Unknowns::PoseShape,
+        Some(ShapePriorKind::Gaussian),
+    ),
+    (
+        "(b) shape known, axis unknown (gravity prior)",
+        Unknowns::PoseAxis,
+        None,
+    ),
+    (
+        "(c) shape and axis unknown (Gaussian shape prior)",
+        Unknowns::All,
+        Some(ShapePriorKind::Gaussian),
+    ),
+    (
+        "(c′) shape and axis unknown (Beta(3, 3) shape prior)",
+        Unknowns::All,
+        Some(ShapePriorKind::Beta33),
+    ),
+];
+
+/// The row of [`SHAPE_ROWS`] the verdict reads: shape and axis unknown, Gaussian shape prior.
+const VERDICT_ROW: usize = 3;
+
+/// One apple's shape bounds (mm, and the axis RMS in degrees), per [`SHAPE_ROWS`] row and size
+/// prior; `axis_sd` the gravity prior's sd (rad) of the world tilt u's x and y components.
+type ShapeCell = Option<(f64, f64, Option<f64>)>;
+
+fn shape_bounds(a: &AppleBound, axis_sd: [f64; 2]) -> [[ShapeCell; 3]; 5] {
+    let sh = &a.shape;
+    let w = Matrix2::new(
+        1.0 / (axis_sd[0] * axis_sd[0]),
+        0.0,
+        0.0,
+        1.0 / (axis_sd[1] * axis_sd[1]),
+    );
+    let axis_information = sh.chart.transpose() * w * sh.chart;
+    SHAPE_ROWS.map(|(_, unknowns, kind)| {
+        sh.radius_sd.map(|radius_sd| {
+            let prior = ShapePrior {
+                radius_sd,
+                axis_information: Some(axis_information),
+                shape_sd: kind.map(generator_shape_sd),
+            };
+            shape_bound(&sh.info, &prior.information(), unknowns, sh.radius).map(|b| {
+                (
+                    b.position_mean_norm * 1e3,
+                    b.position_rms * 1e3,
+                    b.axis_rms.map(f64::to_degrees),
+                )
+            })
+        })
+    })
+}
+
+/// Sums of one group's shape bounds for one row and size prior.
+#[derive(Default, Clone, Copy)]
+struct ShapeSums {
+    bounded: usize,
+    mean_norm: f64,
+    rms: f64,
+    over_3: usize,
+}
+
+/// Sums of one group's shape bounds for one row: per size prior, and Σ axis RMS (degrees)
+/// with its count for the Fuji prior.
+#[derive(Default)]
+struct ShapeAgg {
+    n: usize,
+    k: [ShapeSums; 3],
+    axis: (usize, f64),
+}
+
+impl ShapeAgg {
+    fn add(&mut self, cells: &[ShapeCell; 3]) {
+        self.n += 1;
+        for (acc, c) in self.k.iter_mut().zip(cells) {
+            if let Some((m, r, _)) = c {
+                acc.bounded += 1;
+                acc.mean_norm += m;
+                acc.rms += r;
+                acc.over_3 += usize::from(*m > 3.0);
+            }
+        }
+        if let Some((_, _, Some(ax))) = cells[2] {
+            self.axis.0 += 1;
+            self.axis.1 += ax;
+        }
+    }
+    fn mean(&self, k: usize) -> f64 {
+        self.k[k].mean_norm / self.k[k].bounded.max(1) as f64
+    }
+    fn over_3(&self, k: usize) -> f64 {
+        100.0 * self.k[k].over_3 as f64 / self.k[k].bounded.max(1) as f64
+    }
+    fn row(&self, o: &mut String, label: &str) {
+        let f =
+            |g: &dyn Fn(&ShapeSums) -> String| self.k.iter().map(g).collect::<Vec<_>>().join(" / ");
+        let _ = writeln!(
+            o,
+            "| {label} | {} ({}) | {} | {} | {} | {} |",
+            self.n,
+            f(&|c| c.bounded.to_string()),
+            f(&|c| format!("{:.2}", c.mean_norm / c.bounded.max(1) as f64)),
+            f(&|c| format!("{:.2}", c.rms / c.bounded.max(1) as f64)),
+            f(&|c| format!("{:.1} %", 100.0 * c.over_3 as f64 / c.bounded.max(1) as f64)),
+            if self.axis.0 > 0 {
+                format!("{:.1}", self.axis.1 / self.axis.0 as f64)
+            } else {
+                "–".into()
+            },
+        );
+    }
+}
+
 impl Bounds {
     /// Adds one scene's scored apples (the main tables' rules, any depth).
     pub fn add_scene(&mut self, scene: &OrchardScene, min_points: usize) {
@@ -297,6 +466,25 @@ impl Bounds {
         ];
         let prior_sd = [None, Some(0.05 * typical), Some(fuji.radius().1)];
         let sigma = |t: f64| kp.sigma(t);
+        self.tilts.extend(scene.apples.iter().map(|a| tilt(a.axis)));
+        // The estimators of the ground-truth points path (main.rs's defaults: spheroid on, up
+        // from the camera pose), with each size prior.
+        let pose = &scene.truth.sensor.pose;
+        let with_size = |size_prior| {
+            crate::scene_params(
+                &LocateParams {
+                    size_prior,
+                    ..LocateParams::default()
+                },
+                scene,
+                true,
+            )
+        };
+        let gt_estimators = [
+            with_size(None),
+            with_size(Some(SizePrior::new(2.0 * typical, 0.05 * 2.0 * typical))),
+            with_size(Some(fuji)),
+        ];
         let mut jobs = Vec::new();
         for a in &scene.truth.apples {
             if !crate::is_scored(a, min_points) {
@@ -314,11 +502,38 @@ impl Bounds {
                         .map(|t| scale(d, t + kp.sigma(t) * gauss(&mut rng)))
                 })
                 .collect();
-            jobs.push((a, truth, dirs, noisy));
+            let Some(apple) = scene.apples.get(a.instance as usize) else {
+                continue;
+            };
+            let own: Vec<[f64; 3]> = idx.iter().map(|&i| scene.cloud.positions[i]).collect();
+            jobs.push((a, truth, dirs, noisy, apple, own));
         }
         let done: Vec<AppleBound> = jobs
             .par_iter()
-            .map(|(a, truth, dirs, noisy)| {
+            .map(|(a, truth, dirs, noisy, apple, own)| {
+                let shaped = ShapedFruit::in_sensor_frame(apple, pose);
+                let si = shape_information([0.0; 3], dirs, &shaped, sigma);
+                let h = 1e-6;
+                let u = |al: f64, be: f64| tilt(pose.to_world_dir(shaped.rotated(al, be).axis));
+                let (ap, am, bp, bm) = (u(h, 0.0), u(-h, 0.0), u(0.0, h), u(0.0, -h));
+                let chart = Matrix2::new(
+                    (ap[0] - am[0]) / (2.0 * h),
+                    (bp[0] - bm[0]) / (2.0 * h),
+                    (ap[1] - am[1]) / (2.0 * h),
+                    (bp[1] - bm[1]) / (2.0 * h),
+                );
+                let gt = std::array::from_fn(|k| {
+                    estimate(own, truth, &gt_estimators[k]).map(|s| s.center_distance(truth) * 1e3)
+                });
+                let shape = ShapeApple {
+                    info: si.information,
+                    rays: si.rays,
+                    skipped: si.skipped,
+                    radius: a.radius,
+                    chart,
+                    radius_sd: prior_sd,
+                    gt,
+                };
                 let bound_of = |dirs: &[[f64; 3]], sd: Option<f64>, var: bool| {
                     sphere_bound(
                         [0.0; 3],
@@ -407,6 +622,7 @@ impl Bounds {
                     variance_rel,
                     est,
                     mc,
+                    shape,
                 }
             })
             .collect();
@@ -519,6 +735,199 @@ impl Bounds {
             rays.last().copied().unwrap_or(0),
             max_rel,
             rel.len()
+        );
+        o.push_str(&self.shape_markdown(&near));
+        o
+    }
+
+    /// The second report: the bound with the generator's shape and axis unknown.
+    fn shape_markdown(&self, near: &[&AppleBound]) -> String {
+        let mut o = String::new();
+        let n = self.tilts.len().max(1) as f64;
+        let mean = [0, 1].map(|k| self.tilts.iter().map(|u| u[k]).sum::<f64>() / n);
+        let axis_sd =
+            [0, 1].map(|k| (self.tilts.iter().map(|u| u[k] * u[k]).sum::<f64>() / n).sqrt());
+        let mut angles: Vec<f64> = self
+            .tilts
+            .iter()
+            .map(|u| u[0].hypot(u[1]).to_degrees())
+            .collect();
+        angles.sort_by(f64::total_cmp);
+        let down = angles.iter().filter(|&&a| a > 90.0).count();
+        let g = generator_shape_sd(ShapePriorKind::Gaussian);
+        let b = generator_shape_sd(ShapePriorKind::Beta33);
+        let fmt = |v: &[f64; 7]| {
+            v.iter()
+                .map(|x| format!("{x:.4}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let _ = writeln!(
+            o,
+            "\n# The bound with the apple's shape and axis unknown\n\n\
+             The same apples and rays, now with the generator's own surface (`synth::apple::Apple::radius_at`: \
+             flattened poles, stalk cavity, calyx basin, five ribs, taper) instead of a sphere: \
+             `pomona::fruit::shape_bound` intersects each ray with the apple's true surface and differentiates the \
+             hit implicitly in 13 parameters ψ: centre (3), nominal radius, the axis's two tangent-plane rotations \
+             about the true axis, and the shape (flatten, cavity depth and width, calyx depth, the ribs as \
+             (ρ cos ϕ, ρ sin ϕ), taper; the calyx width is fixed in the generator). Noise σ(z) as above. \
+             The bound is van Trees' (J + J_P)⁻¹ over the unknowns of each row, the others known, with the \
+             information evaluated at each apple's true ψ (as the sphere bound's prior rows).\n\n\
+             **Priors** (the generator's own distributions, so these bounds assume the estimator knows them):\n\
+             - size: none / the scan prior (sd 5 % of r) / the Fuji prior (sd 2.0 mm on r), as above;\n\
+             - axis (the gravity cue): the generator's distribution of the axis about up, measured on all {} apples \
+             it made in these scenes (trees and neighbours, seen or not): tilt chart u = rotation vector from up \
+             (world x, y), mean ({:.1}°, {:.1}°), RMS ({:.1}°, {:.1}°) per axis; median tilt {:.1}°, {} apples \
+             ({:.1} %) stalk-down (> 90°). The prior is a Gaussian in u with those RMS about up, mapped to each \
+             apple's (α, β) by the chart's Jacobian (which overstates it for the few stalk-down apples, where \
+             the chart is stretched);\n\
+             - shape: van Trees needs a smooth prior density vanishing at its support's ends, and the generator \
+             draws its shape parameters uniformly (infinite information: with it van Trees says only \"shape \
+             known\", rows (a) and (b)). So the rows with the shape unknown bound a nearby problem: each uniform \
+             range [a, b] replaced by a Gaussian of the same sd (b − a)/√12 (sds {}; order flatten, cavity \
+             depth, cavity width, calyx depth, ρ_a, ρ_b, taper; the ribs' components by their second moment) or by \
+             a Beta(3, 3) on the same range, information 40/(b − a)² (as sds {}; ribs unchanged).\n",
+            self.tilts.len(),
+            mean[0].to_degrees(),
+            mean[1].to_degrees(),
+            axis_sd[0].to_degrees(),
+            axis_sd[1].to_degrees(),
+            angles.get(angles.len() / 2).copied().unwrap_or(0.0),
+            down,
+            100.0 * down as f64 / n,
+            fmt(&g),
+            fmt(&b),
+        );
+        let cells: Vec<[[ShapeCell; 3]; 5]> =
+            near.iter().map(|a| shape_bounds(a, axis_sd)).collect();
+        let _ = writeln!(
+            o,
+            "**Apples with centre depth {}–{} m**, by Mai's conditions; each cell none / scan / Fuji size prior:\n",
+            crate::DEPTH_RANGE[0],
+            crate::DEPTH_RANGE[1]
+        );
+        let _ = writeln!(
+            o,
+            "| condition | bound | apples (bounded) | mean ‖e‖ bound (mm) | RMS bound (mm) | apples with mean ‖e‖ bound > 3 mm | axis RMS bound, Fuji prior (deg) |\n|---|---|---|---|---|---|---|"
+        );
+        for (row, (name, ..)) in crate::MAI.iter().enumerate() {
+            let group: Vec<usize> = (0..near.len())
+                .filter(|&i| near[i].rows.contains(&row))
+                .collect();
+            // The sphere bound of the table above, on the same apples.
+            let mut sphere = ShapeAgg::default();
+            for &i in &group {
+                sphere.add(&near[i].bound.map(|b| b.map(|b| (b.mean_norm, b.rms, None))));
+            }
+            sphere.row(
+                &mut o,
+                &format!("{name} | perfect sphere (the table above)"),
+            );
+            for (v, (label, ..)) in SHAPE_ROWS.iter().enumerate() {
+                let mut agg = ShapeAgg::default();
+                for &i in &group {
+                    agg.add(&cells[i][v]);
+                }
+                agg.row(&mut o, &format!("{name} | {label}"));
+            }
+        }
+        let _ = writeln!(
+            o,
+            "\n**Achieved on the same apples** (the ground-truth points path: each apple's own returned points, \
+             the real shape and noise, fitted alone by `locate_fruits` with main.rs's defaults: spheroid, up from \
+             the camera pose, the same size prior; found = centre within r/2), beside bound (c) on the apples it \
+             found; each cell none / scan / Fuji size prior. The model path's numbers are in fruits.md.\n\n\
+             | condition | apples | found | achieved mean ‖e‖ (mm) | bound (c) on the found apples (mm) | achieved − bound (mm) |\n|---|---|---|---|---|---|"
+        );
+        let mut verdicts = Vec::new();
+        for (row, (name, ..)) in crate::MAI.iter().enumerate() {
+            let group: Vec<usize> = (0..near.len())
+                .filter(|&i| near[i].rows.contains(&row))
+                .collect();
+            let per_k: [(usize, f64, f64); 3] = std::array::from_fn(|k| {
+                let (mut found, mut ach, mut bnd) = (0usize, 0.0, 0.0);
+                for &i in &group {
+                    if let (Some(e), Some((m, ..))) =
+                        (near[i].shape.gt[k], cells[i][VERDICT_ROW][k])
+                    {
+                        found += 1;
+                        ach += e;
+                        bnd += m;
+                    }
+                }
+                let nf = found.max(1) as f64;
+                (found, ach / nf, bnd / nf)
+            });
+            let j = |f: &dyn Fn(&(usize, f64, f64)) -> String| {
+                per_k.iter().map(f).collect::<Vec<_>>().join(" / ")
+            };
+            let _ = writeln!(
+                o,
+                "| {name} | {} | {} | {} | {} | {} |",
+                group.len(),
+                j(&|c| c.0.to_string()),
+                j(&|c| format!("{:.2}", c.1)),
+                j(&|c| format!("{:.2}", c.2)),
+                j(&|c| format!("{:+.2}", c.1 - c.2)),
+            );
+            let mut agg = ShapeAgg::default();
+            let mut beta = ShapeAgg::default();
+            for &i in &group {
+                agg.add(&cells[i][VERDICT_ROW]);
+                beta.add(&cells[i][VERDICT_ROW + 1]);
+            }
+            let side = |m: f64| if m < 3.0 { "above" } else { "below" };
+            verdicts.push(format!(
+                "- {name}: with the shape and axis unknown (Gaussian shape prior, gravity axis prior) the bound is \
+                 {:.2} mm with the Fuji size prior ({:.1} % of the {} apples above 3 mm), {:.2} mm with the scan \
+                 prior, {:.2} mm with none; the 3 mm target is {} the bound with the Fuji prior, {} it with the \
+                 scan prior and {} it with none (Beta(3, 3) shape prior, Fuji: {:.2} mm). Our estimator on the \
+                 ground-truth points achieves {:.2} mm (Fuji prior, on the {} apples it found, whose bound is {:.2} mm): \
+                 it leaves {:.2} mm above the bound.",
+                agg.mean(2),
+                agg.over_3(2),
+                agg.k[2].bounded,
+                agg.mean(1),
+                agg.mean(0),
+                side(agg.mean(2)),
+                side(agg.mean(1)),
+                side(agg.mean(0)),
+                beta.mean(2),
+                per_k[2].1,
+                per_k[2].0,
+                per_k[2].2,
+                per_k[2].1 - per_k[2].2,
+            ));
+        }
+        let _ = writeln!(
+            o,
+            "\n**Verdict per condition** (\"the target is above the bound\": the bound leaves room for a mean \
+             position error ≤ 3 mm; \"below\": no estimator the bound covers can reach it):\n"
+        );
+        for v in verdicts {
+            let _ = writeln!(o, "{v}");
+        }
+        let (rays, skipped) = near.iter().fold((0usize, 0usize), |(r, s), a| {
+            (r + a.shape.rays, s + a.shape.skipped)
+        });
+        let _ = writeln!(
+            o,
+            "\n**What the bound does not cover.** (1) The silhouette: which pixels hit the apple is information \
+             too (the outline fixes its lateral position and size where no leaf hides it); an estimator that fits \
+             the outline can beat these bounds, so a bound above 3 mm would not by itself prove the target \
+             infeasible. (2) Bias: the prior rows are van Trees' Bayesian bounds, which bind every estimator, biased \
+             or not, on average over the prior; a biased estimator beats them only if the population's prior is \
+             not the one assumed (here the generator's own, which real fruit would not follow), while the no-prior \
+             rows bind unbiased estimators only. (3) Approximations: the information is evaluated at each apple's \
+             true ψ rather than averaged over the prior; the shape's uniform priors are replaced by Gaussian or \
+             Beta(3, 3) ones (a nearby problem); the axis prior is a Gaussian fit to the generator's tilts; the \
+             surface is the generator's analytic one, not the rendered mesh; the rays' set (segmentation and \
+             occlusion) is taken as given and perfect; near the limb the bound is optimistic (see the sphere \
+             bound's note). Of the {} rays of these apples, {} ({:.2} %) missed the analytic surface or grazed it \
+             and were left out.",
+            rays + skipped,
+            skipped,
+            100.0 * skipped as f64 / (rays + skipped).max(1) as f64,
         );
         o
     }

@@ -43,8 +43,11 @@
 //!   the Kinect's σ₁ = 1.5 mm/m², so it changes the bound by less than 1e-4 relative (the
 //!   experiment `fruits --bound` measures it on every apple).
 //! - *The fruit's real shape.* An apple is not a sphere (flattened poles, cavities, ribs): a
-//!   sphere fitted to it is biased by the shape, which no variance bound sees; more shape
-//!   parameters would only raise the bound. The bound is for a perfect sphere.
+//!   sphere fitted to it is biased by the shape, which no variance bound sees. The bound is for
+//!   a perfect sphere; [`shape_bound`](super::shape_bound) gives it for the synthetic
+//!   generator's own surface with its shape and axis known or unknown (more unknowns only raise
+//!   it, but the true surface with everything known is *lower* than the sphere's: its relief
+//!   carries information about the centre; `fruits --bound` measures both).
 //! - *Bias.* A biased estimator (a prior, robust weights, a window) can go below J⁻¹ without
 //!   the prior term; the bound with the prior is the fair comparison for those.
 //! - *Lateral noise.* The benchmark's sensor has none; a real camera's pixel footprint adds a

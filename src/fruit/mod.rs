@@ -25,6 +25,7 @@ pub mod locate;
 pub mod multi;
 pub mod ransac;
 pub mod ray_fit;
+pub mod shape_bound;
 pub mod sphere;
 pub mod streak_axis;
 pub mod template;
