@@ -34,8 +34,8 @@ use anyhow::Result;
 use nalgebra::{Matrix2, SMatrix};
 use pomona::fruit::bound::{BoundParams, SphereBound, fit_depths_ml, sphere_bound};
 use pomona::fruit::shape_bound::{
-    N_PARAMS, ShapePrior, ShapePriorKind, ShapedFruit, Unknowns, generator_shape_sd, shape_bound,
-    shape_information,
+    GENERATOR_RANGES, MapPrior, N_PARAMS, ShapePrior, ShapePriorKind, ShapedFruit, Unknowns,
+    fit_shape_map, generator_shape_sd, shape_bound, shape_information,
 };
 use pomona::fruit::{LocateParams, SizePrior, Sphere};
 use pomona::synth::OrchardScene;
@@ -119,6 +119,26 @@ struct ShapeApple {
     /// Per size prior: the default estimator's position error (mm) on the apple's own returned
     /// points (the ground-truth points path), when it found it (a centre within r/2).
     gt: [Option<f64>; 3],
+    /// The Monte Carlo of the shape bound, on every [`SHAPE_MC_EVERY`]-th apple.
+    mc: Option<ShapeMc>,
+}
+
+/// Every how many apples (by instance id) the shape bound's Monte Carlo runs.
+const SHAPE_MC_EVERY: i32 = 4;
+/// Noise draws per apple of the shape bound's Monte Carlo.
+const SHAPE_MC_DRAWS: usize = 3;
+
+/// One apple's Monte Carlo of the shape bound: [`SHAPE_MC_DRAWS`] fresh noise draws on the
+/// generator's true surface along its rays, fitted by `fruit::shape_bound::fit_shape_map` from
+/// the truth: (a) the maximum-likelihood fit of centre and radius on the known shape, (c) the
+/// maximum a posteriori fit of all 13 parameters with the Fuji, gravity and Gaussian shape
+/// priors (centred on the generator's means and up).
+#[derive(Clone, Copy)]
+struct ShapeMc {
+    /// The gravity prior's sd (rad) the fit (c) used (the tilts measured so far).
+    axis_sd: f64,
+    /// Σ ‖e‖ and Σ ‖e‖² (mm, mm²) over the draws of fit (a), then of fit (c); draws fitted.
+    sums: [(f64, f64, usize); 2],
 }
 
 /// Draws of the per-apple Monte Carlo: fresh `sphere + noise` views of the same rays, each fitted
@@ -467,6 +487,25 @@ impl Bounds {
         let prior_sd = [None, Some(0.05 * typical), Some(fuji.radius().1)];
         let sigma = |t: f64| kp.sigma(t);
         self.tilts.extend(scene.apples.iter().map(|a| tilt(a.axis)));
+        // The gravity prior's sd for the Monte Carlo's fit (c): the tilts measured so far.
+        let mc_axis_sd = {
+            let n = self.tilts.len().max(1) as f64;
+            (self
+                .tilts
+                .iter()
+                .map(|u| u[0] * u[0] + u[1] * u[1])
+                .sum::<f64>()
+                / (2.0 * n))
+                .sqrt()
+        };
+        let up = crate::breakdown::sensor_up(scene);
+        let shape_sd = generator_shape_sd(ShapePriorKind::Gaussian);
+        let mid = |i: usize| 0.5 * (GENERATOR_RANGES[i].1 + GENERATOR_RANGES[i].2);
+        let map_prior = MapPrior {
+            radius: Some(fuji.radius()),
+            axis: Some((up, mc_axis_sd)),
+            shape: Some(([mid(0), mid(1), mid(2), mid(3), 0.0, 0.0, mid(5)], shape_sd)),
+        };
         // The estimators of the ground-truth points path (main.rs's defaults: spheroid on, up
         // from the camera pose), with each size prior.
         let pose = &scene.truth.sensor.pose;
@@ -525,6 +564,41 @@ impl Bounds {
                 let gt = std::array::from_fn(|k| {
                     estimate(own, truth, &gt_estimators[k]).map(|s| s.center_distance(truth) * 1e3)
                 });
+                let mc = (a.instance % SHAPE_MC_EVERY == 0).then(|| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(
+                        view_seed ^ (0x5ba9_e000 << 16) ^ a.instance as u64,
+                    );
+                    let hit: Vec<([f64; 3], f64)> = dirs
+                        .iter()
+                        .filter_map(|&d| shaped.front_intersection([0.0; 3], d).map(|t| (d, t)))
+                        .collect();
+                    let hd: Vec<[f64; 3]> = hit.iter().map(|h| h.0).collect();
+                    let mut sums = [(0.0, 0.0, 0usize); 2];
+                    for _ in 0..SHAPE_MC_DRAWS {
+                        let z: Vec<f64> = hit
+                            .iter()
+                            .map(|&(_, t)| t + kp.sigma(t) * gauss(&mut rng))
+                            .collect();
+                        let fits = [
+                            (MapPrior::default(), Unknowns::Pose),
+                            (map_prior, Unknowns::All),
+                        ];
+                        for (acc, (prior, unknowns)) in sums.iter_mut().zip(fits) {
+                            if let Some(f) =
+                                fit_shape_map([0.0; 3], &hd, &z, sigma, &shaped, &prior, unknowns)
+                            {
+                                let e = norm(sub(f.centre, shaped.centre)) * 1e3;
+                                acc.0 += e;
+                                acc.1 += e * e;
+                                acc.2 += 1;
+                            }
+                        }
+                    }
+                    ShapeMc {
+                        axis_sd: mc_axis_sd,
+                        sums,
+                    }
+                });
                 let shape = ShapeApple {
                     info: si.information,
                     rays: si.rays,
@@ -533,6 +607,7 @@ impl Bounds {
                     chart,
                     radius_sd: prior_sd,
                     gt,
+                    mc,
                 };
                 let bound_of = |dirs: &[[f64; 3]], sd: Option<f64>, var: bool| {
                     sphere_bound(
@@ -901,11 +976,76 @@ impl Bounds {
         }
         let _ = writeln!(
             o,
+            "\n**Seeded Monte Carlo of the shape bound** (every {SHAPE_MC_EVERY}th apple by instance id, \
+             {SHAPE_MC_DRAWS} fresh noise draws each on the generator's true surface along its rays, fitted by \
+             `fruit::shape_bound::fit_shape_map` started at the truth, which it reads for its start only): (a) the \
+             maximum-likelihood fit of centre and radius on the known true shape and axis, against bound (a) with \
+             no prior; (c) the maximum a posteriori fit of all 13 parameters with the Fuji size prior, the gravity \
+             prior (isotropic, the RMS of the tilts measured up to that scene) and the Gaussian shape priors \
+             centred on the generator's means, against bound (c) with the same priors. The apples' true shapes are \
+             draws of the generator's uniform distributions, so (c)'s mean over apples is what van Trees bounds \
+             (for the Gaussian stand-in prior). Efficiency Σ tr J⁻¹ / Σ mean ‖e‖² (1 = the bound attained).\n\n\
+             | condition | apples | (a) bound mean ‖e‖ (mm) | (a) ML fit mean ‖e‖ (mm) | (a) efficiency | (c) bound mean ‖e‖ (mm) | (c) MAP fit mean ‖e‖ (mm) | (c) efficiency |\n|---|---|---|---|---|---|---|---|"
+        );
+        let mut mc_rows = Vec::new();
+        for (row, (name, ..)) in crate::MAI.iter().enumerate() {
+            // [bound mean, achieved mean, bound tr, achieved mean sq] for (a) and (c).
+            let mut acc = [[0.0f64; 4]; 2];
+            let mut apples = 0usize;
+            for a in near.iter().filter(|a| a.rows.contains(&row)) {
+                let Some(mc) = a.shape.mc else { continue };
+                let sh = &a.shape;
+                let w = Matrix2::identity() / (mc.axis_sd * mc.axis_sd);
+                let priors = [
+                    ShapePrior::default(),
+                    ShapePrior {
+                        radius_sd: sh.radius_sd[2],
+                        axis_information: Some(sh.chart.transpose() * w * sh.chart),
+                        shape_sd: Some(generator_shape_sd(ShapePriorKind::Gaussian)),
+                    },
+                ];
+                let bounds: Vec<_> = [Unknowns::Pose, Unknowns::All]
+                    .iter()
+                    .zip(&priors)
+                    .map(|(&u, p)| shape_bound(&sh.info, &p.information(), u, sh.radius))
+                    .collect();
+                if bounds.iter().any(Option::is_none) || mc.sums.iter().any(|s| s.2 == 0) {
+                    continue;
+                }
+                apples += 1;
+                for (k, b) in bounds.iter().flatten().enumerate() {
+                    let (se, sq, n) = mc.sums[k];
+                    acc[k][0] += b.position_mean_norm * 1e3;
+                    acc[k][1] += se / n as f64;
+                    acc[k][2] += b.position_rms.powi(2) * 1e6;
+                    acc[k][3] += sq / n as f64;
+                }
+            }
+            let m = apples.max(1) as f64;
+            mc_rows.push((apples, acc[1][0] / m, acc[1][1] / m));
+            let _ = writeln!(
+                o,
+                "| {name} | {apples} | {:.2} | {:.2} | {:.3} | {:.2} | {:.2} | {:.3} |",
+                acc[0][0] / m,
+                acc[0][1] / m,
+                acc[0][2] / acc[0][3].max(f64::MIN_POSITIVE),
+                acc[1][0] / m,
+                acc[1][1] / m,
+                acc[1][2] / acc[1][3].max(f64::MIN_POSITIVE),
+            );
+        }
+        let _ = writeln!(
+            o,
             "\n**Verdict per condition** (\"the target is above the bound\": the bound leaves room for a mean \
              position error ≤ 3 mm; \"below\": no estimator the bound covers can reach it):\n"
         );
-        for v in verdicts {
-            let _ = writeln!(o, "{v}");
+        for (v, (n, bound, achieved)) in verdicts.iter().zip(&mc_rows) {
+            let _ = writeln!(
+                o,
+                "{v} The shape-aware MAP fit of the Monte Carlo (all 13 parameters, the same priors, perfect \
+                 segmentation, started at the truth) reaches {achieved:.2} mm on {n} of these apples, whose bound is \
+                 {bound:.2} mm."
+            );
         }
         let (rays, skipped) = near.iter().fold((0usize, 0usize), |(r, s), a| {
             (r + a.shape.rays, s + a.shape.skipped)

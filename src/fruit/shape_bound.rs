@@ -50,6 +50,14 @@
 //! parameters (per fruit, conditioned on its rays), not averaged over the prior: it is van
 //! Trees' bound for a fruit whose information varies little over the prior's range.
 //!
+//! **Attained?** [`fit_shape_map`] is the maximum-likelihood (no prior) or maximum a posteriori
+//! fit of the same model (Gauss–Newton on the depths with the priors as penalties). Measured:
+//! on one generator apple at 1.5 m (rays below 80° incidence, 200 seeded draws, centre and
+//! radius on the known shape) its mean squared centre error is 1.19 × tr of the bound (unit
+//! test); on the benchmark's apples (`fruits --bound`, fits started at the truth) the
+//! 13-parameter MAP fit's mean ‖e‖ is within 2–11 % of the shape-and-axis-unknown bound, in
+//! mean squared error 0.77–0.95 of it.
+//!
 //! **What the bound ignores** (as [`bound`](super::bound)'s): the silhouette's information
 //! (which pixels hit the fruit; an estimator that fits the outline can beat the bound where it
 //! is not occluded), the variance's own dependence on ψ (negligible, measured there), lateral
@@ -283,6 +291,35 @@ impl ShapedFruit {
             return None;
         };
         bisect(&f, (t_min - step).max(t_in), inside).filter(|&t| t > 0.0)
+    }
+
+    /// The front intersection near `guess` (a ray parameter of a nearby surface's hit): Newton's
+    /// iteration on F(o + t d) from `guess`, accepted when it converges within 5 mm of it onto a
+    /// surface entered from outside (∇F·d < 0), else [`ShapedFruit::front_intersection`]. For
+    /// fits, whose iterates move the hits little; not guaranteed to be the first hit when the
+    /// surface folds within those 5 mm.
+    pub fn front_intersection_near(&self, origin: V3, dir: V3, guess: f64) -> Option<f64> {
+        let len = norm(dir);
+        let mut t = guess;
+        for _ in 0..12 {
+            let p = axpy(origin, t, dir);
+            let Some(g) = self.offset_gradient(p) else {
+                break;
+            };
+            let slope = dot(g, dir);
+            if slope.is_nan() || slope >= 0.0 {
+                break;
+            }
+            let step = self.surface_offset(p) / slope;
+            t -= step;
+            if !t.is_finite() || (t - guess).abs() * len > 5e-3 {
+                break;
+            }
+            if step.abs() * len < 1e-13 {
+                return (t > 0.0).then_some(t);
+            }
+        }
+        self.front_intersection(origin, dir)
     }
 
     /// ∇F at `p` (the surface's outward normal scaled by 1/cos of its angle to the radius):
@@ -600,6 +637,186 @@ pub fn shape_bound(
     })
 }
 
+/// The priors of [`fit_shape_map`], as penalties on the unknowns (the same Gaussians as a
+/// [`ShapePrior`], with their means).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MapPrior {
+    /// (mean, sd) of the radius (m).
+    pub radius: Option<(f64, f64)>,
+    /// (up, sd): a Gaussian on the axis's tilt from the unit vector `up`, isotropic with sd
+    /// (rad) per tangent component (of the rotation vector from up to the axis).
+    pub axis: Option<(V3, f64)>,
+    /// (means, sds) of the seven shape parameters.
+    pub shape: Option<([f64; 7], [f64; 7])>,
+}
+
+impl MapPrior {
+    /// The prior's residuals (value − mean)/sd, appended to `out` for the unknowns in `idx`.
+    fn residuals(&self, f: &ShapedFruit, idx: &[usize], out: &mut Vec<f64>) {
+        if let Some((m, sd)) = self.radius
+            && idx.contains(&3)
+        {
+            out.push((f.radius - m) / sd);
+        }
+        if let Some((up, sd)) = self.axis
+            && idx.contains(&4)
+        {
+            let u = tilt_from(up, f.axis);
+            out.push(u[0] / sd);
+            out.push(u[1] / sd);
+        }
+        if let Some((m, sd)) = self.shape {
+            for k in 0..7 {
+                if idx.contains(&(6 + k)) {
+                    out.push((f.shape[k] - m[k]) / sd[k]);
+                }
+            }
+        }
+    }
+}
+
+/// The rotation vector from `up` to `axis` (unit vectors), its components on a fixed basis
+/// ⊥ `up` (`synth::vecmath::basis`).
+fn tilt_from(up: V3, axis: V3) -> [f64; 2] {
+    let k = cross(up, axis);
+    let s = norm(k);
+    let theta = s.atan2(dot(up, axis));
+    let scale_k = if s > 1e-12 { theta / s } else { 1.0 };
+    let (b1, b2) = crate::synth::vecmath::basis(up);
+    [dot(k, b1) * scale_k, dot(k, b2) * scale_k]
+}
+
+/// The fruit moved by the step `delta` over the unknowns `idx` (centre and radius added, the
+/// axis turned by [`ShapedFruit::rotated`], the shape added).
+fn stepped(f: &ShapedFruit, idx: &[usize], delta: &[f64]) -> ShapedFruit {
+    let mut g = *f;
+    let (mut al, mut be) = (0.0, 0.0);
+    for (&k, &d) in idx.iter().zip(delta) {
+        match k {
+            0..3 => g.centre[k] += d,
+            3 => g.radius += d,
+            4 => al = d,
+            5 => be = d,
+            _ => g.shape[k - 6] += d,
+        }
+    }
+    g.rotated(al, be)
+}
+
+/// The maximum a posteriori fit of the `unknowns` of a [`ShapedFruit`] to `depths` (ray
+/// parameters) measured along `dirs` from `origin`, the noise σ(t) known, with `prior`'s
+/// penalties (none: the maximum-likelihood fit): Gauss–Newton from `start` (the other
+/// parameters held at `start`'s) with step halving so the cost never rises, at most 30 steps.
+/// A ray that misses the current surface is continued by its closest approach to the centre
+/// (as [`bound::fit_depths_ml`](super::bound::fit_depths_ml)). The estimator the experiment
+/// sets beside [`shape_bound`]; it needs a good start (the experiment starts it at the truth,
+/// which it reads for that only). `None` when the lengths differ or the normal equations are
+/// singular.
+pub fn fit_shape_map<F: Fn(f64) -> f64>(
+    origin: V3,
+    dirs: &[V3],
+    depths: &[f64],
+    sigma: F,
+    start: &ShapedFruit,
+    prior: &MapPrior,
+    unknowns: Unknowns,
+) -> Option<ShapedFruit> {
+    if dirs.len() != depths.len() {
+        return None;
+    }
+    let idx = unknowns.indices();
+    let n = idx.len();
+    let w: Vec<f64> = depths.iter().map(|&z| 1.0 / sigma(z).powi(2)).collect();
+    // The depth and its gradient along ray `d` for the fruit `f`, the hit searched near
+    // `guess` (the previous iterate's, when there is one).
+    let model = |f: &ShapedFruit, d: V3, guess: Option<f64>| -> (f64, [f64; N_PARAMS], bool) {
+        let t = match guess {
+            Some(g) => f.front_intersection_near(origin, d, g),
+            None => f.front_intersection(origin, d),
+        };
+        if let Some((t, g)) = t.and_then(|t| f.depth_gradient(origin, d, t).map(|g| (t, g))) {
+            return (t, g, true);
+        }
+        let dd = dot(d, d);
+        let mut g = [0.0; N_PARAMS];
+        for k in 0..3 {
+            g[k] = d[k] / dd;
+        }
+        (dot(d, sub(f.centre, origin)) / dd, g, false)
+    };
+    // The cost, and each ray's hit (when it meets the surface) for the next search.
+    let cost = |f: &ShapedFruit, guesses: &[Option<f64>]| -> (f64, Vec<Option<f64>>) {
+        let mut hits = Vec::with_capacity(dirs.len());
+        let mut data = 0.0;
+        for (((&d, &z), &w), &guess) in dirs.iter().zip(depths).zip(&w).zip(guesses) {
+            let (t, _, hit) = model(f, d, guess);
+            data += w * (z - t).powi(2);
+            hits.push(hit.then_some(t));
+        }
+        let mut r = Vec::new();
+        prior.residuals(f, &idx, &mut r);
+        (data + r.iter().map(|v| v * v).sum::<f64>(), hits)
+    };
+    let mut f = *start;
+    let (mut c, mut hits) = cost(&f, &vec![None; dirs.len()]);
+    for _ in 0..30 {
+        let mut a = DMatrix::<f64>::zeros(n, n);
+        let mut b = nalgebra::DVector::<f64>::zeros(n);
+        for (((&d, &z), &wi), &guess) in dirs.iter().zip(depths).zip(&w).zip(&hits) {
+            let (t, g, _) = model(&f, d, guess);
+            for i in 0..n {
+                b[i] += wi * (z - t) * g[idx[i]];
+                for j in 0..n {
+                    a[(i, j)] += wi * g[idx[i]] * g[idx[j]];
+                }
+            }
+        }
+        // The prior's residuals and their Jacobian (central differences over the unknowns).
+        let mut r0 = Vec::new();
+        prior.residuals(&f, &idx, &mut r0);
+        if !r0.is_empty() {
+            let h = 1e-7;
+            let mut jac = DMatrix::<f64>::zeros(r0.len(), n);
+            for i in 0..n {
+                let mut e = vec![0.0; n];
+                e[i] = h;
+                let (mut rp, mut rm) = (Vec::new(), Vec::new());
+                prior.residuals(&stepped(&f, &idx, &e), &idx, &mut rp);
+                e[i] = -h;
+                prior.residuals(&stepped(&f, &idx, &e), &idx, &mut rm);
+                for k in 0..r0.len() {
+                    jac[(k, i)] = (rp[k] - rm[k]) / (2.0 * h);
+                }
+            }
+            a += jac.transpose() * &jac;
+            b -= jac.transpose() * nalgebra::DVector::from_vec(r0);
+        }
+        let step = a.cholesky()?.solve(&b);
+        let mut scale_f = 1.0;
+        let mut accepted = None;
+        for _ in 0..12 {
+            let delta: Vec<f64> = step.iter().map(|v| v * scale_f).collect();
+            let trial = stepped(&f, &idx, &delta);
+            let (ct, th) = cost(&trial, &hits);
+            if trial.radius > 0.0 && ct <= c {
+                accepted = Some((trial, ct, th));
+                break;
+            }
+            scale_f *= 0.5;
+        }
+        let Some((trial, ct, th)) = accepted else {
+            break;
+        };
+        let gain = c - ct;
+        (f, c, hits) = (trial, ct, th);
+        // Converged: the cost (a χ² of about one per ray) no longer falls by 1e-6.
+        if gain < 1e-6 {
+            break;
+        }
+    }
+    (f.centre.iter().all(|v| v.is_finite()) && f.radius.is_finite()).then_some(f)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -890,6 +1107,68 @@ mod tests {
             .expect("pinned");
             assert!((p.position_rms - pose.position_rms).abs() < 1e-3 * pose.position_rms);
         }
+    }
+
+    /// Seeded Monte Carlo: `n` noisy views of `f` along `dirs`, each fitted by
+    /// [`fit_shape_map`] from the truth; returns (empirical Σ ‖ĉ − c‖² / n, tr of the bound).
+    fn monte_carlo(
+        f: &ShapedFruit,
+        dirs: &[V3],
+        prior: &MapPrior,
+        bound_prior: &ShapePrior,
+        unknowns: Unknowns,
+        n: usize,
+        seed: u64,
+    ) -> (f64, f64) {
+        let info = shape_information([0.0; 3], dirs, f, sigma);
+        let bound = shape_bound(
+            &info.information,
+            &bound_prior.information(),
+            unknowns,
+            f.radius,
+        )
+        .expect("the rays fix the unknowns");
+        let hit: Vec<(V3, f64)> = dirs
+            .iter()
+            .filter_map(|&d| f.front_intersection([0.0; 3], d).map(|t| (d, t)))
+            .collect();
+        let hd: Vec<V3> = hit.iter().map(|h| h.0).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut sq = 0.0;
+        for _ in 0..n {
+            let z: Vec<f64> = hit
+                .iter()
+                .map(|&(_, t)| t + sigma(t) * crate::synth::vecmath::gauss(&mut rng))
+                .collect();
+            let fit = fit_shape_map([0.0; 3], &hd, &z, sigma, f, prior, unknowns)
+                .expect("the fit converges");
+            sq += dot(sub(fit.centre, f.centre), sub(fit.centre, f.centre));
+        }
+        (sq / n as f64, bound.position_rms.powi(2))
+    }
+
+    #[test]
+    fn ml_fit_on_the_true_shape_attains_the_bound() {
+        let (_, f) = apple(8, [0.04, -0.05, 1.5]);
+        let dirs = rays(&f, 80.0);
+        let (emp, bound) = monte_carlo(
+            &f,
+            &dirs,
+            &MapPrior::default(),
+            &ShapePrior::default(),
+            Unknowns::Pose,
+            200,
+            17,
+        );
+        let ratio = emp / bound;
+        eprintln!(
+            "{} rays: empirical E‖e‖² {emp:.3e} m², bound {bound:.3e} m², ratio {ratio:.3}",
+            dirs.len()
+        );
+        assert!(
+            (0.8..=1.25).contains(&ratio),
+            "empirical / bound = {ratio:.3}"
+        );
     }
 
     #[test]
