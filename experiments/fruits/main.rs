@@ -224,6 +224,8 @@ fn parse_args() -> Result<Args> {
             "--no-recall" => a.no_recall = true,
             "--no-shape" => {} // model_method: the recall pass without its shape rules
             "--no-session13-recall" => {} // model_method: the recall pass of session 12
+            "--local-proposals" => {} // main: `MultiSphereParams::local` on (off by default)
+            "--no-front-facing" => {} // model_method: `RecallParams::front_facing` off
             "--no-size" => a.no_size = true,
             "--no-scan-prior" => a.no_scan_prior = true,
             "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
@@ -382,6 +384,9 @@ fn model_method(
     }
     if std::env::args().any(|a| a == "--no-shape") {
         opts.recall.iter_mut().for_each(|r| r.shape = None); // without the shape rules
+    }
+    if std::env::args().any(|a| a == "--no-front-facing") {
+        opts.recall.iter_mut().for_each(|r| r.front_facing = None);
     }
     if std::env::args().any(|a| a == "--no-session13-recall") {
         // The recall pass as session 12 left it (fruit_points, step 8 off).
@@ -644,7 +649,9 @@ impl Diagnosis {
                     nearest(&mut r.candidates.iter().map(|c| c.fruit.sphere))
                 });
                 eprintln!(
-                    "MISS z={:.2} vis={:.2} pts={} taken={} colour={} cand={} nearest fitted {:.2} r, nearest candidate {:.2} r",
+                    "MISS c=({:.3},{:.3}) z={:.2} vis={:.2} pts={} taken={} colour={} cand={} nearest fitted {:.2} r, nearest candidate {:.2} r",
+                    a.centre[0],
+                    a.centre[1],
                     a.centre[2],
                     a.visible_fraction,
                     rows.len(),
@@ -1106,6 +1113,10 @@ fn training_trees(model: &Model) -> Result<BTreeSet<u64>> {
 fn main() -> Result<()> {
     let args = parse_args()?;
     let mut params = LocateParams::default();
+    if std::env::args().any(|a| a == "--local-proposals") {
+        // Every method with the local proposals (measured and not adopted, `fruit::multi`).
+        params.spheres.local = Some(pomona::fruit::multi::LocalProposals::default());
+    }
     if let (Some(prior), Some(sp)) = (args.axis_prior, params.spheroid.as_mut()) {
         sp.axis_prior = prior;
     }

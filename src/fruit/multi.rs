@@ -10,10 +10,39 @@
 //! the same fruit seen in two segments: their inliers are pooled and refitted (geometric LM from
 //! the sphere with more inliers); if that refit leaves the radius bounds, the sphere with more
 //! inliers is kept, as §10.4 says.
+//!
+//! **Local proposals** ([`MultiSphereParams::local`], [`LocalProposals`]; off by default). A
+//! uniform 4-point sample lands on a fruit of m points in a cluster of N with probability
+//! (m/N)⁴ (about 1e-8 for a 40-point apple in a 4 000-point cluster), and the §10.4 loop stops
+//! at the first round whose best sphere falls short of n_min, so a small apple in a large
+//! cluster, or one below the fraction rule's n_min, is never proposed. The local phase runs
+//! after the cluster-wide rounds: the points left that lie more than `clearance`·τ from every
+//! sphere the cluster gave are seeds, taken in cluster order at a spacing of `spacing`·ρ; each
+//! seed's ball (radius ρ = `ball`·r_max) is searched by [`ransac_sphere_local`] (the seed and
+//! three ball points per sample), the best sphere is refined over all the points left, and it
+//! is extracted like a round's sphere when it holds `min_inliers` (not the fraction rule) and
+//! is not a sphere of the cluster found again. **Measured and not adopted** (session 14, the
+//! fruits experiment `--scenes 8 --seed S --min-points 30 --breakdown-scenes 0 --model
+//! models/default.json --diagnose`, `--local-proposals` for [`LocalProposals`]'s defaults):
+//! model path, apples at 0.8–2 m found and false positives, before the recall pass's
+//! front-facing step: 393 → 393 of 407 (seed 1000), 375 → 375 of 395 (seed 2000), false
+//! positives 19 → 21 and 14 → 16; with it (the default): 394 → 395 and 377 → 377, false
+//! positives 20 → 22 and 13 → 15. The ground-truth-cluster table's rows did not move, but it
+//! fitted one sphere more on seed 1000 (on an apple too little seen to be scored) and two
+//! false positives more outside 0.8–2 m on seed 2000. It costs time on large clusters: the
+//! colour-threshold path's fruit stage took 120 → 217 ms a scene (median; consecutive runs at
+//! load 5–7). Of the 34 apples the model path missed there (front-facing step off), one lay in
+//! a large cluster that gave no sphere (51 of its points among 3 920 fruit-coloured points
+//! that uniform samples never fitted within the radius bounds): the local phase proposed
+//! spheres there, none within r/2 of the apple, and the recall pass's cluster-share rule would
+//! reject one that was (51 inliers of 3 920). Most misses had a small cluster of their own or
+//! no cluster at all (`fruit_points`, step 9).
 
 use rayon::prelude::*;
 
-use super::ransac::{RansacParams, SphereFit, inliers_of, ransac_sphere_subset};
+use super::ransac::{
+    RansacParams, SphereFit, inliers_of, ransac_sphere_local, ransac_sphere_subset,
+};
 use super::sphere::{Sphere, fit_geometric};
 use crate::error::{Error, Result};
 
@@ -38,6 +67,73 @@ pub struct MultiSphereParams {
     /// Two spheres are one fruit when their centres are closer than this × (r1 + r2).
     /// Default 0.5.
     pub merge_factor: f64,
+    /// Local proposals after the cluster-wide rounds stop ([`LocalProposals`], module docs);
+    /// `None` leaves them out (§10.4 as written). Default `None`.
+    pub local: Option<LocalProposals>,
+}
+
+/// Local proposals (module docs): once the cluster-wide RANSAC rounds of a cluster stop, the
+/// points left that lie away from every sphere the cluster gave are searched locally, seed by
+/// seed, with [`ransac_sphere_local`] (the seed and three points of its ball), so that a small
+/// apple in a large cluster (a uniform sample lands on it with probability (m/N)⁴) or one below
+/// the fraction rule's inlier minimum is still proposed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalProposals {
+    /// Radius of a seed's ball, in units of [`RansacParams::radius_max`]. Default 1.0 (a
+    /// fruit's visible cap spans at most its diameter, so a seed on it has most of it in
+    /// the ball).
+    pub ball: f64,
+    /// A point is a seed only when it lies farther than this many τ from the surface of every
+    /// sphere the cluster gave (accepted or not): the noise tails of a fitted fruit are no new
+    /// fruit. Default 3.
+    pub clearance: f64,
+    /// A point within this share of the ball radius of an earlier seed is not a seed (the seeds
+    /// cover the points at this spacing). Default 0.5.
+    pub spacing: f64,
+    /// The local phase runs only when at least this many seed points remain. Default 20.
+    pub min_points: usize,
+    /// RANSAC iterations per seed at most (fewer when the ball's inlier ratio allows).
+    /// Default 200.
+    pub iterations: usize,
+    /// At most this many seeds per cluster. Default 64.
+    pub max_seeds: usize,
+}
+
+impl Default for LocalProposals {
+    fn default() -> Self {
+        LocalProposals {
+            ball: 1.0,
+            clearance: 3.0,
+            spacing: 0.5,
+            min_points: 20,
+            iterations: 200,
+            max_seeds: 64,
+        }
+    }
+}
+
+impl LocalProposals {
+    /// Checks the domains: `ball`, `clearance` and `spacing` finite and positive,
+    /// `iterations` at least 1.
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("ball", self.ball),
+            ("clearance", self.clearance),
+            ("spacing", self.spacing),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::InvalidParameter(format!(
+                    "local proposals {name} must be finite and positive, got {v}"
+                )));
+            }
+        }
+        if self.iterations == 0 {
+            return Err(Error::InvalidParameter(
+                "local proposals iterations must be at least 1".into(),
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for MultiSphereParams {
@@ -50,6 +146,7 @@ impl Default for MultiSphereParams {
             max_spheres_per_cluster: 20,
             removal_factor: 2.0,
             merge_factor: 0.5,
+            local: None,
         }
     }
 }
@@ -112,6 +209,9 @@ impl MultiSphereParams {
                 self.merge_factor
             )));
         }
+        if let Some(l) = &self.local {
+            l.validate()?;
+        }
         Ok(())
     }
 }
@@ -120,7 +220,8 @@ impl MultiSphereParams {
 /// rejected sphere's support shell is still removed, so the extraction goes on past it.
 pub type AcceptSphere<'a> = &'a (dyn Fn(&Sphere, usize) -> bool + Sync);
 
-/// Iterative extraction inside one cluster.
+/// Iterative extraction inside one cluster: the cluster-wide rounds of §10.4, then the local
+/// phase ([`MultiSphereParams::local`]).
 fn extract_cluster(
     points: &[[f64; 3]],
     cluster_index: usize,
@@ -137,44 +238,177 @@ fn extract_cluster(
         .max(5);
     let mut remaining: Vec<usize> = cluster.to_vec();
     let mut found = Vec::new();
-    let tau = params.ransac.threshold;
-    for round in 0..params.max_spheres_per_cluster {
-        if remaining.len() < n_min {
-            break;
-        }
+    // Every sphere extracted here, kept or not (the local phase seeds away from them).
+    let mut extracted: Vec<Sphere> = Vec::new();
+    let mut rounds = 0;
+    while rounds < params.max_spheres_per_cluster && remaining.len() >= n_min {
         let rp = RansacParams {
-            seed: mix_seed(params.ransac.seed, cluster_index, round),
+            seed: mix_seed(params.ransac.seed, cluster_index, rounds),
             ..params.ransac
         };
-        let Some(SphereFit {
+        let Some(fit) = ransac_sphere_subset(points, &remaining, &rp)? else {
+            break;
+        };
+        if fit.inliers.len() < n_min {
+            break;
+        }
+        rounds += 1;
+        let mut out = Extracted {
+            remaining: &mut remaining,
+            extracted: &mut extracted,
+            found: &mut found,
+        };
+        out.take(points, fit, cluster_index, params, accept);
+    }
+    if let Some(lp) = &params.local {
+        local_phase(
+            points,
+            cluster_index,
+            lp,
+            params,
+            accept,
+            rounds,
+            Extracted {
+                remaining: &mut remaining,
+                extracted: &mut extracted,
+                found: &mut found,
+            },
+        )?;
+    }
+    Ok(found)
+}
+
+/// The state of one cluster's extraction: the points not yet removed (in cluster order), every
+/// sphere extracted (kept or not) and the fruits kept.
+struct Extracted<'a> {
+    remaining: &'a mut Vec<usize>,
+    extracted: &'a mut Vec<Sphere>,
+    found: &'a mut Vec<FruitSphere>,
+}
+
+impl Extracted<'_> {
+    /// Takes one extracted sphere out of the cluster: its support shell (`removal_factor`·τ)
+    /// leaves `remaining`, it joins `extracted`, and, when `accept` keeps it, `found`.
+    fn take(
+        &mut self,
+        points: &[[f64; 3]],
+        fit: SphereFit,
+        cluster_index: usize,
+        params: &MultiSphereParams,
+        accept: AcceptSphere<'_>,
+    ) {
+        let SphereFit {
             sphere,
             inliers,
             rms,
             ..
-        }) = ransac_sphere_subset(points, &remaining, &rp)?
-        else {
-            break;
-        };
-        if inliers.len() < n_min {
+        } = fit;
+        let mut remove = inliers_of(
+            points,
+            self.remaining,
+            &sphere,
+            params.removal_factor * params.ransac.threshold,
+        );
+        remove.sort_unstable();
+        self.remaining.retain(|i| remove.binary_search(i).is_err());
+        self.extracted.push(sphere);
+        if accept(&sphere, inliers.len()) {
+            self.found.push(FruitSphere {
+                sphere,
+                inliers,
+                rms,
+                cluster: cluster_index,
+                clusters: vec![cluster_index],
+            });
+        }
+    }
+}
+
+/// The local phase of one cluster ([`LocalProposals`], module docs), after `rounds`
+/// extraction rounds.
+fn local_phase(
+    points: &[[f64; 3]],
+    cluster_index: usize,
+    lp: &LocalProposals,
+    params: &MultiSphereParams,
+    accept: AcceptSphere<'_>,
+    mut rounds: usize,
+    mut state: Extracted<'_>,
+) -> Result<()> {
+    let n_local = params.min_inliers.max(5);
+    let clear = lp.clearance * params.ransac.threshold;
+    let seeds: Vec<usize> = state
+        .remaining
+        .iter()
+        .copied()
+        .filter(|&i| {
+            state
+                .extracted
+                .iter()
+                .all(|s| s.residual(&points[i]) > clear)
+        })
+        .collect();
+    if seeds.len() < lp.min_points.max(n_local) {
+        return Ok(());
+    }
+    let rho = lp.ball * params.ransac.radius_max;
+    let (rho2, gap2) = (rho * rho, (lp.spacing * rho).powi(2));
+    let d2 = |a: &[f64; 3], b: &[f64; 3]| {
+        (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
+    };
+    let mut covered = vec![false; seeds.len()];
+    let mut tried = 0;
+    for k in 0..seeds.len() {
+        if tried >= lp.max_seeds || rounds >= params.max_spheres_per_cluster {
             break;
         }
-        let shell = inliers_of(points, &remaining, &sphere, params.removal_factor * tau);
-        let mut remove = shell;
-        remove.sort_unstable();
-        remaining.retain(|i| remove.binary_search(i).is_err());
-        if !accept(&sphere, inliers.len()) {
+        if covered[k] {
             continue;
         }
-        found.push(FruitSphere {
-            sphere,
-            inliers,
-            rms,
-            cluster: cluster_index,
-            clusters: vec![cluster_index],
+        let seed = seeds[k];
+        let q = points[seed];
+        for (c, &j) in covered.iter_mut().zip(&seeds) {
+            if d2(&points[j], &q) < gap2 {
+                *c = true;
+            }
+        }
+        if !state.remaining.contains(&seed) {
+            continue;
+        }
+        tried += 1;
+        let ball: Vec<usize> = state
+            .remaining
+            .iter()
+            .copied()
+            .filter(|&j| d2(&points[j], &q) < rho2)
+            .collect();
+        if ball.len() < n_local {
+            continue;
+        }
+        let rp = RansacParams {
+            seed: mix_seed(params.ransac.seed ^ LOCAL_STREAM, cluster_index, tried),
+            max_iterations: lp.iterations,
+            ..params.ransac
+        };
+        let Some(fit) = ransac_sphere_local(points, seed, &ball, state.remaining, &rp)? else {
+            continue;
+        };
+        // A new fruit only: not one extracted here already (a sphere on the noise tails of a
+        // fitted fruit is about concentric with it).
+        let dup = state.extracted.iter().any(|e| {
+            e.center_distance(&fit.sphere) < params.merge_factor * (e.radius + fit.sphere.radius)
         });
+        if fit.inliers.len() < n_local || dup {
+            continue;
+        }
+        rounds += 1;
+        state.take(points, fit, cluster_index, params, accept);
     }
-    Ok(found)
+    Ok(())
 }
+
+/// Seeds the local phase's random streams apart from the cluster-wide rounds'.
+const LOCAL_STREAM: u64 = 0x5EED_10CA_1000_0000;
 
 /// Merges fruits whose centres are closer than `merge_factor`·(r1 + r2), repeatedly, the
 /// fruit with more inliers absorbing the other.
@@ -280,4 +514,132 @@ pub fn extract_spheres_with(
     let fruits: Vec<FruitSphere> = per_cluster.into_iter().flat_map(|(_, f)| f).collect();
     let (fruits, merges) = merge_split_fruits(points, fruits, params);
     Ok(MultiSphereResult { fruits, merges })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A 45-point cap of an apple (first in the cluster's order, so that the local phase's
+    /// seed budget reaches it) beside a 1 m × 1 m noisy patch of 3 000 points (bark, a patch
+    /// of soil), 44 mm from its edge, as one cluster seen from the origin.
+    fn patch_and_cap() -> (Vec<[f64; 3]>, Sphere) {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let apple = Sphere {
+            center: [0.575, 0.0, 1.03],
+            radius: 0.04,
+        };
+        let mut pts = Vec::new();
+        while pts.len() < 45 {
+            let theta: f64 = rng.random_range(0.0..50f64.to_radians());
+            let phi: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let r = apple.radius + rng.random_range(-0.001..0.001);
+            pts.push([
+                apple.center[0] + r * theta.sin() * phi.cos(),
+                apple.center[1] + r * theta.sin() * phi.sin(),
+                apple.center[2] - r * theta.cos(),
+            ]);
+        }
+        for _ in 0..3000 {
+            pts.push([
+                rng.random_range(-0.5..0.5),
+                rng.random_range(-0.5..0.5),
+                1.0 + rng.random_range(-0.003..0.003),
+            ]);
+        }
+        (pts, apple)
+    }
+
+    fn params(local: Option<LocalProposals>) -> MultiSphereParams {
+        MultiSphereParams {
+            min_inliers: 20,
+            min_inlier_fraction_cap: 40,
+            local,
+            ..MultiSphereParams::default()
+        }
+    }
+
+    /// The cluster-wide rounds never propose the small cap beside the large patch (a uniform
+    /// sample lands on it with probability (45/3045)⁴); the local phase does, deterministically.
+    #[test]
+    fn local_proposals_find_a_small_cap_beside_a_large_patch() {
+        let (pts, apple) = patch_and_cap();
+        let cluster: Vec<usize> = (0..pts.len()).collect();
+        let near = |r: &MultiSphereResult| {
+            r.fruits
+                .iter()
+                .any(|f| f.sphere.center_distance(&apple) < 0.005)
+        };
+        let old = extract_spheres(&pts, std::slice::from_ref(&cluster), &params(None)).unwrap();
+        assert!(
+            !near(&old),
+            "{:?}",
+            old.fruits.iter().map(|f| f.sphere).collect::<Vec<_>>()
+        );
+        let p = params(Some(LocalProposals::default()));
+        let new = extract_spheres(&pts, std::slice::from_ref(&cluster), &p).unwrap();
+        assert!(
+            near(&new),
+            "{:?}",
+            new.fruits.iter().map(|f| f.sphere).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            new,
+            extract_spheres(&pts, std::slice::from_ref(&cluster), &p).unwrap()
+        );
+    }
+
+    /// One clean fruit per cluster (the ground-truth clusters): the local phase adds nothing.
+    #[test]
+    fn local_proposals_leave_a_single_fruit_alone() {
+        let apple = Sphere {
+            center: [0.0, 0.0, 1.2],
+            radius: 0.042,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let pts: Vec<[f64; 3]> = (0..600)
+            .map(|_| {
+                let theta: f64 = rng.random_range(0.0..75f64.to_radians());
+                let phi: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                let r = apple.radius + rng.random_range(-0.004..0.004);
+                [
+                    apple.center[0] + r * theta.sin() * phi.cos(),
+                    apple.center[1] + r * theta.sin() * phi.sin(),
+                    apple.center[2] - r * theta.cos(),
+                ]
+            })
+            .collect();
+        let cluster: Vec<usize> = (0..pts.len()).collect();
+        let old = extract_spheres(&pts, std::slice::from_ref(&cluster), &params(None)).unwrap();
+        let new = extract_spheres(
+            &pts,
+            std::slice::from_ref(&cluster),
+            &params(Some(LocalProposals::default())),
+        )
+        .unwrap();
+        assert_eq!(old.fruits.len(), 1);
+        assert_eq!(old, new);
+    }
+
+    #[test]
+    fn invalid_local_proposals_are_errors() {
+        let pts = vec![[0.0; 3]; 10];
+        let cluster: Vec<usize> = (0..10).collect();
+        for l in [
+            LocalProposals {
+                ball: 0.0,
+                ..Default::default()
+            },
+            LocalProposals {
+                iterations: 0,
+                ..Default::default()
+            },
+        ] {
+            assert!(
+                extract_spheres(&pts, std::slice::from_ref(&cluster), &params(Some(l))).is_err()
+            );
+        }
+    }
 }

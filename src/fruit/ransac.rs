@@ -331,7 +331,143 @@ pub fn ransac_sphere_subset(
     let Some((sample_sphere, sample_inliers, _)) = best else {
         return Ok(None);
     };
-    let mut sphere = sample_sphere;
+    let (sphere, refined) = refine_over(points, subset, &sample_sphere, params);
+    let mut inliers = inliers_of(points, subset, &sphere, tau);
+    inliers.sort_unstable();
+    let rms = rms_of(points, &inliers, &sphere);
+    Ok(Some(SphereFit {
+        sphere,
+        inliers,
+        rms,
+        iterations,
+        skipped,
+        sample_sphere,
+        sample_inliers,
+        refined,
+    }))
+}
+
+/// Local RANSAC (NAPSAC, Nasuto & Craddock 2002, with the anchor fixed): every minimal sample is
+/// the point `anchor` and three distinct points drawn uniformly from `ball` (the points near
+/// it); each model is scored over `ball` ([`RansacParams::score`]) and the iteration count
+/// adapts to the inlier ratio w over `ball`, k = log(1 − p)/log(1 − w³) (three points are
+/// drawn), capped at `params.max_iterations`. The best model is then refined as in
+/// [`ransac_sphere_subset`] over `subset` (the whole cluster, say), whose points within τ are
+/// its inliers.
+///
+/// Why: a uniform 4-point sample from a cluster of N points lands on a fruit of m points with
+/// probability (m/N)⁴ (about 1e-8 for a 40-point apple in a 4 000-point cluster), so a
+/// cluster-wide search never proposes it; with the anchor on the fruit and the other points
+/// from its neighbourhood the probability is the fruit's share of that neighbourhood, cubed.
+///
+/// `Ok(None)` when `ball` holds fewer than 3 points other than `anchor`, every sample was
+/// degenerate, or no model within the radius bounds had an inlier. Errors on invalid
+/// parameters, an index outside `points` or a non-finite point.
+pub fn ransac_sphere_local(
+    points: &[[f64; 3]],
+    anchor: usize,
+    ball: &[usize],
+    subset: &[usize],
+    params: &RansacParams,
+) -> Result<Option<SphereFit>> {
+    params.validate()?;
+    for &i in std::iter::once(&anchor).chain(ball).chain(subset) {
+        let Some(p) = points.get(i) else {
+            return Err(Error::InvalidInput(format!(
+                "local RANSAC index {i} is outside the {} points",
+                points.len()
+            )));
+        };
+        if !p.iter().all(|v| v.is_finite()) {
+            return Err(Error::InvalidInput(format!(
+                "point {i} has a non-finite coordinate {p:?}"
+            )));
+        }
+    }
+    let others: Vec<usize> = ball.iter().copied().filter(|&i| i != anchor).collect();
+    let m = others.len();
+    if m < 3 {
+        return Ok(None);
+    }
+    let tau = params.threshold;
+    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
+    let max_skip = params.max_iterations.saturating_mul(10);
+    let mut best: Option<(Sphere, usize, f64)> = None;
+    let mut k_est = f64::INFINITY;
+    let (mut iterations, mut skipped) = (0usize, 0usize);
+    while (iterations as f64) < k_est && iterations < params.max_iterations && skipped < max_skip {
+        let mut pick = [0usize; 3];
+        let mut filled = 0;
+        while filled < 3 {
+            let j = rng.random_range(0..m);
+            if !pick[..filled].contains(&j) {
+                pick[filled] = j;
+                filled += 1;
+            }
+        }
+        let sample = [
+            points[anchor],
+            points[others[pick[0]]],
+            points[others[pick[1]]],
+            points[others[pick[2]]],
+        ];
+        let Some(model) = sphere_from_four(&sample) else {
+            skipped += 1;
+            continue;
+        };
+        iterations += 1;
+        if !params.radius_ok(model.radius) {
+            continue;
+        }
+        let (count, cost) = score_model(points, ball, &model, tau);
+        if count == 0 {
+            continue;
+        }
+        let better = match (params.score, best) {
+            (_, None) => true,
+            (Score::InlierCount, Some(b)) => count > b.1,
+            (Score::Msac, Some(b)) => cost < b.2,
+        };
+        if better {
+            best = Some((model, count, cost));
+            let w3 = (count as f64 / ball.len().max(1) as f64)
+                .clamp(0.0, 1.0)
+                .powi(3);
+            let q = (1.0 - w3).clamp(f64::EPSILON, 1.0 - f64::EPSILON);
+            k_est = (1.0 - params.confidence).ln() / q.ln();
+        }
+    }
+    let Some((sample_sphere, sample_inliers, _)) = best else {
+        return Ok(None);
+    };
+    let (sphere, refined) = refine_over(points, subset, &sample_sphere, params);
+    let mut inliers = inliers_of(points, subset, &sphere, tau);
+    inliers.sort_unstable();
+    let rms = rms_of(points, &inliers, &sphere);
+    Ok(Some(SphereFit {
+        sphere,
+        inliers,
+        rms,
+        iterations,
+        skipped,
+        sample_sphere,
+        sample_inliers,
+        refined,
+    }))
+}
+
+/// The two-stage refinement of [`ransac_sphere_subset`] (module docs) from `start` over
+/// `points[subset]`: the refined sphere and whether refinement succeeded (false: `start`
+/// itself, also when `params.refine` is off).
+fn refine_over(
+    points: &[[f64; 3]],
+    subset: &[usize],
+    start: &Sphere,
+    params: &RansacParams,
+) -> (Sphere, bool) {
+    let tau = params.threshold;
+    let n = subset.len();
+    let mut sphere = *start;
     let mut refined = false;
     if params.refine {
         let wide = params.wide_shell_factor * tau;
@@ -394,19 +530,7 @@ pub fn ransac_sphere_subset(
             sphere = fit.sphere;
         }
     }
-    let mut inliers = inliers_of(points, subset, &sphere, tau);
-    inliers.sort_unstable();
-    let rms = rms_of(points, &inliers, &sphere);
-    Ok(Some(SphereFit {
-        sphere,
-        inliers,
-        rms,
-        iterations,
-        skipped,
-        sample_sphere,
-        sample_inliers,
-        refined,
-    }))
+    (sphere, refined)
 }
 
 #[cfg(test)]

@@ -151,6 +151,35 @@
 //!    median instead of 0.8 (re-judged: +0 / +2 / +1 candidates on apples for +4 / +1 / +5 on
 //!    none).
 //!
+//! 9. **Front-facing proposals** (session 14; [`RecallParams::front_facing`]). On a sliver the
+//!    cap is as well fitted by a sphere bulging away from the sensor (its centre in front of
+//!    the points, the points on its far half) as by the apple: on seeds 1000 and 2000 (8 scenes
+//!    each, the command of step 7) four candidates held 17–35 apple points on the far half of
+//!    their sphere (3 of the 34 missed apples; one such sphere was kept and was a false
+//!    positive). A candidate with less than half of its inliers on the sensor-facing half of its
+//!    sphere is proposed again with the radius fixed at r̃ ([`super::fruit_fixed`], from a
+//!    start behind the points) and replaced by that fit when it holds the step's inlier
+//!    minimum, passes the line-of-sight test and, refined, faces the sensor. Apples at 0.8–2 m
+//!    found and false positives, without → with (the same binary, `--no-front-facing`): seed
+//!    1000 393 → 394 of 407, 19 → 20; seed 2000 375 → 377 of 395, 14 → 13 (back-lit 96.7 →
+//!    97.6 %, over 50 % occluded 88.4 → 89.5 %). Held out (seeds 8000 and 9000, run once):
+//!    428 → 428 of 449, false positives 23 → 23 (one on a leaf gone, one 0.52 r from an
+//!    unscored 21-point apple new); 401 → 402 of 424 (back-lit 94.8 → 95.2 %, over 50 %
+//!    occluded 87.6 → 88.2 %), 14 → 15 (the new one 0.36 r from an apple another sphere
+//!    found); mean position and radius errors within 0.01 mm in every row.
+//!
+//!    **Where the 34 missed apples of seeds 1000 and 2000 were lost** (before this step;
+//!    session 14, `MISS` lines with a trace of every extraction round): 12 had a candidate
+//!    within r/2 that the rules above rejected; 5 had fewer than 20 points of the fruit colour;
+//!    4 had their points in fragments below the clusters' and the small step's minimums; 3 had
+//!    a sphere on the far side of their cap (this step); 3 were covered by one sphere over the
+//!    apple and a neighbour or a leaf (a split, not done); 2 had a RANSAC sphere the
+//!    line-of-sight test rejected; 3 were below the inlier minimum (20–32 points in clusters of
+//!    269 and 341, where the fraction rule asks 40, and one 21-point cluster whose best sphere
+//!    kept 19); 1 lay in a 3 920-point cluster no uniform sample fitted within the radius
+//!    bounds (`fruit::multi`'s local proposals, measured and not adopted); 1 had its nearest
+//!    candidate 0.57 r away.
+//!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
 //! segments it called leaf, and the one rescued apple it called branch was a true apple.
@@ -206,6 +235,13 @@ pub struct RecallParams {
     /// (not explained by the dropped sphere), and a candidate near a dropped fruit is not its
     /// duplicate (module docs, step 7). Default true.
     pub reoffer_dropped: bool,
+    /// **Front-facing proposals** (module docs, step 9): a candidate sphere with fewer than this
+    /// share of its inliers on its half facing the sensor (a sphere bulging away from it,
+    /// fitted to the far side of a cap) is proposed again with the radius fixed
+    /// ([`super::fruit_fixed::fit_fixed_radius`], from a start behind the points) and replaced
+    /// by that fit when it holds the step's inlier minimum and passes the line-of-sight test.
+    /// `None` leaves them out. Default `Some(0.5)`.
+    pub front_facing: Option<f64>,
 }
 
 /// The chromatic-redness rules of the recall pass (module docs, step 7), on the inliers' mean
@@ -405,6 +441,7 @@ impl Default for RecallParams {
             shape: Some(ShapeParams::default()),
             chroma: Some(ChromaParams::default()),
             reoffer_dropped: true,
+            front_facing: Some(0.5),
         }
     }
 }
@@ -419,6 +456,7 @@ impl RecallParams {
                 ("colour_split", self.colour_split),
                 ("min_shell_colour", self.min_shell_colour),
                 ("min_cluster_share", self.min_cluster_share),
+                ("front_facing", self.front_facing.unwrap_or(0.0)),
             ],
         )?;
         check_positive("recall", "shell", self.shell)?;
@@ -683,6 +721,19 @@ pub fn recall_fruits(
         .collect();
     let clusters = cluster_points(&cloud.positions, &candidate_points, &locate.clusters)?;
     let found = locate_fruits_with_sight(&cloud.positions, &clusters, viewpoint, locate, sight)?;
+    let found = match params.front_facing {
+        Some(share) => front_facing(
+            &cloud.positions,
+            &clusters,
+            found,
+            viewpoint,
+            locate,
+            sight,
+            typical,
+            share,
+        )?,
+        None => found,
+    };
 
     let judge = Judge {
         shape: params.shape,
@@ -822,6 +873,18 @@ fn small_candidates(
     lp.spheres.ransac.radius_max = hi;
     lp.spheres.max_spheres_per_cluster = 2;
     let mut found = locate_fruits_with_sight(&cloud.positions, &clusters, viewpoint, &lp, sight)?;
+    if let Some(share) = params.front_facing {
+        found = front_facing(
+            &cloud.positions,
+            &clusters,
+            found,
+            viewpoint,
+            &lp,
+            sight,
+            Some(typical),
+            share,
+        )?;
+    }
     if sp.fixed_radius {
         found.extend(fixed_radius_fruits(
             &cloud.positions,
@@ -931,6 +994,116 @@ fn fixed_radius_fruits(
         return Ok(Vec::new());
     }
     crate::fruit::refine_candidates(points, &cands, viewpoint, lp)
+}
+
+/// Share of `inliers` on the half of `sphere` facing `viewpoint` (1 for an empty set): about 1
+/// for a fruit's visible cap, about 0 for a sphere fitted to the far side of a cap.
+pub(super) fn facing_share(
+    points: &[[f64; 3]],
+    inliers: &[usize],
+    sphere: &Sphere,
+    viewpoint: [f64; 3],
+) -> f64 {
+    if inliers.is_empty() {
+        return 1.0;
+    }
+    let c = sphere.center;
+    let v = [
+        viewpoint[0] - c[0],
+        viewpoint[1] - c[1],
+        viewpoint[2] - c[2],
+    ];
+    let front = inliers
+        .iter()
+        .filter(|&&i| {
+            let p = points[i];
+            (p[0] - c[0]) * v[0] + (p[1] - c[1]) * v[1] + (p[2] - c[2]) * v[2] > 0.0
+        })
+        .count();
+    front as f64 / inliers.len() as f64
+}
+
+/// Front-facing proposals ([`RecallParams::front_facing`], module docs step 9): every fruit of
+/// `found` with less than `min_share` of its inliers on its sensor-facing half is fitted again
+/// with the radius fixed (`typical`, else its own) from a start behind its inliers
+/// ([`super::fruit_fixed::fit_fixed_radius`]); the new sphere replaces it, refined like every
+/// candidate, when it keeps `lp`'s inlier minimum within `lp`'s threshold among the points of
+/// its clusters, passes `lp`'s line-of-sight test and faces the sensor itself. Otherwise the
+/// fruit stays as it was (to be judged as before).
+#[allow(clippy::too_many_arguments)]
+fn front_facing(
+    points: &[[f64; 3]],
+    clusters: &[Vec<usize>],
+    found: Vec<LocatedFruit>,
+    viewpoint: [f64; 3],
+    lp: &LocateParams,
+    sight: Option<&SightIndex>,
+    typical: Option<f64>,
+    min_share: f64,
+) -> Result<Vec<LocatedFruit>> {
+    if found
+        .iter()
+        .all(|f| facing_share(points, &f.inliers, &f.sphere, viewpoint) >= min_share)
+    {
+        return Ok(found);
+    }
+    let mut own = None;
+    let sight = lp
+        .see_through
+        .as_ref()
+        .map(|st| SightIndex::reuse_or_build(sight, &mut own, points, viewpoint, st.cell));
+    let tau = lp.spheres.ransac.threshold;
+    let mut out = Vec::with_capacity(found.len());
+    for f in found {
+        if facing_share(points, &f.inliers, &f.sphere, viewpoint) >= min_share {
+            out.push(f);
+            continue;
+        }
+        let r = typical.unwrap_or(f.sphere.radius);
+        let Some(s) = super::fruit_fixed::fit_fixed_radius(points, &f.inliers, viewpoint, r, 30)
+        else {
+            out.push(f);
+            continue;
+        };
+        let mut pool: Vec<usize> = f
+            .clusters
+            .iter()
+            .filter_map(|&k| clusters.get(k))
+            .flatten()
+            .copied()
+            .collect();
+        pool.sort_unstable();
+        pool.dedup();
+        let inliers: Vec<usize> = pool
+            .iter()
+            .copied()
+            .filter(|&i| s.residual(&points[i]) < tau)
+            .collect();
+        let seen_ok = match (&lp.see_through, sight) {
+            (Some(st), Some(x)) => x.accepts(&s, inliers.len(), st),
+            _ => true,
+        };
+        if inliers.len() < lp.spheres.min_inliers || !seen_ok {
+            out.push(f);
+            continue;
+        }
+        let cand = crate::fruit::FruitCandidate {
+            sphere: s,
+            inliers,
+            pool,
+            clusters: f.clusters.clone(),
+        };
+        match crate::fruit::refine_candidates(points, &[cand], viewpoint, lp)?
+            .into_iter()
+            .next()
+        {
+            Some(g) if facing_share(points, &g.inliers, &g.sphere, viewpoint) >= min_share => {
+                out.push(g)
+            }
+            _ => out.push(f),
+        }
+    }
+    Ok(out)
 }
 
 /// The scan-wide settings every candidate is judged with ([`judged`]).
@@ -1131,6 +1304,80 @@ pub(super) mod tests {
             }
         }
         out
+    }
+
+    /// A sphere fitted to the far side of a cap (its inliers on the half away from the sensor) is
+    /// proposed again facing the sensor, on the apple; without the step it stays where it was.
+    #[test]
+    fn a_sphere_bulging_away_is_proposed_again_facing_the_sensor() {
+        let (c, r) = ([0.03, -0.02, 1.4], 0.042);
+        // A sliver: the part of the cap within 35° of the ray, seen through leaves.
+        let pts: Vec<[f64; 3]> = cap(c, r)
+            .into_iter()
+            .filter(|p| (c[2] - p[2]) / r > 35f64.to_radians().cos())
+            .collect();
+        let idx: Vec<usize> = (0..pts.len()).collect();
+        let d = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+        let ray = [c[0] / d, c[1] / d, c[2] / d];
+        // The mirror sphere: the same cap on its far side, centre 2r nearer the sensor.
+        let flipped = Sphere {
+            center: [
+                c[0] - 2.0 * r * ray[0],
+                c[1] - 2.0 * r * ray[1],
+                c[2] - 2.0 * r * ray[2],
+            ],
+            radius: r,
+        };
+        assert!(facing_share(&pts, &idx, &flipped, [0.0; 3]) < 0.1);
+        let fruit = LocatedFruit {
+            sphere: flipped,
+            inliers: idx.clone(),
+            rms: 0.0,
+            visible_fraction: 0.3,
+            blocked: true,
+            clusters: vec![0],
+        };
+        let truth = Sphere {
+            center: c,
+            radius: r,
+        };
+        let lp = LocateParams::default();
+        let clusters = vec![idx.clone()];
+        let out = front_facing(
+            &pts,
+            &clusters,
+            vec![fruit.clone()],
+            [0.0; 3],
+            &lp,
+            None,
+            Some(r),
+            0.5,
+        )
+        .unwrap();
+        assert_eq!(out.len(), 1);
+        assert!(
+            out[0].sphere.center_distance(&truth) < 0.003,
+            "{:?}",
+            out[0].sphere
+        );
+        assert!(facing_share(&pts, &out[0].inliers, &out[0].sphere, [0.0; 3]) > 0.9);
+        // A sphere that faces the sensor already is left as it is.
+        let good = LocatedFruit {
+            sphere: truth,
+            ..fruit
+        };
+        let kept = front_facing(
+            &pts,
+            &clusters,
+            vec![good.clone()],
+            [0.0; 3],
+            &lp,
+            None,
+            Some(r),
+            0.5,
+        )
+        .unwrap();
+        assert_eq!(kept, vec![good]);
     }
 
     /// A scene: apple A (red, labelled leaf by the "classifier"), apple B (red, labelled apple,
