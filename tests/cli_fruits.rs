@@ -208,6 +208,10 @@ fn fruits_model_shape_rules_drop_branch_spheres() {
         if let Some(r) = opts.recall.as_mut() {
             r.shape = shape;
         }
+        // The support refit runs after the recall pass and moves fruits; off, so that the
+        // dropped first-pass spheres can be found, sphere for sphere, in the run without the
+        // shape rules.
+        opts.support = None;
         find_fruits(&scene.cloud, Some(&model), &opts).unwrap()
     };
     let with = run(Some(ShapeParams::default()));

@@ -45,6 +45,7 @@
 
 mod bound;
 mod breakdown;
+mod pairs;
 mod shape_oracle;
 
 use anyhow::{Context, Result, bail};
@@ -226,6 +227,11 @@ fn parse_args() -> Result<Args> {
             "--no-session13-recall" => {} // model_method: the recall pass of session 12
             "--local-proposals" => {} // main: `MultiSphereParams::local` on (off by default)
             "--no-front-facing" => {} // model_method: `RecallParams::front_facing` off
+            "--pair-errors" => {} // main: PAIR lines, the `pairs` module
+            "--no-support" => {} // model_method: the support refit off
+            "--size-refit-ratio" | "--scan-prior-sd" => {
+                val()?; // model_method reads them
+            }
             "--no-size" => a.no_size = true,
             "--no-scan-prior" => a.no_scan_prior = true,
             "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
@@ -406,6 +412,22 @@ fn model_method(
     if !scan_prior {
         opts.scan_prior = None;
     }
+    if std::env::args().any(|a| a == "--no-support") {
+        opts.support = None;
+    }
+    // `--size-refit-ratio R`, `--scan-prior-sd S`: other values of those defaults.
+    let argv: Vec<String> = std::env::args().collect();
+    for w in argv.windows(2) {
+        match w[0].as_str() {
+            "--size-refit-ratio" => {
+                for sp in opts.size.iter_mut() {
+                    sp.refit_ratio = w[1].parse()?;
+                }
+            }
+            "--scan-prior-sd" if opts.scan_prior.is_some() => opts.scan_prior = Some(w[1].parse()?),
+            _ => {}
+        }
+    }
     let fs = find_fruits(&scene.cloud, Some(model), &opts)?;
     let secs = |name: &str| -> f64 {
         fs.timings
@@ -418,7 +440,12 @@ fn model_method(
         spheres: fs.located.iter().map(|f| f.sphere).collect(),
         visible: fs.fruits.iter().map(|f| f.visible_fraction).collect(),
         blocked: fs.fruits.iter().map(|f| f.blocked).collect(),
-        stage_ms: (secs("spheres") + secs("scan size prior") + secs("recall") + secs("size")) * 1e3,
+        stage_ms: (secs("spheres")
+            + secs("scan size prior")
+            + secs("recall")
+            + secs("size")
+            + secs("support"))
+            * 1e3,
         predict_ms: Some(secs("fruit points") * 1e3),
     };
     Ok((found, fs))
@@ -1325,6 +1352,9 @@ fn main() -> Result<()> {
                         .flatten()
                         .zip(d.recall_hist.iter().flatten())
                         .for_each(|(a, b)| *a += b);
+                }
+                if std::env::args().any(|a| a == "--pair-errors") {
+                    pairs::lines(&scene, i, &fs, &params, args.min_points)?;
                 }
                 Some(f)
             }

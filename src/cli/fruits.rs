@@ -1,6 +1,6 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
 //! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]
-//! [--up X,Y,Z]`: the
+//! [--no-support] [--up X,Y,Z]`: the
 //! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
 //! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
 //! classifier missed (the recall pass of `pipeline::fruit_points`). `--size-prior` adds the
@@ -70,6 +70,11 @@ pub struct Args {
     /// scan's well-seen fruits as a prior on the others; used when no `--size-prior` is given).
     #[arg(long)]
     pub no_scan_prior: bool,
+    /// Model method: leave out the support refit (every fruit refitted, last, without the
+    /// inliers another fruit explains better and the leaf-coloured ones;
+    /// `pipeline::fruit_support`).
+    #[arg(long)]
+    pub no_support: bool,
     /// Gravity's "up" in the scan's frame, `X,Y,Z` (any length; normalised): fruit hang, so
     /// each fruit's axis is expected about it. Default `0,-1,0`, a level camera with y down;
     /// give the camera's own for a pitched or rolled one (from the arm or an IMU).
@@ -255,6 +260,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if args.no_recall {
         opts.recall = None;
+    }
+    if args.no_support {
+        opts.support = None;
     }
     let scene = find_fruits(&cloud, model.as_ref(), &opts)?;
     let body = if ext.as_deref() == Some("csv") {

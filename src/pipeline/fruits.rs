@@ -12,7 +12,8 @@
 //!
 //! Between the two passes, a **size-consistency step** ([`FruitOptions::size`],
 //! [`super::fruit_size`]) refits every first-pass sphere larger than 1.2 × the scan's typical
-//! fruit radius (the median of its well-seen fruits) with that radius bound: such a sphere is
+//! fruit radius (the median of its well-seen fruits) with the radius bounded by 1.1 × it
+//! ([`SizeParams::refit_ratio`]; 1.2 before session 14): such a sphere is
 //! usually an apple fitted together with a leaf or a neighbouring apple, its centre pushed
 //! behind the apple. The typical radius also bounds the recall pass's small-apple step
 //! ([`super::fruit_points::SmallParams`]). A scan with fewer than 5 well-seen fruits (a single
@@ -24,13 +25,18 @@
 //!
 //! With a typical radius and no cultivar prior given, the first pass is fitted again with the
 //! **scan's own size prior** ([`FruitOptions::scan_prior`]): a Gaussian prior on each radius of
-//! mean the typical radius and standard deviation 5 % of it (about a cultivar's caliper spread;
-//! Fuji: 4.0 / 85.5 mm). On a partial view the centre depth and the radius are nearly one
-//! unknown (c_z + r ≈ the front surface), so a prior on the radius also steadies the centre.
-//! The 5 % was not tuned. First 4 scenes of the fruits experiment, with and without
-//! `--no-scan-prior`: front-lit radius error 2.21 → 1.35 mm, position 4.56 → 3.99 mm,
-//! 172 → 174 of 185 apples found; seed 1000's first 4 scenes: radius 2.52 → 1.40 mm, position
-//! 4.79 → 4.23 mm front-lit, 151 → 149 of 160 found.
+//! mean the typical radius and standard deviation 3.5 % of it (a cultivar's caliper spread is
+//! about 5 %, Fuji: 4.0 / 85.5 mm). On a partial view the centre depth and the radius are nearly
+//! one unknown (c_z + r ≈ the front surface), so a prior on the radius also steadies the centre.
+//! First 4 scenes of the fruits experiment, with 5 % and with `--no-scan-prior`: front-lit
+//! radius error 2.21 → 1.35 mm, position 4.56 → 3.99 mm, 172 → 174 of 185 apples found; seed
+//! 1000's first 4 scenes: radius 2.52 → 1.40 mm, position 4.79 → 4.23 mm front-lit, 149 → 151
+//! of 160 found. The 3.5 % was chosen (session 14) among 2.5, 3.5 and 5 % on seeds 1000 and 2000
+//! (8 scenes each, with the support refit): mean radius error more than 50 % occluded 1.72 →
+//! 1.53 / 1.50 → 1.39 mm, back-lit position 2.86 → 2.68 / 3.00 → 2.93 mm, false positives
+//! 19 → 14 / 14 → 12, one more apple found on each; 2.5 % was no better. A prior narrower than
+//! the cultivar's spread pulls the radius of an unusually large or small apple towards the
+//! typical one; the gain says the scan's fits are less certain than the prior on their own.
 //!
 //! The scan-prior pass refines the first pass's candidates again ([`fit_scan_fruits`],
 //! [`crate::fruit::refine_candidates_from`]) instead of running RANSAC and the line-of-sight
@@ -52,6 +58,29 @@
 //! took 61.0–63.4 ms CPU against 107.9–108.9 ms for the code before, measured in turn under a
 //! load of 3.8–6.9 on 2 cores (criterion 54.7–60.6 against 106.1–111.4 ms).
 //!
+//! Last, on the model path, the **support refit** ([`FruitOptions::support`],
+//! [`super::fruit_support`]) refits every fruit without the inliers another fruit explains
+//! better and the leaf-coloured ones: a few foreign points beyond a fruit's limb made its
+//! sphere larger and pushed its centre back. On `cargo run --release --example fruits --
+//! --scenes 8 --seed S --min-points 30 --breakdown-scenes 0 --model models/default.json`
+//! (with and without `--no-support`; seeds 1000 / 2000, apples at 0.8–2 m) the mean position
+//! error went 3.22 → 3.05 / 3.20 → 2.92 mm front-lit, 3.13 → 2.86 / 3.16 → 3.00 mm back-lit,
+//! 4.20 → 3.95 / 4.26 → 4.23 mm more than 50 % occluded, the radius error 1.19 → 1.16 /
+//! 1.15 → 1.02 mm front-lit; the same apples found and the same false positives (measured
+//! with the scan prior at 5 % and the size step's refit bound at 1.2, before those changed).
+//! [`FruitScene::origins`] says which stage produced each fruit.
+//!
+//! The three changes of session 14 (the support refit, the scan prior's 3.5 % and the size
+//! step's refit bound 1.1, [`SizeParams::refit_ratio`]) were chosen on seeds 1000 and 2000 and
+//! then measured once on held-out seeds 8000 / 9000 (8 scenes each, the same binary, all three
+//! off → on with `--no-support --scan-prior-sd 0.05 --size-refit-ratio 1.2`): apples found at
+//! 0.8–2 m 428 → 429 / 401 → 401, false positives 23 → 21 / 14 → 11, mean position front-lit
+//! 3.49 → 3.21 / 3.20 → 3.02 mm, back-lit 3.04 → 2.80 / 3.42 → 3.14 mm, occluded < 50 % 2.49 →
+//! 2.22 / 2.62 → 2.38 mm, > 50 % 4.43 → 4.16 / 4.56 → 4.33 mm; radius 1.27 → 1.10 / 1.19 →
+//! 1.07, 1.24 → 1.08 / 1.31 → 1.12, 1.04 → 0.89 / 1.07 → 0.91, 1.57 → 1.38 / 1.59 → 1.41 mm.
+//! The support refit alone (`--no-support` → on): position front-lit 3.37 → 3.21 / 3.18 →
+//! 3.02 mm, > 50 % 4.30 → 4.16 / 4.48 → 4.33 mm, the same apples found and false positives.
+//!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
 //! grid would throw most of that away and average the noise across the surface.
@@ -67,6 +96,7 @@ use std::time::Instant;
 use super::Units;
 use super::fruit_points::{RecallParams, RecallResult, recall_fruits};
 use super::fruit_size::{FruitContext, SizeParams, SizeReport, refit_oversized, typical_radius};
+use super::fruit_support::{SupportParams, SupportReport, chroma_medians, refit_support};
 use super::model::Model;
 use super::predict::{PredictOptions, ScenePrediction, StageTiming, predict_scene};
 use crate::class::Class;
@@ -129,8 +159,13 @@ pub struct FruitOptions {
     /// `locate.size_prior` is `None`, the first pass is fitted again with a Gaussian prior on
     /// the radius of mean the typical radius and this relative standard deviation of the
     /// diameter (the fruits of one tree are of similar size). It needs no cultivar, unlike
-    /// [`crate::fruit::SizePrior::fuji`]. `None` leaves it out.
+    /// [`crate::fruit::SizePrior::fuji`]. `None` leaves it out. Default `Some(0.035)` (module
+    /// documentation).
     pub scan_prior: Option<f64>,
+    /// The support refit ([`super::fruit_support`]), last, on the model path: every fruit
+    /// refitted on its inliers without those another fruit explains better and the
+    /// leaf-coloured ones. `None` leaves it out. Default `Some(default)`.
+    pub support: Option<SupportParams>,
 }
 
 impl Default for FruitOptions {
@@ -142,7 +177,8 @@ impl Default for FruitOptions {
             color: ColorThresholdParams::default(),
             recall: Some(RecallParams::default()),
             size: Some(SizeParams::default()),
-            scan_prior: Some(0.05),
+            scan_prior: Some(0.035),
+            support: Some(SupportParams::default()),
         }
     }
 }
@@ -155,6 +191,22 @@ pub enum BlockedSource {
     Classifier,
     /// The estimated visible fraction (< 0.5 means blocked).
     VisibleFraction,
+}
+
+/// Which stage of [`find_fruits`] produced a fruit (for diagnostics: the stages differ in the
+/// points their fits see).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FruitOrigin {
+    /// The first pass, refitted with the scan's own size prior when `prior` is set.
+    FirstPass {
+        /// The scan-prior pass refitted it ([`FruitOptions::scan_prior`]).
+        prior: bool,
+    },
+    /// The size-consistency step's refit of an oversized first-pass fruit.
+    SizeStep,
+    /// The recall pass ([`super::fruit_points`]).
+    Recall,
 }
 
 /// One located fruit, as `pomona fruits` reports it. Lengths are metres.
@@ -204,6 +256,8 @@ pub struct FruitScene {
     pub fruits: Vec<FruitSummary>,
     /// The located fruits with their inlier indices (into the input points).
     pub located: Vec<LocatedFruit>,
+    /// Per located fruit, the stage that produced it.
+    pub origins: Vec<FruitOrigin>,
     /// The classifier's prediction (model method).
     pub prediction: Option<ScenePrediction>,
     /// The recall pass (model method with [`FruitOptions::recall`]): its threshold and every
@@ -214,6 +268,8 @@ pub struct FruitScene {
     pub typical_radius: Option<f64>,
     /// What the size-consistency step did (when it ran).
     pub size: Option<SizeReport>,
+    /// What the support refit did (when it ran: model method with [`FruitOptions::support`]).
+    pub support: Option<SupportReport>,
     /// Stage timings.
     pub timings: Vec<StageTiming>,
     /// Warnings from the prediction.
@@ -302,6 +358,10 @@ pub fn find_fruits(
     } else {
         None
     };
+    let first_origin = FruitOrigin::FirstPass {
+        prior: scan_locate.is_some(),
+    };
+    let mut origins = vec![first_origin; located.len()];
     let mut size = None;
     if let (Some(sp), Some(t), Some(index)) = (&opts.size, typical, &index) {
         let tm = Instant::now();
@@ -320,6 +380,12 @@ pub fn find_fruits(
             stage: "size".into(),
             seconds: tm.elapsed().as_secs_f64(),
         });
+        origins = vec![first_origin; located.len()];
+        for &k in size.iter().flat_map(|r: &SizeReport| &r.refits) {
+            if let Some(o) = origins.get_mut(k) {
+                *o = FruitOrigin::SizeStep;
+            }
+        }
     }
     let recall = match (&prediction, &opts.recall, &index) {
         (Some(pred), Some(rp), Some(index)) if metric.colors.is_some() => {
@@ -341,16 +407,42 @@ pub fn find_fruits(
             for &k in r.dropped_first.iter().rev() {
                 if k < located.len() {
                     located.remove(k);
+                    origins.remove(k);
                 }
             }
             for f in r.accepted() {
                 fruit_rows.extend_from_slice(&f.inliers);
                 located.push(f.clone());
+                origins.push(FruitOrigin::Recall);
             }
             fruit_rows.sort_unstable();
             fruit_rows.dedup();
             timings.push(StageTiming {
                 stage: "recall".into(),
+                seconds: t.elapsed().as_secs_f64(),
+            });
+            Some(r)
+        }
+        _ => None,
+    };
+    let support = match (&prediction, &opts.support) {
+        (Some(pred), Some(sp)) => {
+            let t = Instant::now();
+            let medians = metric
+                .colors
+                .as_deref()
+                .map_or((None, None), |c| chroma_medians(c, &pred.labels));
+            let r = refit_support(
+                &metric.positions,
+                metric.colors.as_deref(),
+                medians,
+                viewpoint,
+                &mut located,
+                locate_params,
+                sp,
+            )?;
+            timings.push(StageTiming {
+                stage: "support".into(),
                 seconds: t.elapsed().as_secs_f64(),
             });
             Some(r)
@@ -372,10 +464,12 @@ pub fn find_fruits(
         threshold,
         fruits,
         located,
+        origins,
         prediction,
         recall,
         typical_radius: typical,
         size,
+        support,
         timings,
         warnings,
     })

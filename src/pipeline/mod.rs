@@ -13,6 +13,7 @@ pub mod fruit_fixed;
 pub mod fruit_points;
 pub mod fruit_shape;
 pub mod fruit_size;
+pub mod fruit_support;
 pub mod fruits;
 pub mod model;
 mod params;
