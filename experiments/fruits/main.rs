@@ -1486,20 +1486,37 @@ fn main() -> Result<()> {
             .join(", "),
     );
     if let Some(p) = &args.model {
+        // The defaults the model path ran with (flags that change them are named in the command).
+        let d = FruitOptions::default();
+        let scan_prior_text = format!(
+            " → refitted with the scan's own size prior (`FruitOptions::scan_prior`: a Gaussian prior on every radius, mean the scan's median radius of well-seen fruits, sd {:.1} % of it, chosen on seeds 1000 and 2000 in session 14; no cultivar given)",
+            d.scan_prior.map_or(0.0, |s| s * 100.0)
+        );
+        let size_text = d.size.map_or(String::new(), |sp| {
+            format!(
+                " → size consistency (`pipeline::fruit_size`: a sphere larger than {} × the scan's median radius of well-seen fruits is refitted with the radius bounded at {} × it)",
+                sp.max_ratio, sp.refit_ratio
+            )
+        });
+        let support_text = if d.support.is_some() && !std::env::args().any(|a| a == "--no-support") {
+            " → the support refit (`pipeline::fruit_support`: every fruit refitted without the inliers another fruit explains better and those of leaf chroma; chosen on seeds 1000 and 2000)"
+        } else {
+            " (support refit off)"
+        };
         table(
             &mut out,
             &format!(
-                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres{}{}{}",
+                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres{}{}{}{}",
                 p.display(),
                 if args.no_scan_prior || args.no_size {
                     ""
                 } else {
-                    " → refitted with the scan's own size prior (`FruitOptions::scan_prior`: a Gaussian prior on every radius, mean the scan's median radius of well-seen fruits, sd 5 % of it; untuned; no cultivar given)"
+                    scan_prior_text.as_str()
                 },
                 if args.no_size {
                     " (size-consistency step off: `--no-size`)"
                 } else {
-                    " → size consistency (`pipeline::fruit_size`: a sphere larger than 1.2 × the scan's median radius of well-seen fruits is refitted with that radius bound)"
+                    size_text.as_str()
                 },
                 match (args.no_recall, args.no_size) {
                     (true, _) => " (recall pass off: `--no-recall`)",
@@ -1507,7 +1524,8 @@ fn main() -> Result<()> {
                         ", then the recall pass (`pipeline::fruit_points`: spheres on the unexplained points of the scan's fruit colour, confirmed by their shell colour and cluster share; its acceptance rules were chosen by looking at the scenes of seeds 0 and 1000, so scene 0 of this table is not held out for it; its small-apple step is off without the typical radius)",
                     (false, false) =>
                         ", then the recall pass (`pipeline::fruit_points`: spheres on the unexplained points of the scan's fruit colour, confirmed by their shell colour and cluster share, and a small-apple step with a lower inlier minimum, the radius within ±15 % of the typical one and stricter confirmation; its rules and the size step's were chosen by looking at the scenes of seeds 0 and 1000, so scene 0 of this table is not held out for them)",
-                }
+                },
+                support_text
             ),
             &classifier,
         );
