@@ -288,14 +288,7 @@ pub fn ransac_sphere_subset(
     if n < 4 {
         return Ok(None);
     }
-    let tau = params.threshold;
-    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
-    let max_skip = params.max_iterations.saturating_mul(10);
-    // (model, inlier count, MSAC cost)
-    let mut best: Option<(Sphere, usize, f64)> = None;
-    let mut k_est = f64::INFINITY;
-    let (mut iterations, mut skipped) = (0usize, 0usize);
-    while (iterations as f64) < k_est && iterations < params.max_iterations && skipped < max_skip {
+    let draw = |rng: &mut ChaCha8Rng| {
         let mut pick = [0usize; 4];
         let mut filled = 0;
         while filled < 4 {
@@ -305,46 +298,10 @@ pub fn ransac_sphere_subset(
                 filled += 1;
             }
         }
-        let sample = pick.map(|j| points[subset[j]]);
-        let Some(model) = sphere_from_four(&sample) else {
-            skipped += 1;
-            continue;
-        };
-        iterations += 1;
-        if !params.radius_ok(model.radius) {
-            continue;
-        }
-        let (count, cost) = score_model(points, subset, &model, tau);
-        if count == 0 {
-            continue;
-        }
-        let better = match (params.score, best) {
-            (_, None) => true,
-            (Score::InlierCount, Some(b)) => count > b.1,
-            (Score::Msac, Some(b)) => cost < b.2,
-        };
-        if better {
-            best = Some((model, count, cost));
-            k_est = iterations_for(params.confidence, count as f64 / n as f64);
-        }
-    }
-    let Some((sample_sphere, sample_inliers, _)) = best else {
-        return Ok(None);
+        pick.map(|j| points[subset[j]])
     };
-    let (sphere, refined) = refine_over(points, subset, &sample_sphere, params);
-    let mut inliers = inliers_of(points, subset, &sphere, tau);
-    inliers.sort_unstable();
-    let rms = rms_of(points, &inliers, &sphere);
-    Ok(Some(SphereFit {
-        sphere,
-        inliers,
-        rms,
-        iterations,
-        skipped,
-        sample_sphere,
-        sample_inliers,
-        refined,
-    }))
+    let k_for = |count: usize| iterations_for(params.confidence, count as f64 / n as f64);
+    Ok(search(points, subset, subset, params, draw, k_for))
 }
 
 /// Local RANSAC (NAPSAC, Nasuto & Craddock 2002, with the anchor fixed): every minimal sample is
@@ -389,13 +346,7 @@ pub fn ransac_sphere_local(
     if m < 3 {
         return Ok(None);
     }
-    let tau = params.threshold;
-    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
-    let max_skip = params.max_iterations.saturating_mul(10);
-    let mut best: Option<(Sphere, usize, f64)> = None;
-    let mut k_est = f64::INFINITY;
-    let (mut iterations, mut skipped) = (0usize, 0usize);
-    while (iterations as f64) < k_est && iterations < params.max_iterations && skipped < max_skip {
+    let draw = |rng: &mut ChaCha8Rng| {
         let mut pick = [0usize; 3];
         let mut filled = 0;
         while filled < 3 {
@@ -405,12 +356,47 @@ pub fn ransac_sphere_local(
                 filled += 1;
             }
         }
-        let sample = [
+        [
             points[anchor],
             points[others[pick[0]]],
             points[others[pick[1]]],
             points[others[pick[2]]],
-        ];
+        ]
+    };
+    // Three points are drawn, so the all-inlier chance of a sample is w³.
+    let k_for = |count: usize| {
+        let w3 = (count as f64 / ball.len().max(1) as f64)
+            .clamp(0.0, 1.0)
+            .powi(3);
+        let q = (1.0 - w3).clamp(f64::EPSILON, 1.0 - f64::EPSILON);
+        (1.0 - params.confidence).ln() / q.ln()
+    };
+    Ok(search(points, ball, subset, params, draw, k_for))
+}
+
+/// The hypothesise-and-score loop both searches share: minimal samples from `draw` (which owns
+/// the sampling), each model within the radius bounds scored over `scored`
+/// ([`RansacParams::score`]), until the adaptive count `k_for(best inlier count)`, the
+/// iteration cap or the skip cap (10 × the cap, degenerate samples) is reached; the best model
+/// is then refined over `subset`, whose points within τ are its inliers. `None` when no model
+/// had an inlier.
+fn search(
+    points: &[[f64; 3]],
+    scored: &[usize],
+    subset: &[usize],
+    params: &RansacParams,
+    mut draw: impl FnMut(&mut ChaCha8Rng) -> [[f64; 3]; 4],
+    k_for: impl Fn(usize) -> f64,
+) -> Option<SphereFit> {
+    let tau = params.threshold;
+    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
+    let max_skip = params.max_iterations.saturating_mul(10);
+    // (model, inlier count, MSAC cost)
+    let mut best: Option<(Sphere, usize, f64)> = None;
+    let mut k_est = f64::INFINITY;
+    let (mut iterations, mut skipped) = (0usize, 0usize);
+    while (iterations as f64) < k_est && iterations < params.max_iterations && skipped < max_skip {
+        let sample = draw(&mut rng);
         let Some(model) = sphere_from_four(&sample) else {
             skipped += 1;
             continue;
@@ -419,7 +405,7 @@ pub fn ransac_sphere_local(
         if !params.radius_ok(model.radius) {
             continue;
         }
-        let (count, cost) = score_model(points, ball, &model, tau);
+        let (count, cost) = score_model(points, scored, &model, tau);
         if count == 0 {
             continue;
         }
@@ -430,21 +416,15 @@ pub fn ransac_sphere_local(
         };
         if better {
             best = Some((model, count, cost));
-            let w3 = (count as f64 / ball.len().max(1) as f64)
-                .clamp(0.0, 1.0)
-                .powi(3);
-            let q = (1.0 - w3).clamp(f64::EPSILON, 1.0 - f64::EPSILON);
-            k_est = (1.0 - params.confidence).ln() / q.ln();
+            k_est = k_for(count);
         }
     }
-    let Some((sample_sphere, sample_inliers, _)) = best else {
-        return Ok(None);
-    };
+    let (sample_sphere, sample_inliers, _) = best?;
     let (sphere, refined) = refine_over(points, subset, &sample_sphere, params);
     let mut inliers = inliers_of(points, subset, &sphere, tau);
     inliers.sort_unstable();
     let rms = rms_of(points, &inliers, &sphere);
-    Ok(Some(SphereFit {
+    Some(SphereFit {
         sphere,
         inliers,
         rms,
@@ -453,7 +433,7 @@ pub fn ransac_sphere_local(
         sample_sphere,
         sample_inliers,
         refined,
-    }))
+    })
 }
 
 /// The two-stage refinement of [`ransac_sphere_subset`] (module docs) from `start` over
