@@ -1498,7 +1498,8 @@ fn main() -> Result<()> {
                 sp.max_ratio, sp.refit_ratio
             )
         });
-        let support_text = if d.support.is_some() && !std::env::args().any(|a| a == "--no-support") {
+        let support_text = if d.support.is_some() && !std::env::args().any(|a| a == "--no-support")
+        {
             " → the support refit (`pipeline::fruit_support`: every fruit refitted without the inliers another fruit explains better and those of leaf chroma; chosen on seeds 1000 and 2000)"
         } else {
             " (support refit off)"
