@@ -578,7 +578,24 @@ impl RecallResult {
     }
 }
 
-fn median_of(mut v: Vec<f64>) -> Option<f64> {
+/// The median chromatic redness of the points `labels` (one class id per colour) calls apple
+/// and of those it calls leaf, each `None` when there is none.
+pub fn chroma_medians(colors: &[[f64; 3]], labels: &[i32]) -> (Option<f64>, Option<f64>) {
+    let of = |c: Class| {
+        median_of(
+            colors
+                .iter()
+                .zip(labels)
+                .filter(|(_, l)| **l == c.id())
+                .map(|(col, _)| chroma_of(col))
+                .collect(),
+        )
+    };
+    (of(Class::Apple), of(Class::Leaf))
+}
+
+/// The median of `v` (the upper one of an even count), `None` when it is empty.
+pub(crate) fn median_of(mut v: Vec<f64>) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
@@ -631,16 +648,10 @@ pub fn recall_fruits(
         median_of(of_class(Class::Apple)),
         median_of(of_class(Class::Leaf)),
     );
-    let chroma_class = |c: Class| -> Option<f64> {
-        let cols = cloud.colors.as_ref()?;
-        median_of(
-            (0..n)
-                .filter(|&i| pred.labels[i] == c.id())
-                .map(|i| chroma_of(&cols[i]))
-                .collect(),
-        )
-    };
-    let chroma_medians = (chroma_class(Class::Apple), chroma_class(Class::Leaf));
+    let chroma_medians = cloud
+        .colors
+        .as_deref()
+        .map_or((None, None), |c| chroma_medians(c, &pred.labels));
     let (threshold, learned) = match medians {
         (Some(a), Some(l)) if a > l => (l + params.colour_split * (a - l), true),
         _ => (color_threshold(cloud, &params.fallback)?.threshold, false),
@@ -1230,7 +1241,7 @@ fn mean_chroma(cloud: &PointCloud, idx: &[usize]) -> f64 {
 }
 
 /// (R − G)/(R + G + B) of one colour, 0 for black.
-fn chroma_of(c: &[f64; 3]) -> f64 {
+pub(crate) fn chroma_of(c: &[f64; 3]) -> f64 {
     let s = c[0] + c[1] + c[2];
     if s > 0.0 { (c[0] - c[1]) / s } else { 0.0 }
 }

@@ -22,7 +22,7 @@
 //!   ([`SupportParams::exclusive`]: a point belongs to one fruit), and
 //! - the points whose chromatic redness (R − G)/(R + G + B) is below the classifier's leaf
 //!   median plus [`SupportParams::chroma_share`] of the way to its apple median (the scan's
-//!   own colours, [`chroma_medians`]; a share, not a threshold half-way, because a shaded or
+//!   own colours, [`chroma_medians`](super::fruit_points::chroma_medians); a share, not a threshold half-way, because a shaded or
 //!   back-lit apple's own points are less red and losing them costs more than a leaf point
 //!   left in: half-way removed 2.7 times as many points and gained less),
 //!
@@ -36,7 +36,7 @@
 
 use rayon::prelude::*;
 
-use crate::class::Class;
+use super::fruit_points::chroma_of;
 use crate::error::{Error, Result};
 use crate::fruit::{FruitCandidate, LocateParams, LocatedFruit, refine_candidates};
 
@@ -97,39 +97,9 @@ pub struct SupportReport {
     pub removed: usize,
 }
 
-/// Chromatic redness (R − G)/(R + G + B) of a colour (0 for black).
-fn chroma_of(c: &[f64; 3]) -> f64 {
-    let s = c[0] + c[1] + c[2];
-    if s > 0.0 { (c[0] - c[1]) / s } else { 0.0 }
-}
-
-fn median_of(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    let mid = v.len() / 2;
-    Some(*v.select_nth_unstable_by(mid, f64::total_cmp).1)
-}
-
-/// The median chromatic redness of the points `labels` (one class id per colour) calls apple
-/// and of those it calls leaf, each `None` when there is none.
-pub fn chroma_medians(colors: &[[f64; 3]], labels: &[i32]) -> (Option<f64>, Option<f64>) {
-    let of = |c: Class| {
-        median_of(
-            colors
-                .iter()
-                .zip(labels)
-                .filter(|(_, l)| **l == c.id())
-                .map(|(col, _)| chroma_of(col))
-                .collect(),
-        )
-    };
-    (of(Class::Apple), of(Class::Leaf))
-}
-
 /// Refits every fruit of `fruits` on its own, fruit-coloured inliers (module documentation):
 /// removes the inliers another fruit explains better ([`SupportParams::exclusive`]) and, when
-/// `colors` and both `medians` (apple, leaf; [`chroma_medians`]) are given and the apple median
+/// `colors` and both `medians` (apple, leaf; [`chroma_medians`](super::fruit_points::chroma_medians)) are given and the apple median
 /// is the redder, the leaf-coloured ones ([`SupportParams::chroma_share`]); a fruit with at
 /// least [`SupportParams::min_removed`] removed and [`SupportParams::min_kept`] left is refined
 /// again on what is left, from its sphere, with `locate` ([`refine_candidates`]; the scan's size
@@ -230,7 +200,9 @@ pub fn refit_support(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::class::Class;
     use crate::fruit::Sphere;
+    use crate::pipeline::fruit_points::chroma_medians;
     use crate::pipeline::fruit_points::tests::cap;
 
     fn fruit(center: [f64; 3], radius: f64, inliers: Vec<usize>) -> LocatedFruit {

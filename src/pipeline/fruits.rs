@@ -94,9 +94,10 @@ use serde::Serialize;
 use std::time::Instant;
 
 use super::Units;
+use super::fruit_points::chroma_medians;
 use super::fruit_points::{RecallParams, RecallResult, recall_fruits};
 use super::fruit_size::{FruitContext, SizeParams, SizeReport, refit_oversized, typical_radius};
-use super::fruit_support::{SupportParams, SupportReport, chroma_medians, refit_support};
+use super::fruit_support::{SupportParams, SupportReport, refit_support};
 use super::model::Model;
 use super::predict::{PredictOptions, ScenePrediction, StageTiming, predict_scene};
 use crate::class::Class;
