@@ -227,6 +227,7 @@ fn parse_args() -> Result<Args> {
             "--no-session13-recall" => {} // model_method: the recall pass of session 12
             "--local-proposals" => {} // main: `MultiSphereParams::local` on (off by default)
             "--no-front-facing" => {} // model_method: `RecallParams::front_facing` off
+            "--no-two-sphere" => {} // model_method: `RecallParams::two_sphere` off
             "--pair-errors" => {} // main: PAIR lines, the `pairs` module
             "--no-support" => {} // model_method: the support refit off
             "--size-refit-ratio" | "--scan-prior-sd" => {
@@ -394,6 +395,9 @@ fn model_method(
     if std::env::args().any(|a| a == "--no-front-facing") {
         opts.recall.iter_mut().for_each(|r| r.front_facing = None);
     }
+    if std::env::args().any(|a| a == "--no-two-sphere") {
+        opts.recall.iter_mut().for_each(|r| r.two_sphere = false);
+    }
     if std::env::args().any(|a| a == "--no-session13-recall") {
         // The recall pass as session 12 left it (fruit_points, step 8 off).
         for r in opts.recall.iter_mut() {
@@ -520,6 +524,26 @@ impl Diagnosis {
                         && Sphere::center_distance(&s, &truth_sphere(a)) < 0.5 * a.radius
                 });
                 let e = &c.evidence;
+                // Which apple it lies on, whether a final fruit matched that apple, and
+                // whether the apple is scored (to tell rejected candidates on missed apples).
+                let (hit_inst, hit_matched, hit_scored) = scene
+                    .truth
+                    .apples
+                    .iter()
+                    .zip(&matches)
+                    .find(|(a, _)| {
+                        a.points_kept > 0
+                            && Sphere::center_distance(&s, &truth_sphere(a)) < 0.5 * a.radius
+                    })
+                    .map_or((-1, false, false), |(a, m)| {
+                        (
+                            a.instance,
+                            m.fruit.is_some(),
+                            a.points_kept >= min_points
+                                && a.visible_fraction >= 0.1
+                                && in_range(a.centre[2]),
+                        )
+                    });
                 let mut gt = [0usize; 4];
                 for &i in &c.fruit.inliers {
                     if let Some(k) = pomona::Class::from_id(labels[i]) {
@@ -533,7 +557,7 @@ impl Diagnosis {
                     [0.0; 3],
                 );
                 eprintln!(
-                    "CAND se={:.2},{:.2} small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1} need={:.2},{:.2} why={} typ={:.4} chroma={:.3} cmed={:.3}",
+                    "CAND se={:.2},{:.2} small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1} need={:.2},{:.2} why={} typ={:.4} chroma={:.3} cmed={:.3} apple={} matched={} scored={} ff={:.2}",
                     shape.curvature_se[0],
                     shape.curvature_se[1],
                     u8::from(c.small),
@@ -567,7 +591,23 @@ impl Diagnosis {
                     c.rejected_by().unwrap_or("-"),
                     fs.typical_radius.unwrap_or(f64::NAN),
                     e.chroma,
-                    r.chroma_medians.0.unwrap_or(f64::NAN)
+                    r.chroma_medians.0.unwrap_or(f64::NAN),
+                    hit_inst,
+                    u8::from(hit_matched),
+                    u8::from(hit_scored),
+                    // Share of the inliers on the sphere's sensor-facing half.
+                    c.fruit
+                        .inliers
+                        .iter()
+                        .filter(|&&i| {
+                            let p = cloud.positions[i];
+                            (0..3)
+                                .map(|k| (p[k] - s.center[k]) * -s.center[k])
+                                .sum::<f64>()
+                                > 0.0
+                        })
+                        .count() as f64
+                        / c.fruit.inliers.len().max(1) as f64
                 );
             }
         }
@@ -676,7 +716,8 @@ impl Diagnosis {
                     nearest(&mut r.candidates.iter().map(|c| c.fruit.sphere))
                 });
                 eprintln!(
-                    "MISS c=({:.3},{:.3}) z={:.2} vis={:.2} pts={} taken={} colour={} cand={} nearest fitted {:.2} r, nearest candidate {:.2} r",
+                    "MISS inst={} c=({:.3},{:.3}) z={:.2} vis={:.2} pts={} taken={} colour={} cand={} nearest fitted {:.2} r, nearest candidate {:.2} r",
+                    a.instance,
                     a.centre[0],
                     a.centre[1],
                     a.centre[2],

@@ -11,6 +11,12 @@
 //! the sphere with more inliers); if that refit leaves the radius bounds, the sphere with more
 //! inliers is kept, as §10.4 says.
 //!
+//! **Two spheres for one** ([`split_two`], issue 7 item 2): whether the points of one sphere
+//! are explained clearly better by two spheres of about a prior radius (two touching fruits
+//! fitted together), by a penalised truncated-Gaussian likelihood (BIC); the recall pass of
+//! `pipeline::fruits` runs it on the first-pass fruits larger than the scan's typical one
+//! (`pipeline::fruit_points`, step 11).
+//!
 //! **Local proposals** ([`MultiSphereParams::local`], [`LocalProposals`]; off by default). A
 //! uniform 4-point sample lands on a fruit of m points in a cluster of N with probability
 //! (m/N)⁴ (about 1e-8 for a 40-point apple in a 4 000-point cluster), and the §10.4 loop stops
@@ -516,6 +522,131 @@ pub fn extract_spheres_with(
     Ok(MultiSphereResult { fruits, merges })
 }
 
+/// Settings of [`split_two`]: the two-sphere hypothesis for a sphere that may span two touching
+/// fruits (issue 7 item 2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TwoSphereParams {
+    /// The RANSAC search of each of the two spheres (τ, seed; the radius bounds should hold
+    /// the prior's `radius` comfortably, e.g. ±15 %).
+    pub ransac: RansacParams,
+    /// The prior on each fruit's radius: (mean, standard deviation), metres (the scan's
+    /// typical radius and its spread). The one sphere pays the same prior, so a sphere much
+    /// larger than the scan's fruits is less likely than two of the typical size.
+    pub radius: (f64, f64),
+    /// Each of the two spheres needs at least this many inliers (within τ).
+    pub min_inliers: usize,
+    /// The two centres must lie at least this × (r1 + r2) apart (two fruits, not one fitted
+    /// twice; [`MultiSphereParams::merge_factor`]).
+    pub merge_factor: f64,
+}
+
+/// Two spheres where one was (see [`split_two`]), with the log-likelihood gain of the pair over
+/// the one sphere (after the penalty).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwoSphereSplit {
+    /// The two spheres, the one with more inliers first.
+    pub spheres: [SphereFit; 2],
+    /// ℓ(two) − ℓ(one) − 2 ln n (nats; positive when kept).
+    pub gain: f64,
+}
+
+/// The truncated-Gaussian negative log-likelihood (in units of 1/(2σ²)) of the points `pool`
+/// under the nearer of `spheres`: Σ min(e², τ²), e the distance to the nearer surface.
+fn truncated_cost(points: &[[f64; 3]], pool: &[usize], spheres: &[Sphere], tau: f64) -> f64 {
+    pool.iter()
+        .map(|&i| {
+            spheres
+                .iter()
+                .map(|s| s.residual(&points[i]).powi(2))
+                .fold(tau * tau, f64::min)
+        })
+        .sum()
+}
+
+/// **The two-sphere hypothesis** (issue 7 item 2): whether the points `pool` (indices into
+/// `points`; the fruit points around `one`) are explained clearly better by two spheres of
+/// about the prior's radius than by the one sphere `one`. The first sphere is RANSAC's best on
+/// the pool, the second RANSAC's best on what the first's support (2τ) leaves; each must hold
+/// `min_inliers` and the two must be distinct fruits. They are kept when the penalised
+/// log-likelihood of the pair beats the one sphere's: with the residuals truncated at τ
+/// (an MSAC likelihood, σ̂ from the one sphere's inliers, 1.4826·MAD, at least τ/4) and each
+/// radius under the Gaussian prior, ℓ(two) − ℓ(one) must exceed the BIC penalty of the four
+/// more parameters, 2 ln n. No threshold is tuned: a split needs the evidence.
+///
+/// Returns `None` when no such pair is found. Errors on invalid RANSAC settings or indices
+/// outside `points`.
+pub fn split_two(
+    points: &[[f64; 3]],
+    pool: &[usize],
+    one: &Sphere,
+    params: &TwoSphereParams,
+) -> Result<Option<TwoSphereSplit>> {
+    let n_min = params.min_inliers.max(5);
+    if pool.len() < 2 * n_min {
+        return Ok(None);
+    }
+    let tau = params.ransac.threshold;
+    let Some(a) = ransac_sphere_subset(points, pool, &params.ransac)? else {
+        return Ok(None);
+    };
+    if a.inliers.len() < n_min {
+        return Ok(None);
+    }
+    let rest: Vec<usize> = pool
+        .iter()
+        .copied()
+        .filter(|&i| a.sphere.residual(&points[i]) > 2.0 * tau)
+        .collect();
+    let rp = RansacParams {
+        seed: mix_seed(params.ransac.seed, 1, 1),
+        ..params.ransac
+    };
+    let Some(b) = ransac_sphere_subset(points, &rest, &rp)? else {
+        return Ok(None);
+    };
+    if b.inliers.len() < n_min
+        || a.sphere.center_distance(&b.sphere)
+            < params.merge_factor * (a.sphere.radius + b.sphere.radius)
+    {
+        return Ok(None);
+    }
+    // σ̂ from the one sphere's own inliers.
+    let mut e: Vec<f64> = pool
+        .iter()
+        .map(|&i| one.signed_distance(&points[i]))
+        .filter(|e| e.abs() < tau)
+        .collect();
+    if e.len() < 5 {
+        return Ok(None);
+    }
+    let mid = e.len() / 2;
+    let med = *e.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let mut dev: Vec<f64> = e.iter().map(|v| (v - med).abs()).collect();
+    let mad = *dev.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let sigma = (1.4826 * mad).max(0.25 * tau);
+    let (r0, sd) = params.radius;
+    let prior = |r: f64| {
+        if sd > 0.0 {
+            (r - r0).powi(2) / (2.0 * sd * sd)
+        } else {
+            0.0
+        }
+    };
+    let two2 = 2.0 * sigma * sigma;
+    let nll_one = truncated_cost(points, pool, &[*one], tau) / two2 + prior(one.radius);
+    let nll_two = truncated_cost(points, pool, &[a.sphere, b.sphere], tau) / two2
+        + prior(a.sphere.radius)
+        + prior(b.sphere.radius);
+    let gain = nll_one - nll_two - 2.0 * (pool.len() as f64).ln();
+    if gain <= 0.0 {
+        return Ok(None);
+    }
+    Ok(Some(TwoSphereSplit {
+        spheres: [a, b],
+        gain,
+    }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -641,5 +772,90 @@ mod tests {
                 extract_spheres(&pts, std::slice::from_ref(&cluster), &params(Some(l))).is_err()
             );
         }
+    }
+
+    /// The sensor-facing cap (polar angle below 60° from the ray to the origin) of `s`, on a
+    /// grid of about 2 mm, with uniform noise of ±1 mm along the radius.
+    fn noisy_cap(s: &Sphere, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+        let mut out = Vec::new();
+        let steps = 25;
+        for i in 0..steps {
+            let theta = 60f64.to_radians() * (i as f64 + 0.5) / steps as f64;
+            let ring = ((std::f64::consts::TAU * s.radius * theta.sin()) / 0.002)
+                .ceil()
+                .max(1.0) as usize;
+            for j in 0..ring {
+                let phi = std::f64::consts::TAU * j as f64 / ring as f64;
+                let r = s.radius + rng.random_range(-0.001..0.001);
+                out.push([
+                    s.center[0] + r * theta.sin() * phi.cos(),
+                    s.center[1] + r * theta.sin() * phi.sin(),
+                    s.center[2] - r * theta.cos(),
+                ]);
+            }
+        }
+        out
+    }
+
+    fn two_sphere_params(typical: f64) -> TwoSphereParams {
+        TwoSphereParams {
+            ransac: RansacParams {
+                radius_min: 0.85 * typical,
+                radius_max: 1.15 * typical,
+                ..RansacParams::default()
+            },
+            radius: (typical, 0.05 * typical),
+            min_inliers: 20,
+            merge_factor: 0.5,
+        }
+    }
+
+    /// Two touching apples under one large sphere are split into two spheres on the apples;
+    /// one apple under its own sphere is not split.
+    #[test]
+    fn two_touching_apples_are_split_and_one_apple_is_not() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let r = 0.042;
+        let a = Sphere {
+            center: [-r, 0.0, 1.2],
+            radius: r,
+        };
+        let b = Sphere {
+            center: [r, 0.0, 1.2],
+            radius: r,
+        };
+        let mut pts = noisy_cap(&a, &mut rng);
+        pts.extend(noisy_cap(&b, &mut rng));
+        let pool: Vec<usize> = (0..pts.len()).collect();
+        // The one sphere: the least-squares sphere of both caps (a spanning sphere, as RANSAC
+        // with the radius bound at 60 mm can give), started behind the pair.
+        let start = Sphere {
+            center: [0.0, 0.0, 1.23],
+            radius: 0.06,
+        };
+        let one = fit_geometric(&pts, &pool, &start, &Default::default())
+            .expect("the spanning fit converges")
+            .sphere;
+        assert!(one.radius > 1.2 * r, "{one:?}");
+        let params = two_sphere_params(r);
+        let split = split_two(&pts, &pool, &one, &params)
+            .unwrap()
+            .expect("two touching apples are split");
+        assert!(split.gain > 0.0);
+        for truth in [&a, &b] {
+            let d = split
+                .spheres
+                .iter()
+                .map(|f| f.sphere.center_distance(truth))
+                .fold(f64::INFINITY, f64::min);
+            assert!(d < 0.003, "nearest split sphere {d} m from {truth:?}");
+        }
+        // One apple, fitted by its own sphere: nothing to split.
+        let single = noisy_cap(&a, &mut rng);
+        let idx: Vec<usize> = (0..single.len()).collect();
+        let own = fit_geometric(&single, &idx, &a, &Default::default())
+            .expect("the apple's fit converges")
+            .sphere;
+        assert!(split_two(&single, &idx, &own, &params).unwrap().is_none());
     }
 }

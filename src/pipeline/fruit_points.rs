@@ -180,6 +180,55 @@
 //!    bounds (`fruit::multi`'s local proposals, measured and not adopted); 1 had its nearest
 //!    candidate 0.57 r away.
 //!
+//! 10. **Where the 28 missed apples of seeds 1000 and 2000 were lost** (session 15, after step
+//!     9; `fruits --scenes 8 --seed S --min-points 30 --breakdown-scenes 0 --model
+//!     models/default.json --diagnose`, whose `CAND` lines now name the apple a candidate lies
+//!     on and whether a fruit matched it; 396 of 407 and 378 of 395 found, 14 and 11 false
+//!     positives): 11 had a candidate within r/2 that the rules rejected (9 by the shell
+//!     colour, 2 by the chroma); 5 had fewer than 20 points of the fruit colour; 5 had their
+//!     fruit-coloured points in fragments no cluster held; 3 lay in first-pass clusters that
+//!     gave no fruit (19 points of a 21-point cluster, a pure 33-point cluster, 20 points of a
+//!     269-point cluster, where the fraction rule asks 40); 2 were under a sphere on something
+//!     else (14 of an apple's 32 points in its neighbour's sphere of 302 inliers; a sphere over
+//!     an apple and 14 leaf points, its centre 0.70 r away); 1 lay in a 3 920-point cluster;
+//!     1 had its nearest candidate 0.57 r away. **Measured and left out**:
+//!     - *A cue for the shell-colour rule*: its rejected candidates were 9 on missed apples
+//!       against 178 on no apple, and no statistic of the evidence separated them (shell
+//!       colour, its shortfall, the shell points per inlier, roundness, visible fraction,
+//!       facing share, chroma, the curvatures and their errors, inliers, depth all overlap):
+//!       a shortfall of at most 0.2 keeps 9 against 15; with every inlier facing the sensor
+//!       and κ_min ≥ −1, 9 against 7; the curvatures within 2 standard errors of a sphere's,
+//!       7 against 9. Every such rule adds about as many false positives as apples, so the
+//!       rule is as it was.
+//!     - *The classifier's apple points as candidate points* (counted as fruit colour for the
+//!       candidates and their shells): all the unexplained ones, apples found 396 → 393 /
+//!       378 → 379, false positives 14 → 16 / 11 → 10; only those of first-pass clusters that
+//!       gave no fruit, 396 → 395 / 378 → 378, 14 → 16 / 11 → 11 (the pure 33-point cluster
+//!       found, others lost: the classifier's dull apple points lower a candidate's chroma
+//!       below [`ChromaParams::min`]).
+//!     - *The fraction rule over the points a cluster has left* (`fruit::multi`: n_min
+//!       recomputed after every sphere, so that a small apple beside a large one needs 0.2 of
+//!       what is left): 396 → 396 / 378 → 379, false positives 14 → 14 / 11 → 14.
+//! 11. **Two touching apples under one sphere** (session 15, issue 7 item 2;
+//!     [`RecallParams::two_sphere`], [`crate::fruit::multi::split_two`]): a first-pass fruit
+//!     larger than the typical radius r̃ by more than two standard deviations of a 5 % size
+//!     prior ([`SPLIT_PRIOR_SD`]) has its inliers fitted with two spheres of radius within
+//!     ±15 % of r̃ (RANSAC, then RANSAC on what the first leaves), and is replaced by the two
+//!     (refined, each passing the line-of-sight test, neither a duplicate of another fruit)
+//!     when the pair's penalised log-likelihood beats the one sphere's (residuals truncated at
+//!     τ, each radius under the prior, the BIC penalty 2 ln n for the four more parameters).
+//!     No threshold was tuned. On seeds 1000 and 2000 (the command of step 10, with and
+//!     without `--no-two-sphere`) 12 of the fruits reported lay above that size and none was
+//!     split: the tables came out identical (the size step, [`super::fruit_size`], already refits the
+//!     spheres above 1.2 r̃ with the radius bounded, the extraction finding more than one).
+//!     Held out (seeds 10000 and 11000, 8 scenes each, the same binary, `--no-two-sphere` →
+//!     on, run once): identical tables, 356 of 377 and 353 of 374 apples found at 0.8–2 m
+//!     (front-lit 93.3 / 96.3 %, back-lit 95.6 / 92.4 %, occluded < 50 % 99.1 / 98.6 %,
+//!     > 50 % 87.3 / 89.2 %), false positives 14 and 8. It costs nothing measurable (the
+//!     test runs on the few oversized fruits only). The step stays on: it is the issue's
+//!     hypothesis for two fruits under one sphere, with no tuned threshold, and its unit tests
+//!     show it splits two touching apples and leaves one apple alone.
+//!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
 //! segments it called leaf, and the one rescued apple it called branch was a true apple.
@@ -242,7 +291,18 @@ pub struct RecallParams {
     /// by that fit when it holds the step's inlier minimum and passes the line-of-sight test.
     /// `None` leaves them out. Default `Some(0.5)`.
     pub front_facing: Option<f64>,
+    /// **Two touching apples under one sphere** (module docs, step 11; issue 7 item 2), when
+    /// the scan has a typical radius: a first-pass fruit larger than the typical radius by
+    /// more than two standard deviations of the split's size prior ([`SPLIT_PRIOR_SD`]) has
+    /// its inliers tested against two spheres of about the typical radius
+    /// ([`crate::fruit::multi::split_two`], a penalised likelihood) and is replaced by them
+    /// when they explain its points clearly better. Default true.
+    pub two_sphere: bool,
 }
+
+/// The relative standard deviation of the radius prior of the two-sphere test
+/// ([`RecallParams::two_sphere`]): a cultivar's caliper spread is about 5 %.
+pub const SPLIT_PRIOR_SD: f64 = 0.05;
 
 /// The chromatic-redness rules of the recall pass (module docs, step 7), on the inliers' mean
 /// (R − G)/(R + G + B) ([`CandidateEvidence::chroma`]) relative to the median of the points the
@@ -442,6 +502,7 @@ impl Default for RecallParams {
             chroma: Some(ChromaParams::default()),
             reoffer_dropped: true,
             front_facing: Some(0.5),
+            two_sphere: true,
         }
     }
 }
@@ -689,13 +750,54 @@ pub fn recall_fruits(
         }
     }
 
+    // Two touching apples under one sphere (step 11): the split first-pass fruit is dropped
+    // (its points offered again) and the two spheres join the first pass's fruits here and the
+    // accepted candidates for the caller.
+    let mut split_fruits: Vec<LocatedFruit> = Vec::new();
+    let mut split_ks: Vec<usize> = Vec::new();
+    if let (true, Some(t)) = (params.two_sphere, typical) {
+        let splits = split_first_pass(cloud, first, &dropped_first, viewpoint, locate, sight, t)?;
+        for (k, two) in splits {
+            let e = evidence_of(
+                cloud,
+                index,
+                &first[k],
+                viewpoint,
+                pred,
+                &rg,
+                &fruit_colour,
+                params,
+            );
+            dropped_first.push(k);
+            split_ks.push(k);
+            dropped.push(RecallCandidate {
+                fruit: first[k].clone(),
+                evidence: e,
+                accepted: false,
+                small: false,
+                shell_needed: 0.0,
+                share_needed: 0.0,
+                colour_ok: true,
+            });
+            split_fruits.extend(two);
+        }
+        let mut order: Vec<usize> = (0..dropped_first.len()).collect();
+        order.sort_by_key(|&j| dropped_first[j]);
+        dropped_first = order.iter().map(|&j| dropped_first[j]).collect();
+        dropped = order.iter().map(|&j| dropped[j].clone()).collect();
+    }
+
     // Points the first pass explains: its inliers and everything inside its spheres' shells
-    // (not those of the fruits the shape rules drop, with `reoffer_dropped`).
+    // (not those of the fruits the shape rules drop, with `reoffer_dropped`), and the split
+    // spheres'.
     let kept_first: Vec<&LocatedFruit> = first
         .iter()
         .enumerate()
-        .filter(|(k, _)| !(params.reoffer_dropped && dropped_first.contains(k)))
+        .filter(|(k, _)| {
+            !(dropped_first.contains(k) && (params.reoffer_dropped || split_ks.contains(k)))
+        })
         .map(|(_, f)| f)
+        .chain(split_fruits.iter())
         .collect();
     let first = &kept_first[..];
     let mut explained = vec![false; n];
@@ -801,6 +903,24 @@ pub fn recall_fruits(
             &judge,
         )?;
         candidates.extend(small);
+    }
+    // The split spheres are fruits the caller adds (accepted candidates of their own).
+    for fruit in split_fruits {
+        let pool = fruit.inliers.len();
+        let evidence = evidence_of(
+            cloud,
+            index,
+            &fruit,
+            viewpoint,
+            pred,
+            &rg,
+            &fruit_colour,
+            params,
+        );
+        let mut c = judged(fruit, evidence, pool, &judge, (0.0, 0.0), false);
+        c.accepted = true;
+        c.colour_ok = true;
+        candidates.push(c);
     }
     Ok(RecallResult {
         threshold,
@@ -1112,6 +1232,93 @@ fn front_facing(
                 out.push(g)
             }
             _ => out.push(f),
+        }
+    }
+    Ok(out)
+}
+
+/// The two-sphere test of [`RecallParams::two_sphere`] on the first-pass fruits `first` (not
+/// those in `dropped`) larger than `typical` by more than two standard deviations of the
+/// split's prior: per fruit split, its index and the two refined fruits. The test is on the
+/// fruit's own inliers (do they look like two spheres?); each sphere must pass the
+/// line-of-sight test, and neither may duplicate another first-pass fruit (a neighbour found
+/// already: the split would find nothing new).
+#[allow(clippy::too_many_arguments)]
+fn split_first_pass(
+    cloud: &PointCloud,
+    first: &[LocatedFruit],
+    dropped: &[usize],
+    viewpoint: [f64; 3],
+    locate: &LocateParams,
+    sight: Option<&SightIndex>,
+    typical: f64,
+) -> Result<Vec<(usize, Vec<LocatedFruit>)>> {
+    let points = &cloud.positions;
+    let merge = locate.spheres.merge_factor;
+    let n_min = locate.spheres.min_inliers;
+    let sd = SPLIT_PRIOR_SD * typical;
+    let params = crate::fruit::multi::TwoSphereParams {
+        ransac: crate::fruit::RansacParams {
+            radius_min: typical * 0.85,
+            radius_max: typical * 1.15,
+            ..locate.spheres.ransac
+        },
+        radius: (typical, sd),
+        min_inliers: n_min,
+        merge_factor: merge,
+    };
+    let mut own = None;
+    let sight = locate
+        .see_through
+        .as_ref()
+        .map(|st| SightIndex::reuse_or_build(sight, &mut own, points, viewpoint, st.cell));
+    let mut out = Vec::new();
+    for (k, f) in first.iter().enumerate() {
+        if dropped.contains(&k) {
+            continue;
+        }
+        let s = f.sphere;
+        if s.radius <= typical + 2.0 * sd {
+            continue;
+        }
+        // The fruit's own support: do its points look like two spheres?
+        let pool = &f.inliers;
+        let Some(split) = crate::fruit::multi::split_two(points, pool, &s, &params)? else {
+            continue;
+        };
+        let dup = split.spheres.iter().any(|g| {
+            first.iter().enumerate().any(|(j, o)| {
+                j != k
+                    && Sphere::center_distance(&o.sphere, &g.sphere)
+                        < merge * (o.sphere.radius + g.sphere.radius)
+            })
+        });
+        let seen_ok = split
+            .spheres
+            .iter()
+            .all(|g| match (&locate.see_through, sight) {
+                (Some(st), Some(x)) => x.accepts(&g.sphere, g.inliers.len(), st),
+                _ => true,
+            });
+        if dup || !seen_ok {
+            continue;
+        }
+        let cands: Vec<crate::fruit::FruitCandidate> = split
+            .spheres
+            .iter()
+            .map(|g| crate::fruit::FruitCandidate {
+                sphere: g.sphere,
+                inliers: g.inliers.clone(),
+                pool: pool.clone(),
+                clusters: f.clusters.clone(),
+            })
+            .collect();
+        let two = crate::fruit::refine_candidates(points, &cands, viewpoint, locate)?;
+        if two.len() == 2
+            && Sphere::center_distance(&two[0].sphere, &two[1].sphere)
+                >= merge * (two[0].sphere.radius + two[1].sphere.radius)
+        {
+            out.push((k, two));
         }
     }
     Ok(out)
@@ -1492,6 +1699,83 @@ pub(super) mod tests {
         let e = &r.candidates[0].evidence;
         assert!(e.shell_colour > 0.9 && e.cluster_share > 0.9, "{e:?}");
         assert_eq!(e.class_share[Class::Leaf.id() as usize], 1.0);
+    }
+
+    /// Two touching red apples the first pass fitted as one large sphere (all their points its
+    /// inliers) are split into two fruits on the apples when the scan's typical radius is known
+    /// (step 11); without the step the sphere stays.
+    #[test]
+    fn one_sphere_over_two_touching_apples_is_split() {
+        let r = 0.04;
+        let truths = [[-r, 0.0, 1.0], [r, 0.0, 1.0]];
+        let mut pos = cap(truths[0], r);
+        pos.extend(cap(truths[1], r));
+        let n = pos.len();
+        let mut cloud = PointCloud::from_positions(pos);
+        cloud.colors = Some(vec![[0.55, 0.12, 0.08]; n]);
+        let pred = ScenePrediction {
+            units: super::super::Units::Metres,
+            classes: Class::TREE.to_vec(),
+            labels: vec![Class::Apple.id(); n],
+            point_segments: vec![-1; n],
+            processed_points: n,
+            segments: Vec::new(),
+            timings: Vec::new(),
+            warnings: Vec::new(),
+        };
+        let all: Vec<usize> = (0..n).collect();
+        let start = Sphere {
+            center: [0.0, 0.0, 1.03],
+            radius: 0.06,
+        };
+        let span = crate::fruit::fit_geometric(&cloud.positions, &all, &start, &Default::default())
+            .unwrap()
+            .sphere;
+        assert!(span.radius > 1.1 * r, "{span:?}");
+        let first = vec![LocatedFruit {
+            sphere: span,
+            inliers: all,
+            rms: 0.0,
+            visible_fraction: 1.0,
+            blocked: false,
+            clusters: vec![0],
+        }];
+        let index = NeighborIndex::from_cloud(&cloud).unwrap();
+        let run = |two_sphere: bool| {
+            recall_fruits(
+                &cloud,
+                &index,
+                &pred,
+                &first,
+                [0.0; 3],
+                &LocateParams::default(),
+                None,
+                None,
+                Some(r),
+                &RecallParams {
+                    two_sphere,
+                    ..RecallParams::default()
+                },
+            )
+            .unwrap()
+        };
+        let on = run(true);
+        assert_eq!(on.dropped_first, vec![0]);
+        let kept: Vec<&LocatedFruit> = on.accepted().collect();
+        assert_eq!(kept.len(), 2, "{:?}", on.candidates);
+        for t in truths {
+            let truth = Sphere {
+                center: t,
+                radius: r,
+            };
+            assert!(
+                kept.iter()
+                    .any(|f| f.sphere.center_distance(&truth) < 0.003),
+                "no fruit on {t:?}: {kept:?}"
+            );
+        }
+        let off = run(false);
+        assert!(off.dropped_first.is_empty());
     }
 
     /// A small patch (4 × 4 points on a 2.3 mm grid) of a red apple of radius 40 mm, labelled
