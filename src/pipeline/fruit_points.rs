@@ -197,9 +197,9 @@
 //!       colour, its shortfall, the shell points per inlier, roundness, visible fraction,
 //!       facing share, chroma, the curvatures and their errors, inliers, depth all overlap):
 //!       a shortfall of at most 0.2 keeps 9 against 15; with every inlier facing the sensor
-//!       and κ_min ≥ −1, 9 against 7; the curvatures within 2 standard errors of a sphere's,
-//!       7 against 9. Every such rule adds about as many false positives as apples, so the
-//!       rule is as it was.
+//!       and κ_min ≥ −1, 9 against 9, and with 0.4 ≤ κ_max ≤ 2.5 too, 9 against 7; the
+//!       curvatures within 2 standard errors of a sphere's, 7 against 9. Every such rule
+//!       adds about as many false positives as apples, so the rule is as it was.
 //!     - *The classifier's apple points as candidate points* (counted as fruit colour for the
 //!       candidates and their shells): all the unexplained ones, apples found 396 → 393 /
 //!       378 → 379, false positives 14 → 16 / 11 → 10; only those of first-pass clusters that
