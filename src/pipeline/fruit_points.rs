@@ -209,6 +209,9 @@
 //!     - *The fraction rule over the points a cluster has left* (`fruit::multi`: n_min
 //!       recomputed after every sphere, so that a small apple beside a large one needs 0.2 of
 //!       what is left): 396 → 396 / 378 → 379, false positives 14 → 14 / 11 → 14.
+//!     - *The small-apple step's clusters at 25 mm* (not the first pass's 12.5 mm), to join
+//!       the fragments of a sliver seen through leaves: 396 → 395 / 378 → 376, false
+//!       positives 14 → 18 / 11 → 12.
 //! 11. **Two touching apples under one sphere** (session 15, issue 7 item 2;
 //!     [`RecallParams::two_sphere`], [`crate::fruit::multi::split_two`]): a first-pass fruit
 //!     larger than the typical radius r̃ by more than two standard deviations of a 5 % size
