@@ -46,6 +46,7 @@
 mod bound;
 mod breakdown;
 mod pairs;
+mod shape_fit;
 mod shape_oracle;
 
 use anyhow::{Context, Result, bail};
@@ -230,6 +231,17 @@ fn parse_args() -> Result<Args> {
             "--no-two-sphere" => {} // model_method: `RecallParams::two_sphere` off
             "--pair-errors" => {} // main: PAIR lines, the `pairs` module
             "--no-support" => {} // model_method: the support refit off
+            "--shape-fit-gt" => {} // main: the shape fit on ground-truth points (`shape_fit`)
+            "--shape-fit" => {} // model_method: `FruitOptions::shape_fit` on
+            "--shape-fit-best-mode" => {} // shape_fit::params_from_args
+            "--shape-fit-free"
+            | "--shape-fit-cone"
+            | "--shape-fit-azimuths"
+            | "--shape-fit-axis-sd"
+            | "--shape-fit-points"
+            | "--shape-fit-model-sd" => {
+                val()?; // shape_fit::params_from_args reads them
+            }
             "--size-refit-ratio" | "--scan-prior-sd" => {
                 val()?; // model_method reads them
             }
@@ -419,6 +431,9 @@ fn model_method(
     if std::env::args().any(|a| a == "--no-support") {
         opts.support = None;
     }
+    if std::env::args().any(|a| a == "--shape-fit") {
+        opts.shape_fit = Some(shape_fit::params_from_args()?);
+    }
     // `--size-refit-ratio R`, `--scan-prior-sd S`: other values of those defaults.
     let argv: Vec<String> = std::env::args().collect();
     for w in argv.windows(2) {
@@ -433,6 +448,22 @@ fn model_method(
         }
     }
     let fs = find_fruits(&scene.cloud, Some(model), &opts)?;
+    if let Some(r) = &fs.shape_fit {
+        let sec: f64 = fs
+            .timings
+            .iter()
+            .filter(|t| t.stage == "shape fit")
+            .map(|t| t.seconds)
+            .sum();
+        eprintln!(
+            "shape fit: {} refitted, {} kept, {} points, {} ray evaluations, {:.1} ms",
+            r.refitted,
+            r.kept,
+            r.points,
+            r.evaluations,
+            sec * 1e3
+        );
+    }
     let secs = |name: &str| -> f64 {
         fs.timings
             .iter()
@@ -1338,6 +1369,10 @@ fn main() -> Result<()> {
         ..breakdown::Breakdown::default()
     };
     let mut bounds = args.bound.then(bound::Bounds::default);
+    let shape_fit_params = shape_fit::params_from_args()?;
+    let mut shape_gt = std::env::args()
+        .any(|a| a == "--shape-fit-gt")
+        .then(shape_fit::ShapeFitGt::default);
     let t0 = Instant::now();
     let mut diagnosis = Diagnosis::default();
     let mut seeds = Vec::new();
@@ -1361,6 +1396,11 @@ fn main() -> Result<()> {
         let scene = generate(&p)?;
         if let Some(b) = bounds.as_mut() {
             b.add_scene(&scene, args.min_points);
+            continue;
+        }
+        if let Some(g) = shape_gt.as_mut() {
+            g.add_scene(&scene, args.min_points, &shape_fit_params)?;
+            eprintln!("scene {i} (seed {seed}): shape fit on ground-truth points");
             continue;
         }
         let base = params;
@@ -1427,6 +1467,17 @@ fn main() -> Result<()> {
     }
     if let Some(b) = &bounds {
         return b.write(&args, &seeds, &skipped, t0.elapsed().as_secs_f64());
+    }
+    if let Some(g) = &shape_gt {
+        let argv: Vec<String> = std::env::args().skip(1).collect();
+        let text = format!(
+            "Written by `fruits {}` ({:.0} s; seeds {:?}).\n\n{}",
+            argv.join(" "),
+            t0.elapsed().as_secs_f64(),
+            seeds,
+            g.markdown(&shape_fit_params)
+        );
+        return write_results(&args.out, &text);
     }
     if args.diagnose {
         diagnosis.print("all scenes");

@@ -14,7 +14,9 @@
 //!   [`axis_cue`] finds the wood a fruit hangs from, a cue for its axis; [`template`] fits a
 //!   cultivar's shape (stalk cavity, calyx basin, taper) on a cued axis; [`streak_axis`]
 //!   estimates the axis from a fruit's meridian streaks. Neither is used by default: both were
-//!   measured and did not lower the error (README "Known shortcomings").
+//!   measured and did not lower the error (README "Known shortcomings"). [`shape_fit`] fits
+//!   the generator's apple surface with its axis searched from several starts about gravity
+//!   (lower error with a size prior, but about 100 ms per fruit; off by default).
 //!
 //! Units are metres; the inlier threshold is a distance, never squared.
 
@@ -26,6 +28,7 @@ pub mod multi;
 pub mod ransac;
 pub mod ray_fit;
 pub mod shape_bound;
+pub mod shape_fit;
 pub mod sphere;
 pub mod streak_axis;
 pub mod template;
@@ -48,6 +51,9 @@ pub use ransac::{
 pub use ray_fit::{
     FitCounts, RayFit, RayNoiseParams, Spheroid, SpheroidParams, fit_counts, fit_ray_weighted,
     fit_spheroid_ray_weighted, fit_spheroid_ray_weighted_from, spheroid_cost,
+};
+pub use shape_fit::{
+    ShapeFit, ShapeFitParams, ShapeFitReport, ShapeFree, fit_shape_search, refit_located,
 };
 pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
 pub use template::{FruitShape, TemplateFit, TemplateParams, fit_template_ray_weighted};

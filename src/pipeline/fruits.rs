@@ -81,6 +81,27 @@
 //! The support refit alone (`--no-support` → on): position front-lit 3.37 → 3.21 / 3.18 →
 //! 3.02 mm, > 50 % 4.30 → 4.16 / 4.48 → 4.33 mm, the same apples found and false positives.
 //!
+//! An optional last stage, the **shape fit** ([`FruitOptions::shape_fit`],
+//! [`crate::fruit::shape_fit`]), refits every fruit on its inliers with the synthetic
+//! generator's apple surface (stalk cavity, calyx, flattening, taper, ribs; all 13 parameters
+//! free with Gaussian priors at the generator's mean shape), its axis searched from up and six
+//! axes 29° about it, with the size prior of the fits before it, and reports the
+//! posterior-weighted mean of the starts' modes. Chosen on seeds 1000 and 2000 (`--scenes 4`,
+//! without and with `--shape-fit`; apples at 0.8–2 m, front-lit / back-lit / occluded
+//! < 50 % / > 50 %): position 2.79 / 3.14 / 2.06 / 4.08 → 2.47 / 2.33 / 1.42 / 3.77 mm and 2.70 / 3.27
+//! / 2.07 / 4.34 → 2.47 / 2.88 / 1.80 / 3.97 mm; radius 1.08 / 1.42 / 0.82 / 1.72 → 0.97 /
+//! 0.96 / 0.68 / 1.37 and 0.86 / 1.18 / 0.81 / 1.37 → 0.91 / 1.15 / 0.79 / 1.39 mm; found
+//! 155 → 155 of 159 and 192 → 191 of 196, false positives 7 → 7 and 6 → 7. Held out once on
+//! seeds 10000 / 11000 (`--scenes 8`, the same binary, without → with `--shape-fit`): found
+//! 356 → 356 of 377 and 353 → 353 of 374, false positives 14 → 14 and 8 → 7; position 3.00 /
+//! 2.82 / 2.29 / 3.98 → 2.53 / 2.40 / 1.81 / 3.60 mm and 3.38 / 3.07 / 2.71 / 3.94 → 3.17 /
+//! 2.50 / 2.12 / 3.84 mm; radius 1.06 / 1.09 / 0.87 / 1.42 → 1.02 / 1.05 / 0.86 / 1.34 and
+//! 1.14 / 1.22 / 1.01 / 1.41 → 1.13 / 1.07 / 0.90 / 1.38 mm: better in every condition. It is
+//! **off by default** for its cost: 0.9–1.9 million ray evaluations per scene (about 25 000
+//! per fruit), 1.6–11 s per scene on 2 busy cores, against issue 7 item 6's 50 ms for every
+//! apple of a scan (`crate::fruit::shape_fit` says where the time goes). Its shape prior is
+//! the benchmark generator's own, so the gain is optimistic for real fruit.
+//!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
 //! grid would throw most of that away and average the noise across the surface.
@@ -104,8 +125,9 @@ use crate::class::Class;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::fruit::{
-    LocateParams, LocatedFruit, RayNoiseParams, SightIndex, SizePrior, cluster_points,
-    color_fruit_points, find_candidates, refine_candidates_from,
+    LocateParams, LocatedFruit, RayNoiseParams, ShapeFitParams, ShapeFitReport, SightIndex,
+    SizePrior, cluster_points, color_fruit_points, find_candidates, refine_candidates_from,
+    refit_located,
 };
 use crate::search::NeighborIndex;
 use crate::segment::ColorThresholdParams;
@@ -167,6 +189,11 @@ pub struct FruitOptions {
     /// refitted on its inliers without those another fruit explains better and the
     /// leaf-coloured ones. `None` leaves it out. Default `Some(default)`.
     pub support: Option<SupportParams>,
+    /// The shape fit ([`crate::fruit::shape_fit`]), last, on every fruit: the generator's apple
+    /// surface fitted to its inliers, its axis searched from several starts about the
+    /// spheroid's "up", with the size prior of the fits before it (the scan prior or the
+    /// cultivar's). `None` leaves it out. Default `None` (module documentation).
+    pub shape_fit: Option<ShapeFitParams>,
 }
 
 impl Default for FruitOptions {
@@ -180,6 +207,7 @@ impl Default for FruitOptions {
             size: Some(SizeParams::default()),
             scan_prior: Some(0.035),
             support: Some(SupportParams::default()),
+            shape_fit: None,
         }
     }
 }
@@ -271,6 +299,8 @@ pub struct FruitScene {
     pub size: Option<SizeReport>,
     /// What the support refit did (when it ran: model method with [`FruitOptions::support`]).
     pub support: Option<SupportReport>,
+    /// What the shape fit did (when it ran: [`FruitOptions::shape_fit`]).
+    pub shape_fit: Option<ShapeFitReport>,
     /// Stage timings.
     pub timings: Vec<StageTiming>,
     /// Warnings from the prediction.
@@ -450,6 +480,20 @@ pub fn find_fruits(
         }
         _ => None,
     };
+    let shape_fit = match &opts.shape_fit {
+        Some(sp) => {
+            let t = Instant::now();
+            let up = locate_params.spheroid.map_or([0.0, -1.0, 0.0], |s| s.up);
+            let prior = locate_params.size_prior.map(|p| p.radius());
+            let r = refit_located(&metric.positions, viewpoint, &mut located, up, prior, sp)?;
+            timings.push(StageTiming {
+                stage: "shape fit".into(),
+                seconds: t.elapsed().as_secs_f64(),
+            });
+            Some(r)
+        }
+        None => None,
+    };
     let fruits = located
         .iter()
         .enumerate()
@@ -471,6 +515,7 @@ pub fn find_fruits(
         typical_radius: typical,
         size,
         support,
+        shape_fit,
         timings,
         warnings,
     })

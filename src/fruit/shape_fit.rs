@@ -1,0 +1,861 @@
+//! A shape-aware centre that does not start at the truth: the generator-shaped fruit of
+//! [`super::shape_bound`] ([`ShapedFruit`]) fitted to a fruit's points by a robust maximum a
+//! posteriori fit on the depths along the pixel rays, its axis searched from several starts on
+//! cones about gravity's "up" (issue 7 item 5, position).
+//!
+//! **Why.** Every sphere or spheroid fit is biased by the apple's real shape (stalk cavity,
+//! calyx basin, taper, ribs). [`super::shape_bound::fit_shape_map`] started *at the truth*
+//! comes close to the shape-and-axis-unknown bound, but the truth is what an estimator does
+//! not have, and the template of [`super::template`] (the mean shape on an axis from a gravity
+//! prior, one start) was worse than the spheroid: the axis was the missing piece. Here every
+//! start is a full fit, and the one of the highest posterior (lowest robust cost, data and
+//! priors) is kept.
+//!
+//! **Model and cost.** Ray i from the viewpoint o, unit direction u_i, measured range z_i
+//! (‖p_i − o‖), model range t_i(ψ) = the first intersection of the ray with the surface
+//! ([`ShapedFruit::front_intersection_near`], Newton from the previous iterate's hit); a ray
+//! that misses the current surface is continued by its closest approach to the centre (as
+//! `fit_shape_map`). The noise is σ_i = σ̂₁·z_i^γ (γ the noise model's depth exponent, σ̂₁
+//! estimated as 1.4826·MAD of the normalised residuals, first of the start sphere, then of the
+//! best start's fit before the final polish). The cost is Σ ρ((z_i − t_i)/σ_i) + ½ Σ prior²,
+//! ρ Huber's loss (threshold [`ShapeFitParams::huber`]) made constant beyond
+//! [`ShapeFitParams::reject`] (leaf and flying pixels left in a fruit's inliers). Priors:
+//! the radius (optional, the caller's size prior), the axis's tilt from up (isotropic Gaussian
+//! of sd [`ShapeFitParams::axis_sd`] per component of the rotation vector from up) and, for
+//! the free shape parameters, Gaussians of [`ShapeFitParams::shape_mean`] and
+//! [`ShapeFitParams::shape_sd`]; the shape parameters not freed stay at their mean.
+//! Iteration: Gauss–Newton with iteratively reweighted Huber weights, the step halved until the
+//! cost does not rise (at most [`ShapeFitParams::iterations`] steps).
+//!
+//! **Starts.** Centre and radius from the caller's fit (the shipped sphere or spheroid), the
+//! shape at the prior mean, and the axis: up, then [`ShapeFitParams::cone_azimuths`] axes on
+//! each cone of [`ShapeFitParams::cone_tilts`] about up, then the caller's extra axes (e.g. the
+//! spheroid's, turned towards up). The search runs on at most [`ShapeFitParams::max_points`]
+//! of the points (a fixed stride); the best start is then polished on all of them.
+//!
+//! **Measured on ground-truth apple points** (`cargo run --release --example fruits --
+//! --scenes 4 --seed S --min-points 30 --breakdown-scenes 0 --model models/default.json
+//! --shape-fit-gt`, tuning seeds S = 1000 / 2000, apples at 0.8–2 m; every apple the default
+//! spheroid finds, the shape fit started from its sphere; mean position error (mm) front-lit /
+//! back-lit / occluded < 50 % / > 50 %). With the Fuji size prior (sd 2.0 mm on r), the
+//! spheroid → these defaults: seed 1000 2.17 / 2.31 / 1.63 / 2.98 → 1.91 / 1.63 / 1.24 / 2.55,
+//! seed 2000 2.16 / 2.66 / 1.75 / 3.36 → 1.98 / 2.43 / 1.57 / 3.11; radius 0.88 / 1.12 / 0.76 /
+//! 1.24 → 0.81 / 0.85 / 0.63 / 1.07 and 0.76 / 1.12 / 0.70 / 1.32 → 0.82 / 1.10 / 0.81 / 1.20.
+//! Without a size prior it does not pay: 2.61 / 2.89 / 1.72 / 3.98 → 2.82 / 1.97 / 1.69 / 3.59
+//! and 2.44 / 3.37 / 1.93 / 4.35 → 2.70 / 3.60 / 1.93 / 4.90 (on a partial view the radius and
+//! the centre depth are nearly one unknown, and the shape's extra freedom widens that valley).
+//! How the defaults were reached (seed 1000, Fuji prior, the same four figures): centre, radius
+//! and axis only ([`ShapeFree::PoseAxis`]), no model term, best mode 2.31 / 1.98 / 1.63 / 2.92;
+//! with [`ShapeFitParams::model_sd`] 0.7 mm 2.43 / 1.77 / 1.70 / 2.83, 1.5 mm 2.37 / 1.79 / 1.61
+//! / 2.88; all 13 free 2.02 / 1.68 / 1.30 / 2.68; with the posterior-weighted mean of the modes
+//! 1.91 / 1.63 / 1.24 / 2.55. Two cones (0.3 and 0.7 rad, 8 axes each) instead of one were no
+//! better (all free: 2.16 / 1.72 / 1.38 / 2.81; seed 2000 > 50 % 3.52 against 3.38). A
+//! diagnostic fit started from the *true* axis alone (the truth read for the diagnosis only)
+//! reached 1.74 / 1.30 / 0.96 / 2.39 (seed 2000: 1.65 / 1.86 / 1.22 / 2.50), and its cost was
+//! below the search's on about 40 % of the apples in every condition: the search ends 9–25°
+//! from the true axis, the truth-started fit 5–14°. So the posterior of a partial view has
+//! several modes of nearly equal cost, and the lowest is often not the one nearest the truth;
+//! more starts find lower modes, not better centres, and weighting the modes by their
+//! posterior (an approximate posterior mean) is what helped.
+//!
+//! **Cost.** The range of every ray is a Newton search for the surface's first hit and its
+//! gradient 14 evaluations of R (central differences over the shape) plus the surface
+//! gradient: about 5 µs. A fruit of 250–410 points (thinned to 300 for the search) takes
+//! 17 000–42 000 ray evaluations over the 7 starts and the polish, 100–200 ms on one core under
+//! load; a model-path scene of 35–65 fruits 1.0–1.6 million evaluations, 6–10 s. Far outside
+//! issue 7 item 6 (every apple of a scan in 50 ms) as it stands: see `pipeline::fruits`.
+
+use super::ray_fit::perp_basis;
+use super::shape_bound::{GENERATOR_RANGES, N_PARAMS, ShapedFruit, generator_shape_sd};
+use super::sphere::Sphere;
+use crate::error::{Error, Result};
+use crate::vec3::{V3, add, axpy, cross, dot, norm, normalize, scale, sub};
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+/// Which of the [`ShapedFruit`]'s 13 parameters the fit estimates (the others stay at their
+/// start: the prior mean shape).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ShapeFree {
+    /// Centre, radius and the axis (6 unknowns); the shape at the prior mean.
+    PoseAxis,
+    /// Centre, radius, axis, flattening, cavity depth and calyx depth (9 unknowns).
+    PoseAxisDepths,
+    /// All 13: centre, radius, axis and the seven shape parameters.
+    All,
+}
+
+impl ShapeFree {
+    /// The indices into ψ (`shape_bound::PARAM_NAMES`' order) of the unknowns.
+    pub fn indices(self) -> Vec<usize> {
+        match self {
+            ShapeFree::PoseAxis => (0..6).collect(),
+            ShapeFree::PoseAxisDepths => vec![0, 1, 2, 3, 4, 5, 6, 7, 9],
+            ShapeFree::All => (0..N_PARAMS).collect(),
+        }
+    }
+}
+
+/// Settings of [`fit_shape_search`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShapeFitParams {
+    /// Which parameters are estimated. Default [`ShapeFree::All`] (measured better than
+    /// [`ShapeFree::PoseAxis`] on the tuning seeds' ground-truth points, module documentation).
+    pub free: ShapeFree,
+    /// Standard deviation (rad) of the Gaussian prior on each component of the axis's tilt from
+    /// up. Default 0.45 (module documentation of the experiment: the synthetic orchard's
+    /// stalks point at their spur, a mean 32° from gravity).
+    pub axis_sd: f64,
+    /// The tilts (rad) of the cones of start axes about up; a tilt ≤ 0 adds no cone. Default
+    /// [0.5, 0] (one cone at about 29°).
+    pub cone_tilts: [f64; 2],
+    /// Start axes per cone (evenly spaced in azimuth). Default 6.
+    pub cone_azimuths: usize,
+    /// Start from up itself. Default true (false: only the cones and the extra axes, e.g. a
+    /// diagnostic fit from one given axis).
+    pub up_start: bool,
+    /// Means of the seven shape parameters (flatten, cavity depth, cavity width, calyx depth,
+    /// ρ_a, ρ_b, taper). Default: the middle of the synthetic generator's ranges (the
+    /// [`super::FruitShape::fuji`] preset, no ribs): optimistic on that benchmark, a guess on
+    /// real fruit.
+    pub shape_mean: [f64; 7],
+    /// Standard deviations of the shape priors, same order. Default
+    /// `shape_bound::generator_shape_sd(Gaussian)`.
+    pub shape_sd: [f64; 7],
+    /// The search runs on at most this many points (a fixed stride); the best start is then
+    /// polished on all. Default 300.
+    pub max_points: usize,
+    /// Gauss–Newton steps at most per fit. Default 15.
+    pub iterations: usize,
+    /// Exponent γ of the depth noise σ ∝ z^γ. Default 2 (Kinect).
+    pub depth_exponent: f64,
+    /// Huber threshold on the normalised depth residual. Default 2.
+    pub huber: f64,
+    /// Normalised residuals beyond this cost a constant (weight 0). Default 3.5.
+    pub reject: f64,
+    /// Standard deviation (m) of the model's own misfit along the surface normal (the mean
+    /// shape is not the fruit's; the sensor's range error is not the only error), added to the
+    /// sensor's in each ray's range sd as model_sd / cos(incidence): it keeps grazing rays,
+    /// where a shape misfit moves the hit far along the ray, from steering the fit. Default
+    /// 1.5 mm (chosen among 0, 0.7, 1.0 and 1.5 mm on the tuning seeds, module documentation).
+    pub model_sd: f64,
+    /// Report the posterior-weighted mean of the starts' modes instead of the best one: each
+    /// start's fit weighted by exp(−k·(cost − best cost)), k the search's thinning stride (its
+    /// cost is on 1/k of the points), the offset of the weighted mean centre and radius from the
+    /// best search fit added to the polished fit. Default true: a partial view's posterior has
+    /// several modes of nearly equal cost, and the best one is often not the one nearest the
+    /// truth (module documentation).
+    pub mode_average: bool,
+    /// The fit is dropped (`Ok(None)`) when its centre ends farther than this fraction of the
+    /// start radius from the start centre. Default 0.25.
+    pub max_shift: f64,
+}
+
+impl Default for ShapeFitParams {
+    fn default() -> Self {
+        let mid = |i: usize| 0.5 * (GENERATOR_RANGES[i].1 + GENERATOR_RANGES[i].2);
+        ShapeFitParams {
+            free: ShapeFree::All,
+            axis_sd: 0.45,
+            cone_tilts: [0.5, 0.0],
+            cone_azimuths: 6,
+            up_start: true,
+            shape_mean: [mid(0), mid(1), mid(2), mid(3), 0.0, 0.0, mid(5)],
+            shape_sd: generator_shape_sd(super::shape_bound::ShapePriorKind::Gaussian),
+            max_points: 300,
+            iterations: 15,
+            depth_exponent: 2.0,
+            huber: 2.0,
+            reject: 3.5,
+            model_sd: 1.5e-3,
+            mode_average: true,
+            max_shift: 0.25,
+        }
+    }
+}
+
+impl ShapeFitParams {
+    /// Checks the settings: positive finite sds, thresholds, counts.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        let ok = pos(self.axis_sd)
+            && self.shape_sd.iter().all(|&s| pos(s))
+            && self.shape_mean.iter().all(|v| v.is_finite())
+            && self.cone_tilts.iter().all(|t| t.is_finite() && *t < 3.0)
+            && self.max_points >= 10
+            && self.iterations >= 1
+            && pos(self.depth_exponent + 1.0)
+            && pos(self.huber)
+            && self.reject >= self.huber
+            && self.model_sd.is_finite()
+            && self.model_sd >= 0.0
+            && pos(self.max_shift);
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::InvalidParameter(format!(
+                "shape fit settings out of range: {self:?}"
+            )))
+        }
+    }
+}
+
+/// The result of [`fit_shape_search`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShapeFit {
+    /// The fitted surface (centre, nominal radius = mean equatorial radius, axis, shape).
+    pub fruit: ShapedFruit,
+    /// Its robust cost (data and priors) on all the points at the final σ̂.
+    pub cost: f64,
+    /// The noise scale σ̂₁ (m at 1 m) of the final polish.
+    pub sigma_at_1m: f64,
+    /// Which start won (0 = up, then the cones' axes, then the extra axes).
+    pub start: usize,
+    /// Points the search ran on, and all the points (the polish's).
+    pub search_points: usize,
+    /// All the points with a positive range.
+    pub points: usize,
+    /// Ray evaluations (one model range and gradient per ray) over the whole search and polish.
+    pub evaluations: usize,
+}
+
+impl ShapeFit {
+    /// The fit as a sphere: its centre and nominal radius.
+    pub fn sphere(&self) -> Sphere {
+        Sphere {
+            center: self.fruit.centre,
+            radius: self.fruit.radius,
+        }
+    }
+}
+
+/// The smallest incidence cosine [`Problem::sd`] divides by (about 87°).
+const MIN_COS: f64 = 0.05;
+
+/// The rays: unit directions from the viewpoint and measured ranges.
+struct Rays {
+    dirs: Vec<V3>,
+    range: Vec<f64>,
+    /// z^γ: σ_i / σ̂₁.
+    noise: Vec<f64>,
+}
+
+impl Rays {
+    fn of(origin: V3, points: &[V3], stride: usize, gamma: f64) -> Rays {
+        let mut r = Rays {
+            dirs: Vec::new(),
+            range: Vec::new(),
+            noise: Vec::new(),
+        };
+        for p in points.iter().step_by(stride.max(1)) {
+            let q = sub(*p, origin);
+            let z = norm(q);
+            if z.is_finite() && z > 0.0 {
+                r.dirs.push(scale(q, 1.0 / z));
+                r.range.push(z);
+                r.noise.push(z.powf(gamma));
+            }
+        }
+        r
+    }
+}
+
+/// The Huber loss made constant beyond `reject`, and its IRLS weight.
+fn robust(e: f64, k: f64, reject: f64) -> (f64, f64) {
+    let a = e.abs();
+    if a <= k {
+        (0.5 * e * e, 1.0)
+    } else if a <= reject {
+        (k * a - 0.5 * k * k, k / a)
+    } else {
+        (k * reject - 0.5 * k * k, 0.0)
+    }
+}
+
+/// 1.4826·MAD of the residuals.
+fn mad_sigma(mut v: Vec<f64>) -> Option<f64> {
+    if v.len() < 5 {
+        return None;
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let m = median(&mut v);
+    let mut d: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
+    let s = 1.4826 * median(&mut d);
+    (s.is_finite() && s > 0.0).then_some(s)
+}
+
+/// The rotation vector from `up` to `axis` (unit vectors), on a fixed basis ⊥ `up`.
+fn tilt_from(up: V3, axis: V3, basis: (V3, V3)) -> [f64; 2] {
+    let k = cross(up, axis);
+    let s = norm(k);
+    let theta = s.atan2(dot(up, axis));
+    let f = if s > 1e-12 { theta / s } else { 1.0 };
+    [dot(k, basis.0) * f, dot(k, basis.1) * f]
+}
+
+/// The fruit moved by `delta` over the unknowns `idx`.
+fn stepped(f: &ShapedFruit, idx: &[usize], delta: &[f64]) -> ShapedFruit {
+    let mut g = *f;
+    let (mut al, mut be) = (0.0, 0.0);
+    for (&k, &d) in idx.iter().zip(delta) {
+        match k {
+            0..3 => g.centre[k] += d,
+            3 => g.radius += d,
+            4 => al = d,
+            5 => be = d,
+            _ => g.shape[k - 6] += d,
+        }
+    }
+    g.rotated(al, be)
+}
+
+/// One fit's fixed inputs.
+struct Problem<'a> {
+    origin: V3,
+    rays: &'a Rays,
+    sigma1: f64,
+    up: V3,
+    up_basis: (V3, V3),
+    radius_prior: Option<(f64, f64)>,
+    params: &'a ShapeFitParams,
+    idx: Vec<usize>,
+}
+
+impl Problem<'_> {
+    /// The model range and its gradient along ray `i`, the hit searched near `guess`, and the
+    /// cosine of the incidence there (0 when the ray misses the surface: then the closest
+    /// approach to the centre stands in for the hit).
+    fn model(&self, f: &ShapedFruit, i: usize, guess: Option<f64>) -> (f64, [f64; N_PARAMS], f64) {
+        let d = self.rays.dirs[i];
+        let t = f.front_intersection_near(self.origin, d, guess.unwrap_or(self.rays.range[i]));
+        if let Some((t, g)) = t.and_then(|t| f.depth_gradient(self.origin, d, t).map(|g| (t, g))) {
+            let cos = f
+                .offset_gradient(axpy(self.origin, t, d))
+                .map_or(0.0, |n| (dot(n, d) / norm(n)).abs());
+            return (t, g, cos);
+        }
+        let mut g = [0.0; N_PARAMS];
+        g[..3].copy_from_slice(&d);
+        (dot(d, sub(f.centre, self.origin)), g, 0.0)
+    }
+
+    /// The range sd of ray `i` at incidence cosine `cos`: the sensor's σ̂₁·z^γ and the model's
+    /// own misfit [`ShapeFitParams::model_sd`] along the normal, seen along the ray.
+    fn sd(&self, i: usize, cos: f64) -> f64 {
+        let s = self.sigma1 * self.rays.noise[i];
+        let m = self.params.model_sd / cos.max(MIN_COS);
+        (s * s + m * m).sqrt()
+    }
+
+    /// The prior residuals over the unknowns.
+    fn prior(&self, f: &ShapedFruit) -> Vec<f64> {
+        let mut r = Vec::with_capacity(11);
+        if let Some((m, sd)) = self.radius_prior {
+            r.push((f.radius - m) / sd);
+        }
+        let u = tilt_from(self.up, f.axis, self.up_basis);
+        r.push(u[0] / self.params.axis_sd);
+        r.push(u[1] / self.params.axis_sd);
+        for &k in &self.idx {
+            if k >= 6 {
+                r.push(
+                    (f.shape[k - 6] - self.params.shape_mean[k - 6]) / self.params.shape_sd[k - 6],
+                );
+            }
+        }
+        r
+    }
+
+    /// The cost and each ray's hit (for the next search), counting evaluations.
+    fn cost(
+        &self,
+        f: &ShapedFruit,
+        guesses: &[Option<f64>],
+        evals: &mut usize,
+    ) -> (f64, Vec<Option<f64>>) {
+        let p = self.params;
+        let mut hits = Vec::with_capacity(guesses.len());
+        let mut c = 0.0;
+        for (i, &g) in guesses.iter().enumerate() {
+            let (t, _, cos) = self.model(f, i, g);
+            let e = (self.rays.range[i] - t) / self.sd(i, cos);
+            c += robust(e, p.huber, p.reject).0;
+            hits.push((cos > 0.0).then_some(t));
+        }
+        *evals += guesses.len();
+        let pr = self.prior(f);
+        (c + 0.5 * pr.iter().map(|v| v * v).sum::<f64>(), hits)
+    }
+
+    /// Robust Gauss–Newton from `start`: the fit, its cost and its hits.
+    fn fit(
+        &self,
+        start: &ShapedFruit,
+        evals: &mut usize,
+    ) -> Option<(ShapedFruit, f64, Vec<Option<f64>>)> {
+        let p = self.params;
+        let n = self.idx.len();
+        let m = self.rays.dirs.len();
+        let mut f = *start;
+        let (mut c, mut hits) = self.cost(&f, &vec![None; m], evals);
+        for _ in 0..p.iterations {
+            let mut a = DMatrix::<f64>::zeros(n, n);
+            let mut b = DVector::<f64>::zeros(n);
+            for (i, &guess) in hits.iter().enumerate() {
+                let (t, g, cos) = self.model(&f, i, guess);
+                let s = self.sd(i, cos);
+                let e = (self.rays.range[i] - t) / s;
+                let w = robust(e, p.huber, p.reject).1 / (s * s);
+                if w == 0.0 {
+                    continue;
+                }
+                let r = self.rays.range[i] - t;
+                for (ii, &ki) in self.idx.iter().enumerate() {
+                    b[ii] += w * r * g[ki];
+                    for (jj, &kj) in self.idx.iter().enumerate().take(ii + 1) {
+                        a[(ii, jj)] += w * g[ki] * g[kj];
+                    }
+                }
+            }
+            *evals += m;
+            for ii in 0..n {
+                for jj in 0..ii {
+                    a[(jj, ii)] = a[(ii, jj)];
+                }
+            }
+            // The priors' residuals and their Jacobian (central differences over the unknowns).
+            let r0 = self.prior(&f);
+            let h = 1e-7;
+            let mut jac = DMatrix::<f64>::zeros(r0.len(), n);
+            for i in 0..n {
+                let mut e = vec![0.0; n];
+                e[i] = h;
+                let rp = self.prior(&stepped(&f, &self.idx, &e));
+                e[i] = -h;
+                let rm = self.prior(&stepped(&f, &self.idx, &e));
+                for k in 0..r0.len() {
+                    jac[(k, i)] = (rp[k] - rm[k]) / (2.0 * h);
+                }
+            }
+            a += jac.transpose() * &jac;
+            b -= jac.transpose() * DVector::from_vec(r0);
+            let Some(chol) = a.cholesky() else {
+                break;
+            };
+            let step = chol.solve(&b);
+            let mut sf = 1.0;
+            let mut accepted = None;
+            for _ in 0..8 {
+                let delta: Vec<f64> = step.iter().map(|v| v * sf).collect();
+                let trial = stepped(&f, &self.idx, &delta);
+                if trial.radius > 0.0 {
+                    let (ct, th) = self.cost(&trial, &hits, evals);
+                    if ct <= c {
+                        accepted = Some((trial, ct, th));
+                        break;
+                    }
+                }
+                sf *= 0.5;
+            }
+            let Some((trial, ct, th)) = accepted else {
+                break;
+            };
+            let gain = c - ct;
+            (f, c, hits) = (trial, ct, th);
+            if gain < 1e-4 {
+                break;
+            }
+        }
+        (f.centre.iter().all(|v| v.is_finite()) && f.radius.is_finite() && c.is_finite())
+            .then_some((f, c, hits))
+    }
+
+    /// σ̂₁ from the normalised residuals of `f` (MAD) on the rays within 45° of the normal,
+    /// where the model's misfit counts least.
+    fn sigma_of(&self, f: &ShapedFruit, hits: &[Option<f64>]) -> Option<f64> {
+        let res: Vec<f64> = hits
+            .iter()
+            .enumerate()
+            .filter_map(|(i, &g)| {
+                let (t, _, cos) = self.model(f, i, g);
+                (cos > 0.7).then(|| (self.rays.range[i] - t) / self.rays.noise[i])
+            })
+            .collect();
+        mad_sigma(res)
+    }
+}
+
+/// The axis `a` turned to the hemisphere of `up` (a stalk axis points roughly up).
+fn towards(a: V3, up: V3) -> V3 {
+    if dot(a, up) < 0.0 { scale(a, -1.0) } else { a }
+}
+
+/// The start axes: up, the cones about it, then `extra` (turned towards up).
+fn start_axes(up: V3, params: &ShapeFitParams, extra: &[V3]) -> Vec<V3> {
+    let (b1, b2) = perp_basis(up);
+    let mut axes = if params.up_start {
+        vec![up]
+    } else {
+        Vec::new()
+    };
+    for &tilt in params.cone_tilts.iter().filter(|t| **t > 0.0) {
+        for k in 0..params.cone_azimuths {
+            let phi = std::f64::consts::TAU * k as f64 / params.cone_azimuths as f64;
+            let side = add(scale(b1, phi.cos()), scale(b2, phi.sin()));
+            axes.push(normalize(add(
+                scale(up, tilt.cos()),
+                scale(side, tilt.sin()),
+            )));
+        }
+    }
+    for &e in extra {
+        let n = norm(e);
+        if n.is_finite() && n > 0.0 {
+            axes.push(towards(scale(e, 1.0 / n), up));
+        }
+    }
+    axes
+}
+
+/// The generator-shaped fruit fitted to `points` seen from `origin` (module documentation):
+/// the axis searched from several starts about the unit vector `up` (and `extra_axes`), the
+/// centre and radius started at `start`, an optional Gaussian `radius_prior` (mean, sd; m).
+/// `Ok(None)` when no start converges or the best fit's centre leaves the start by more than
+/// [`ShapeFitParams::max_shift`] of its radius. Errors: invalid settings, a start that is not
+/// finite and positive, an `up` that is not a finite non-zero vector, fewer than 10 points.
+pub fn fit_shape_search(
+    origin: V3,
+    points: &[V3],
+    start: &Sphere,
+    up: V3,
+    extra_axes: &[V3],
+    radius_prior: Option<(f64, f64)>,
+    params: &ShapeFitParams,
+) -> Result<Option<ShapeFit>> {
+    params.validate()?;
+    if !(start.center.iter().all(|v| v.is_finite())
+        && start.radius.is_finite()
+        && start.radius > 0.0)
+    {
+        return Err(Error::InvalidInput(format!("shape fit start {start:?}")));
+    }
+    let nu = norm(up);
+    if !(nu.is_finite() && nu > 0.0) {
+        return Err(Error::InvalidInput(format!("shape fit up {up:?}")));
+    }
+    if let Some((m, sd)) = radius_prior
+        && !(m.is_finite() && m > 0.0 && sd.is_finite() && sd > 0.0)
+    {
+        return Err(Error::InvalidParameter(format!(
+            "shape fit radius prior ({m}, {sd})"
+        )));
+    }
+    let up = scale(up, 1.0 / nu);
+    let all = Rays::of(origin, points, 1, params.depth_exponent);
+    if all.dirs.len() < 10 {
+        return Err(Error::InvalidInput(format!(
+            "shape fit needs 10 points, got {}",
+            all.dirs.len()
+        )));
+    }
+    let stride = all.dirs.len().div_ceil(params.max_points);
+    let search = Rays::of(origin, points, stride, params.depth_exponent);
+    let mut problem = Problem {
+        origin,
+        rays: &search,
+        sigma1: 1.0,
+        up,
+        up_basis: perp_basis(up),
+        radius_prior,
+        params,
+        idx: params.free.indices(),
+    };
+    let mut evals = 0;
+    // σ̂₁ from the start sphere's normalised range residuals.
+    let sphere_res: Vec<f64> = (0..search.dirs.len())
+        .filter_map(|i| {
+            super::bound::front_intersection(origin, search.dirs[i], start)
+                .map(|t| (search.range[i] - t) / search.noise[i])
+        })
+        .collect();
+    let Some(s0) = mad_sigma(sphere_res) else {
+        return Ok(None);
+    };
+    problem.sigma1 = s0;
+    let mut best: Option<(ShapedFruit, f64, usize)> = None;
+    let mut modes: Vec<(ShapedFruit, f64)> = Vec::new();
+    for (k, axis) in start_axes(up, params, extra_axes).into_iter().enumerate() {
+        let f0 = ShapedFruit {
+            centre: start.center,
+            radius: start.radius,
+            axis,
+            e1: perp_basis(axis).0,
+            shape: params.shape_mean,
+        };
+        if let Some((f, c, _)) = problem.fit(&f0, &mut evals) {
+            modes.push((f, c));
+            if best.is_none_or(|b| c < b.1) {
+                best = Some((f, c, k));
+            }
+        }
+    }
+    let Some((f, best_cost, start_k)) = best else {
+        return Ok(None);
+    };
+    // The posterior-weighted mean's offset from the best mode (centre, radius).
+    let mut offset = ([0.0; 3], 0.0);
+    if params.mode_average {
+        let (mut sw, mut sc, mut sr) = (0.0, [0.0; 3], 0.0);
+        for (m, c) in &modes {
+            let w = (-(stride as f64) * (c - best_cost)).exp();
+            sw += w;
+            sc = axpy(sc, w, sub(m.centre, f.centre));
+            sr += w * (m.radius - f.radius);
+        }
+        if sw > 0.0 {
+            offset = (scale(sc, 1.0 / sw), sr / sw);
+        }
+    }
+    // Polish on all the points at the σ̂ of the best fit's residuals.
+    problem.rays = &all;
+    let hits0: Vec<Option<f64>> = vec![None; all.dirs.len()];
+    let (_, hits) = problem.cost(&f, &hits0, &mut evals);
+    if let Some(s) = problem.sigma_of(&f, &hits) {
+        problem.sigma1 = s;
+    }
+    let Some((mut f, c, _)) = problem.fit(&f, &mut evals) else {
+        return Ok(None);
+    };
+    f.centre = add(f.centre, offset.0);
+    f.radius += offset.1;
+    if norm(sub(f.centre, start.center)) > params.max_shift * start.radius {
+        return Ok(None);
+    }
+    Ok(Some(ShapeFit {
+        fruit: f,
+        cost: c,
+        sigma_at_1m: problem.sigma1,
+        start: start_k,
+        search_points: search.dirs.len(),
+        points: all.dirs.len(),
+        evaluations: evals,
+    }))
+}
+
+/// What [`refit_located`] did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ShapeFitReport {
+    /// Fruits refitted (their sphere replaced by the shape fit's centre and nominal radius).
+    pub refitted: usize,
+    /// Fruits left as they were (too few points, no convergence, or a centre that moved too far).
+    pub kept: usize,
+    /// Points over all the fits.
+    pub points: usize,
+    /// Ray evaluations over all the fits.
+    pub evaluations: usize,
+}
+
+/// Refits every fruit of `located` on its inliers (`positions`, seen from `viewpoint`) with
+/// [`fit_shape_search`] (gravity's `up`, an optional `radius_prior`), replacing its sphere by
+/// the fit's centre and nominal radius; a fruit whose fit returns nothing, or that has fewer
+/// than 10 inliers, keeps its sphere. The inliers, visible fraction and blocked flag are left
+/// as they were. Errors: invalid settings, `up` or prior (as [`fit_shape_search`]).
+pub fn refit_located(
+    positions: &[V3],
+    viewpoint: V3,
+    located: &mut [super::LocatedFruit],
+    up: V3,
+    radius_prior: Option<(f64, f64)>,
+    params: &ShapeFitParams,
+) -> Result<ShapeFitReport> {
+    params.validate()?;
+    let fits: Vec<Result<Option<ShapeFit>>> = located
+        .par_iter()
+        .map(|fruit| {
+            let pts: Vec<V3> = fruit
+                .inliers
+                .iter()
+                .filter_map(|&i| positions.get(i).copied())
+                .collect();
+            if pts.len() < 10 {
+                return Ok(None);
+            }
+            fit_shape_search(
+                viewpoint,
+                &pts,
+                &fruit.sphere,
+                up,
+                &[],
+                radius_prior,
+                params,
+            )
+        })
+        .collect();
+    let mut report = ShapeFitReport::default();
+    for (fruit, fit) in located.iter_mut().zip(fits) {
+        match fit? {
+            Some(fit) => {
+                fruit.sphere = fit.sphere();
+                report.refitted += 1;
+                report.points += fit.points;
+                report.evaluations += fit.evaluations;
+            }
+            None => report.kept += 1,
+        }
+    }
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::apple::Apple;
+    use crate::synth::kinect::CameraPose;
+    use crate::synth::vecmath::gauss;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// A seeded generator apple (sensor frame = world frame) at 1.2 m, its axis tilted from up
+    /// (−y, the camera convention) by `tilt_deg` towards +x, seen on a pixel grid of 1.5 mrad
+    /// with Kinect noise σ = 1.5 mm·z²; returns the truth and the noisy points.
+    fn view(seed: u64, tilt_deg: f64, keep: impl Fn(V3) -> bool) -> (ShapedFruit, Vec<V3>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let t = tilt_deg.to_radians();
+        let axis = [t.sin(), -t.cos(), 0.0];
+        let a = Apple::random(&mut rng, [0.02, -0.01, 1.2], 0.085, axis, [1.0, 0.0, 0.0]);
+        let pose = CameraPose {
+            position: [0.0; 3],
+            rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        };
+        let f = ShapedFruit::in_sensor_frame(&a, &pose);
+        let mut pts = Vec::new();
+        let step = 0.0015;
+        for i in -40..=40 {
+            for j in -40..=40 {
+                let d = normalize([
+                    0.02 / 1.2 + i as f64 * step,
+                    -0.01 / 1.2 + j as f64 * step,
+                    1.0,
+                ]);
+                let Some(t) = f.front_intersection([0.0; 3], d) else {
+                    continue;
+                };
+                let p = scale(d, t + 0.0015 * t * t * gauss(&mut rng));
+                if keep(p) {
+                    pts.push(p);
+                }
+            }
+        }
+        (f, pts)
+    }
+
+    #[test]
+    fn finds_a_tilted_axis_and_beats_the_sphere_start() {
+        // Axis 35° from up: the up start alone lands on a worse optimum; the search finds it.
+        let mut sphere_err = 0.0;
+        let mut shape_err = 0.0;
+        for seed in 0..6 {
+            let (truth, pts) = view(seed, 35.0, |_| true);
+            let idx: Vec<usize> = (0..pts.len()).collect();
+            let start = crate::fruit::sphere::fit_algebraic(&pts, &idx).expect("sphere");
+            let fit = fit_shape_search(
+                [0.0; 3],
+                &pts,
+                &start,
+                [0.0, -1.0, 0.0],
+                &[],
+                None,
+                &ShapeFitParams::default(),
+            )
+            .expect("valid input")
+            .expect("converges");
+            sphere_err += norm(sub(start.center, truth.centre));
+            shape_err += norm(sub(fit.fruit.centre, truth.centre));
+            let angle = dot(fit.fruit.axis, truth.axis)
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees();
+            assert!(angle < 20.0, "seed {seed}: axis {angle:.1}° off");
+        }
+        eprintln!(
+            "mean centre error: sphere {:.2} mm, shape fit {:.2} mm",
+            sphere_err / 6.0 * 1e3,
+            shape_err / 6.0 * 1e3
+        );
+        assert!(shape_err < 0.5 * sphere_err, "{shape_err} vs {sphere_err}");
+    }
+
+    #[test]
+    fn refit_located_moves_fruits_towards_the_truth() {
+        let mut positions = Vec::new();
+        let mut located = Vec::new();
+        let mut truths = Vec::new();
+        for seed in 10..13 {
+            let (truth, pts) = view(seed, 30.0, |_| true);
+            let idx: Vec<usize> = (positions.len()..positions.len() + pts.len()).collect();
+            let start =
+                crate::fruit::sphere::fit_algebraic(&pts, &(0..pts.len()).collect::<Vec<_>>())
+                    .expect("sphere");
+            positions.extend(pts);
+            located.push(crate::fruit::LocatedFruit {
+                sphere: start,
+                inliers: idx,
+                rms: 0.0,
+                visible_fraction: 1.0,
+                blocked: false,
+                clusters: vec![0],
+            });
+            truths.push(truth);
+        }
+        // A fruit with too few inliers keeps its sphere.
+        let tiny = crate::fruit::LocatedFruit {
+            inliers: vec![0, 1, 2],
+            ..located[0].clone()
+        };
+        located.push(tiny.clone());
+        let before: Vec<f64> = located
+            .iter()
+            .zip(&truths)
+            .map(|(f, t)| norm(sub(f.sphere.center, t.centre)))
+            .collect();
+        let report = refit_located(
+            &positions,
+            [0.0; 3],
+            &mut located,
+            [0.0, -1.0, 0.0],
+            None,
+            &ShapeFitParams::default(),
+        )
+        .expect("valid input");
+        assert_eq!((report.refitted, report.kept), (3, 1));
+        assert!(report.evaluations > report.points);
+        assert_eq!(located[3], tiny);
+        let after: Vec<f64> = located
+            .iter()
+            .zip(&truths)
+            .map(|(f, t)| norm(sub(f.sphere.center, t.centre)))
+            .collect();
+        let (b, a): (f64, f64) = (before.iter().sum(), after.iter().sum());
+        assert!(a < 0.6 * b, "centre errors {before:?} → {after:?}");
+    }
+
+    #[test]
+    fn rejects_bad_input() {
+        let s = Sphere {
+            center: [0.0, 0.0, 1.0],
+            radius: 0.04,
+        };
+        let p = ShapeFitParams::default();
+        let pts = vec![[0.0, 0.0, 0.96]; 5];
+        assert!(fit_shape_search([0.0; 3], &pts, &s, [0.0, -1.0, 0.0], &[], None, &p).is_err());
+        let (_, pts) = view(1, 0.0, |_| true);
+        assert!(fit_shape_search([0.0; 3], &pts, &s, [0.0; 3], &[], None, &p).is_err());
+        let bad = Sphere { radius: -1.0, ..s };
+        assert!(fit_shape_search([0.0; 3], &pts, &bad, [0.0, -1.0, 0.0], &[], None, &p).is_err());
+        let bad_p = ShapeFitParams { axis_sd: 0.0, ..p };
+        assert!(fit_shape_search([0.0; 3], &pts, &s, [0.0, -1.0, 0.0], &[], None, &bad_p).is_err());
+    }
+}
