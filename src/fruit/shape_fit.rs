@@ -58,12 +58,16 @@
 //! more starts find lower modes, not better centres, and weighting the modes by their
 //! posterior (an approximate posterior mean) is what helped.
 //!
-//! **Cost.** The range of every ray is a Newton search for the surface's first hit and its
-//! gradient 14 evaluations of R (central differences over the shape) plus the surface
-//! gradient: about 5 µs. A fruit of 250–410 points (thinned to 300 for the search) takes
-//! 17 000–42 000 ray evaluations over the 7 starts and the polish, 100–200 ms on one core under
-//! load; a model-path scene of 35–65 fruits 1.0–1.6 million evaluations, 6–10 s. Far outside
-//! issue 7 item 6 (every apple of a scan in 50 ms) as it stands: see `pipeline::fruits`.
+//! **Cost.** The range of every ray is a Newton search for the surface's first hit; the
+//! Gauss–Newton steps also need its gradient (the shape derivatives of R analytic, the rest
+//! as `ShapedFruit::depth_gradient`), the trial steps' costs only the range and the incidence.
+//! A fruit of 119–411 points on average per condition (thinned to 300 for the search) takes
+//! 18 000–41 000 ray evaluations over the 7 starts and the polish: 31–60 ms per fruit (about
+//! 1.5 µs per evaluation; `--shape-fit-gt`, seed 1000, load 2.4 on 2 shared cores). With the
+//! gradient by central differences and the trial costs computing it too (the first version,
+//! the same results) 38–80 ms, run back to back at the same load. A model-path scene of 35–65 fruits:
+//! 1.0–1.6 million evaluations, 2.4–5.5 s of wall time with the fruits in parallel (load 8).
+//! Far outside issue 7 item 6 (every apple of a scan in 50 ms): see `pipeline::fruits`.
 
 use super::ray_fit::perp_basis;
 use super::shape_bound::{GENERATOR_RANGES, N_PARAMS, ShapedFruit, generator_shape_sd};
@@ -329,17 +333,41 @@ impl Problem<'_> {
     /// cosine of the incidence there (0 when the ray misses the surface: then the closest
     /// approach to the centre stands in for the hit).
     fn model(&self, f: &ShapedFruit, i: usize, guess: Option<f64>) -> (f64, [f64; N_PARAMS], f64) {
+        let (t, g, cos) = self.model_with(f, i, guess, true);
+        (t, g.unwrap_or([0.0; N_PARAMS]), cos)
+    }
+
+    /// [`Problem::model`], the gradient computed only when `gradient` is set (a cost needs the
+    /// range and the incidence alone). The gradient is [`ShapedFruit::depth_gradient`]'s with
+    /// the shape derivatives of R analytic instead of by central differences
+    /// ([`depth_gradient_at`]).
+    fn model_with(
+        &self,
+        f: &ShapedFruit,
+        i: usize,
+        guess: Option<f64>,
+        gradient: bool,
+    ) -> (f64, Option<[f64; N_PARAMS]>, f64) {
         let d = self.rays.dirs[i];
         let t = f.front_intersection_near(self.origin, d, guess.unwrap_or(self.rays.range[i]));
-        if let Some((t, g)) = t.and_then(|t| f.depth_gradient(self.origin, d, t).map(|g| (t, g))) {
-            let cos = f
-                .offset_gradient(axpy(self.origin, t, d))
-                .map_or(0.0, |n| (dot(n, d) / norm(n)).abs());
-            return (t, g, cos);
+        if let Some(t) = t {
+            let p = axpy(self.origin, t, d);
+            if let Some(n) = f.offset_gradient(p) {
+                let dfdt = dot(n, d);
+                if dfdt.is_finite() && dfdt.abs() > 1e-9 * norm(d) * norm(n) {
+                    let cos = (dfdt / norm(n)).abs();
+                    if !gradient {
+                        return (t, None, cos);
+                    }
+                    if let Some(g) = depth_gradient_at(f, p, n, dfdt) {
+                        return (t, Some(g), cos);
+                    }
+                }
+            }
         }
         let mut g = [0.0; N_PARAMS];
         g[..3].copy_from_slice(&d);
-        (dot(d, sub(f.centre, self.origin)), g, 0.0)
+        (dot(d, sub(f.centre, self.origin)), Some(g), 0.0)
     }
 
     /// The range sd of ray `i` at incidence cosine `cos`: the sensor's σ̂₁·z^γ and the model's
@@ -380,7 +408,7 @@ impl Problem<'_> {
         let mut hits = Vec::with_capacity(guesses.len());
         let mut c = 0.0;
         for (i, &g) in guesses.iter().enumerate() {
-            let (t, _, cos) = self.model(f, i, g);
+            let (t, _, cos) = self.model_with(f, i, g, false);
             let e = (self.rays.range[i] - t) / self.sd(i, cos);
             c += robust(e, p.huber, p.reject).0;
             hits.push((cos > 0.0).then_some(t));
@@ -480,12 +508,49 @@ impl Problem<'_> {
             .iter()
             .enumerate()
             .filter_map(|(i, &g)| {
-                let (t, _, cos) = self.model(f, i, g);
+                let (t, _, cos) = self.model_with(f, i, g, false);
                 (cos > 0.7).then(|| (self.rays.range[i] - t) / self.rays.noise[i])
             })
             .collect();
         mad_sigma(res)
     }
+}
+
+/// ∂t/∂ψ of the front hit `p` of a ray with the surface `f`, `n` = ∇F at `p` and `dfdt` =
+/// ∇F·d (module documentation of [`super::shape_bound`]: implicit differentiation), the
+/// derivatives of R in the seven shape parameters analytic. `None` when not finite.
+fn depth_gradient_at(f: &ShapedFruit, p: V3, n: V3, dfdt: f64) -> Option<[f64; N_PARAMS]> {
+    let q = sub(p, f.centre);
+    let e2 = f.e2();
+    let theta = norm(cross(q, f.axis)).atan2(dot(q, f.axis));
+    let phi = dot(q, e2).atan2(dot(q, f.e1));
+    let r = f.radius;
+    let sh = &f.shape;
+    let (sn, cs) = theta.sin_cos();
+    let qq = sn * sn + cs * cs / (sh[0] * sh[0]);
+    let cav = (-(theta / sh[2]).powi(2)).exp();
+    let calyx = (-((std::f64::consts::PI - theta) / super::shape_bound::CALYX_WIDTH).powi(2)).exp();
+    let (s5, c5) = (5.0 * phi).sin_cos();
+    let d_shape = [
+        r * cs * cs / (sh[0].powi(3) * qq * qq.sqrt()),
+        -r * cav,
+        -sh[1] * r * cav * 2.0 * theta * theta / sh[2].powi(3),
+        -r * calyx,
+        r * sn * sn * s5,
+        r * sn * sn * c5,
+        r * cs * sn,
+    ];
+    let mut g = [0.0; N_PARAMS];
+    for k in 0..3 {
+        g[k] = n[k] / dfdt;
+    }
+    g[3] = f.radius_at(theta, phi) / r / dfdt;
+    g[4] = dot(cross(f.e1, q), n) / dfdt;
+    g[5] = dot(cross(e2, q), n) / dfdt;
+    for k in 0..7 {
+        g[6 + k] = d_shape[k] / dfdt;
+    }
+    g.iter().all(|v| v.is_finite()).then_some(g)
 }
 
 /// The axis `a` turned to the hemisphere of `up` (a stalk axis points roughly up).
@@ -840,6 +905,34 @@ mod tests {
             .collect();
         let (b, a): (f64, f64) = (before.iter().sum(), after.iter().sum());
         assert!(a < 0.6 * b, "centre errors {before:?} → {after:?}");
+    }
+
+    #[test]
+    fn analytic_gradient_matches_the_bounds() {
+        let (f, pts) = view(3, 40.0, |_| true);
+        let mut checked = 0;
+        for p in pts.iter().step_by(7) {
+            let d = normalize(*p);
+            let Some(t) = f.front_intersection([0.0; 3], d) else {
+                continue;
+            };
+            let hit = scale(d, t);
+            let (Some(want), Some(n)) = (f.depth_gradient([0.0; 3], d, t), f.offset_gradient(hit))
+            else {
+                continue;
+            };
+            let got = depth_gradient_at(&f, hit, n, dot(n, d)).expect("finite");
+            for k in 0..N_PARAMS {
+                assert!(
+                    (got[k] - want[k]).abs() <= 1e-6 * (1.0 + want[k].abs()),
+                    "parameter {k}: {} vs {}",
+                    got[k],
+                    want[k]
+                );
+            }
+            checked += 1;
+        }
+        assert!(checked > 100, "{checked} rays checked");
     }
 
     #[test]

@@ -98,7 +98,7 @@
 //! 2.50 / 2.12 / 3.84 mm; radius 1.06 / 1.09 / 0.87 / 1.42 → 1.02 / 1.05 / 0.86 / 1.34 and
 //! 1.14 / 1.22 / 1.01 / 1.41 → 1.13 / 1.07 / 0.90 / 1.38 mm: better in every condition. It is
 //! **off by default** for its cost: 0.9–1.9 million ray evaluations per scene (about 25 000
-//! per fruit), 1.6–11 s per scene on 2 busy cores, against issue 7 item 6's 50 ms for every
+//! per fruit), 2.4–5.5 s per scene on 2 busy cores, against issue 7 item 6's 50 ms for every
 //! apple of a scan (`crate::fruit::shape_fit` says where the time goes). Its shape prior is
 //! the benchmark generator's own, so the gain is optimistic for real fruit.
 //!
