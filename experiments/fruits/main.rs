@@ -10,7 +10,9 @@
 //! camera is pitched by up to about 30°; a robot knows this from its arm or an IMU), unless
 //! `--up level` gives them the library default `[0, −1, 0]`; `--axis-prior SD|none` replaces
 //! the default axis prior about it, `--no-shape-fits` leaves the breakdown's slow shape fits
-//! out.
+//! out. `--shape-fit` adds the model path's optional last stage (`FruitOptions::shape_fit`,
+//! `pomona::fruit::shape_fit`); `--shape-fit-gt` writes instead the shape fit against the
+//! default spheroid on the ground-truth apple points (`shape_fit.rs`, with its settings flags).
 //!
 //! Scenes: `pomona::synth` orchard views (Kinect v2 model, depth noise σ = 1.5 mm·z², flying
 //! pixels, grazing dropout), camera 0.8–2.0 m from the trunk, half front-lit and half back-lit
