@@ -391,6 +391,58 @@ fn fruits_model_scan_size_prior_lowers_the_radius_error() {
     );
 }
 
+/// The opt-in shape fit (`--shape-fit`: every fruit refitted with an apple-shaped surface, its
+/// axis searched) places the apples of a tree closer to their true centres than the default
+/// spheroid, on a view none of its settings were chosen on, and finds the same apples.
+#[test]
+fn fruits_model_shape_fit_lowers_the_position_error() {
+    let Some(model) = common::default_model() else {
+        return;
+    };
+    let scene = generate(&OrchardParams::from_seed(3001)).unwrap();
+    let (default, shaped) = with_and_without(&scene, &model, "--shape-fit");
+    let truth = scored_truth(&scene);
+    let (md, _) = match_spheres(&centres(&default), &truth);
+    let (ms, _) = match_spheres(&centres(&shaped), &truth);
+    let found = |m: &[pomona::fruit::AppleMatch]| m.iter().filter(|a| a.fruit.is_some()).count();
+    // Mean position error over the apples both runs found.
+    let common: Vec<(f64, f64)> = md
+        .iter()
+        .zip(&ms)
+        .filter(|(d, s)| d.fruit.is_some() && s.fruit.is_some())
+        .map(|(d, s)| (d.position_error, s.position_error))
+        .collect();
+    let n = common.len().max(1) as f64;
+    let ed = common.iter().map(|c| c.0).sum::<f64>() / n;
+    let es = common.iter().map(|c| c.1).sum::<f64>() / n;
+    eprintln!(
+        "found {} by default, {} with --shape-fit; mean position error on the {} both found: \
+         {:.2} -> {:.2} mm",
+        found(&md),
+        found(&ms),
+        common.len(),
+        ed * 1e3,
+        es * 1e3
+    );
+    assert!(
+        common.len() >= 10,
+        "too few apples matched ({})",
+        common.len()
+    );
+    assert!(
+        found(&ms) + 1 >= found(&md),
+        "the shape fit lost apples ({} -> {})",
+        found(&md),
+        found(&ms)
+    );
+    assert!(
+        es < ed,
+        "the shape fit did not lower the position error ({:.2} -> {:.2} mm)",
+        ed * 1e3,
+        es * 1e3
+    );
+}
+
 /// Every real cloud of ../shared/data/real that the readers accept: `pomona fruits` with the
 /// default model (recall pass on) finishes and writes its JSON, whatever the cloud holds.
 #[test]

@@ -1,6 +1,6 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
 //! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]
-//! [--no-support] [--up X,Y,Z]`: the
+//! [--no-support] [--shape-fit] [--up X,Y,Z]`: the
 //! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
 //! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
 //! classifier missed (the recall pass of `pipeline::fruit_points`). `--size-prior` adds the
@@ -75,6 +75,12 @@ pub struct Args {
     /// `pipeline::fruit_support`).
     #[arg(long)]
     pub no_support: bool,
+    /// Refit every fruit, last, with an apple-shaped surface (stalk cavity, calyx, ribs, taper)
+    /// whose axis is searched about `--up` (`fruit::shape_fit`): a more accurate centre on
+    /// the synthetic orchard, but seconds per scan instead of milliseconds, and its shape prior
+    /// is the synthetic generator's Fuji-like apple. Off by default.
+    #[arg(long)]
+    pub shape_fit: bool,
     /// Gravity's "up" in the scan's frame, `X,Y,Z` (any length; normalised): fruit hang, so
     /// each fruit's axis is expected about it. Default `0,-1,0`, a level camera with y down;
     /// give the camera's own for a pitched or rolled one (from the arm or an IMU).
@@ -263,6 +269,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if args.no_support {
         opts.support = None;
+    }
+    if args.shape_fit {
+        opts.shape_fit = Some(pomona::fruit::ShapeFitParams::default());
     }
     let scene = find_fruits(&cloud, model.as_ref(), &opts)?;
     let body = if ext.as_deref() == Some("csv") {
