@@ -227,8 +227,8 @@
 //!     Held out (seeds 10000 and 11000, 8 scenes each, the same binary, `--no-two-sphere` →
 //!     on, run once): identical tables, 356 of 377 and 353 of 374 apples found at 0.8–2 m
 //!     (front-lit 93.3 / 96.3 %, back-lit 95.6 / 92.4 %, occluded < 50 % 99.1 / 98.6 %,
-//!     > 50 % 87.3 / 89.2 %), false positives 14 and 8. It costs nothing measurable (the
-//!     test runs on the few oversized fruits only). The step stays on: it is the issue's
+//!     more than 50 % 87.3 / 89.2 %), false positives 14 and 8. Its cost was not timed on its
+//!     own (it runs on the few oversized fruits only). The step stays on: it is the issue's
 //!     hypothesis for two fruits under one sphere, with no tuned threshold, and its unit tests
 //!     show it splits two touching apples and leaves one apple alone.
 //!
