@@ -16,8 +16,15 @@
 //! and other points (`noclass`, both oracles), without the points below the recall pass's R − G
 //! threshold (`col`) or below the leaf chroma median plus half (`chmid`) or a quarter (`chq1`)
 //! of the way to the apple median, without the points another fruit explains better (`excl`),
-//! and `excl` with `chq1` (`exq1`, what `pipeline::fruit_support` does by default); a set from
-//! which nothing is removed prints the `self` refit. A path that did not find the apple
+//! and `excl` with `chq1` (`exq1`, what `pipeline::fruit_support` does by default); with the
+//! apple's true points the fruit does not hold added to its inliers (`addown`), only those of
+//! them the classifier did not call apple (`addlost`) or only those it did (`addrej`: in a
+//! fruit-point cluster but left out by the fit or the support refit), and every true point of
+//! the apple alone (`allown`; all oracles: what the lost own points cost), with the counts
+//! `miss_pa` / `miss_pn` of those points by predicted class and `miss_near` / `miss_nearq1`
+//! within 10 mm of the fruit's sphere (and of at least the `chq1` chroma); a set equal to
+//! the inliers prints the `self` refit. Each scene also prints a `STAGES` line: the model
+//! path's stage times (ms). A path that did not find the apple
 //! prints `nan`. To read them: group by `origin` or by the foreign share `1 − own/inl`, and
 //! sort by the excess `m_pos − p_pos`.
 
@@ -48,6 +55,13 @@ pub fn lines(
     min_points: usize,
 ) -> Result<()> {
     let cloud = &scene.cloud;
+    // The model path's stage times (ms), to see what a change costs where.
+    let stages: Vec<String> = fs
+        .timings
+        .iter()
+        .map(|t| format!("{}={:.1}", t.stage.replace(' ', "_"), t.seconds * 1e3))
+        .collect();
+    eprintln!("STAGES scene={index} {}", stages.join(" "));
     let (Some(labels), Some(inst)) = (&cloud.labels, &cloud.instances) else {
         return Ok(());
     };
@@ -196,7 +210,47 @@ pub fn lines(
             };
             let not_chroma =
                 |i: usize, t: f64| chroma(i).partial_cmp(&t) != Some(std::cmp::Ordering::Less);
-            let sets: [(&str, Vec<usize>); 8] = [
+            // The apple's true points the fruit does not hold (lost by the classifier or
+            // outside its window): `addown` adds them to its inliers, `allown` is every true
+            // point of the apple alone (both oracles, refitted from the model's sphere).
+            let missing: Vec<usize> = (0..cloud.len())
+                .filter(|&i| is_own(i) && lf.inliers.binary_search(&i).is_err())
+                .collect();
+            let with_missing = |base: Vec<usize>| -> Vec<usize> {
+                let mut v = base;
+                v.extend_from_slice(&missing);
+                v.sort_unstable();
+                v
+            };
+            // The lost own points the classifier did not call apple (`addlost`) and those it
+            // did (in a cluster but not the fruit's inliers: `addrej`), each added alone.
+            let pred_apple = |i: usize| {
+                fs.prediction
+                    .as_ref()
+                    .is_some_and(|p| p.labels.get(i) == Some(&apple))
+            };
+            let add = |extra: &dyn Fn(usize) -> bool| -> Vec<usize> {
+                let mut v = lf.inliers.clone();
+                v.extend(missing.iter().copied().filter(|&i| extra(i)));
+                v.sort_unstable();
+                v
+            };
+            let near_shell = |i: usize| lf.sphere.residual(&cloud.positions[i]) < 0.01;
+            variants.push_str(&format!(
+                " miss_pa={} miss_pn={} miss_near={} miss_nearq1={}",
+                missing.iter().filter(|&&i| pred_apple(i)).count(),
+                missing.iter().filter(|&&i| !pred_apple(i)).count(),
+                missing.iter().filter(|&&i| near_shell(i)).count(),
+                missing
+                    .iter()
+                    .filter(|&&i| near_shell(i) && chroma(i) >= q1)
+                    .count(),
+            ));
+            let sets: [(&str, Vec<usize>); 12] = [
+                ("addown", with_missing(lf.inliers.clone())),
+                ("addlost", add(&|i| !pred_apple(i))),
+                ("addrej", add(&|i| pred_apple(i))),
+                ("allown", with_missing(keep(&|i| is_own(i)))),
                 ("own", keep(&|i| is_own(i))),
                 ("noapple", keep(&|i| is_own(i) || labels[i] != apple)),
                 ("noclass", keep(&|i| labels[i] == apple)),
@@ -223,14 +277,14 @@ pub fn lines(
             ));
             for (name, set) in sets {
                 let n = set.len();
-                let (v, w) = if n < lf.inliers.len() {
+                let (v, w) = if n != lf.inliers.len() {
                     refit(set)?
                 } else {
                     (v_self, w_self)
                 };
                 variants.push_str(&format!(
                     " {name}_pos={v:.3} {name}_rad={w:.3} {name}_drop={}",
-                    lf.inliers.len() - n
+                    lf.inliers.len() as i64 - n as i64
                 ));
             }
             let col_own_drop = lf
