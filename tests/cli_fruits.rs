@@ -71,15 +71,18 @@ fn with_and_without(
     scene: &pomona::synth::OrchardScene,
     model: &Path,
     flag: &str,
+    both: &[&str],
 ) -> (serde_json::Value, serde_json::Value) {
     let dir = tempfile::tempdir().unwrap();
     let scan = dir.path().join("scan.ply");
     pomona::io::write_cloud(&scan, &scene.cloud).unwrap();
     let with = dir.path().join("with.json");
     let without = dir.path().join("without.json");
-    assert!(fruits_model(&scan, model, &with, &[]).status.success());
+    assert!(fruits_model(&scan, model, &with, both).status.success());
+    let mut flags = both.to_vec();
+    flags.push(flag);
     assert!(
-        fruits_model(&scan, model, &without, &[flag])
+        fruits_model(&scan, model, &without, &flags)
             .status
             .success()
     );
@@ -137,15 +140,20 @@ fn orchard_view(seed: u64, lighting: Lighting) -> pomona::synth::OrchardScene {
     generate(&p).unwrap()
 }
 
-/// The recall pass keeps every first-pass fruit as it was, appends its own, and on a back-lit
-/// view (where the classifier misses most) finds more of the true apples.
+/// The recall pass keeps every first-pass fruit as it was (the support refit off in both runs),
+/// appends its own, and on a back-lit view (where the classifier misses most) finds more of
+/// the true apples.
 #[test]
 fn fruits_model_recall_pass_adds_found_apples() {
     let Some(model) = common::default_model() else {
         return;
     };
     let scene = orchard_view(2, Lighting::BackLit);
-    let (w, wo) = with_and_without(&scene, &model, "--no-recall");
+    // The support refit runs after the recall pass and refits every fruit against its
+    // neighbours (the recall pass's among them: its own-point recovery leaves a point to the
+    // fruit whose surface is nearest); off in both runs, so that the recall pass alone is
+    // compared.
+    let (w, wo) = with_and_without(&scene, &model, "--no-recall", &["--no-support"]);
     assert!(wo["recall"].is_null());
     let r = &w["recall"];
     assert!(r["threshold"].as_f64().unwrap().is_finite());
@@ -362,7 +370,7 @@ fn fruits_model_scan_size_prior_lowers_the_radius_error() {
         return;
     };
     let scene = generate(&OrchardParams::from_seed(3001)).unwrap();
-    let (w, wo) = with_and_without(&scene, &model, "--no-scan-prior");
+    let (w, wo) = with_and_without(&scene, &model, "--no-scan-prior", &[]);
     let truth = scored_truth(&scene);
     let errors = |s: &[Sphere]| -> (usize, f64) {
         let m: Vec<f64> = match_spheres(s, &truth)

@@ -244,7 +244,8 @@ fn parse_args() -> Result<Args> {
             | "--shape-fit-model-sd" => {
                 val()?; // shape_fit::params_from_args reads them
             }
-            "--size-refit-ratio" | "--scan-prior-sd" => {
+            "--no-recover" => {} // model_method: the support refit's own-point recovery off
+            "--size-refit-ratio" | "--scan-prior-sd" | "--recover" => {
                 val()?; // model_method reads them
             }
             "--no-size" => a.no_size = true,
@@ -273,7 +274,7 @@ fn parse_args() -> Result<Args> {
                 })
             }
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji --no-support --no-recover --recover MM,DEG,SHARE|off)"
             ),
         }
     }
@@ -436,6 +437,9 @@ fn model_method(
     if std::env::args().any(|a| a == "--shape-fit") {
         opts.shape_fit = Some(shape_fit::params_from_args()?);
     }
+    if std::env::args().any(|a| a == "--no-recover") {
+        opts.support.iter_mut().for_each(|sp| sp.recover = None);
+    }
     // `--size-refit-ratio R`, `--scan-prior-sd S`: other values of those defaults.
     let argv: Vec<String> = std::env::args().collect();
     for w in argv.windows(2) {
@@ -446,6 +450,30 @@ fn model_method(
                 }
             }
             "--scan-prior-sd" if opts.scan_prior.is_some() => opts.scan_prior = Some(w[1].parse()?),
+            // `--recover MM,DEG,SHARE`: the support refit's own-point recovery
+            // (`RecoverParams`: shell in mm, largest angle from the pole in degrees, chroma
+            // share); `--recover off` (or `--no-recover`) leaves it out.
+            "--recover" => {
+                let rp = if w[1] == "off" {
+                    None
+                } else {
+                    let v: Vec<f64> = w[1]
+                        .split(',')
+                        .map(str::parse)
+                        .collect::<std::result::Result<_, _>>()?;
+                    let [mm, deg, share] = v[..] else {
+                        bail!("--recover {}: expected MM,DEG,SHARE or off", w[1]);
+                    };
+                    Some(pomona::pipeline::fruit_support::RecoverParams {
+                        shell: mm * 1e-3,
+                        max_angle: deg.to_radians(),
+                        chroma_share: share,
+                    })
+                };
+                for sp in opts.support.iter_mut() {
+                    sp.recover = rp;
+                }
+            }
             _ => {}
         }
     }
@@ -1594,14 +1622,23 @@ fn main() -> Result<()> {
         });
         let support_text = if d.support.is_some() && !std::env::args().any(|a| a == "--no-support")
         {
-            " → the support refit (`pipeline::fruit_support`: every fruit refitted without the inliers another fruit explains better and those of leaf chroma; chosen on seeds 1000 and 2000)"
+            if std::env::args().any(|a| a == "--no-recover")
+                || std::env::args()
+                    .collect::<Vec<_>>()
+                    .windows(2)
+                    .any(|w| w[0] == "--recover")
+            {
+                " → the support refit (`pipeline::fruit_support`: every fruit refitted without the inliers another fruit explains better and those of leaf chroma; chosen on seeds 1000 and 2000; own-point recovery as set by --recover / --no-recover)"
+            } else {
+                " → the support refit (`pipeline::fruit_support`: every fruit refitted without the inliers another fruit explains better and those of leaf chroma, and with the fruit-coloured scan points within 10 mm of its sphere and 75° of its sensor-facing pole that no other fruit's surface is nearer (own-point recovery, session 15); chosen on seeds 1000 and 2000)"
+            }
         } else {
             " (support refit off)"
         };
         table(
             &mut out,
             &format!(
-                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres{}{}{}{}",
+                "Full pipeline (`pomona fruits SCAN --model {}`): classifier apple points → Euclidean clusters → RANSAC spheres{}{}{}{}{}",
                 p.display(),
                 if args.no_scan_prior || args.no_size {
                     ""
@@ -1620,7 +1657,12 @@ fn main() -> Result<()> {
                     (false, false) =>
                         ", then the recall pass (`pipeline::fruit_points`: spheres on the unexplained points of the scan's fruit colour, confirmed by their shell colour and cluster share, and a small-apple step with a lower inlier minimum, the radius within ±15 % of the typical one and stricter confirmation; its rules and the size step's were chosen by looking at the scenes of seeds 0 and 1000, so scene 0 of this table is not held out for them)",
                 },
-                support_text
+                support_text,
+                if std::env::args().any(|a| a == "--shape-fit") {
+                    " → the shape fit (`--shape-fit`, opt-in, `fruit::shape_fit`: every fruit refitted with the generator's 13-parameter apple surface, its axis searched from 7 starts about up, the posterior-weighted mean of their modes; seconds per scene)"
+                } else {
+                    ""
+                }
             ),
             &classifier,
         );

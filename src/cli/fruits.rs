@@ -1,6 +1,6 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
 //! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]
-//! [--no-support] [--shape-fit] [--up X,Y,Z]`: the
+//! [--no-support] [--no-recover] [--shape-fit] [--up X,Y,Z]`: the
 //! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
 //! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
 //! classifier missed (the recall pass of `pipeline::fruit_points`). `--size-prior` adds the
@@ -81,6 +81,11 @@ pub struct Args {
     /// is the synthetic generator's Fuji-like apple. Off by default.
     #[arg(long)]
     pub shape_fit: bool,
+    /// Model method: the support refit without its own-point recovery (the fruit-coloured scan
+    /// points near each fruit's sensor-facing cap that no other fruit explains better;
+    /// `pipeline::fruit_support::RecoverParams`).
+    #[arg(long)]
+    pub no_recover: bool,
     /// Gravity's "up" in the scan's frame, `X,Y,Z` (any length; normalised): fruit hang, so
     /// each fruit's axis is expected about it. Default `0,-1,0`, a level camera with y down;
     /// give the camera's own for a pitched or rolled one (from the arm or an IMU).
@@ -272,6 +277,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if args.shape_fit {
         opts.shape_fit = Some(pomona::fruit::ShapeFitParams::default());
+    }
+    if args.no_recover {
+        opts.support.iter_mut().for_each(|sp| sp.recover = None);
     }
     let scene = find_fruits(&cloud, model.as_ref(), &opts)?;
     let body = if ext.as_deref() == Some("csv") {

@@ -33,12 +33,38 @@
 //! `pipeline::fruits`. What it leaves: against the ground-truth points with the scan prior,
 //! the apples whose support lost a neighbour's cap that no other fruit holds (the size step's
 //! refits of two apples fitted as one), and those whose own points the classifier lost.
+//!
+//! **Own-point recovery** ([`SupportParams::recover`], session 15). The same diagnosis on the
+//! code above (seeds 1000 and 2000, 773 apples both paths found, with the trial refits
+//! `addown` / `addlost` / `addrej` of `--pair-errors`): model path 2.92 mm against 2.37 mm
+//! for the ground-truth points with the scan prior; the worst 10 % of the apples by excess
+//! (77) carry 339 of its 425 mm; of them 47 lose most of their excess when the apple's own
+//! points that the classifier did not call apple are added (`addlost`; 5 439 such points,
+//! against 7 902 own points the classifier called apple but the fit left out), 29 when the
+//! foreign inliers are removed (other apples 11, `other` points 8, leaf 5, branch 3, mixed 2;
+//! some apples both), 23 are recall-pass fruits and 6 size-step refits. Over all 773 apples:
+//! adding the classifier-lost own points 2.92 → 2.65 mm, removing every foreign inlier 2.92 →
+//! 2.70 mm. So the support also gains, before the refit, the scan points within
+//! [`RecoverParams::shell`] of the fruit's sphere, within [`RecoverParams::max_angle`] of its
+//! pole facing the sensor, at least half-way from the leaf to the apple chroma median
+//! ([`RecoverParams::chroma_share`]) and nearer its surface than any other fruit's. The limb
+//! is left out because the fit measures a point outside the silhouette across its ray, where
+//! one foreign point weighs most: with 90° and the support's own colour share (0.25) the mean
+//! position on those 773 apples went only 2.92 → 2.86 mm, 83 apples worse by more than 1 mm;
+//! with 75° and 0.5, 2.92 → 2.72 mm (86 better and 39 worse by more than 1 mm; the inliers
+//! gained 3 603 own points and 130 foreign ones). The visible fraction of a fruit that gained
+//! points is estimated without them (they cover the pole, not the silhouette evenly: with them
+//! the blocked flag was right on 74 % instead of 82 % of the found apples of seed 1000, at 60°). In the pipeline
+//! and on held-out seeds, see `pipeline::fruits`.
 
 use rayon::prelude::*;
 
 use super::fruit_points::chroma_of;
 use crate::error::{Error, Result};
-use crate::fruit::{FruitCandidate, LocateParams, LocatedFruit, refine_candidates};
+use crate::fruit::{
+    FruitCandidate, LocateParams, LocatedFruit, refine_candidates, visible_fraction,
+};
+use crate::search::{NeighborBuf, NeighborIndex, Search};
 
 /// Settings of [`refit_support`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -54,6 +80,58 @@ pub struct SupportParams {
     pub min_removed: usize,
     /// Leave a fruit as it is when fewer than this many inliers would remain. Default 15.
     pub min_kept: usize,
+    /// Own-point recovery ([`RecoverParams`]): scan points near the sensor-facing part of a
+    /// fruit's sphere, of fruit chroma and nearer its surface than any other fruit's, join its
+    /// support (module documentation). `None` leaves it out; it also needs the colours, both
+    /// chroma medians and a neighbour index. Default `Some(default)`.
+    pub recover: Option<RecoverParams>,
+}
+
+/// Settings of the own-point recovery of [`refit_support`] ([`SupportParams::recover`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecoverParams {
+    /// A recovered point lies within this distance (metres) of the fruit's sphere. Default
+    /// 10 mm (2τ, twice the RANSAC inlier threshold).
+    pub shell: f64,
+    /// … at most this angle (radians) from the sphere's pole facing the sensor, seen from its
+    /// centre: a point near the limb (π/2) is measured across its ray by the fit, where a
+    /// foreign point weighs most. Default 75°.
+    pub max_angle: f64,
+    /// … with chromatic redness at least the leaf median plus this share of the way to the
+    /// apple median (stricter than [`SupportParams::chroma_share`] when larger: a recovered
+    /// point has not been called apple by the classifier). Default 0.5 (half-way).
+    pub chroma_share: f64,
+}
+
+impl Default for RecoverParams {
+    /// 10 mm, 75°, 0.5: chosen on seeds 1000 and 2000 of the fruits experiment among shells of
+    /// 6 and 10 mm, angles of 45, 60, 75 and 85° (and 90° with a share of 0.25) and shares of
+    /// 0.25, 0.5 and 0.75 (module documentation).
+    fn default() -> Self {
+        RecoverParams {
+            shell: 0.01,
+            max_angle: 75f64.to_radians(),
+            chroma_share: 0.5,
+        }
+    }
+}
+
+impl RecoverParams {
+    /// Checks the ranges: `shell` positive, `max_angle` in (0, π], `chroma_share` in [0, 1].
+    pub fn validate(&self) -> Result<()> {
+        let ok = self.shell.is_finite()
+            && self.shell > 0.0
+            && self.max_angle > 0.0
+            && self.max_angle <= std::f64::consts::PI
+            && (0.0..=1.0).contains(&self.chroma_share);
+        if !ok {
+            return Err(Error::InvalidParameter(format!(
+                "support recover needs shell > 0, max_angle in (0, π] and chroma_share in \
+                 [0, 1], got {self:?}"
+            )));
+        }
+        Ok(())
+    }
 }
 
 impl Default for SupportParams {
@@ -63,6 +141,7 @@ impl Default for SupportParams {
             chroma_share: Some(0.25),
             min_removed: 1,
             min_kept: 15,
+            recover: Some(RecoverParams::default()),
         }
     }
 }
@@ -77,6 +156,9 @@ impl SupportParams {
             return Err(Error::InvalidParameter(format!(
                 "support chroma_share must lie in [0, 1], got {s}"
             )));
+        }
+        if let Some(r) = &self.recover {
+            r.validate()?;
         }
         if self.min_kept < 5 || self.min_removed == 0 {
             return Err(Error::InvalidParameter(format!(
@@ -95,6 +177,8 @@ pub struct SupportReport {
     pub refitted: usize,
     /// Inliers removed from them, in all.
     pub removed: usize,
+    /// Points the own-point recovery ([`SupportParams::recover`]) added to them, in all.
+    pub recovered: usize,
 }
 
 /// Refits every fruit of `fruits` on its own, fruit-coloured inliers (module documentation):
@@ -103,13 +187,19 @@ pub struct SupportReport {
 /// is the redder, the leaf-coloured ones ([`SupportParams::chroma_share`]); a fruit with at
 /// least [`SupportParams::min_removed`] removed and [`SupportParams::min_kept`] left is refined
 /// again on what is left, from its sphere, with `locate` ([`refine_candidates`]; the scan's size
-/// prior when the caller fitted with one). Every fruit is judged against the fruits as given,
-/// so the order does not matter; fruits keep their order.
+/// prior when the caller fitted with one). With [`SupportParams::recover`], both medians and
+/// `index` (a neighbour index of `positions`), the fruit-coloured scan points near the
+/// sensor-facing cap of its sphere that are nearer its surface than any other fruit's join its
+/// support first ([`RecoverParams`]), and a fruit that gained any is refitted too (its visible
+/// fraction then estimated without them: they sample the seen surface unevenly). Every fruit is judged
+/// against the fruits as given, so the order does not matter; fruits keep their order.
+#[allow(clippy::too_many_arguments)]
 pub fn refit_support(
     positions: &[[f64; 3]],
     colors: Option<&[[f64; 3]]>,
     medians: (Option<f64>, Option<f64>),
     viewpoint: [f64; 3],
+    index: Option<&NeighborIndex>,
     fruits: &mut [LocatedFruit],
     locate: &LocateParams,
     params: &SupportParams,
@@ -131,13 +221,19 @@ pub fn refit_support(
         }
         _ => None,
     };
+    let recover = match (params.recover, medians, colors, index) {
+        (Some(rp), (Some(apple), Some(leaf)), Some(c), Some(ix)) if apple > leaf => {
+            Some((rp, leaf + rp.chroma_share * (apple - leaf), c, ix))
+        }
+        _ => None,
+    };
     let all: &[LocatedFruit] = fruits;
-    let kept: Vec<Option<Vec<usize>>> = all
+    let kept: Vec<Option<NewSupport>> = all
         .par_iter()
         .enumerate()
         .map(|(k, f)| {
             // Fruits whose spheres reach each other may share inliers.
-            let near: Vec<&LocatedFruit> = if params.exclusive {
+            let near: Vec<&LocatedFruit> = if params.exclusive || recover.is_some() {
                 all.iter()
                     .enumerate()
                     .filter(|&(j, o)| {
@@ -150,6 +246,10 @@ pub fn refit_support(
             } else {
                 Vec::new()
             };
+            let recovered = recover.map_or_else(Vec::new, |(rp, t, c, ix)| {
+                recover_points(positions, c, ix, viewpoint, f, &near, &rp, t)
+            });
+            let near: &[&LocatedFruit] = if params.exclusive { &near } else { &[] };
             let keep: Vec<usize> = f
                 .inliers
                 .iter()
@@ -170,17 +270,38 @@ pub fn refit_support(
                 })
                 .collect();
             let removed = f.inliers.len() - keep.len();
-            (removed >= params.min_removed && keep.len() >= params.min_kept).then_some(keep)
+            let mut keep = keep;
+            if !recovered.is_empty() {
+                keep.extend_from_slice(&recovered);
+                keep.sort_unstable();
+            }
+            ((removed >= params.min_removed || !recovered.is_empty())
+                && keep.len() >= params.min_kept)
+                .then_some(NewSupport {
+                    keep,
+                    removed,
+                    recovered,
+                })
         })
         .collect();
+    let mut recovered_of = std::collections::HashMap::new();
     let mut report = SupportReport::default();
     let mut which = Vec::new();
     let mut candidates = Vec::new();
     for (k, keep) in kept.into_iter().enumerate() {
-        if let Some(keep) = keep {
+        if let Some(NewSupport {
+            keep,
+            removed,
+            recovered,
+        }) = keep
+        {
             let f = &fruits[k];
             report.refitted += 1;
-            report.removed += f.inliers.len() - keep.len();
+            report.removed += removed;
+            report.recovered += recovered.len();
+            if !recovered.is_empty() {
+                recovered_of.insert(k, recovered);
+            }
             which.push(k);
             candidates.push(FruitCandidate {
                 sphere: f.sphere,
@@ -191,10 +312,85 @@ pub fn refit_support(
         }
     }
     let refitted = refine_candidates(positions, &candidates, viewpoint, locate)?;
-    for (k, g) in which.into_iter().zip(refitted) {
+    for (k, mut g) in which.into_iter().zip(refitted) {
+        if let Some(extra) = recovered_of.get(&k) {
+            // The visible fraction assumes the points sample the seen surface evenly; the
+            // recovered ones are a chosen part of it (near the pole, of fruit colour), so it
+            // is estimated on the others alone.
+            let base: Vec<usize> = g
+                .inliers
+                .iter()
+                .copied()
+                .filter(|i| extra.binary_search(i).is_err())
+                .collect();
+            g.visible_fraction =
+                visible_fraction(positions, &base, &g.sphere, viewpoint, &locate.visibility);
+            g.blocked = g.visible_fraction < locate.blocked_below;
+        }
         fruits[k] = g;
     }
     Ok(report)
+}
+
+/// A fruit's new support in [`refit_support`]: the points it keeps (recovered ones included,
+/// ascending), how many of its inliers it lost, and the recovered points (ascending).
+struct NewSupport {
+    keep: Vec<usize>,
+    removed: usize,
+    recovered: Vec<usize>,
+}
+
+/// The scan points [`SupportParams::recover`] adds to `f`'s support: within `rp.shell` of its
+/// sphere, at most `rp.max_angle` from its pole facing `viewpoint` (seen from its centre), of
+/// chromatic redness at least `threshold`, not inliers already, and nearer `f`'s surface than
+/// that of any fruit of `near`; ascending.
+#[allow(clippy::too_many_arguments)]
+fn recover_points(
+    positions: &[[f64; 3]],
+    colors: &[[f64; 3]],
+    index: &NeighborIndex,
+    viewpoint: [f64; 3],
+    f: &LocatedFruit,
+    near: &[&LocatedFruit],
+    rp: &RecoverParams,
+    threshold: f64,
+) -> Vec<usize> {
+    let shell = rp.shell;
+    let c = f.sphere.center;
+    let to_sensor = [
+        viewpoint[0] - c[0],
+        viewpoint[1] - c[1],
+        viewpoint[2] - c[2],
+    ];
+    let n_sensor = (0..3)
+        .map(|a| to_sensor[a] * to_sensor[a])
+        .sum::<f64>()
+        .sqrt();
+    let min_cos = rp.max_angle.cos();
+    let mut buf = NeighborBuf::new();
+    index.search_unsorted_into(&c, Search::Radius(f.sphere.radius + shell), &mut buf);
+    let mut out: Vec<usize> = buf
+        .indices
+        .iter()
+        .copied()
+        .filter(|&i| {
+            let (Some(p), Some(col)) = (positions.get(i), colors.get(i)) else {
+                return false;
+            };
+            let d = f.sphere.signed_distance(p).abs();
+            let off = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+            let n_off = (0..3).map(|a| off[a] * off[a]).sum::<f64>().sqrt();
+            let cos = (0..3).map(|a| off[a] * to_sensor[a]).sum::<f64>();
+            let facing = n_off > 0.0 && cos > min_cos * n_off * n_sensor;
+            d <= shell
+                && facing
+                && chroma_of(col) >= threshold
+                && f.inliers.binary_search(&i).is_err()
+                && !near.iter().any(|o| o.sphere.signed_distance(p).abs() < d)
+        })
+        .collect();
+    out.sort_unstable();
+    out
 }
 
 #[cfg(test)]
@@ -281,6 +477,7 @@ mod tests {
                 Some(&colors),
                 medians,
                 [0.0; 3],
+                None,
                 &mut fruits,
                 &locate,
                 params,
@@ -337,6 +534,7 @@ mod tests {
             None,
             (None, None),
             [0.0; 3],
+            None,
             &mut fruits,
             &LocateParams::default(),
             &params,
@@ -356,6 +554,129 @@ mod tests {
         assert!(d < 0.001, "B's centre off by {d}: {:?}", b.sphere);
     }
 
+    /// An apple's cap (r = 40 mm, 1 m from the sensor) of which the classifier kept only the
+    /// half with x < 0, the fruit fitted to it 3 mm off; beside it a green leaf patch on its
+    /// sphere, apple-red points on its far side, and a second fruit B whose cap touches it. The
+    /// recovery adds exactly the lost half of the cap: not the leaf (colour), not the far side
+    /// (not facing the sensor), not B's points (nearer B's surface), not points beyond the
+    /// shell; the refit on the whole cap finds the apple. Without the index or with the switch
+    /// off nothing is recovered.
+    #[test]
+    fn the_lost_half_of_a_cap_is_recovered_and_nothing_else() {
+        let (ca, cb) = ([0.0, 0.0, 1.0], [0.0805, 0.0, 1.0]);
+        let r = 0.04;
+        let mut pos = cap(ca, r);
+        let n_a = pos.len();
+        let lost: Vec<usize> = (0..n_a).filter(|&i| pos[i][0] >= 0.0).collect();
+        let kept: Vec<usize> = (0..n_a).filter(|&i| pos[i][0] < 0.0).collect();
+        let b0 = pos.len();
+        pos.extend(cap(cb, r));
+        let n_b = pos.len();
+        // A green leaf lying on A's sphere, above it; red points on A's far side; red points
+        // 15 mm in front of A's surface (beyond a 10 mm shell).
+        let on = |theta: f64, phi: f64, rr: f64| {
+            [
+                ca[0] + rr * theta.sin() * phi.cos(),
+                ca[1] + rr * theta.sin() * phi.sin(),
+                ca[2] - rr * theta.cos(),
+            ]
+        };
+        let leaf0 = pos.len();
+        for i in 0..10 {
+            pos.push(on((20.0 + 2.0 * i as f64).to_radians(), 1.7, r));
+        }
+        let far0 = pos.len();
+        for i in 0..10 {
+            pos.push(on((120.0 + 3.0 * i as f64).to_radians(), 0.3 * i as f64, r));
+        }
+        for i in 0..10 {
+            pos.push(on((10.0 + 3.0 * i as f64).to_radians(), 2.5, r + 0.015));
+        }
+        let red = [0.55, 0.12, 0.08];
+        let green = [0.15, 0.45, 0.12];
+        let colors: Vec<[f64; 3]> = (0..pos.len())
+            .map(|i| {
+                if (leaf0..far0).contains(&i) {
+                    green
+                } else {
+                    red
+                }
+            })
+            .collect();
+        let labels: Vec<i32> = (0..pos.len())
+            .map(|i| {
+                if (leaf0..far0).contains(&i) {
+                    Class::Leaf
+                } else {
+                    Class::Apple
+                }
+                .id()
+            })
+            .collect();
+        let medians = chroma_medians(&colors, &labels);
+        let cloud = crate::cloud::PointCloud::from_positions(pos.clone());
+        let index = NeighborIndex::from_cloud(&cloud).unwrap();
+        let a_start = fruit([0.0, 0.0, 1.003], 0.041, kept.clone());
+        let b_fit = fruit(cb, r, (b0..n_b).collect());
+        let start = vec![a_start, b_fit.clone()];
+        let params = SupportParams {
+            recover: Some(RecoverParams {
+                shell: 0.01,
+                max_angle: std::f64::consts::FRAC_PI_2,
+                chroma_share: 0.5,
+            }),
+            ..SupportParams::default()
+        };
+        let run = |params: &SupportParams, index: Option<&NeighborIndex>| {
+            let mut fruits = start.clone();
+            let r = refit_support(
+                &pos,
+                Some(&colors),
+                medians,
+                [0.0; 3],
+                index,
+                &mut fruits,
+                &LocateParams::default(),
+                params,
+            )
+            .unwrap();
+            (r, fruits)
+        };
+        let (report, fruits) = run(&params, Some(&index));
+        assert_eq!(report.recovered, lost.len(), "{report:?}");
+        assert_eq!(report.refitted, 1, "only A gains points: {report:?}");
+        assert_eq!(fruits[1], b_fit, "B is left as it was");
+        let a = &fruits[0];
+        assert!(
+            a.inliers.iter().all(|&i| i < n_a),
+            "A holds a point that is not its own"
+        );
+        let held_lost = lost
+            .iter()
+            .filter(|i| a.inliers.binary_search(i).is_ok())
+            .count();
+        assert!(
+            held_lost as f64 > 0.95 * lost.len() as f64,
+            "A holds {held_lost} of the {} lost points",
+            lost.len()
+        );
+        let d = a.sphere.center_distance(&Sphere {
+            center: ca,
+            radius: r,
+        });
+        assert!(d < 0.001, "A's centre off by {d}: {:?}", a.sphere);
+        // The same with no index or the switch off: nothing recovered, nothing changes.
+        let off = SupportParams {
+            recover: None,
+            ..params
+        };
+        for (p, ix) in [(params, None), (off, Some(&index))] {
+            let (report, fruits) = run(&p, ix);
+            assert_eq!(report, SupportReport::default());
+            assert_eq!(fruits, start);
+        }
+    }
+
     #[test]
     fn bad_parameters_are_errors() {
         for bad in [
@@ -369,6 +690,22 @@ mod tests {
             },
             SupportParams {
                 min_removed: 0,
+                ..SupportParams::default()
+            },
+            SupportParams {
+                recover: Some(RecoverParams {
+                    shell: 0.0,
+                    max_angle: 1.0,
+                    chroma_share: 0.5,
+                }),
+                ..SupportParams::default()
+            },
+            SupportParams {
+                recover: Some(RecoverParams {
+                    shell: 0.01,
+                    max_angle: f64::NAN,
+                    chroma_share: 0.5,
+                }),
                 ..SupportParams::default()
             },
         ] {

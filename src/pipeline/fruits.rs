@@ -81,6 +81,29 @@
 //! The support refit alone (`--no-support` → on): position front-lit 3.37 → 3.21 / 3.18 →
 //! 3.02 mm, > 50 % 4.30 → 4.16 / 4.48 → 4.33 mm, the same apples found and false positives.
 //!
+//! Session 15 added the support refit's **own-point recovery** ([`SupportParams::recover`],
+//! [`super::fruit_support::RecoverParams`]): before the refit, each fruit's support gains the
+//! scan points of fruit chroma within 10 mm of its sphere and 75° of its sensor-facing pole
+//! that no other fruit's surface is nearer — the apple's own points the classifier did not
+//! call apple, the largest cause of the model path's excess over the ground-truth points
+//! (`fruit_support`'s module documentation). Chosen on seeds 1000 / 2000 (8 scenes each,
+//! `--no-recover` → on): mean position front-lit 2.93 → 2.85 / 2.84 → 2.58 mm, back-lit 2.81 →
+//! 2.63 / 3.10 → 2.77 mm, occluded < 50 % 2.27 → 2.21 / 2.08 → 1.99 mm, > 50 % 3.79 → 3.60 /
+//! 4.28 → 3.69 mm; radius 1.07 → 0.99 / 0.94 → 0.92, 1.18 → 1.12 / 1.11 → 1.05, 0.82 → 0.81 /
+//! 0.79 → 0.76, 1.54 → 1.36 / 1.39 → 1.32 mm; the same apples found (396 / 378), false
+//! positives 14 → 15 / 11 → 11. Held out once, seeds 10000 / 11000 (8 scenes each, the same
+//! binary, `--no-recover` → on): position front-lit 3.00 → 2.79 / 3.38 → 3.20 mm, back-lit
+//! 2.82 → 2.68 / 3.07 → 2.92 mm, occluded < 50 % 2.29 → 2.30 / 2.71 → 2.55 mm, > 50 % 3.98 →
+//! 3.48 / 3.94 → 3.77 mm; radius 1.06 → 1.05 / 1.14 → 1.16, 1.09 → 1.02 / 1.22 → 1.21, 0.87 →
+//! 0.86 / 1.01 → 1.02, 1.42 → 1.33 / 1.41 → 1.41 mm; the same apples found (356 / 353) and
+//! false positives (14 / 8). On the 709 held-out apples both paths found (`--pair-errors`) the
+//! model path's mean position went 3.07 → 2.90 mm against 2.44 mm for the ground-truth points
+//! with the scan prior. The support stage took 10–12 % longer in those runs (median per
+//! scene, 273 → 307 / 285 → 314 ms under a load of about 15 on 2 cores) and, nearly idle
+//! (load 0.5–1.1, scenes 0–3 of seed 1000, twice each, alternately), 14.8–24.1 ms per scene
+//! without and 17.8–30.0 ms with it (means 18.1 and 21.9 ms); the first pass and the
+//! scan-prior pass (`fit_scan_fruits`, what issue 7 item 6 times) do not change.
+//!
 //! An optional last stage, the **shape fit** ([`FruitOptions::shape_fit`],
 //! [`crate::fruit::shape_fit`]), refits every fruit on its inliers with the synthetic
 //! generator's apple surface (stalk cavity, calyx, flattening, taper, ribs; all 13 parameters
@@ -187,7 +210,9 @@ pub struct FruitOptions {
     pub scan_prior: Option<f64>,
     /// The support refit ([`super::fruit_support`]), last, on the model path: every fruit
     /// refitted on its inliers without those another fruit explains better and the
-    /// leaf-coloured ones. `None` leaves it out. Default `Some(default)`.
+    /// leaf-coloured ones, and with the fruit-coloured scan points its sphere's sensor-facing
+    /// cap explains best ([`SupportParams::recover`]). `None` leaves it out. Default
+    /// `Some(default)`.
     pub support: Option<SupportParams>,
     /// The shape fit ([`crate::fruit::shape_fit`]), last, on every fruit: the generator's apple
     /// surface fitted to its inliers, its axis searched from several starts about the
@@ -384,7 +409,10 @@ pub fn find_fruits(
     let locate_params = scan_locate.as_ref().unwrap_or(&opts.locate);
     let recall_on =
         matches!((&prediction, &opts.recall), (Some(_), Some(_))) && metric.colors.is_some();
-    let index = if recall_on || typical.is_some() {
+    let recover_on = prediction.is_some()
+        && metric.colors.is_some()
+        && opts.support.is_some_and(|sp| sp.recover.is_some());
+    let index = if recall_on || typical.is_some() || recover_on {
         Some(NeighborIndex::from_cloud(&metric)?)
     } else {
         None
@@ -468,6 +496,7 @@ pub fn find_fruits(
                 metric.colors.as_deref(),
                 medians,
                 viewpoint,
+                index.as_ref(),
                 &mut located,
                 locate_params,
                 sp,
