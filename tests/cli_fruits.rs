@@ -408,7 +408,7 @@ fn fruits_model_shape_fit_lowers_the_position_error() {
         return;
     };
     let scene = generate(&OrchardParams::from_seed(3001)).unwrap();
-    let (default, shaped) = with_and_without(&scene, &model, "--shape-fit");
+    let (default, shaped) = with_and_without(&scene, &model, "--shape-fit", &[]);
     let truth = scored_truth(&scene);
     let (md, _) = match_spheres(&centres(&default), &truth);
     let (ms, _) = match_spheres(&centres(&shaped), &truth);
