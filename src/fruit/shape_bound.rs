@@ -678,17 +678,24 @@ impl MapPrior {
 /// The rotation vector from `up` to `axis` (unit vectors), its components on a fixed basis
 /// ⊥ `up` (`synth::vecmath::basis`).
 fn tilt_from(up: V3, axis: V3) -> [f64; 2] {
+    tilt_on(up, axis, crate::synth::vecmath::basis(up))
+}
+
+/// The rotation vector from `up` to `axis` (unit vectors), its components on `basis` (two
+/// unit vectors ⊥ `up`): the axis prior's residual, shared with [`super::shape_fit`], which
+/// keeps the basis of its `up` instead of recomputing it.
+pub(crate) fn tilt_on(up: V3, axis: V3, basis: (V3, V3)) -> [f64; 2] {
     let k = cross(up, axis);
     let s = norm(k);
     let theta = s.atan2(dot(up, axis));
     let scale_k = if s > 1e-12 { theta / s } else { 1.0 };
-    let (b1, b2) = crate::synth::vecmath::basis(up);
-    [dot(k, b1) * scale_k, dot(k, b2) * scale_k]
+    [dot(k, basis.0) * scale_k, dot(k, basis.1) * scale_k]
 }
 
 /// The fruit moved by the step `delta` over the unknowns `idx` (centre and radius added, the
-/// axis turned by [`ShapedFruit::rotated`], the shape added).
-fn stepped(f: &ShapedFruit, idx: &[usize], delta: &[f64]) -> ShapedFruit {
+/// axis turned by [`ShapedFruit::rotated`], the shape added); shared with
+/// [`super::shape_fit`].
+pub(crate) fn stepped(f: &ShapedFruit, idx: &[usize], delta: &[f64]) -> ShapedFruit {
     let mut g = *f;
     let (mut al, mut be) = (0.0, 0.0);
     for (&k, &d) in idx.iter().zip(delta) {

@@ -70,7 +70,9 @@
 //! Far outside issue 7 item 6 (every apple of a scan in 50 ms): see `pipeline::fruits`.
 
 use super::ray_fit::perp_basis;
-use super::shape_bound::{GENERATOR_RANGES, N_PARAMS, ShapedFruit, generator_shape_sd};
+use super::shape_bound::{
+    GENERATOR_RANGES, N_PARAMS, ShapedFruit, generator_shape_sd, stepped, tilt_on,
+};
 use super::sphere::Sphere;
 use crate::error::{Error, Result};
 use crate::vec3::{V3, add, axpy, cross, dot, norm, normalize, scale, sub};
@@ -291,31 +293,6 @@ fn mad_sigma(mut v: Vec<f64>) -> Option<f64> {
     (s.is_finite() && s > 0.0).then_some(s)
 }
 
-/// The rotation vector from `up` to `axis` (unit vectors), on a fixed basis ⊥ `up`.
-fn tilt_from(up: V3, axis: V3, basis: (V3, V3)) -> [f64; 2] {
-    let k = cross(up, axis);
-    let s = norm(k);
-    let theta = s.atan2(dot(up, axis));
-    let f = if s > 1e-12 { theta / s } else { 1.0 };
-    [dot(k, basis.0) * f, dot(k, basis.1) * f]
-}
-
-/// The fruit moved by `delta` over the unknowns `idx`.
-fn stepped(f: &ShapedFruit, idx: &[usize], delta: &[f64]) -> ShapedFruit {
-    let mut g = *f;
-    let (mut al, mut be) = (0.0, 0.0);
-    for (&k, &d) in idx.iter().zip(delta) {
-        match k {
-            0..3 => g.centre[k] += d,
-            3 => g.radius += d,
-            4 => al = d,
-            5 => be = d,
-            _ => g.shape[k - 6] += d,
-        }
-    }
-    g.rotated(al, be)
-}
-
 /// One fit's fixed inputs.
 struct Problem<'a> {
     origin: V3,
@@ -384,7 +361,7 @@ impl Problem<'_> {
         if let Some((m, sd)) = self.radius_prior {
             r.push((f.radius - m) / sd);
         }
-        let u = tilt_from(self.up, f.axis, self.up_basis);
+        let u = tilt_on(self.up, f.axis, self.up_basis);
         r.push(u[0] / self.params.axis_sd);
         r.push(u[1] / self.params.axis_sd);
         for &k in &self.idx {
