@@ -509,16 +509,7 @@ impl Bounds {
         // The estimators of the ground-truth points path (main.rs's defaults: spheroid on, up
         // from the camera pose), with each size prior.
         let pose = &scene.truth.sensor.pose;
-        let with_size = |size_prior| {
-            crate::scene_params(
-                &LocateParams {
-                    size_prior,
-                    ..LocateParams::default()
-                },
-                scene,
-                true,
-            )
-        };
+        let with_size = |size_prior| crate::default_params_with_size(scene, size_prior);
         let gt_estimators = [
             with_size(None),
             with_size(Some(SizePrior::new(2.0 * typical, 0.05 * 2.0 * typical))),

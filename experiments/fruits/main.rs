@@ -330,6 +330,37 @@ fn color_method(scene: &pomona::synth::OrchardScene, params: &LocateParams) -> R
     Ok(Found::located(&fruits, t))
 }
 
+/// The default [`LocateParams`] with `size_prior`, for one scene with its gravity as "up"
+/// ([`scene_params`] from the pose): the ground-truth path's estimator as the bound and
+/// shape-fit reports compare it.
+fn default_params_with_size(
+    scene: &pomona::synth::OrchardScene,
+    size_prior: Option<pomona::fruit::SizePrior>,
+) -> LocateParams {
+    scene_params(
+        &LocateParams {
+            size_prior,
+            ..LocateParams::default()
+        },
+        scene,
+        true,
+    )
+}
+
+/// The scene's apples that returned at least one point, and their true spheres.
+fn seen_apples(
+    scene: &pomona::synth::OrchardScene,
+) -> (Vec<&pomona::synth::orchard::AppleTruth>, Vec<Sphere>) {
+    let seen: Vec<&pomona::synth::orchard::AppleTruth> = scene
+        .truth
+        .apples
+        .iter()
+        .filter(|a| a.points_kept > 0)
+        .collect();
+    let truth = seen.iter().map(|a| truth_sphere(a)).collect();
+    (seen, truth)
+}
+
 /// `params` for one scene: with `from_pose`, the spheroid's "up" is the scene's gravity
 /// ([`sensor_up`]) instead of the level camera's `[0, −1, 0]`.
 fn scene_params(
@@ -898,13 +929,7 @@ fn fp_lines(
     let (Some(labels), Some(inst)) = (&cloud.labels, &cloud.instances) else {
         return;
     };
-    let seen: Vec<&pomona::synth::orchard::AppleTruth> = scene
-        .truth
-        .apples
-        .iter()
-        .filter(|a| a.points_kept > 0)
-        .collect();
-    let truth: Vec<Sphere> = seen.iter().map(|a| truth_sphere(a)).collect();
+    let (seen, truth) = seen_apples(scene);
     let (matches, _) = match_spheres(&found.spheres, &truth);
     let mut used = vec![None; found.spheres.len()];
     for (t, m) in matches.iter().enumerate() {

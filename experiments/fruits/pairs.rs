@@ -66,13 +66,7 @@ pub fn lines(
         return Ok(());
     };
     let apple = pomona::Class::Apple.id();
-    let seen: Vec<&pomona::synth::orchard::AppleTruth> = scene
-        .truth
-        .apples
-        .iter()
-        .filter(|a| a.points_kept > 0)
-        .collect();
-    let truth: Vec<Sphere> = seen.iter().map(|a| super::truth_sphere(a)).collect();
+    let (seen, truth) = super::seen_apples(scene);
     let model: Vec<Sphere> = fs.located.iter().map(|f| f.sphere).collect();
     let (mm, _) = match_spheres(&model, &truth);
     let gt = super::truth_method(scene, params)?;

@@ -13,7 +13,7 @@
 
 use crate::breakdown::{ApplePixels, estimate, sensor_up};
 use anyhow::{Result, bail};
-use pomona::fruit::{LocateParams, ShapeFitParams, ShapeFree, SizePrior, fit_shape_search};
+use pomona::fruit::{ShapeFitParams, ShapeFree, SizePrior, fit_shape_search};
 use pomona::synth::OrchardScene;
 use pomona::synth::vecmath::{norm, sub};
 use rayon::prelude::*;
@@ -100,16 +100,7 @@ impl ShapeFitGt {
         let lighting = scene.truth.sensor.light.lighting;
         let up = sensor_up(scene);
         let fuji = SizePrior::fuji();
-        let with_size = |size_prior| {
-            crate::scene_params(
-                &LocateParams {
-                    size_prior,
-                    ..LocateParams::default()
-                },
-                scene,
-                true,
-            )
-        };
+        let with_size = |size_prior| crate::default_params_with_size(scene, size_prior);
         let est = [with_size(None), with_size(Some(fuji))];
         let radius_prior = [None, Some(fuji.radius())];
         let jobs: Vec<_> = scene

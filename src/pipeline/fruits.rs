@@ -487,10 +487,14 @@ pub fn find_fruits(
     let support = match (&prediction, &opts.support) {
         (Some(pred), Some(sp)) => {
             let t = Instant::now();
-            let medians = metric
-                .colors
-                .as_deref()
-                .map_or((None, None), |c| chroma_medians(c, &pred.labels));
+            // The recall pass computed the same medians of the same points when it ran.
+            let medians = match &recall {
+                Some(r) => r.chroma_medians,
+                None => metric
+                    .colors
+                    .as_deref()
+                    .map_or((None, None), |c| chroma_medians(c, &pred.labels)),
+            };
             let r = refit_support(
                 &metric.positions,
                 metric.colors.as_deref(),
