@@ -218,8 +218,9 @@ fn fruits_model_shape_rules_drop_branch_spheres() {
         }
         // The support refit runs after the recall pass and moves fruits; off, so that the
         // dropped first-pass spheres can be found, sphere for sphere, in the run without the
-        // shape rules.
+        // shape rules. The calibration, last, moves them too.
         opts.support = None;
+        opts.calibration = None;
         find_fruits(&scene.cloud, Some(&model), &opts).unwrap()
     };
     let with = run(Some(ShapeParams::default()));
@@ -408,7 +409,8 @@ fn fruits_model_shape_fit_lowers_the_position_error() {
         return;
     };
     let scene = generate(&OrchardParams::from_seed(3001)).unwrap();
-    let (default, shaped) = with_and_without(&scene, &model, "--shape-fit", &[]);
+    // Against the default path without its calibration (which the shape fit replaces).
+    let (default, shaped) = with_and_without(&scene, &model, "--shape-fit", &["--no-calibration"]);
     let truth = scored_truth(&scene);
     let (md, _) = match_spheres(&centres(&default), &truth);
     let (ms, _) = match_spheres(&centres(&shaped), &truth);
@@ -448,6 +450,93 @@ fn fruits_model_shape_fit_lowers_the_position_error() {
         "the shape fit did not lower the position error ({:.2} -> {:.2} mm)",
         ed * 1e3,
         es * 1e3
+    );
+}
+
+/// The calibration (on by default, `pipeline::fruit_calibration`, fitted on calibration seeds
+/// 20000 and up) places the apples of a tree closer to their true centres than without it
+/// (`--no-calibration`), on a view it was not fitted on, and finds the same apples; a
+/// calibration file of another version is refused with an error naming it.
+#[test]
+fn fruits_model_calibration_lowers_the_position_error() {
+    let Some(model) = common::default_model() else {
+        return;
+    };
+    let scene = generate(&OrchardParams::from_seed(3001)).unwrap();
+    let (cal, raw) = with_and_without(&scene, &model, "--no-calibration", &[]);
+    let truth = scored_truth(&scene);
+    let (mc, _) = match_spheres(&centres(&cal), &truth);
+    let (mr, _) = match_spheres(&centres(&raw), &truth);
+    let common: Vec<(f64, f64)> = mc
+        .iter()
+        .zip(&mr)
+        .filter(|(c, r)| c.fruit.is_some() && r.fruit.is_some())
+        .map(|(c, r)| (c.position_error, r.position_error))
+        .collect();
+    let n = common.len().max(1) as f64;
+    let ec = common.iter().map(|c| c.0).sum::<f64>() / n;
+    let er = common.iter().map(|c| c.1).sum::<f64>() / n;
+    let found = |m: &[pomona::fruit::AppleMatch]| m.iter().filter(|a| a.fruit.is_some()).count();
+    eprintln!(
+        "found {} calibrated, {} without; mean position error on the {} both found: {:.2} -> \
+         {:.2} mm",
+        found(&mc),
+        found(&mr),
+        common.len(),
+        er * 1e3,
+        ec * 1e3
+    );
+    assert!(
+        common.len() >= 10,
+        "too few apples matched ({})",
+        common.len()
+    );
+    assert_eq!(
+        found(&mc),
+        found(&mr),
+        "the calibration changed the apples found"
+    );
+    assert_eq!(
+        cal["fruits"].as_array().map(Vec::len),
+        raw["fruits"].as_array().map(Vec::len)
+    );
+    assert!(
+        ec < er,
+        "the calibration did not lower the position error ({:.2} -> {:.2} mm)",
+        er * 1e3,
+        ec * 1e3
+    );
+    // The shipped file given explicitly gives the default's report; another version is refused.
+    let dir = tempfile::tempdir().unwrap();
+    let scan = dir.path().join("scan.ply");
+    pomona::io::write_cloud(&scan, &scene.cloud).unwrap();
+    let shipped =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/fruit_calibration.json");
+    let out = dir.path().join("explicit.json");
+    let shipped_arg = shipped.to_string_lossy().into_owned();
+    assert!(
+        fruits_model(&scan, &model, &out, &["--calibration", &shipped_arg])
+            .status
+            .success()
+    );
+    let explicit: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(explicit["fruits"], cal["fruits"]);
+    let text = std::fs::read_to_string(&shipped).unwrap();
+    let bad = dir.path().join("v2.json");
+    std::fs::write(&bad, text.replacen("\"version\": 1", "\"version\": 2", 1)).unwrap();
+    let bad_arg = bad.to_string_lossy().into_owned();
+    let o = fruits_model(
+        &scan,
+        &model,
+        &dir.path().join("x.json"),
+        &["--calibration", &bad_arg],
+    );
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("v2.json") && err.contains("version 2"),
+        "{err}"
     );
 }
 

@@ -45,6 +45,7 @@
 //! neither a hit nor a false positive, and an unmatched sphere is a false positive of the table
 //! its own centre depth falls in.
 
+mod bias;
 mod bound;
 mod breakdown;
 mod pairs;
@@ -73,6 +74,13 @@ const MAI: [(&str, f64, f64, f64); 4] = [
     ("Occluded < 50 %", 92.7, 6.4, 4.3),
     ("Occluded > 50 %", 87.4, 9.1, 4.6),
 ];
+
+/// The first calibration seed: `--fit-calibration` fits on these and above only (the tuning
+/// seeds 1000 and 2000 and the held-out seeds 8000–13000 lie below).
+const CALIBRATION_SEEDS: u64 = 20000;
+
+/// Reweighting rounds of `--fit-calibration` (`fit_calibration`).
+const CALIBRATION_ITERATIONS: usize = 40;
 
 /// The issue's depth range (true centre depth z, metres) of the main tables.
 const DEPTH_RANGE: [f64; 2] = [0.8, 2.0];
@@ -192,6 +200,20 @@ struct Args {
     /// `--shape spheroid|fuji`: every path's final fit, the spheroid (default) or the Fuji
     /// template (`LocateParams::template`, axis prior 0.35 rad about the same "up").
     shape: Option<pomona::fruit::FruitShape>,
+    /// `--bias-records FILE`: write one row per found apple of the model path (its
+    /// observables and its errors in the estimator's frame; the `bias` module).
+    bias_records: Option<PathBuf>,
+    /// `--bias-report A.tsv,B.tsv[,…]`: read record files, write the cross-fitted bias report
+    /// to `-o` (default `experiments/results/fruit_bias.md`) and run no scenes (the `bias`
+    /// module).
+    bias_report: Option<Vec<String>>,
+    /// `--bias-fit-on C.tsv,D.tsv`: with `--bias-report`, also every correction fitted on
+    /// these record files and applied to the report's.
+    bias_fit_on: Option<Vec<String>>,
+    /// `--fit-calibration OUT.json`: run the model path without its calibration on
+    /// calibration seeds (20000 and up only), fit `pipeline::fruit_calibration` to the found
+    /// apples' errors and write the calibration file (models/fruit_calibration.json).
+    fit_calibration: Option<PathBuf>,
 }
 
 fn parse_args() -> Result<Args> {
@@ -212,6 +234,10 @@ fn parse_args() -> Result<Args> {
         axis_prior: None,
         no_shape_fits: false,
         shape: None,
+        bias_records: None,
+        bias_report: None,
+        bias_fit_on: None,
+        fit_calibration: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -248,6 +274,15 @@ fn parse_args() -> Result<Args> {
             "--size-refit-ratio" | "--scan-prior-sd" | "--recover" => {
                 val()?; // model_method reads them
             }
+            "--bias-records" => a.bias_records = Some(PathBuf::from(val()?)),
+            "--bias-report" => {
+                a.bias_report = Some(val()?.split(',').map(str::to_string).collect());
+            }
+            "--bias-fit-on" => {
+                a.bias_fit_on = Some(val()?.split(',').map(str::to_string).collect());
+            }
+            "--fit-calibration" => a.fit_calibration = Some(PathBuf::from(val()?)),
+            "--no-calibration" => {} // model_method: `FruitOptions::calibration` off
             "--no-size" => a.no_size = true,
             "--no-scan-prior" => a.no_scan_prior = true,
             "--size-prior" => a.size_prior = parse_size_prior(&val()?)?,
@@ -274,12 +309,15 @@ fn parse_args() -> Result<Args> {
                 })
             }
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji --no-support --no-recover --recover MM,DEG,SHARE|off)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji --no-support --no-recover --recover MM,DEG,SHARE|off --bias-records FILE --bias-report A.tsv,B.tsv --bias-fit-on C.tsv,D.tsv --no-calibration --fit-calibration OUT.json)"
             ),
         }
     }
     if a.bound && a.out == Path::new("experiments/results/fruits.md") {
         a.out = PathBuf::from("experiments/results/fruit_bound.md");
+    }
+    if a.bias_report.is_some() && a.out == Path::new("experiments/results/fruits.md") {
+        a.out = PathBuf::from("experiments/results/fruit_bias.md");
     }
     Ok(a)
 }
@@ -471,6 +509,9 @@ fn model_method(
     if std::env::args().any(|a| a == "--no-recover") {
         opts.support.iter_mut().for_each(|sp| sp.recover = None);
     }
+    if std::env::args().any(|a| a == "--no-calibration" || a == "--fit-calibration") {
+        opts.calibration = None; // a calibration is fitted on the uncalibrated path
+    }
     // `--size-refit-ratio R`, `--scan-prior-sd S`: other values of those defaults.
     let argv: Vec<String> = std::env::args().collect();
     for w in argv.windows(2) {
@@ -525,6 +566,15 @@ fn model_method(
             sec * 1e3
         );
     }
+    if fs.calibrated > 0 {
+        let sec: f64 = fs
+            .timings
+            .iter()
+            .filter(|t| t.stage == "calibration")
+            .map(|t| t.seconds)
+            .sum();
+        eprintln!("calibration: {} fruits, {:.3} ms", fs.calibrated, sec * 1e3);
+    }
     let secs = |name: &str| -> f64 {
         fs.timings
             .iter()
@@ -540,7 +590,8 @@ fn model_method(
             + secs("scan size prior")
             + secs("recall")
             + secs("size")
-            + secs("support"))
+            + secs("support")
+            + secs("calibration"))
             * 1e3,
         predict_ms: Some(secs("fruit points") * 1e3),
     };
@@ -1266,6 +1317,13 @@ fn training_trees(model: &Model) -> Result<BTreeSet<u64>> {
 
 fn main() -> Result<()> {
     let args = parse_args()?;
+    if let Some(paths) = &args.bias_report {
+        return write_results(
+            &args.out,
+            &bias::report(paths, args.bias_fit_on.as_deref())?,
+        );
+    }
+    let mut bias_records = Vec::new();
     let mut params = LocateParams::default();
     if std::env::args().any(|a| a == "--local-proposals") {
         // Every method with the local proposals (measured and not adopted, `fruit::multi`).
@@ -1441,6 +1499,13 @@ fn main() -> Result<()> {
         }
         seed += 1;
     }
+    if args.fit_calibration.is_some()
+        && let Some(bad) = seeds.iter().find(|&&s| s < CALIBRATION_SEEDS)
+    {
+        bail!(
+            "--fit-calibration fits on calibration seeds {CALIBRATION_SEEDS} and up only (seed {bad}: the tuning and held-out seeds lie below)"
+        );
+    }
     for (i, &seed) in seeds.iter().enumerate() {
         let mut p = OrchardParams::from_seed(seed);
         p.view.lighting = Some(if i % 2 == 0 {
@@ -1489,6 +1554,15 @@ fn main() -> Result<()> {
                         .zip(d.recall_hist.iter().flatten())
                         .for_each(|(a, b)| *a += b);
                 }
+                if args.bias_records.is_some() || args.fit_calibration.is_some() {
+                    bias_records.extend(bias::scene_records(
+                        &scene,
+                        seed,
+                        &fs,
+                        &params,
+                        args.min_points,
+                    ));
+                }
                 if std::env::args().any(|a| a == "--pair-errors") {
                     pairs::lines(&scene, i, &fs, &params, args.min_points)?;
                 }
@@ -1536,6 +1610,41 @@ fn main() -> Result<()> {
     }
     if args.diagnose {
         diagnosis.print("all scenes");
+    }
+    if let Some(p) = &args.bias_records {
+        bias::write_records(p, &bias_records)?;
+    }
+    if let Some(p) = &args.fit_calibration {
+        let refs: Vec<&bias::Record> = bias_records.iter().collect();
+        let cal = pomona::pipeline::fruit_calibration::fit_calibration(
+            &bias::samples(&refs),
+            CALIBRATION_ITERATIONS,
+        )?;
+        let argv: Vec<String> = std::env::args().skip(1).collect();
+        let file = pomona::pipeline::fruit_calibration::CalibrationFile::new(
+            &cal,
+            "The default model path's calibration (pomona::pipeline::fruit_calibration): the \
+             predicted centre error (view, up, side) and radius error of a fruit, linear in its \
+             observables, fitted for mean centre and radius error on the fruits experiment's \
+             synthetic orchard scenes of calibration seeds 20000 and up (the apples found at \
+             0.8-2 m). Calibrated on the synthetic generator, like the classifier and the shape \
+             fit's prior: real fruit needs its own calibration."
+                .into(),
+            format!("cargo run --release --example fruits -- {}", argv.join(" ")),
+            seeds.clone(),
+            bias_records.len(),
+        );
+        let text = serde_json::to_string_pretty(&file)? + "\n";
+        if let Some(parent) = p.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+        pomona::atomic::write_bytes_atomic(p, text.as_bytes())?;
+        eprintln!(
+            "wrote {} (fitted on {} fruits of seeds {:?})",
+            p.display(),
+            bias_records.len(),
+            seeds
+        );
     }
     let mut out = String::new();
     let _ = writeln!(
@@ -1684,9 +1793,13 @@ fn main() -> Result<()> {
                 },
                 support_text,
                 if std::env::args().any(|a| a == "--shape-fit") {
-                    " → the shape fit (`--shape-fit`, opt-in, `fruit::shape_fit`: every fruit refitted with the generator's 13-parameter apple surface, its axis searched from 7 starts about up, the posterior-weighted mean of their modes; seconds per scene)"
+                    " → the shape fit (`--shape-fit`, opt-in, `fruit::shape_fit`: every fruit refitted with the generator's 13-parameter apple surface, its axis searched from 7 starts about up, the posterior-weighted mean of their modes; seconds per scene; no calibration after it)"
+                } else if std::env::args()
+                    .any(|a| a == "--no-calibration" || a == "--fit-calibration")
+                {
+                    " (calibration off)"
                 } else {
-                    ""
+                    " → the calibration (`pipeline::fruit_calibration`: every centre and radius corrected by its error predicted from the fit's own observables, models/fruit_calibration.json, fitted on calibration seeds 20000 and up)"
                 }
             ),
             &classifier,

@@ -1,6 +1,7 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
 //! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]
-//! [--no-support] [--no-recover] [--shape-fit] [--up X,Y,Z]`: the
+//! [--no-support] [--no-recover] [--shape-fit] [--no-calibration] [--calibration FILE]
+//! [--up X,Y,Z]`: the
 //! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
 //! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
 //! classifier missed (the recall pass of `pipeline::fruit_points`). `--size-prior` adds the
@@ -86,6 +87,17 @@ pub struct Args {
     /// `pipeline::fruit_support::RecoverParams`).
     #[arg(long)]
     pub no_recover: bool,
+    /// Model method: leave out the calibration (every fruit's centre and radius corrected, last,
+    /// by its error predicted from the fit's own observables; `pipeline::fruit_calibration`).
+    /// The shipped calibration was fitted on the synthetic orchard generator: real fruit needs
+    /// its own, so turn it off for real scans until one is fitted.
+    #[arg(long, conflicts_with = "calibration")]
+    pub no_calibration: bool,
+    /// Model method: a calibration file to use instead of the shipped one
+    /// (models/fruit_calibration.json, embedded; `pipeline::fruit_calibration`). A file of
+    /// another version or with other features is refused.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
     /// Gravity's "up" in the scan's frame, `X,Y,Z` (any length; normalised): fruit hang, so
     /// each fruit's axis is expected about it. Default `0,-1,0`, a level camera with y down;
     /// give the camera's own for a pitched or rolled one (from the arm or an IMU).
@@ -280,6 +292,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if args.no_recover {
         opts.support.iter_mut().for_each(|sp| sp.recover = None);
+    }
+    if args.no_calibration {
+        opts.calibration = None;
+    }
+    if let Some(p) = &args.calibration {
+        let file = pomona::pipeline::fruit_calibration::CalibrationFile::load(p)?;
+        opts.calibration = Some(file.calibration());
     }
     let scene = find_fruits(&cloud, model.as_ref(), &opts)?;
     let body = if ext.as_deref() == Some("csv") {

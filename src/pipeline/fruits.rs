@@ -125,6 +125,38 @@
 //! apple of a scan (`crate::fruit::shape_fit` says where the time goes). Its shape prior is
 //! the benchmark generator's own, so the gain is optimistic for real fruit.
 //!
+//! Last on the model path (when the shape fit did not run), the **calibration**
+//! ([`FruitOptions::calibration`], [`super::fruit_calibration`], session 16) corrects every
+//! fruit's centre and radius by the systematic part of its error, predicted from what the fit
+//! knows about itself (visible fraction, range, radius, inliers, angle view–up, recall pass,
+//! blocked flag, and the patch axis from its inliers' centroid to its centre), linear in 11
+//! features in the frame view / up / side. Diagnosed with the fruits experiment's
+//! `--bias-records` / `--bias-report` (experiments/results/fruit_bias.md; seeds 1000 and 2000,
+//! 8 scenes each, 774 apples): the default path's centres were +0.96 ± 0.08 mm too far along
+//! the view and +0.54 ± 0.07 mm too high, +1.17 ± 0.08 mm along the patch axis; the best
+//! constant removed would lower mean position front-lit / back-lit / occluded < 50 % / > 50 %
+//! 2.740 / 2.716 / 2.101 / 3.644 → 2.588 / 2.624 / 1.940 / 3.573 mm (fitted on calibration
+//! seeds 20000 / 21000, 8 scenes each), this model 2.523 / 2.530 / 1.910 / 3.425 mm. The shipped coefficients
+//! (models/fruit_calibration.json, embedded) were fitted on calibration seeds 20000–20023 only
+//! (`fruits --scenes 24 --seed 20000 … --fit-calibration models/fruit_calibration.json`, 1124
+//! apples). Tuning seeds 1000 / 2000 (`--scenes 8`, the same binary, `--no-calibration` → on):
+//! position 2.85 / 2.63 / 2.21 / 3.60 → 2.63 / 2.39 / 1.95 / 3.41 mm and 2.58 / 2.77 / 1.99 /
+//! 3.69 → 2.35 / 2.60 / 1.86 / 3.39 mm; radius 0.99 / 1.12 / 0.81 / 1.36 → 0.98 / 1.04 / 0.79
+//! / 1.32 and 0.92 / 1.05 / 0.76 / 1.32 → 0.92 / 0.99 / 0.76 / 1.24 mm; the same apples found
+//! and false positives. Held out once on seeds 12000 / 13000 (`--scenes 8`, the same binary,
+//! `--no-calibration` → on): position 2.67 / 3.26 / 2.45 / 4.04 → 2.43 / 3.05 / 2.24 / 3.79 mm
+//! and 3.18 / 2.64 / 2.39 / 3.88 → 2.70 / 2.42 / 2.01 / 3.53 mm; radius 1.10 / 1.26 / 1.06 /
+//! 1.44 → 1.01 / 1.26 / 1.00 / 1.44 and 1.19 / 1.07 / 0.94 / 1.46 → 1.07 / 1.06 / 0.88 /
+//! 1.39 mm; found 372 → 373 of 390 (one more back-lit apple more than 50 % occluded within
+//! r/2) and 464 → 464 of 485, false positives 16 → 15 and 13 → 13: better or equal in every
+//! column, so it is on by default. It takes 0.04–0.14 ms per scene (every fruit of it, in
+//! those runs). After it the mean offset is 0.1–0.7 % of the mean squared error (from 5.9–16.5 %). It is skipped after the
+//! shape fit, whose errors carry no offset to remove (every correction within 0.02 mm or
+//! worse). **Calibrated on the synthetic generator**, like the classifier and the shape fit's
+//! prior: it learns how the sphere and spheroid fits err on the generator's apple shape under
+//! its Kinect model; real fruit needs its own calibration (`pomona fruits --no-calibration`
+//! until one is fitted).
+//!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
 //! grid would throw most of that away and average the noise across the surface.
@@ -138,6 +170,7 @@ use serde::Serialize;
 use std::time::Instant;
 
 use super::Units;
+use super::fruit_calibration::{Calibration, Observables, default_calibration};
 use super::fruit_points::chroma_medians;
 use super::fruit_points::{RecallParams, RecallResult, recall_fruits};
 use super::fruit_size::{FruitContext, SizeParams, SizeReport, refit_oversized, typical_radius};
@@ -219,6 +252,12 @@ pub struct FruitOptions {
     /// spheroid's "up", with the size prior of the fits before it (the scan prior or the
     /// cultivar's). `None` leaves it out. Default `None` (module documentation).
     pub shape_fit: Option<ShapeFitParams>,
+    /// The calibration ([`super::fruit_calibration`]), last, on the model path when the shape
+    /// fit did not run: every fruit's centre and radius corrected by the systematic part of its
+    /// error predicted from what the fit knows about itself. `None` leaves it out. Default the
+    /// shipped calibration (models/fruit_calibration.json, fitted on the synthetic generator's
+    /// scenes; real fruit needs its own).
+    pub calibration: Option<Calibration>,
 }
 
 impl Default for FruitOptions {
@@ -233,6 +272,8 @@ impl Default for FruitOptions {
             scan_prior: Some(0.035),
             support: Some(SupportParams::default()),
             shape_fit: None,
+            // The embedded file is checked by the tests (fruit_calibration).
+            calibration: default_calibration().ok(),
         }
     }
 }
@@ -326,6 +367,8 @@ pub struct FruitScene {
     pub support: Option<SupportReport>,
     /// What the shape fit did (when it ran: [`FruitOptions::shape_fit`]).
     pub shape_fit: Option<ShapeFitReport>,
+    /// Fruits the calibration corrected ([`FruitOptions::calibration`]; 0 when it did not run).
+    pub calibrated: usize,
     /// Stage timings.
     pub timings: Vec<StageTiming>,
     /// Warnings from the prediction.
@@ -527,11 +570,32 @@ pub fn find_fruits(
         }
         None => None,
     };
-    let fruits = located
+    let mut fruits: Vec<FruitSummary> = located
         .iter()
         .enumerate()
         .map(|(id, f)| summarise(id, f, prediction.as_ref()))
         .collect();
+    let calibrated = match (&opts.calibration, &prediction, &opts.shape_fit) {
+        (Some(cal), Some(_), None) => {
+            let t = Instant::now();
+            let up = locate_params.spheroid.map_or([0.0, -1.0, 0.0], |s| s.up);
+            let n = calibrate(
+                cal,
+                &metric.positions,
+                viewpoint,
+                up,
+                &mut located,
+                &origins,
+                &mut fruits,
+            );
+            timings.push(StageTiming {
+                stage: "calibration".into(),
+                seconds: t.elapsed().as_secs_f64(),
+            });
+            n
+        }
+        _ => 0,
+    };
     Ok(FruitScene {
         method: opts.method,
         units,
@@ -549,9 +613,35 @@ pub fn find_fruits(
         size,
         support,
         shape_fit,
+        calibrated,
         timings,
         warnings,
     })
+}
+
+/// The calibration stage: every fruit whose frame is defined corrected by `cal`
+/// ([`Calibration::apply`]), its summary's centre, radius and diameter with it. Returns how
+/// many were corrected.
+fn calibrate(
+    cal: &Calibration,
+    positions: &[[f64; 3]],
+    viewpoint: [f64; 3],
+    up: [f64; 3],
+    located: &mut [LocatedFruit],
+    origins: &[FruitOrigin],
+    fruits: &mut [FruitSummary],
+) -> usize {
+    let mut n = 0;
+    for ((f, s), o) in located.iter_mut().zip(fruits.iter_mut()).zip(origins) {
+        if let Some((obs, frame)) = Observables::of(f, *o, s.blocked, positions, viewpoint, up) {
+            cal.apply(f, &obs, &frame);
+            s.center = f.sphere.center;
+            s.radius = f.sphere.radius;
+            s.diameter = 2.0 * f.sphere.radius;
+            n += 1;
+        }
+    }
+    n
 }
 
 /// The fruits of one scan as [`find_fruits`] fits them from its fruit-point clusters, before

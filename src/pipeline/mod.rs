@@ -9,6 +9,7 @@
 //! training data went through. Nothing below this module depends on it.
 
 pub mod evaluate;
+pub mod fruit_calibration;
 pub mod fruit_fixed;
 pub mod fruit_points;
 pub mod fruit_shape;
