@@ -42,7 +42,10 @@
 //! spheroid fits err on the generator's apple shape (stalk cavity, calyx, flattening, taper)
 //! under its Kinect model, like the classifier and the shape fit's prior. Real fruit needs its
 //! own calibration (`--no-calibration` turns the stage off in `pomona fruits`); the file's
-//! `command` says how to regenerate it.
+//! `command` says how to regenerate it. It was fitted on, and measured with, the default model
+//! path (scan size prior, size step, recall pass, support refit with own-point recovery, "up"
+//! from the camera pose); with a cultivar size prior (`--size-prior`) or a stage turned off it
+//! still runs but was not measured, and a change to an earlier stage calls for refitting it.
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
