@@ -215,6 +215,7 @@ fn fruits_model_shape_rules_drop_branch_spheres() {
         let mut opts = FruitOptions::default();
         if let Some(r) = opts.recall.as_mut() {
             r.shape = shape;
+            r.verifier = None; // the rules decide (the learned verifier has its own test)
         }
         // The support refit runs after the recall pass and moves fruits; off, so that the
         // dropped first-pass spheres can be found, sphere for sphere, in the run without the
@@ -280,6 +281,8 @@ fn fruits_model_recall_steps_find_hidden_apples() {
     let scene = orchard_view(3001, Lighting::BackLit);
     let run = |on: bool| {
         let mut opts = FruitOptions::default();
+        // The rules decide (the learned verifier has its own test).
+        opts.recall.iter_mut().for_each(|r| r.verifier = None);
         if !on && let Some(r) = opts.recall.as_mut() {
             r.chroma = None;
             r.reoffer_dropped = false;
@@ -328,6 +331,8 @@ fn fruits_model_leaf_coloured_first_pass_spheres_are_dropped() {
     let scene = orchard_view(3003, Lighting::BackLit);
     let run = |on: bool| {
         let mut opts = FruitOptions::default();
+        // The rules decide (the learned verifier has its own test).
+        opts.recall.iter_mut().for_each(|r| r.verifier = None);
         if !on && let Some(c) = opts.recall.as_mut().and_then(|r| r.chroma.as_mut()) {
             c.first_split = None;
             c.flat_se = None;
@@ -361,6 +366,64 @@ fn fruits_model_leaf_coloured_first_pass_spheres_are_dropped() {
     }
     assert!(pw < po, "false positives {po} -> {pw}");
     assert!(fw >= fo, "apples found {fo} -> {fw}");
+}
+
+/// The recall pass's learned verifier (`pipeline::fruit_verifier`, on by default, embedded):
+/// `--no-verifier` runs the rules instead, `--verifier FILE` reads another verifier, and a
+/// verifier file of another version is refused with an error naming the file and the
+/// version, leaving no output behind. The two runs' apples found and false positives on the
+/// view are printed (the verifier's gain is measured on the fruits experiment, not asserted on
+/// one view).
+#[test]
+fn fruits_model_verifier_switches_and_bad_files() {
+    let Some(model) = common::default_model() else {
+        return;
+    };
+    let scene = orchard_view(3001, Lighting::BackLit);
+    let (w, wo) = with_and_without(&scene, &model, "--no-verifier", &[]);
+    let truth = seen_truth(&scene);
+    let tally = |v: &serde_json::Value| {
+        let (m, unmatched) = match_spheres(&centres(v), &truth);
+        (m.iter().filter(|m| m.fruit.is_some()).count(), unmatched)
+    };
+    let ((fw, pw), (fo, po)) = (tally(&w), tally(&wo));
+    eprintln!("seen apples matched / unmatched spheres: rules {fo} / {po}, verifier {fw} / {pw}");
+    assert!(w["recall"]["accepted"].is_u64() && wo["recall"]["accepted"].is_u64());
+    let dir = tempfile::tempdir().unwrap();
+    let scan = dir.path().join("scan.ply");
+    pomona::io::write_cloud(&scan, &scene.cloud).unwrap();
+    // The embedded verifier written to a file and read back gives the default's report.
+    let file = dir.path().join("verifier.json");
+    pomona::pipeline::fruit_verifier::Verifier::embedded()
+        .unwrap()
+        .save(&file)
+        .unwrap();
+    let again = dir.path().join("again.json");
+    let o = fruits_model(
+        &scan,
+        &model,
+        &again,
+        &["--verifier", file.to_str().unwrap()],
+    );
+    assert!(o.status.success());
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&again).unwrap()).unwrap();
+    assert_eq!(centres(&v), centres(&w));
+    // Another version: refused.
+    let mut val: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    val["version"] = serde_json::json!(99);
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, serde_json::to_vec(&val).unwrap()).unwrap();
+    let out = dir.path().join("bad-out.json");
+    let o = fruits_model(&scan, &model, &out, &["--verifier", bad.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bad.json") && err.contains("version 99"),
+        "{err}"
+    );
+    assert!(!out.exists());
 }
 
 /// The scan's own size prior (on by default) fits the apples of a tree closer to their true

@@ -13,6 +13,12 @@
 //! out. `--shape-fit` adds the model path's optional last stage (`FruitOptions::shape_fit`,
 //! `pomona::fruit::shape_fit`); `--shape-fit-gt` writes instead the shape fit against the
 //! default spheroid on the ground-truth apple points (`shape_fit.rs`, with its settings flags).
+//! `--no-verifier` makes the recall pass accept by its hand-written rules instead of the
+//! learned verifier (`pomona::pipeline::fruit_verifier`, the default); `--verifier FILE` uses
+//! another verifier file and `--verifier-thresholds RECALL,FIRST|off` other thresholds of its
+//! forests; `--train-verifier OUT.json` trains it instead of writing the tables
+//! (`verifier.rs`; `models/verifier.json` is written by `--train-verifier
+//! models/verifier.json`).
 //!
 //! Scenes: `pomona::synth` orchard views (Kinect v2 model, depth noise σ = 1.5 mm·z², flying
 //! pixels, grazing dropout), camera 0.8–2.0 m from the trunk, half front-lit and half back-lit
@@ -51,6 +57,7 @@ mod breakdown;
 mod pairs;
 mod shape_fit;
 mod shape_oracle;
+mod verifier;
 
 use anyhow::{Context, Result, bail};
 use pomona::fruit::{
@@ -271,6 +278,15 @@ fn parse_args() -> Result<Args> {
                 val()?; // shape_fit::params_from_args reads them
             }
             "--no-recover" => {} // model_method: the support refit's own-point recovery off
+            "--no-verifier" => {} // model_method: the recall pass's rules decide
+            "--train-verifier"
+            | "--verifier"
+            | "--train-scenes"
+            | "--val-scenes"
+            | "--verifier-dump"
+            | "--verifier-thresholds" => {
+                val()?; // main / model_method / verifier.rs read them
+            }
             "--size-refit-ratio" | "--scan-prior-sd" | "--recover" => {
                 val()?; // model_method reads them
             }
@@ -309,7 +325,7 @@ fn parse_args() -> Result<Args> {
                 })
             }
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji --no-support --no-recover --recover MM,DEG,SHARE|off --bias-records FILE --bias-report A.tsv,B.tsv --bias-fit-on C.tsv,D.tsv --no-calibration --fit-calibration OUT.json)"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji --no-support --no-recover --recover MM,DEG,SHARE|off --bias-records FILE --bias-report A.tsv,B.tsv --bias-fit-on C.tsv,D.tsv --no-calibration --fit-calibration OUT.json --no-verifier --verifier FILE|embedded --verifier-thresholds R,F|off --train-verifier OUT [--train-scenes N --val-scenes M --verifier-dump CSV])"
             ),
         }
     }
@@ -512,6 +528,13 @@ fn model_method(
     if std::env::args().any(|a| a == "--no-calibration" || a == "--fit-calibration") {
         opts.calibration = None; // a calibration is fitted on the uncalibrated path
     }
+    // `--verifier PATH|embedded`: the recall pass's learned verifier
+    // (`pipeline::fruit_verifier`); `--no-verifier` (and training it) leaves it out.
+    if std::env::args().any(|a| a == "--no-verifier" || a == "--train-verifier") {
+        opts.recall.iter_mut().for_each(|r| r.verifier = None);
+    } else if let Some(v) = verifier_arg()? {
+        opts.recall.iter_mut().for_each(|r| r.verifier = Some(v));
+    }
     // `--size-refit-ratio R`, `--scan-prior-sd S`: other values of those defaults.
     let argv: Vec<String> = std::env::args().collect();
     for w in argv.windows(2) {
@@ -582,6 +605,10 @@ fn model_method(
             .map(|t| t.seconds)
             .sum()
     };
+    if std::env::args().any(|a| a == "--diagnose") {
+        // The recall pass's own time (its verifier features and scores included).
+        eprintln!("STAGE recall {:.2} ms", secs("recall") * 1e3);
+    }
     let found = Found {
         spheres: fs.located.iter().map(|f| f.sphere).collect(),
         visible: fs.fruits.iter().map(|f| f.visible_fraction).collect(),
@@ -596,6 +623,38 @@ fn model_method(
         predict_ms: Some(secs("fruit points") * 1e3),
     };
     Ok((found, fs))
+}
+
+/// The verifier `--verifier PATH|embedded` names, loaded once (leaked: it lives as long as
+/// the run).
+fn verifier_arg() -> Result<Option<&'static pomona::pipeline::fruit_verifier::Verifier>> {
+    use pomona::pipeline::fruit_verifier::Verifier;
+    static CELL: std::sync::OnceLock<Option<&'static Verifier>> = std::sync::OnceLock::new();
+    if let Some(v) = CELL.get() {
+        return Ok(*v);
+    }
+    let argv: Vec<String> = std::env::args().collect();
+    let value = |flag: &str| argv.windows(2).find(|w| w[0] == flag).map(|w| w[1].clone());
+    let mut v = match value("--verifier") {
+        None => None,
+        Some(w) if w == "embedded" => Some(Verifier::embedded()?.clone()),
+        Some(w) => Some(Verifier::load(Path::new(&w))?),
+    };
+    // `--verifier-thresholds RECALL,FIRST` (FIRST `off`: no first-pass stage): other
+    // operating points of the same forests.
+    if let (Some(t), Some(v)) = (value("--verifier-thresholds"), v.as_mut()) {
+        let (r, f) = t
+            .split_once(',')
+            .with_context(|| format!("--verifier-thresholds {t}: expected RECALL,FIRST|off"))?;
+        v.recall.threshold = r.parse()?;
+        if f == "off" {
+            v.first_pass = None;
+        } else if let Some(st) = v.first_pass.as_mut() {
+            st.threshold = f.parse()?;
+        }
+    }
+    let v = v.map(|v| &*Box::leak(Box::new(v)));
+    Ok(*CELL.get_or_init(|| v))
 }
 
 /// Where the model path loses the points of the scored apples (centre depth in the issue's
@@ -700,7 +759,7 @@ impl Diagnosis {
                     [0.0; 3],
                 );
                 eprintln!(
-                    "CAND se={:.2},{:.2} small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1} need={:.2},{:.2} why={} typ={:.4} chroma={:.3} cmed={:.3} apple={} matched={} scored={} ff={:.2}",
+                    "CAND se={:.2},{:.2} small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1} need={:.2},{:.2} why={} typ={:.4} chroma={:.3} cmed={:.3} apple={} matched={} scored={} score={:.3} ff={:.2}",
                     shape.curvature_se[0],
                     shape.curvature_se[1],
                     u8::from(c.small),
@@ -738,6 +797,7 @@ impl Diagnosis {
                     hit_inst,
                     u8::from(hit_matched),
                     u8::from(hit_scored),
+                    c.score.unwrap_or(f64::NAN),
                     // Share of the inliers on the sphere's sensor-facing half.
                     c.fruit
                         .inliers
@@ -781,7 +841,13 @@ impl Diagnosis {
                     e.shape.curvature_se[1],
                     instances_of(&c.fruit.inliers, inst, labels),
                     hit.map_or(0, |a| a.points_kept),
-                    if c.colour_ok { "shape" } else { "leaf-colour" },
+                    if c.rules_accepted {
+                        "verifier"
+                    } else if c.colour_ok {
+                        "shape"
+                    } else {
+                        "leaf-colour"
+                    },
                     e.chroma,
                     r.chroma_medians.0.unwrap_or(f64::NAN),
                     r.chroma_medians.1.unwrap_or(f64::NAN)
@@ -1486,6 +1552,20 @@ fn main() -> Result<()> {
     let mut shape_gt = std::env::args()
         .any(|a| a == "--shape-fit-gt")
         .then(shape_fit::ShapeFitGt::default);
+    let argv: Vec<String> = std::env::args().collect();
+    if let Some(w) = argv.windows(2).find(|w| w[0] == "--train-verifier") {
+        let m = model
+            .as_ref()
+            .context("--train-verifier needs the model path (--model)")?;
+        return verifier::train(
+            Path::new(&w[1]),
+            m,
+            &params,
+            args.up_from_pose,
+            &train_trees,
+            args.min_points,
+        );
+    }
     let t0 = Instant::now();
     let mut diagnosis = Diagnosis::default();
     let mut seeds = Vec::new();

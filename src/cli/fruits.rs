@@ -1,7 +1,7 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
 //! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]
-//! [--no-support] [--no-recover] [--shape-fit] [--no-calibration] [--calibration FILE]
-//! [--up X,Y,Z]`: the
+//! [--no-support] [--no-recover] [--no-verifier] [--verifier V.json] [--shape-fit]
+//! [--no-calibration] [--calibration FILE] [--up X,Y,Z]`: the
 //! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
 //! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
 //! classifier missed (the recall pass of `pipeline::fruit_points`). `--size-prior` adds the
@@ -98,6 +98,14 @@ pub struct Args {
     /// another version or with other features is refused.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
+    /// Model method: the recall pass accepts its candidate spheres by its hand-written rules
+    /// instead of the learned verifier (`pipeline::fruit_verifier`).
+    #[arg(long, conflicts_with = "verifier")]
+    pub no_verifier: bool,
+    /// Model method: the recall pass's verifier from this file (`fruits --train-verifier`)
+    /// instead of the one built in (`models/verifier.json`).
+    #[arg(long)]
+    pub verifier: Option<PathBuf>,
     /// Gravity's "up" in the scan's frame, `X,Y,Z` (any length; normalised): fruit hang, so
     /// each fruit's axis is expected about it. Default `0,-1,0`, a level camera with y down;
     /// give the camera's own for a pitched or rolled one (from the arm or an IMU).
@@ -299,6 +307,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(p) = &args.calibration {
         let file = pomona::pipeline::fruit_calibration::CalibrationFile::load(p)?;
         opts.calibration = Some(file.calibration());
+    }
+    if args.no_verifier {
+        opts.recall.iter_mut().for_each(|r| r.verifier = None);
+    } else if let Some(p) = &args.verifier {
+        // Lives for the rest of the run (the recall settings hold a `&'static`).
+        let v: &'static pomona::pipeline::fruit_verifier::Verifier = Box::leak(Box::new(
+            pomona::pipeline::fruit_verifier::Verifier::load(p)?,
+        ));
+        opts.recall.iter_mut().for_each(|r| r.verifier = Some(v));
     }
     let scene = find_fruits(&cloud, model.as_ref(), &opts)?;
     let body = if ext.as_deref() == Some("csv") {

@@ -232,6 +232,40 @@
 //!     hypothesis for two fruits under one sphere, with no tuned threshold, and its unit tests
 //!     show it splits two touching apples and leaves one apple alone.
 //!
+//! 12. **The learned verifier** (session 16; [`RecallParams::verifier`],
+//!     [`super::fruit_verifier`], on by default): the rules above judge one statistic at a
+//!     time, and every statistic of the true candidates they rejected overlapped the false
+//!     ones (step 10). A random forest on 35 observables of each candidate
+//!     ([`super::fruit_verifier::FEATURE_NAMES`]: the rules' statistics, inliers, RMS, radius,
+//!     visible fraction, range, the inliers' colour spread and brightness, the depth and colour
+//!     of the ring of scan points around the silhouette, the occluders over it, the nearest
+//!     fruit) accepts the candidates of the main and the small-apple step by its score
+//!     (≥ 0.4), and a second forest drops the first-pass fruits the rules keep when it scores
+//!     them below 0.1 (their points are offered again). Trained on the candidates of 48
+//!     synthetic scenes from seed 20000, labelled by the truth (a candidate is true on an
+//!     apple no first-pass fruit found); the 24 validation scenes from seed 30000 gave, on
+//!     their 1 099 recall candidates (308 true), rules 270 true / 19 false against 296 / 26 at
+//!     0.4 (290 / 19 at 0.48, the validation's own choice at the rules' false count), and on
+//!     the first-pass fruits the rules keep (1 173 true, 47 false) 8 false and no true one
+//!     below 0.1 (33 false and 1 true below 0.425, the validation's choice weighing a true one
+//!     as 3 false). Chosen on the tuning seeds (`fruits --scenes 8 --seed S --min-points 30
+//!     --breakdown-scenes 0 --model models/default.json --verifier V --verifier-thresholds
+//!     R,F`), apples found at 0.8–2 m / false positives, seeds 1000 + 2000: the rules
+//!     (`--no-verifier`) 396 + 378 / 15 + 11; 0.48 + off 396 + 380 / 16 + 10; 0.48 + 0.1
+//!     396 + 380 / 15 + 7; 0.48 + 0.425 395 + 377 / 7 + 5 (the first-pass stage dropped 4
+//!     true apples of 45–87 inliers); **0.4 + 0.1 396 + 384 / 16 + 8** (seed 2000 front-lit
+//!     93.5 → 95.1 %, back-lit 97.6 → 99.0 %, over 50 % occluded 90.1 → 93.6 %). Held out
+//!     once (seeds 12000 / 13000, 8 scenes each, the same binary, `--no-verifier` → on):
+//!     found 372 → 378 of 390 and 464 → 476 of 485; false positives 16 → 16 and 13 → 11;
+//!     recognition front-lit 94.5 → 97.5 / 93.4 → 97.6 %, back-lit 96.0 → 96.5 / 99.0 →
+//!     99.0 %, occluded < 50 % 100 → 100 / 99.3 → 100 %, > 50 % 88.0 → 92.0 / 90.2 → 95.4 %;
+//!     mean position error front-lit 2.67 → 2.77 / 3.18 → 3.25 mm, back-lit 3.26 → 3.27 /
+//!     2.64 → 2.64 mm, > 50 % 4.04 → 4.12 / 3.88 → 3.94 mm (harder apples found), radius
+//!     front-lit 1.10 → 1.15 / 1.19 → 1.17 mm, > 50 % 1.44 → 1.51 / 1.46 → 1.42 mm. The
+//!     rules are still evaluated and reported ([`RecallCandidate::rules_accepted`]); a
+//!     candidate the rules accept and the verifier rejects says `"verifier"`
+//!     ([`RecallCandidate::rejected_by`]).
+//!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
 //! segments it called leaf, and the one rescued apple it called branch was a true apple.
@@ -242,6 +276,7 @@
 use serde::Serialize;
 
 use super::fruit_shape::{ShapeEvidence, ShapeParams, shape_evidence};
+use super::fruit_verifier::{CandidateView, ScanArrays, ScanContext, Verifier, candidate_features};
 use super::predict::ScenePrediction;
 use crate::class::Class;
 use crate::cloud::PointCloud;
@@ -301,6 +336,14 @@ pub struct RecallParams {
     /// ([`crate::fruit::multi::split_two`], a penalised likelihood) and is replaced by them
     /// when they explain its points clearly better. Default true.
     pub two_sphere: bool,
+    /// **The learned verifier** (module docs, step 12; [`super::fruit_verifier`]): when set,
+    /// a candidate of the main and the small-apple step is accepted by the verifier's score
+    /// on its features ([`super::fruit_verifier::candidate_features`]) instead of the rules
+    /// above (which are still evaluated and reported, [`RecallCandidate::rules_accepted`]),
+    /// and a first-pass fruit the rules keep is dropped when its first-pass stage scores it
+    /// below that stage's threshold. `None`: the rules decide. Default: the embedded verifier
+    /// ([`Verifier::embedded`], `models/verifier.json`).
+    pub verifier: Option<&'static Verifier>,
 }
 
 /// The relative standard deviation of the radius prior of the two-sphere test
@@ -506,6 +549,8 @@ impl Default for RecallParams {
             reoffer_dropped: true,
             front_facing: Some(0.5),
             two_sphere: true,
+            // The embedded verifier (a unit test checks that it decodes).
+            verifier: Verifier::embedded().ok(),
         }
     }
 }
@@ -582,15 +627,27 @@ pub struct RecallCandidate {
     pub share_needed: f64,
     /// Whether its chroma passed [`ChromaParams::min`] (true without the rule).
     pub colour_ok: bool,
+    /// Whether the hand-written rules accept it (equal to `accepted` without a verifier).
+    pub rules_accepted: bool,
+    /// Its verifier features ([`super::fruit_verifier::candidate_features`]; empty for the
+    /// split spheres and the dropped first-pass fruits).
+    pub features: Vec<f64>,
+    /// The verifier's score, when [`RecallParams::verifier`] judged it.
+    pub score: Option<f64>,
 }
 
 impl RecallCandidate {
     /// Which rule rejected it (for diagnostics): `None` when kept, else `"chroma"`,
-    /// `"shell-colour"`, `"cluster-share"` or `"both"` (the last two); `"dropped"` for a
+    /// `"shell-colour"`, `"cluster-share"` or `"both"` (the last two); `"verifier"` for one the
+    /// rules accept and the verifier rejects (or a first-pass fruit its first-pass stage
+    /// drops); `"dropped"` for a
     /// first-pass fruit the shape rules drop ([`RecallResult::dropped`]).
     pub fn rejected_by(&self) -> Option<&'static str> {
         if self.accepted {
             return None;
+        }
+        if self.rules_accepted {
+            return Some("verifier");
         }
         if !self.colour_ok {
             return Some("chroma");
@@ -630,6 +687,9 @@ pub struct RecallResult {
     /// The chroma below which a first-pass fruit is dropped as leaf-coloured
     /// ([`ChromaParams::first_split`]), when the rule ran.
     pub first_chroma_min: Option<f64>,
+    /// The verifier features of every first-pass fruit given to [`recall_fruits`] (in its
+    /// order; empty when neither the shape nor the chroma rules ran).
+    pub first_features: Vec<Vec<f64>>,
 }
 
 impl RecallResult {
@@ -729,16 +789,52 @@ pub fn recall_fruits(
             }
             _ => None,
         });
+    let ctx = ScanContext {
+        viewpoint,
+        typical,
+        threshold,
+        chroma_medians,
+        apple_brightness: cloud.colors.as_deref().and_then(|c| {
+            median_of(
+                c.iter()
+                    .zip(&pred.labels)
+                    .filter(|(_, l)| **l == Class::Apple.id())
+                    .map(|(col, _)| col[0] + col[1] + col[2])
+                    .collect(),
+            )
+        }),
+    };
+    let arrays = ScanArrays {
+        positions: &cloud.positions,
+        colors: cloud.colors.as_deref().unwrap_or(&[]),
+        fruit_colour: &fruit_colour,
+        index,
+    };
+    let mut nbuf = crate::search::NeighborBuf::new();
     let mut dropped_first = Vec::new();
     let mut dropped = Vec::new();
-    if params.shape.is_some() || first_chroma_min.is_some() {
+    let mut first_features = Vec::new();
+    if params.shape.is_some() || first_chroma_min.is_some() || params.verifier.is_some() {
+        let all_first: Vec<&LocatedFruit> = first.iter().collect();
         for (k, f) in first.iter().enumerate() {
             let e = evidence_of(cloud, index, f, viewpoint, pred, &rg, &fruit_colour, params);
+            let view = CandidateView {
+                fruit: f,
+                evidence: &e,
+                shell_needed: 0.0,
+                small: false,
+            };
+            let x = candidate_features(&arrays, &view, &ctx, &all_first, &mut nbuf);
             let leaf_coloured = first_chroma_min.is_some_and(|m| e.chroma < m);
             let branch = params
                 .shape
                 .is_some_and(|sh| sh.drops_first(&e.shape, e.inliers, e.shell_colour));
-            if leaf_coloured || branch {
+            let (learned, score) = match params.verifier {
+                Some(v) if !(leaf_coloured || branch) => v.drops_first(&x)?,
+                _ => (false, None),
+            };
+            first_features.push(x.to_vec());
+            if leaf_coloured || branch || learned {
                 dropped_first.push(k);
                 dropped.push(RecallCandidate {
                     fruit: f.clone(),
@@ -748,6 +844,10 @@ pub fn recall_fruits(
                     shell_needed: 0.0,
                     share_needed: 0.0,
                     colour_ok: !leaf_coloured,
+                    // Kept by the rules, dropped by the verifier's first-pass stage.
+                    rules_accepted: learned,
+                    features: Vec::new(),
+                    score,
                 });
             }
         }
@@ -781,6 +881,9 @@ pub fn recall_fruits(
                 shell_needed: 0.0,
                 share_needed: 0.0,
                 colour_ok: true,
+                rules_accepted: false,
+                features: Vec::new(),
+                score: None,
             });
             split_fruits.extend(two);
         }
@@ -855,6 +958,8 @@ pub fn recall_fruits(
         shape: params.shape,
         apple_chroma: chroma_medians.0.filter(|m| *m > 0.0),
         chroma: params.chroma,
+        verifier: params.verifier,
+        ctx,
     };
     let merge = locate.spheres.merge_factor;
     let mut candidates = Vec::new();
@@ -877,14 +982,15 @@ pub fn recall_fruits(
             &fruit_colour,
             params,
         );
-        candidates.push(judged(
+        let c = judged(
             fruit,
             evidence,
             pool,
             &judge,
             (params.min_shell_colour, params.min_cluster_share),
             false,
-        ));
+        );
+        candidates.push(verified(c, &arrays, &judge, first, &mut nbuf)?);
     }
     if let (Some(t), Some(sp)) = (typical, &params.small) {
         let small = small_candidates(
@@ -904,6 +1010,7 @@ pub fn recall_fruits(
             params,
             sp,
             &judge,
+            &arrays,
         )?;
         candidates.extend(small);
     }
@@ -922,6 +1029,7 @@ pub fn recall_fruits(
         );
         let mut c = judged(fruit, evidence, pool, &judge, (0.0, 0.0), false);
         c.accepted = true;
+        c.rules_accepted = true;
         c.colour_ok = true;
         candidates.push(c);
     }
@@ -935,6 +1043,7 @@ pub fn recall_fruits(
         dropped_first,
         dropped,
         first_chroma_min,
+        first_features,
     })
 }
 
@@ -959,6 +1068,7 @@ fn small_candidates(
     params: &RecallParams,
     sp: &SmallParams,
     judge: &Judge,
+    arrays: &ScanArrays<'_>,
 ) -> Result<Vec<RecallCandidate>> {
     let n = cloud.len();
     let mut taken = vec![false; n];
@@ -1053,14 +1163,15 @@ fn small_candidates(
             fruit_colour,
             params,
         );
-        out.push(judged(
+        let c = judged(
             fruit,
             evidence,
             pool,
             judge,
             (sp.min_shell_colour, sp.min_cluster_share),
             true,
-        ));
+        );
+        out.push(verified(c, arrays, judge, first, &mut buf)?);
     }
     Ok(out)
 }
@@ -1335,6 +1446,36 @@ struct Judge {
     apple_chroma: Option<f64>,
     /// [`RecallParams::chroma`].
     chroma: Option<ChromaParams>,
+    /// [`RecallParams::verifier`].
+    verifier: Option<&'static Verifier>,
+    /// The scan-wide quantities of the verifier's features.
+    ctx: ScanContext,
+}
+
+/// The candidate `c` (judged by the rules) with its verifier features, and, with a verifier,
+/// accepted by its score instead of the rules. `others` are the fruits a candidate's
+/// nearest-fruit feature is measured against (the first pass's kept fruits).
+fn verified(
+    mut c: RecallCandidate,
+    arrays: &ScanArrays<'_>,
+    judge: &Judge,
+    others: &[&LocatedFruit],
+    buf: &mut crate::search::NeighborBuf,
+) -> Result<RecallCandidate> {
+    let view = CandidateView {
+        fruit: &c.fruit,
+        evidence: &c.evidence,
+        shell_needed: c.shell_needed,
+        small: c.small,
+    };
+    let x = candidate_features(arrays, &view, &judge.ctx, others, buf);
+    if let Some(v) = judge.verifier {
+        let score = v.score(&x)?;
+        c.score = Some(score);
+        c.accepted = v.accepts(score);
+    }
+    c.features = x.to_vec();
+    Ok(c)
 }
 
 /// A candidate judged on its evidence, the same way in the main pass and the small-apple step:
@@ -1382,6 +1523,9 @@ fn judged(
         shell_needed: need,
         share_needed: min_share,
         colour_ok,
+        rules_accepted: accepted,
+        features: Vec::new(),
+        score: None,
     }
 }
 
@@ -1501,8 +1645,17 @@ fn roundness(points: &[[f64; 3]], idx: &[usize], s: &Sphere, viewpoint: [f64; 3]
 
 #[cfg(test)]
 pub(super) mod tests {
+    use super::super::fruit_verifier::FEATURE_NAMES;
     use super::*;
     use crate::fruit::LocateParams;
+
+    /// The default settings with the rules deciding (no verifier): what most tests here check.
+    fn rules() -> RecallParams {
+        RecallParams {
+            verifier: None,
+            ..RecallParams::default()
+        }
+    }
 
     /// The sensor-facing cap (polar angle < 70° from the ray to the origin) of a sphere, on a
     /// regular grid of about 2 mm (also used by the tests of [`super::super::fruit_size`]).
@@ -1670,7 +1823,7 @@ pub(super) mod tests {
             None,
             None,
             None,
-            &RecallParams::default(),
+            &rules(),
         )
         .unwrap();
         assert!(
@@ -1757,7 +1910,7 @@ pub(super) mod tests {
                 Some(r),
                 &RecallParams {
                     two_sphere,
-                    ..RecallParams::default()
+                    ..rules()
                 },
             )
             .unwrap()
@@ -1815,7 +1968,7 @@ pub(super) mod tests {
                 None,
                 None,
                 typical,
-                &RecallParams::default(),
+                &rules(),
             )
             .unwrap()
         };
@@ -1879,6 +2032,97 @@ pub(super) mod tests {
         .unwrap()
     }
 
+    /// A verifier whose stages score every row `p` (a one-leaf forest of class frequencies
+    /// [1 − p, p]) with the given thresholds, leaked to `'static` as the settings hold it.
+    fn constant_verifier(p: f64, recall: f64, first: Option<f64>) -> &'static Verifier {
+        use super::super::fruit_verifier::{N_FEATURES, VerifierStage, VerifierTraining};
+        use crate::classify::{ForestParams, RandomForest, ScaleMethod, Scaler, forest::Node};
+        let stage = |threshold: f64| VerifierStage {
+            scaler: Scaler::fit(
+                &[vec![0.0; N_FEATURES], vec![1.0; N_FEATURES]],
+                ScaleMethod::ZScore,
+            )
+            .unwrap(),
+            forest: RandomForest {
+                classes: vec![0, 1],
+                n_features: N_FEATURES,
+                trees: vec![vec![Node::Leaf(vec![1.0 - p, p])]],
+            },
+            threshold,
+        };
+        let training = VerifierTraining {
+            train_seeds: Vec::new(),
+            validation_seeds: Vec::new(),
+            train_samples: 0,
+            train_positives: 0,
+            validation_samples: 0,
+            validation_positives: 0,
+            rules_accepted: [0, 0],
+            verifier_accepted: [0, 0],
+            first_pass_dropped: [0, 0],
+            criterion: String::new(),
+            forest: ForestParams::default(),
+        };
+        Box::leak(Box::new(Verifier::new(
+            stage(recall),
+            first.map(stage),
+            training,
+        )))
+    }
+
+    /// With a verifier the score decides: the red cap the rules accept is rejected by a
+    /// verifier that scores it below its threshold (and reported as such), and the first-pass
+    /// fruit is dropped by a first-pass stage that scores it below its own.
+    #[test]
+    fn the_verifier_decides_instead_of_the_rules() {
+        let (cloud, pred, first) = scene();
+        let index = NeighborIndex::from_cloud(&cloud).unwrap();
+        let run = |verifier: Option<&'static Verifier>| {
+            recall_fruits(
+                &cloud,
+                &index,
+                &pred,
+                &first,
+                [0.0; 3],
+                &LocateParams::default(),
+                None,
+                None,
+                None,
+                &RecallParams {
+                    verifier,
+                    ..rules()
+                },
+            )
+            .unwrap()
+        };
+        let rules = run(None);
+        assert_eq!(rules.accepted().count(), 1);
+        assert!(rules.candidates.iter().all(|c| c.score.is_none()));
+        assert_eq!(rules.candidates[0].features.len(), FEATURE_NAMES.len());
+        assert_eq!(rules.first_features.len(), 1);
+        // Score 0.3 against a recall threshold of 0.5: rejected; the first-pass stage (none).
+        let low = run(Some(constant_verifier(0.3, 0.5, None)));
+        assert_eq!(low.accepted().count(), 0);
+        let c = &low.candidates[0];
+        assert!(
+            c.rules_accepted && c.rejected_by() == Some("verifier"),
+            "{c:?}"
+        );
+        assert_eq!(c.score, Some(0.3));
+        assert!(low.dropped_first.is_empty());
+        // Threshold 0.2: accepted; a first-pass threshold of 0.4 drops the first fruit.
+        let high = run(Some(constant_verifier(0.3, 0.2, Some(0.4))));
+        assert_eq!(high.dropped_first, vec![0]);
+        assert_eq!(high.dropped[0].rejected_by(), Some("verifier"));
+        // ... and its points are offered again: its apple is a candidate now, accepted too.
+        assert!(high.candidate_points.contains(&first[0].inliers[0]));
+        assert_eq!(high.accepted().count(), 2);
+        assert!(
+            high.accepted()
+                .any(|f| f.sphere.center_distance(&first[0].sphere) < 0.002)
+        );
+    }
+
     #[test]
     fn a_green_shell_rejects_the_candidate() {
         // 45°: a red share of 0.45 (without the shape and chroma rules, which lower the bar
@@ -1891,11 +2135,11 @@ pub(super) mod tests {
                     min_shell_colour,
                     shape: None,
                     chroma: None,
-                    ..RecallParams::default()
+                    ..rules()
                 },
             )
         };
-        let strict = run(RecallParams::default().min_shell_colour);
+        let strict = run(rules().min_shell_colour);
         assert_eq!(strict.candidates.len(), 1, "{:?}", strict.candidates);
         let e = strict.candidates[0].evidence;
         assert!((0.35..0.55).contains(&e.shell_colour), "{e:?}");
@@ -1913,7 +2157,7 @@ pub(super) mod tests {
         let s = hugged_scene(50.0);
         let no_chroma = RecallParams {
             chroma: None,
-            ..RecallParams::default()
+            ..rules()
         };
         let without = run_recall(
             &s,
@@ -1940,7 +2184,7 @@ pub(super) mod tests {
     fn the_chroma_rules_keep_red_and_reject_brown_candidates() {
         let params = RecallParams {
             shape: None,
-            ..RecallParams::default()
+            ..rules()
         };
         let red = run_recall(&hugged_scene(48.0), &params);
         assert_eq!(red.candidates.len(), 1, "{:?}", red.candidates);
@@ -1992,7 +2236,7 @@ pub(super) mod tests {
             clusters: vec![1],
         });
         let s = (cloud, pred, first);
-        let with = run_recall(&s, &RecallParams::default());
+        let with = run_recall(&s, &rules());
         assert_eq!(with.dropped_first, vec![1], "{:?}", with.dropped);
         let d = &with.dropped[0];
         assert!(!d.colour_ok && d.rejected_by() == Some("chroma"), "{d:?}");
@@ -2008,7 +2252,7 @@ pub(super) mod tests {
                 &s,
                 &RecallParams {
                     chroma: Some(cp),
-                    ..RecallParams::default()
+                    ..rules()
                 },
             )
         };
@@ -2065,6 +2309,14 @@ pub(super) mod tests {
                 flat_se,
                 ..ChromaParams::default()
             }),
+            verifier: None,
+            ctx: ScanContext {
+                viewpoint: [0.0; 3],
+                typical: None,
+                threshold: 0.0,
+                chroma_medians: (None, None),
+                apple_brightness: None,
+            },
         };
         let run = |se: f64, flat_se: Option<f64>| {
             judged(
@@ -2126,13 +2378,13 @@ pub(super) mod tests {
             clusters: vec![1],
         });
         let s = (cloud, pred, first);
-        let with = run_recall(&s, &RecallParams::default());
+        let with = run_recall(&s, &rules());
         assert_eq!(with.dropped_first, vec![1]);
         let without = run_recall(
             &s,
             &RecallParams {
                 shape: None,
-                ..RecallParams::default()
+                ..rules()
             },
         );
         assert!(without.dropped_first.is_empty());
@@ -2156,7 +2408,7 @@ pub(super) mod tests {
                 None,
                 None,
                 None,
-                &RecallParams::default()
+                &rules()
             )
             .is_err()
         );
@@ -2173,47 +2425,47 @@ pub(super) mod tests {
                 None,
                 None,
                 None,
-                &RecallParams::default()
+                &rules()
             )
             .is_err()
         );
         for bad in [
             RecallParams {
                 colour_split: 1.5,
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 min_shell_colour: f64::NAN,
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 min_cluster_share: -0.1,
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 shell: 0.0,
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 small: Some(SmallParams {
                     band: 1.0,
                     ..SmallParams::default()
                 }),
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 small: Some(SmallParams {
                     min_inliers: 4,
                     ..SmallParams::default()
                 }),
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 shape: Some(ShapeParams {
                     curved_shell_colour: 1.2,
                     ..ShapeParams::default()
                 }),
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 chroma: Some(ChromaParams {
@@ -2221,28 +2473,28 @@ pub(super) mod tests {
                     red: 0.8,
                     ..ChromaParams::default()
                 }),
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 chroma: Some(ChromaParams {
                     first_split: Some(1.5),
                     ..ChromaParams::default()
                 }),
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 chroma: Some(ChromaParams {
                     flat_se: Some(f64::NAN),
                     ..ChromaParams::default()
                 }),
-                ..RecallParams::default()
+                ..rules()
             },
             RecallParams {
                 chroma: Some(ChromaParams {
                     first_min_separation: -0.1,
                     ..ChromaParams::default()
                 }),
-                ..RecallParams::default()
+                ..rules()
             },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");

@@ -104,6 +104,15 @@
 //! without and 17.8–30.0 ms with it (means 18.1 and 21.9 ms); the first pass and the
 //! scan-prior pass (`fit_scan_fruits`, what issue 7 item 6 times) do not change.
 //!
+//! Session 16 replaced the recall pass's acceptance rules by a **learned verifier**
+//! ([`super::fruit_verifier`], [`RecallParams::verifier`], on by default; `--no-verifier` in
+//! `pomona fruits` and the fruits experiment): a random forest on 35 observables of each
+//! candidate accepts it by its score, and a second one drops the first-pass fruits it scores
+//! as no apple; trained on synthetic scenes from seed 20000 (`fruits --train-verifier
+//! models/verifier.json`), embedded in the library. Held out once on seeds 12000 / 13000 (8
+//! scenes each, `--no-verifier` → on): apples found 372 → 378 of 390 and 464 → 476 of 485,
+//! false positives 16 → 16 and 13 → 11 (`super::fruit_points`, step 12, has every figure).
+//!
 //! An optional last stage, the **shape fit** ([`FruitOptions::shape_fit`],
 //! [`crate::fruit::shape_fit`]), refits every fruit on its inliers with the synthetic
 //! generator's apple surface (stalk cavity, calyx, flattening, taper, ribs; all 13 parameters

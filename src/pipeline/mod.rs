@@ -15,6 +15,7 @@ pub mod fruit_points;
 pub mod fruit_shape;
 pub mod fruit_size;
 pub mod fruit_support;
+pub mod fruit_verifier;
 pub mod fruits;
 pub mod model;
 mod params;
