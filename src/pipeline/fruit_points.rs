@@ -265,6 +265,19 @@
 //!     rules are still evaluated and reported ([`RecallCandidate::rules_accepted`]); a
 //!     candidate the rules accept and the verifier rejects says `"verifier"`
 //!     ([`RecallCandidate::rejected_by`]).
+//!     **Cost**: the recall stage, scenes 0–3 of seed 1000 (`--diagnose` prints `STAGE
+//!     recall`), two alternating runs each under a load of about 5 on 2 cores: mean 92.9 ms
+//!     per scene with the verifier against 78.5 ms without (features, two forests, and the
+//!     candidates on the points of dropped first-pass fruits); `fit_scan_fruits`, what issue
+//!     7 item 6 times, is not touched.
+//!     **Where the 22 apples still missed on seeds 1000 and 2000 were lost** (`--diagnose`,
+//!     `MISS` and `CAND` lines): 5 had a candidate within r/2 that the verifier scored 0.04–0.32
+//!     (the rules reject them too: 4 by the shell colour, 1 by the chroma); 5 had fewer than 20
+//!     fruit-coloured points; 5 had 22–28 fruit-coloured points in fragments no cluster held;
+//!     4 lay in first-pass clusters that gave no sphere (19 of 21, 33 of 33, 32 of 341 and 20
+//!     of 269 points); 1 in a 3 920-point cluster; 1 under a sphere 0.70 r away; 1 had its
+//!     nearest candidate 0.57 r away. What would catch the fragments and the sparse ones was
+//!     not measured.
 //!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
