@@ -268,8 +268,12 @@ fn parse_args() -> Result<Args> {
             "--no-support" => {} // model_method: the support refit off
             "--shape-fit-gt" => {} // main: the shape fit on ground-truth points (`shape_fit`)
             "--shape-fit" => {} // model_method: `FruitOptions::shape_fit` on
-            "--shape-fit-best-mode" => {} // shape_fit::params_from_args
+            "--shape-fit-best-mode" | "--shape-fit-no-polish" => {} // shape_fit::params_from_args
             "--shape-fit-free"
+            | "--shape-fit-residual"
+            | "--shape-fit-iterations"
+            | "--shape-fit-below-visible"
+            | "--shape-fit-polish-points"
             | "--shape-fit-cone"
             | "--shape-fit-azimuths"
             | "--shape-fit-axis-sd"

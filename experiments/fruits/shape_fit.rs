@@ -9,11 +9,15 @@
 //! up. Both are scored against the truth. Settings: `--shape-fit-free pose-axis|depths|all`,
 //! `--shape-fit-cone T1[,T2]` (rad; 0 = no cone), `--shape-fit-azimuths N`,
 //! `--shape-fit-axis-sd S`, `--shape-fit-points N` (the search's thinning), `--shape-fit-model-sd M`
-//! (m), `--shape-fit-best-mode` (the best start's mode instead of the posterior-weighted mean).
+//! (m), `--shape-fit-best-mode` (the best start's mode instead of the posterior-weighted mean),
+//! `--shape-fit-residual ray|fast|radial` (`ShapeResidual`), `--shape-fit-iterations N`,
+//! `--shape-fit-polish-points N`, `--shape-fit-no-polish`, `--shape-fit-below-visible V` (only
+//! the fruits of estimated visible fraction below V; the model path's `--shape-fit`). The same
+//! flags set `--shape-fit`'s settings.
 
 use crate::breakdown::{ApplePixels, estimate, sensor_up};
 use anyhow::{Result, bail};
-use pomona::fruit::{ShapeFitParams, ShapeFree, SizePrior, fit_shape_search};
+use pomona::fruit::{ShapeFitParams, ShapeFree, ShapeResidual, SizePrior, fit_shape_search};
 use pomona::synth::OrchardScene;
 use pomona::synth::vecmath::{norm, sub};
 use rayon::prelude::*;
@@ -49,6 +53,9 @@ pub fn params_from_args() -> Result<ShapeFitParams> {
     if argv.iter().any(|a| a == "--shape-fit-best-mode") {
         p.mode_average = false;
     }
+    if argv.iter().any(|a| a == "--shape-fit-no-polish") {
+        p.polish_points = 0;
+    }
     for w in argv.windows(2) {
         match w[0].as_str() {
             "--shape-fit-free" => {
@@ -69,6 +76,17 @@ pub fn params_from_args() -> Result<ShapeFitParams> {
                     v.get(1).copied().unwrap_or(0.0),
                 ];
             }
+            "--shape-fit-residual" => {
+                p.residual = match w[1].as_str() {
+                    "ray" => ShapeResidual::Ray,
+                    "radial" => ShapeResidual::Radial,
+                    "fast" => ShapeResidual::RayFast,
+                    v => bail!("--shape-fit-residual {v}: expected ray, fast or radial"),
+                }
+            }
+            "--shape-fit-iterations" => p.iterations = w[1].parse()?,
+            "--shape-fit-below-visible" => p.below_visible = w[1].parse()?,
+            "--shape-fit-polish-points" => p.polish_points = w[1].parse()?,
             "--shape-fit-azimuths" => p.cone_azimuths = w[1].parse()?,
             "--shape-fit-axis-sd" => p.axis_sd = w[1].parse()?,
             "--shape-fit-points" => p.max_points = w[1].parse()?,

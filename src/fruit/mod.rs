@@ -53,7 +53,8 @@ pub use ray_fit::{
     fit_spheroid_ray_weighted, fit_spheroid_ray_weighted_from, spheroid_cost,
 };
 pub use shape_fit::{
-    ShapeFit, ShapeFitParams, ShapeFitReport, ShapeFree, fit_shape_search, refit_located,
+    ShapeFit, ShapeFitParams, ShapeFitReport, ShapeFree, ShapeResidual, fit_shape_search,
+    refit_located,
 };
 pub use sphere::{GeometricFit, LmParams, Sphere, fit_algebraic, fit_geometric, sphere_from_four};
 pub use template::{FruitShape, TemplateFit, TemplateParams, fit_template_ray_weighted};

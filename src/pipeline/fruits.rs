@@ -132,7 +132,10 @@
 //! **off by default** for its cost: 0.9–1.9 million ray evaluations per scene (about 25 000
 //! per fruit), 2.4–5.5 s per scene on 2 busy cores, against issue 7 item 6's 50 ms for every
 //! apple of a scan (`crate::fruit::shape_fit` says where the time goes). Its shape prior is
-//! the benchmark generator's own, so the gain is optimistic for real fruit.
+//! the benchmark generator's own, so the gain is optimistic for real fruit. Session 16's
+//! faster residual (`ShapeFitParams::fast`, the same estimator at about a seventh of the CPU)
+//! and its cheaper settings are measured in `crate::fruit::shape_fit`; none kept the gain at
+//! the cost a default stage may have, so it stays off.
 //!
 //! Last on the model path (when the shape fit did not run), the **calibration**
 //! ([`FruitOptions::calibration`], [`super::fruit_calibration`], session 16) corrects every
