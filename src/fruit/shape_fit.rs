@@ -132,6 +132,19 @@
 //! per fruit that a default stage may add (10 ms per scene of 40–65 fruits, issue 7 item 6).
 //! No variant kept 60 % of the reference's > 50 % gain without a condition worse than no shape
 //! fit at any cost near that, so the shape fit stays opt-in and the reference its default.
+//!
+//! **The YCB views** (the 12 of `tests/fruit_locate.rs`, issue 7's real-fruit check; a
+//! temporary test, not kept, measured once and not tuned on): started from that test's sphere
+//! fit on its inliers, no size prior (none is known for them), depth exponent 0 (their noise is
+//! isotropic), "up" assumed to be +z of the mesh frame (the YCB objects rest upright in it; no
+//! gravity is recorded), the shape fit's surface (its least-squares sphere, from 4 000 surface
+//! points on near-uniform directions) came out 6.2 mm inside to 4.7 mm outside the mesh's
+//! best-fit sphere, within 1 mm on 1 view of 12 (the reference; the fast path 3), its centre
+//! 1.0–10.1 mm from the sphere fit's, against 8 of 12 for the sphere fit. On the apple's side
+//! views (0 and 1), where the sphere fit is +1.7 to +1.9 mm off, the reference gave +4.71 /
+//! −2.41 / +0.54 / −4.89 mm (views 0 and 1, 1 and 2 mm noise): not closer. Without a size prior
+//! a partial view's radius and centre depth are nearly one unknown (above), and the generator's
+//! shape prior is not the YCB fruit's.
 
 use super::ray_fit::perp_basis;
 use super::shape_bound::{
