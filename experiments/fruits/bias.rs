@@ -328,26 +328,7 @@ struct PatchBinned {
 
 impl PatchBinned {
     fn fit(feature: Feature, rs: &[&Record]) -> PatchBinned {
-        let nb = feature.edges.len() + 1;
-        let mut sum = vec![[0.0; 2]; nb];
-        let mut n = vec![0usize; nb];
-        for r in rs {
-            let b = bin_of(feature.edges, (feature.get)(r));
-            sum[b][0] += along_patch(r);
-            sum[b][1] += r.er * 1e3;
-            n[b] += 1;
-        }
-        let means = sum
-            .iter()
-            .zip(&n)
-            .map(|(s, &n)| {
-                if n >= MIN_BIN {
-                    s.map(|x| x / n as f64)
-                } else {
-                    [0.0; 2]
-                }
-            })
-            .collect();
+        let means = bin_means(&feature, rs, |r| [along_patch(r), r.er * 1e3]);
         PatchBinned { feature, means }
     }
 }
@@ -362,6 +343,35 @@ impl Correction for PatchBinned {
             m[1],
         ]
     }
+}
+
+/// The mean of `value` over the fruits in each bin of `feature` (a bin with fewer than
+/// `MIN_BIN` fruits: zero, no offset).
+fn bin_means<const K: usize>(
+    feature: &Feature,
+    rs: &[&Record],
+    value: impl Fn(&Record) -> [f64; K],
+) -> Vec<[f64; K]> {
+    let nb = feature.edges.len() + 1;
+    let mut sum = vec![[0.0; K]; nb];
+    let mut n = vec![0usize; nb];
+    for r in rs {
+        let b = bin_of(feature.edges, (feature.get)(r));
+        for (acc, v) in sum[b].iter_mut().zip(value(r)) {
+            *acc += v;
+        }
+        n[b] += 1;
+    }
+    sum.iter()
+        .zip(&n)
+        .map(|(s, &n)| {
+            if n >= MIN_BIN {
+                s.map(|x| x / n as f64)
+            } else {
+                [0.0; K]
+            }
+        })
+        .collect()
 }
 
 fn bin_of(edges: &[f64], x: f64) -> usize {
@@ -401,28 +411,7 @@ const MIN_BIN: usize = 8;
 
 impl Binned {
     fn fit(feature: Feature, rs: &[&Record]) -> Binned {
-        let nb = feature.edges.len() + 1;
-        let mut sum = vec![[0.0; 4]; nb];
-        let mut n = vec![0usize; nb];
-        for r in rs {
-            let b = bin_of(feature.edges, (feature.get)(r));
-            let t = targets(r);
-            for k in 0..4 {
-                sum[b][k] += t[k];
-            }
-            n[b] += 1;
-        }
-        let means = sum
-            .iter()
-            .zip(&n)
-            .map(|(s, &n)| {
-                if n >= MIN_BIN {
-                    s.map(|x| x / n as f64)
-                } else {
-                    [0.0; 4]
-                }
-            })
-            .collect();
+        let means = bin_means(&feature, rs, targets);
         Binned { feature, means }
     }
 }

@@ -555,28 +555,16 @@ impl Verifier {
 /// the last dropped and the first kept score. Returns the threshold and the (true, false)
 /// fruits it drops; 0 (nothing dropped) when no threshold gains.
 pub fn choose_drop_threshold(scores: &[f64], labels: &[bool], weight: f64) -> (f64, [usize; 2]) {
-    let mut order: Vec<usize> = (0..scores.len().min(labels.len())).collect();
-    order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]));
-    let (mut tp, mut fp) = (0usize, 0usize);
     let mut best = (0.0, [0usize; 2], 0.0f64);
-    let mut k = 0;
-    while k < order.len() {
-        let s = scores[order[k]];
-        let mut j = k;
-        while j < order.len() && scores[order[j]] == s {
-            if labels[order[j]] {
-                tp += 1;
-            } else {
-                fp += 1;
-            }
-            j += 1;
-        }
-        let gain = fp as f64 - weight * tp as f64;
+    for g in score_groups(scores, labels, false) {
+        let gain = g.false_count as f64 - weight * g.true_count as f64;
         if gain > best.2 {
-            let next = order.get(j).map_or(1.0, |&n| scores[n]);
-            best = (0.5 * (s + next), [tp, fp], gain);
+            best = (
+                0.5 * (g.score + g.next.unwrap_or(1.0)),
+                [g.true_count, g.false_count],
+                gain,
+            );
         }
-        k = j;
     }
     (best.0, best.1)
 }
@@ -586,13 +574,44 @@ pub fn choose_drop_threshold(scores: &[f64], labels: &[bool], weight: f64) -> (f
 /// with the same counts, the midpoint between the last accepted and the first rejected score.
 /// Returns the threshold and the (true, false) candidates it accepts.
 pub fn choose_threshold(scores: &[f64], labels: &[bool], max_false: usize) -> (f64, [usize; 2]) {
-    let mut order: Vec<usize> = (0..scores.len().min(labels.len())).collect();
-    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
-    let (mut tp, mut fp) = (0usize, 0usize);
     let mut best = (f64::INFINITY, [0usize; 2]);
+    for g in score_groups(scores, labels, true) {
+        if g.false_count > max_false {
+            break;
+        }
+        if g.true_count > best.1[0] {
+            best = (
+                0.5 * (g.score + g.next.unwrap_or(0.0)),
+                [g.true_count, g.false_count],
+            );
+        }
+    }
+    best
+}
+
+/// One step of a threshold sweep: every score up to and including `score` taken (in the
+/// sweep's order), with the true and false labels among them, and the next distinct score.
+struct ScoreGroup {
+    score: f64,
+    next: Option<f64>,
+    true_count: usize,
+    false_count: usize,
+}
+
+/// The cumulative label counts of a sweep over the distinct `scores`, ascending or
+/// `descending`; candidates of the same score are taken at once, so a threshold never splits
+/// them.
+fn score_groups(scores: &[f64], labels: &[bool], descending: bool) -> Vec<ScoreGroup> {
+    let mut order: Vec<usize> = (0..scores.len().min(labels.len())).collect();
+    if descending {
+        order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
+    } else {
+        order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]));
+    }
+    let (mut tp, mut fp) = (0usize, 0usize);
+    let mut out = Vec::new();
     let mut k = 0;
     while k < order.len() {
-        // Take every candidate of the same score at once.
         let s = scores[order[k]];
         let mut j = k;
         while j < order.len() && scores[order[j]] == s {
@@ -603,16 +622,15 @@ pub fn choose_threshold(scores: &[f64], labels: &[bool], max_false: usize) -> (f
             }
             j += 1;
         }
-        if fp > max_false {
-            break;
-        }
-        if tp > best.1[0] {
-            let next = order.get(j).map_or(0.0, |&n| scores[n]);
-            best = (0.5 * (s + next), [tp, fp]);
-        }
+        out.push(ScoreGroup {
+            score: s,
+            next: order.get(j).map(|&n| scores[n]),
+            true_count: tp,
+            false_count: fp,
+        });
         k = j;
     }
-    best
+    out
 }
 
 #[cfg(test)]
