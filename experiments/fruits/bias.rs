@@ -345,6 +345,19 @@ impl Correction for PatchBinned {
     }
 }
 
+/// The header of a corrections table: one column per condition, mean ‖e‖ / mean |e_r|.
+fn correction_header() -> String {
+    format!(
+        "| correction | {} |\n|---|{}",
+        CONDITIONS
+            .iter()
+            .map(|c| format!("{c} ‖e‖ / \\|e_r\\|"))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(CONDITIONS.len())
+    )
+}
+
 /// The mean of `value` over the fruits in each bin of `feature` (a bin with fewer than
 /// `MIN_BIN` fruits: zero, no offset).
 fn bin_means<const K: usize>(
@@ -744,16 +757,7 @@ pub fn report(paths: &[String], fit_on: Option<&[String]>) -> Result<String> {
          so no fruit is corrected by a fit that saw it. Mean ‖e‖ (centre, view/up/side \
          corrected) and mean |e_r| (radius) per condition, mm; `none` is the raw error.\n"
     );
-    let _ = writeln!(
-        out,
-        "| correction | {} |\n|---|{}",
-        CONDITIONS
-            .iter()
-            .map(|c| format!("{c} ‖e‖ / \\|e_r\\|"))
-            .collect::<Vec<_>>()
-            .join(" | "),
-        "---|".repeat(CONDITIONS.len())
-    );
+    let _ = writeln!(out, "{}", correction_header());
     type Fitter = Box<dyn Fn(&[&Record]) -> Box<dyn Correction>>;
     let mut fitters: Vec<(String, Fitter)> = vec![(
         "none".into(),
@@ -853,16 +857,7 @@ pub fn report(paths: &[String], fit_on: Option<&[String]>) -> Result<String> {
             fit_sets.len(),
             all.len()
         );
-        let _ = writeln!(
-            out,
-            "| correction | {} |\n|---|{}",
-            CONDITIONS
-                .iter()
-                .map(|c| format!("{c} ‖e‖ / \\|e_r\\|"))
-                .collect::<Vec<_>>()
-                .join(" | "),
-            "---|".repeat(CONDITIONS.len())
-        );
+        let _ = writeln!(out, "{}", correction_header());
         let fit_refs: Vec<&Record> = fit_sets.iter().collect();
         for (name, fit) in &fitters {
             let c = fit(&fit_refs);

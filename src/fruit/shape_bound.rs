@@ -710,6 +710,59 @@ pub(crate) fn stepped(f: &ShapedFruit, idx: &[usize], delta: &[f64]) -> ShapedFr
     g.rotated(al, be)
 }
 
+/// The Jacobian by central differences (step 1e-7) over the unknowns `idx` of a residual
+/// vector of `rows` entries (a prior's, whose derivatives are not worth writing out): the
+/// Gauss–Newton fits of this module and of [`super::shape_fit`] add it to their normal
+/// equations.
+pub(crate) fn central_jacobian(
+    f: &ShapedFruit,
+    idx: &[usize],
+    rows: usize,
+    mut residuals: impl FnMut(&ShapedFruit) -> Vec<f64>,
+) -> DMatrix<f64> {
+    let h = 1e-7;
+    let n = idx.len();
+    let mut jac = DMatrix::<f64>::zeros(rows, n);
+    for i in 0..n {
+        let mut e = vec![0.0; n];
+        e[i] = h;
+        let rp = residuals(&stepped(f, idx, &e));
+        e[i] = -h;
+        let rm = residuals(&stepped(f, idx, &e));
+        for k in 0..rows {
+            jac[(k, i)] = (rp[k] - rm[k]) / (2.0 * h);
+        }
+    }
+    jac
+}
+
+/// A Gauss–Newton step taken with halving: `step` over the unknowns `idx`, halved at most
+/// `tries` times until the trial fruit has a positive radius and a cost (by `cost`, which also
+/// returns what the caller keeps of the trial, e.g. each ray's hit) no higher than `current`.
+/// `None` when no trial qualified (the fit has converged or is stuck).
+pub(crate) fn halving_step<H>(
+    f: &ShapedFruit,
+    idx: &[usize],
+    step: &[f64],
+    tries: usize,
+    current: f64,
+    mut cost: impl FnMut(&ShapedFruit) -> (f64, H),
+) -> Option<(ShapedFruit, f64, H)> {
+    let mut scale_f = 1.0;
+    for _ in 0..tries {
+        let delta: Vec<f64> = step.iter().map(|v| v * scale_f).collect();
+        let trial = stepped(f, idx, &delta);
+        if trial.radius > 0.0 {
+            let (ct, kept) = cost(&trial);
+            if ct <= current {
+                return Some((trial, ct, kept));
+            }
+        }
+        scale_f *= 0.5;
+    }
+    None
+}
+
 /// The maximum a posteriori fit of the `unknowns` of a [`ShapedFruit`] to `depths` (ray
 /// parameters) measured along `dirs` from `origin`, the noise σ(t) known, with `prior`'s
 /// penalties (none: the maximum-likelihood fit): Gauss–Newton from `start` (the other
@@ -782,36 +835,18 @@ pub fn fit_shape_map<F: Fn(f64) -> f64>(
         let mut r0 = Vec::new();
         prior.residuals(&f, &idx, &mut r0);
         if !r0.is_empty() {
-            let h = 1e-7;
-            let mut jac = DMatrix::<f64>::zeros(r0.len(), n);
-            for i in 0..n {
-                let mut e = vec![0.0; n];
-                e[i] = h;
-                let (mut rp, mut rm) = (Vec::new(), Vec::new());
-                prior.residuals(&stepped(&f, &idx, &e), &idx, &mut rp);
-                e[i] = -h;
-                prior.residuals(&stepped(&f, &idx, &e), &idx, &mut rm);
-                for k in 0..r0.len() {
-                    jac[(k, i)] = (rp[k] - rm[k]) / (2.0 * h);
-                }
-            }
+            let jac = central_jacobian(&f, &idx, r0.len(), |g| {
+                let mut r = Vec::new();
+                prior.residuals(g, &idx, &mut r);
+                r
+            });
             a += jac.transpose() * &jac;
             b -= jac.transpose() * nalgebra::DVector::from_vec(r0);
         }
         let step = a.cholesky()?.solve(&b);
-        let mut scale_f = 1.0;
-        let mut accepted = None;
-        for _ in 0..12 {
-            let delta: Vec<f64> = step.iter().map(|v| v * scale_f).collect();
-            let trial = stepped(&f, &idx, &delta);
-            let (ct, th) = cost(&trial, &hits);
-            if trial.radius > 0.0 && ct <= c {
-                accepted = Some((trial, ct, th));
-                break;
-            }
-            scale_f *= 0.5;
-        }
-        let Some((trial, ct, th)) = accepted else {
+        let Some((trial, ct, th)) =
+            halving_step(&f, &idx, step.as_slice(), 12, c, |g| cost(g, &hits))
+        else {
             break;
         };
         let gain = c - ct;

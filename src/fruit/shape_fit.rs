@@ -148,7 +148,8 @@
 
 use super::ray_fit::perp_basis;
 use super::shape_bound::{
-    GENERATOR_RANGES, N_PARAMS, ShapedFruit, generator_shape_sd, stepped, tilt_on,
+    GENERATOR_RANGES, N_PARAMS, ShapedFruit, central_jacobian, generator_shape_sd, halving_step,
+    tilt_on,
 };
 use super::sphere::Sphere;
 use crate::error::{Error, Result};
@@ -667,39 +668,16 @@ impl Problem<'_> {
             }
             // The priors' residuals and their Jacobian (central differences over the unknowns).
             let r0 = self.prior(&f);
-            let h = 1e-7;
-            let mut jac = DMatrix::<f64>::zeros(r0.len(), n);
-            for i in 0..n {
-                let mut e = vec![0.0; n];
-                e[i] = h;
-                let rp = self.prior(&stepped(&f, &self.idx, &e));
-                e[i] = -h;
-                let rm = self.prior(&stepped(&f, &self.idx, &e));
-                for k in 0..r0.len() {
-                    jac[(k, i)] = (rp[k] - rm[k]) / (2.0 * h);
-                }
-            }
+            let jac = central_jacobian(&f, &self.idx, r0.len(), |g| self.prior(g));
             a += jac.transpose() * &jac;
             b -= jac.transpose() * DVector::from_vec(r0);
             let Some(chol) = a.cholesky() else {
                 break;
             };
             let step = chol.solve(&b);
-            let mut sf = 1.0;
-            let mut accepted = None;
-            for _ in 0..8 {
-                let delta: Vec<f64> = step.iter().map(|v| v * sf).collect();
-                let trial = stepped(&f, &self.idx, &delta);
-                if trial.radius > 0.0 {
-                    let (ct, th) = self.cost(&trial, &hits, evals);
-                    if ct <= c {
-                        accepted = Some((trial, ct, th));
-                        break;
-                    }
-                }
-                sf *= 0.5;
-            }
-            let Some((trial, ct, th)) = accepted else {
+            let Some((trial, ct, th)) = halving_step(&f, &self.idx, step.as_slice(), 8, c, |g| {
+                self.cost(g, &hits, evals)
+            }) else {
                 break;
             };
             let gain = c - ct;
@@ -973,19 +951,7 @@ impl Problem<'_> {
     /// The priors' part of the normal equations at `f` (residuals `r0`): JₚᵀJₚ and −Jₚᵀrₚ, the
     /// Jacobian by central differences over the unknowns.
     fn prior_normal(&self, f: &ShapedFruit, r0: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
-        let n = self.idx.len();
-        let h = 1e-7;
-        let mut jac = DMatrix::<f64>::zeros(r0.len(), n);
-        for i in 0..n {
-            let mut e = vec![0.0; n];
-            e[i] = h;
-            let rp = self.prior(&stepped(f, &self.idx, &e));
-            e[i] = -h;
-            let rm = self.prior(&stepped(f, &self.idx, &e));
-            for k in 0..r0.len() {
-                jac[(k, i)] = (rp[k] - rm[k]) / (2.0 * h);
-            }
-        }
+        let jac = central_jacobian(f, &self.idx, r0.len(), |g| self.prior(g));
         let jt = jac.transpose();
         (&jt * &jac, -(jt * DVector::from_column_slice(r0)))
     }
@@ -1007,21 +973,12 @@ impl Problem<'_> {
                 break;
             };
             let step = chol.solve(&nq.b);
-            let mut sf = 1.0;
-            let mut accepted = None;
-            for _ in 0..8 {
-                let delta: Vec<f64> = step.iter().map(|v| v * sf).collect();
-                let trial = stepped(&f, &self.idx, &delta);
-                if trial.radius > 0.0 {
-                    let (ct, th, nt) = self.cost_fast(&trial, &hits, true, evals);
-                    if ct <= c {
-                        accepted = Some((trial, ct, th, nt));
-                        break;
-                    }
-                }
-                sf *= 0.5;
-            }
-            let Some((trial, ct, th, nt)) = accepted else {
+            let Some((trial, ct, (th, nt))) =
+                halving_step(&f, &self.idx, step.as_slice(), 8, c, |g| {
+                    let (ct, th, nt) = self.cost_fast(g, &hits, true, evals);
+                    (ct, (th, nt))
+                })
+            else {
                 break;
             };
             let gain = c - ct;
@@ -1338,6 +1295,7 @@ pub fn refit_located(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fruit::shape_bound::stepped;
     use crate::synth::apple::Apple;
     use crate::synth::kinect::CameraPose;
     use crate::synth::vecmath::gauss;
