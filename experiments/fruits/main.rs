@@ -282,6 +282,10 @@ fn parse_args() -> Result<Args> {
                 val()?; // shape_fit::params_from_args reads them
             }
             "--no-recover" => {} // model_method: the support refit's own-point recovery off
+            "--no-facing" => {}  // model_method: the support refit keeps back-facing inliers
+            "--facing" => {
+                val()?; // model_method: `SupportParams::min_facing`
+            }
             "--no-verifier" => {} // model_method: the recall pass's rules decide
             "--train-verifier"
             | "--verifier"
@@ -329,7 +333,7 @@ fn parse_args() -> Result<Args> {
                 })
             }
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji --no-support --no-recover --recover MM,DEG,SHARE|off --bias-records FILE --bias-report A.tsv,B.tsv --bias-fit-on C.tsv,D.tsv --no-calibration --fit-calibration OUT.json --no-verifier --verifier FILE|embedded --verifier-thresholds R,F|off --train-verifier OUT [--train-scenes N --val-scenes M --verifier-dump CSV])"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji --no-support --no-recover --recover MM,DEG,SHARE|off --no-facing --facing COS --bias-records FILE --bias-report A.tsv,B.tsv --bias-fit-on C.tsv,D.tsv --no-calibration --fit-calibration OUT.json --no-verifier --verifier FILE|embedded --verifier-thresholds R,F|off --train-verifier OUT [--train-scenes N --val-scenes M --verifier-dump CSV])"
             ),
         }
     }
@@ -529,6 +533,9 @@ fn model_method(
     if std::env::args().any(|a| a == "--no-recover") {
         opts.support.iter_mut().for_each(|sp| sp.recover = None);
     }
+    if std::env::args().any(|a| a == "--no-facing") {
+        opts.support.iter_mut().for_each(|sp| sp.min_facing = None);
+    }
     if std::env::args().any(|a| a == "--no-calibration" || a == "--fit-calibration") {
         opts.calibration = None; // a calibration is fitted on the uncalibrated path
     }
@@ -549,6 +556,13 @@ fn model_method(
                 }
             }
             "--scan-prior-sd" if opts.scan_prior.is_some() => opts.scan_prior = Some(w[1].parse()?),
+            // `--facing COS`: the support refit's `SupportParams::min_facing`.
+            "--facing" => {
+                let m: f64 = w[1].parse()?;
+                opts.support
+                    .iter_mut()
+                    .for_each(|sp| sp.min_facing = Some(m));
+            }
             // `--recover MM,DEG,SHARE`: the support refit's own-point recovery
             // (`RecoverParams`: shell in mm, largest angle from the pole in degrees, chroma
             // share); `--recover off` (or `--no-recover`) leaves it out.
@@ -612,6 +626,15 @@ fn model_method(
     if std::env::args().any(|a| a == "--diagnose") {
         // The recall pass's own time (its verifier features and scores included).
         eprintln!("STAGE recall {:.2} ms", secs("recall") * 1e3);
+        if let Some(r) = &fs.support {
+            eprintln!(
+                "STAGE support {:.2} ms: {} refitted, {} inliers removed, {} recovered",
+                secs("support") * 1e3,
+                r.refitted,
+                r.removed,
+                r.recovered
+            );
+        }
     }
     let found = Found {
         spheres: fs.located.iter().map(|f| f.sphere).collect(),
@@ -1846,9 +1869,9 @@ fn main() -> Result<()> {
                     .windows(2)
                     .any(|w| w[0] == "--recover")
             {
-                " → the support refit (`pipeline::fruit_support`: every fruit refitted without the inliers another fruit explains better and those of leaf chroma; chosen on seeds 1000 and 2000; own-point recovery as set by --recover / --no-recover)"
+                " → the support refit (`pipeline::fruit_support`: every fruit refitted without the inliers another fruit explains better, those of leaf chroma and, unless `--no-facing`, those facing away from the sensor; chosen on seeds 1000 and 2000; own-point recovery as set by --recover / --no-recover)"
             } else {
-                " → the support refit (`pipeline::fruit_support`: every fruit refitted without the inliers another fruit explains better and those of leaf chroma, and with the fruit-coloured scan points within 10 mm of its sphere and 75° of its sensor-facing pole that no other fruit's surface is nearer (own-point recovery, session 15); chosen on seeds 1000 and 2000)"
+                " → the support refit (`pipeline::fruit_support`: every fruit refitted without the inliers another fruit explains better, those of leaf chroma and, unless `--no-facing`, those facing away from the sensor (session 17), and with the fruit-coloured scan points within 10 mm of its sphere and 75° of its sensor-facing pole that no other fruit's surface is nearer (own-point recovery, session 15); chosen on seeds 1000 and 2000)"
             }
         } else {
             " (support refit off)"

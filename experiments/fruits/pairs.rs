@@ -16,7 +16,9 @@
 //! and other points (`noclass`, both oracles), without the points below the recall pass's R − G
 //! threshold (`col`) or below the leaf chroma median plus half (`chmid`) or a quarter (`chq1`)
 //! of the way to the apple median, without the points another fruit explains better (`excl`),
-//! and `excl` with `chq1` (`exq1`, what `pipeline::fruit_support` does by default); with the
+//! and `excl` with `chq1` (`exq1`, the removals of `pipeline::fruit_support` but its facing
+//! rule), without the points facing away from the sensor (`facing`, its
+//! `SupportParams::min_facing`, session 17); with the
 //! apple's true points the fruit does not hold added to its inliers (`addown`), only those of
 //! them the classifier did not call apple (`addlost`) or only those it did (`addrej`: in a
 //! fruit-point cluster but left out by the fit or the support refit), and every true point of
@@ -240,7 +242,16 @@ pub fn lines(
                     .filter(|&&i| near_shell(i) && chroma(i) >= q1)
                     .count(),
             ));
-            let sets: [(&str, Vec<usize>); 12] = [
+            // Facing the sensor: the outward direction from the fruit's centre makes a
+            // non-negative cosine with the ray back to the sensor (`facing`, what
+            // `SupportParams::min_facing` keeps by default).
+            let facing = |i: usize| {
+                let p = cloud.positions[i];
+                let c = lf.sphere.center;
+                let out = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+                out[0] * -p[0] + out[1] * -p[1] + out[2] * -p[2] >= 0.0
+            };
+            let sets: [(&str, Vec<usize>); 13] = [
                 ("addown", with_missing(lf.inliers.clone())),
                 ("addlost", add(&|i| !pred_apple(i))),
                 ("addrej", add(&|i| pred_apple(i))),
@@ -253,6 +264,7 @@ pub fn lines(
                 ("chq1", keep(&|i| not_chroma(i, q1))),
                 ("excl", keep(&|i| !other_closer(i))),
                 ("exq1", keep(&|i| !other_closer(i) && not_chroma(i, q1))),
+                ("facing", keep(&|i| facing(i))),
             ];
             let foreign_ch: Vec<f64> = lf
                 .inliers

@@ -1,6 +1,6 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
 //! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]
-//! [--no-support] [--no-recover] [--no-verifier] [--verifier V.json] [--shape-fit]
+//! [--no-support] [--no-recover] [--no-facing] [--no-verifier] [--verifier V.json] [--shape-fit]
 //! [--no-calibration] [--calibration FILE] [--up X,Y,Z]`: the
 //! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
 //! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
@@ -87,6 +87,11 @@ pub struct Args {
     /// `pipeline::fruit_support::RecoverParams`).
     #[arg(long)]
     pub no_recover: bool,
+    /// Model method: the support refit keeps the inliers that face away from the sensor
+    /// (`pipeline::fruit_support::SupportParams::min_facing`; by default they are removed, as
+    /// points a convex fruit could not show).
+    #[arg(long)]
+    pub no_facing: bool,
     /// Model method: leave out the calibration (every fruit's centre and radius corrected, last,
     /// by its error predicted from the fit's own observables; `pipeline::fruit_calibration`).
     /// The shipped calibration was fitted on the synthetic orchard generator: real fruit needs
@@ -300,6 +305,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if args.no_recover {
         opts.support.iter_mut().for_each(|sp| sp.recover = None);
+    }
+    if args.no_facing {
+        opts.support.iter_mut().for_each(|sp| sp.min_facing = None);
     }
     if args.no_calibration {
         opts.calibration = None;

@@ -19,7 +19,8 @@
 //!
 //! Without the ground truth, [`refit_support`] removes from each fruit's inliers
 //! - the points that are also inliers of another fruit and lie nearer that fruit's surface
-//!   ([`SupportParams::exclusive`]: a point belongs to one fruit), and
+//!   ([`SupportParams::exclusive`]: a point belongs to one fruit),
+//! - the points facing away from the sensor ([`SupportParams::min_facing`], session 17, below), and
 //! - the points whose chromatic redness (R − G)/(R + G + B) is below the classifier's leaf
 //!   median plus [`SupportParams::chroma_share`] of the way to its apple median (the scan's
 //!   own colours, [`chroma_medians`](super::fruit_points::chroma_medians); a share, not a threshold half-way, because a shaded or
@@ -56,6 +57,22 @@
 //! points is estimated without them (they cover the pole, not the silhouette evenly: with them
 //! the blocked flag was right on 74 % instead of 82 % of the found apples of seed 1000, at 60°). In the pipeline
 //! and on held-out seeds, see `pipeline::fruits`.
+//!
+//! **Back-facing inliers** ([`SupportParams::min_facing`], session 17). A point of a convex fruit
+//! that the sensor sees faces it: its outward direction from the centre, p − c, makes a positive
+//! cosine with its ray back to the sensor, v − p. The same diagnosis on the code above (seeds 1000
+//! and 2000, 8 scenes each, `--pair-errors`; per inlier of the apples more than 50 % occluded, that
+//! cosine against the fruit's reported sphere, from a per-inlier dump not kept): of 31 455 own
+//! inliers 23 (0.07 %) are below 0, of 470 foreign ones 81 (17 %: 38 of the 39 points of neighbour
+//! apples, behind the limb, 20 leaf, 22 mixed-pixel and 1 branch point); below 0.1 and 0.2 the own
+//! points lost grow to 0.5 % and 1.8 % (the precise limb) for 19 % and 22 % of the foreign.
+//! Refitted from the model's sphere without them (`--pair-errors --no-facing`, its trial refit
+//! `facing`, before the calibration, 321 apples more than 50 % occluded / 459 less / 430 front-lit
+//! / 350 back-lit): mean position 3.650 → 3.548 / 2.097 → 2.046 / 2.734 → 2.657 / 2.738 → 2.673 mm;
+//! below 0.1 3.590 / 2.049 / 2.685 / 2.681 mm, below 0.2 3.650 / 2.117 / 2.757 / 2.736 mm; removing
+//! every foreign inlier (an oracle) 3.414 / 1.855 / 2.463 / 2.537 mm. So the support also drops the
+//! inliers whose cosine is below 0, and a fruit that lost any is refitted with the others. In the
+//! pipeline and on held-out seeds, see `pipeline::fruits`.
 
 use rayon::prelude::*;
 
@@ -80,6 +97,12 @@ pub struct SupportParams {
     pub min_removed: usize,
     /// Leave a fruit as it is when fewer than this many inliers would remain. Default 15.
     pub min_kept: usize,
+    /// Remove the inliers that face away from the sensor: those whose outward direction from
+    /// the fruit's centre makes a cosine below this with their ray back to the sensor
+    /// (`dot(p − c, v − p) / (‖p − c‖ ‖v − p‖)`; below 0, the ray meets the sphere before the
+    /// point, so a convex fruit could not show it). `None` keeps them. Default `Some(0.0)`
+    /// (module documentation, "Back-facing inliers").
+    pub min_facing: Option<f64>,
     /// Own-point recovery ([`RecoverParams`]): scan points near the sensor-facing part of a
     /// fruit's sphere, of fruit chroma and nearer its surface than any other fruit's, join its
     /// support (module documentation). `None` leaves it out; it also needs the colours, both
@@ -139,6 +162,7 @@ impl Default for SupportParams {
         SupportParams {
             exclusive: true,
             chroma_share: Some(0.25),
+            min_facing: Some(0.0),
             min_removed: 1,
             min_kept: 15,
             recover: Some(RecoverParams::default()),
@@ -155,6 +179,13 @@ impl SupportParams {
         {
             return Err(Error::InvalidParameter(format!(
                 "support chroma_share must lie in [0, 1], got {s}"
+            )));
+        }
+        if let Some(m) = self.min_facing
+            && !(m.is_finite() && (-1.0..=1.0).contains(&m))
+        {
+            return Err(Error::InvalidParameter(format!(
+                "support min_facing must lie in [-1, 1], got {m}"
             )));
         }
         if let Some(r) = &self.recover {
@@ -182,7 +213,8 @@ pub struct SupportReport {
 }
 
 /// Refits every fruit of `fruits` on its own, fruit-coloured inliers (module documentation):
-/// removes the inliers another fruit explains better ([`SupportParams::exclusive`]) and, when
+/// removes the inliers another fruit explains better ([`SupportParams::exclusive`]), those
+/// facing away from `viewpoint` ([`SupportParams::min_facing`]) and, when
 /// `colors` and both `medians` (apple, leaf; [`chroma_medians`](super::fruit_points::chroma_medians)) are given and the apple median
 /// is the redder, the leaf-coloured ones ([`SupportParams::chroma_share`]); a fruit with at
 /// least [`SupportParams::min_removed`] removed and [`SupportParams::min_kept`] left is refined
@@ -260,7 +292,10 @@ pub fn refit_support(
                         (Some(t), Some(c)) => chroma_of(&c[i]) >= t,
                         _ => true,
                     };
-                    coloured && {
+                    let facing = params
+                        .min_facing
+                        .is_none_or(|m| facing_cosine(p, &f.sphere.center, viewpoint) >= m);
+                    coloured && facing && {
                         let mine = f.sphere.signed_distance(p).abs();
                         !near.iter().any(|o| {
                             o.inliers.binary_search(&i).is_ok()
@@ -330,6 +365,25 @@ pub fn refit_support(
         fruits[k] = g;
     }
     Ok(report)
+}
+
+/// The cosine between the outward direction of `p` from `center` and its ray back to
+/// `viewpoint` ([`SupportParams::min_facing`]); 1 when either is of zero length (a point at
+/// the centre or at the sensor says nothing about facing).
+fn facing_cosine(p: &[f64; 3], center: &[f64; 3], viewpoint: [f64; 3]) -> f64 {
+    let out = [p[0] - center[0], p[1] - center[1], p[2] - center[2]];
+    let back = [
+        viewpoint[0] - p[0],
+        viewpoint[1] - p[1],
+        viewpoint[2] - p[2],
+    ];
+    let n =
+        (out.iter().map(|v| v * v).sum::<f64>() * back.iter().map(|v| v * v).sum::<f64>()).sqrt();
+    if n > 0.0 && n.is_finite() {
+        out.iter().zip(&back).map(|(a, b)| a * b).sum::<f64>() / n
+    } else {
+        1.0
+    }
 }
 
 /// A fruit's new support in [`refit_support`]: the points it keeps (recovered ones included,
@@ -503,6 +557,82 @@ mod tests {
         // Without the colour rule (and no other fruit), nothing is removed.
         let (report, fruits) = run(&SupportParams {
             chroma_share: None,
+            ..SupportParams::default()
+        });
+        assert_eq!(report, SupportReport::default());
+        assert_eq!(fruits, start);
+    }
+
+    /// An apple's cap (r = 40 mm, 1 m from the sensor) fitted (wrongly) together with apple-red
+    /// points beyond its limb on one side, on the wrong sphere's far half (polar angles
+    /// 95–113° from its pole facing the sensor): a neighbour's points that a convex fruit
+    /// could not show. The facing rule drops exactly those and the refit finds the apple;
+    /// without it (the colours say nothing here) nothing is removed and the fruit stays wrong.
+    #[test]
+    fn back_facing_points_are_removed_and_the_fruit_refitted() {
+        let a = [0.0, 0.0, 1.0];
+        let mut pos = cap(a, 0.04);
+        let n_apple = pos.len();
+        let wrong = Sphere {
+            center: [0.006, 0.0, 1.006],
+            radius: 0.046,
+        };
+        for i in 0..10 {
+            let theta = (95.0 + 2.0 * i as f64).to_radians();
+            for j in 0..12 {
+                let phi = -0.5 + j as f64 / 12.0;
+                pos.push([
+                    wrong.center[0] + wrong.radius * theta.sin() * phi.cos(),
+                    wrong.center[1] + wrong.radius * theta.sin() * phi.sin(),
+                    wrong.center[2] - wrong.radius * theta.cos(),
+                ]);
+            }
+        }
+        for p in &pos[n_apple..] {
+            assert!(facing_cosine(p, &wrong.center, [0.0; 3]) < 0.0, "{p:?}");
+        }
+        for p in &pos[..n_apple] {
+            assert!(facing_cosine(p, &wrong.center, [0.0; 3]) > 0.0, "{p:?}");
+        }
+        let red = [0.55, 0.12, 0.08];
+        let colors = vec![red; pos.len()];
+        let labels = vec![Class::Apple.id(); pos.len()];
+        let mut leaf_colors = colors.clone();
+        leaf_colors.push([0.15, 0.45, 0.12]);
+        let mut leaf_labels = labels.clone();
+        leaf_labels.push(Class::Leaf.id());
+        let medians = chroma_medians(&leaf_colors, &leaf_labels);
+        let start = vec![fruit(wrong.center, wrong.radius, (0..pos.len()).collect())];
+        let run = |params: &SupportParams| {
+            let mut fruits = start.clone();
+            let r = refit_support(
+                &pos,
+                Some(&colors),
+                medians,
+                [0.0; 3],
+                None,
+                &mut fruits,
+                &LocateParams::default(),
+                params,
+            )
+            .unwrap();
+            (r, fruits)
+        };
+        let (report, fruits) = run(&SupportParams::default());
+        assert_eq!(report.refitted, 1, "{report:?}");
+        assert_eq!(report.removed, pos.len() - n_apple, "{report:?}");
+        let f = &fruits[0];
+        assert!(
+            f.inliers.iter().all(|&i| i < n_apple),
+            "a foreign point is kept"
+        );
+        let d = f.sphere.center_distance(&Sphere {
+            center: a,
+            radius: 0.04,
+        });
+        assert!(d < 0.001, "centre off by {d}: {:?}", f.sphere);
+        let (report, fruits) = run(&SupportParams {
+            min_facing: None,
             ..SupportParams::default()
         });
         assert_eq!(report, SupportReport::default());
@@ -690,6 +820,14 @@ mod tests {
             },
             SupportParams {
                 min_removed: 0,
+                ..SupportParams::default()
+            },
+            SupportParams {
+                min_facing: Some(1.5),
+                ..SupportParams::default()
+            },
+            SupportParams {
+                min_facing: Some(f64::NAN),
                 ..SupportParams::default()
             },
             SupportParams {

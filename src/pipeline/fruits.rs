@@ -169,6 +169,50 @@
 //! its Kinect model; real fruit needs its own calibration (`pomona fruits --no-calibration`
 //! until one is fitted).
 //!
+//! **The apples more than 50 % occluded (session 17).** Their error is a broad spread, not a
+//! tail: on the tuning seeds 1000 and 2000 (`--scenes 8 … --pair-errors`, the 321 such apples
+//! found at 0.8–2 m) the default path's mean position error was 3.43 mm, median 2.94, 10 / 25 /
+//! 75 / 90 / 95 / 99 % quantiles 1.16 / 2.02 / 4.21 / 6.31 / 7.85 / 11.47 mm, four fits above
+//! 10 mm (at most 20.7); the worst 10 % carry 26 % of the summed error and the others average
+//! 2.84 mm, as the ground-truth points with the scan prior do on them (2.90 mm, before any
+//! calibration). The worst 10 % are small views (true visible fraction 0.25, 80 inliers; 9 of
+//! 32 from the recall pass), their radius error twice the others' (mean |e_r| 2.19 against
+//! 1.19 mm); their own points alone (an oracle) would give 7.1 instead of 9.2 mm before the
+//! calibration, so foreign inliers are part of it, and the ground-truth points 6.4 mm. The
+//! calibration's 5 mm cap never bit (largest offset on them 3.05 mm, median 1.4 mm). Trial
+//! refits of every fruit from its sphere (before the calibration; mean position more than 50 %
+//! occluded): from 3.650 mm on all its inliers, the scan prior's sd 2.0 / 2.5 / 5 % instead of
+//! 3.5 % gave 3.645 / 3.646 / 3.763 mm, a sphere instead of the spheroid 4.513 mm, the inliers
+//! facing away from the sensor removed 3.548 mm, every foreign inlier removed (an oracle)
+//! 3.414 mm; with that rule in the path, from 3.545 mm, the spheroid's flattening prior 0.956 ±
+//! 0.03 / 0.90 ± 0.05 / 0.956 ± 0.08 instead of 0.956 ± 0.05 gave 3.662 / 3.544 / 3.542 mm, its
+//! axis prior 0.5 / 1.0 rad instead of 0.7 3.569 / 3.562 mm, and the mean of 6–10 refits on
+//! random 50–80 % subsets of the inliers 3.525–3.648 mm.
+//! Refitted calibrations (the observables with their interactions with the blocked flag, or
+//! squared, fitted on seeds 50000–50023, `--no-calibration --bias-records`) gave 3.45 mm more
+//! than 50 % occluded on the tuning seeds against 3.43 mm for the shipped one: the linear
+//! correction has nothing left to take. So the support refit now drops the **back-facing
+//! inliers** ([`SupportParams::min_facing`](super::fruit_support::SupportParams::min_facing);
+//! `--no-facing` in `pomona fruits` and the fruits experiment). Tuning seeds 1000 / 2000
+//! (`--scenes 8`, before → after): position front-lit / back-lit / occluded < 50 % / > 50 %
+//! 2.63 / 2.39 / 1.95 / 3.41 → 2.55 / 2.27 / 1.88 / 3.28 mm and 2.37 / 2.66 / 1.86 / 3.45 → 2.30
+//! / 2.65 / 1.84 / 3.38 mm; radius 0.98 / 1.04 / 0.79 / 1.32 → 0.96 / 0.97 / 0.76 / 1.26 and
+//! 0.92 / 1.01 / 0.76 / 1.26 → 0.90 / 1.02 / 0.75 / 1.26 mm; the same apples found (396 / 384)
+//! and false positives (16 / 8); with `--no-calibration` too, position 2.85 / 2.63 / 2.21 / 3.60
+//! → 2.76 / 2.48 / 2.12 / 3.45 mm and 2.60 / 2.84 / 1.99 / 3.75 → 2.54 / 2.83 / 1.98 / 3.69 mm.
+//! The calibration refitted on seeds 20000–20023 with the rule changed the tuning seeds' mean
+//! position by at most 0.006 mm (more than 50 % occluded 3.333 → 3.338 mm pooled), so the
+//! shipped one is kept. Held out once on seeds 14000 / 15000 (`--scenes 8`, the same binary,
+//! `--no-facing` → on): position 2.60 / 2.81 / 1.88 / 3.86 → 2.57 / 2.72 / 1.83 / 3.80 mm and
+//! 2.56 / 2.94 / 2.37 / 3.46 → 2.49 / 2.87 / 2.25 / 3.46 mm; radius 1.01 / 1.10 / 0.77 / 1.46 →
+//! 1.01 / 1.07 / 0.77 / 1.43 and 1.11 / 1.14 / 0.96 / 1.40 → 1.03 / 1.11 / 0.89 / 1.38 mm; the
+//! same apples found (470 of 487, 453 of 476) and false positives (31, 13): better or equal in
+//! every column, so it is on by default. It costs a few operations per inlier and the refits
+//! of the fruits that lost only back-facing points: on seed 1000 (`--scenes 8 --diagnose`, run
+//! twice alternately, load 8–11 on 2 cores) 430 against 426 support refits over the 8 scenes,
+//! the support stage 24.3 / 34.4 ms per scene on average with the rule against 41.3 / 33.8 ms
+//! without it (within the load's noise), and `--no-facing` gives the tables before it exactly.
+//!
 //! Spheres are fitted to the **full-resolution input points** (in metres), not to the 5 mm voxel
 //! centroids the classifier saw: at 0.8 m the sensor samples an apple every 2 mm, and the voxel
 //! grid would throw most of that away and average the noise across the surface.
@@ -254,8 +298,8 @@ pub struct FruitOptions {
     /// documentation).
     pub scan_prior: Option<f64>,
     /// The support refit ([`super::fruit_support`]), last, on the model path: every fruit
-    /// refitted on its inliers without those another fruit explains better and the
-    /// leaf-coloured ones, and with the fruit-coloured scan points its sphere's sensor-facing
+    /// refitted on its inliers without those another fruit explains better, the
+    /// leaf-coloured ones and those facing away from the sensor, and with the fruit-coloured scan points its sphere's sensor-facing
     /// cap explains best ([`SupportParams::recover`]). `None` leaves it out. Default
     /// `Some(default)`.
     pub support: Option<SupportParams>,
