@@ -428,3 +428,70 @@ fn ycb_partial_views_match_the_visible_surface() {
         "a fit {worst_vs_visible:.2} mm from the exact visible surface's sphere"
     );
 }
+
+/// Shared-gated: issue 7's YCB check (item 5) with the whole fruit's best-fit sphere radius
+/// (`fruit::whole_fruit`) in place of the sphere fit's. Each view is fitted as in
+/// [`ycb_partial_views_radius_vs_mesh_sphere`]; then, from the fit's inliers, its viewpoint and
+/// "up" = +z of the mesh frame (the oracle's objects stand stem up in it; a robot has gravity),
+/// `whole_fruit_radius` revolves the view's horizontal bands about a vertical axis when the view
+/// is within 20° of the horizon (views 0 and 1) and keeps the sphere's radius otherwise (view 2,
+/// 53° above). Its settings were chosen on the synthetic generator's apples only (see the
+/// module); these views were run once with them. The test prints every view before → after and
+/// asserts what was measured: every view within issue 7's 1 mm and the worst within 0.75 mm
+/// (measured: 0.50 mm; the sphere fit alone: 8/12, worst 1.85 mm), the side views by the
+/// revolved profile and view 2 by the sphere.
+#[test]
+fn ycb_whole_fruit_radius_vs_mesh_sphere() {
+    use pomona::fruit::whole_fruit::{WholeFruitMethod, WholeFruitParams, whole_fruit_radius};
+    let Some(shared) = common::shared_dir("ycb_whole_fruit_radius_vs_mesh_sphere") else {
+        return;
+    };
+    let views = ycb_views(&shared);
+    let inside = pomona::fruit::RayNoiseParams::default().reject_inside;
+    let params = WholeFruitParams::default();
+    let (mut worst_before, mut worst_after, mut within) = (0.0f64, 0.0f64, 0);
+    for v in &views {
+        let fit = ycb_fit(v, inside);
+        let w = whole_fruit_radius(
+            &v.cloud.positions,
+            &fit.inliers,
+            &fit.sphere,
+            v.viewpoint,
+            [0.0, 0.0, 1.0],
+            &params,
+        )
+        .expect("a whole-fruit radius");
+        let before = (fit.sphere.radius - v.mesh_radius) * 1e3;
+        let after = (w.radius - v.mesh_radius) * 1e3;
+        eprintln!(
+            "{}: sphere {before:+.2} mm → whole fruit {after:+.2} mm ({:?}, elevation {:+.1}°, {} bands)",
+            v.name,
+            w.method,
+            w.elevation.to_degrees(),
+            w.bands
+        );
+        worst_before = worst_before.max(before.abs());
+        worst_after = worst_after.max(after.abs());
+        within += usize::from(after.abs() <= 1.0);
+        let expected = if v.view == 2 {
+            WholeFruitMethod::Sphere
+        } else {
+            WholeFruitMethod::Revolved
+        };
+        assert_eq!(w.method, expected, "{}", v.name);
+    }
+    eprintln!(
+        "whole-fruit radius: {within}/{} views within 1 mm, worst {worst_after:.2} mm (sphere fit: worst {worst_before:.2} mm)",
+        views.len()
+    );
+    assert_eq!(views.len(), 12);
+    assert_eq!(within, 12, "worst {worst_after:.2} mm");
+    assert!(
+        worst_after <= WHOLE_FRUIT_WORST_MM,
+        "worst {worst_after:.2} mm"
+    );
+}
+
+/// The bar on [`ycb_whole_fruit_radius_vs_mesh_sphere`]'s worst view (mm): 0.50 mm measured
+/// when the test was written, plus half the sphere fit's 0.5 mm spread between noise levels.
+const WHOLE_FRUIT_WORST_MM: f64 = 0.75;

@@ -17,6 +17,9 @@
 //!   measured and did not lower the error (README "Known shortcomings"). [`shape_fit`] fits
 //!   the generator's apple surface with its axis searched from several starts about gravity
 //!   (lower error with a size prior, but about 100 ms per fruit; off by default).
+//!   [`whole_fruit`] estimates the whole fruit's best-fit sphere radius from a side view by
+//!   revolving its horizontal bands about gravity's axis (the YCB check's radius, not the
+//!   orchard's caliper radius; not called by the pipeline).
 //!
 //! Units are metres; the inlier threshold is a distance, never squared.
 
@@ -33,6 +36,7 @@ pub mod sphere;
 pub mod streak_axis;
 pub mod template;
 pub mod visibility;
+pub mod whole_fruit;
 
 pub use axis_cue::{WoodCueParams, WoodIndex};
 pub use evaluate::{AppleMatch, match_spheres};
