@@ -675,6 +675,40 @@ fn fruits_color_threshold_json_csv_and_mesh() {
     assert!(text.starts_with("id,center_x,center_y,center_z,radius,diameter,inliers,rms"));
     assert_eq!(text.lines().count(), fruits.len() + 1);
 
+    // `--whole-fruit-radius` adds each fruit's whole best-fit sphere radius (JSON and CSV),
+    // within `WholeFruitParams::max_change` (10 %) of its sphere's; without it there is none.
+    assert!(
+        fruits
+            .iter()
+            .all(|f| f.get("whole_sphere_radius").is_none())
+    );
+    let whole = dir.path().join("whole.json");
+    let out = fruits_color(&scan, &whole, &["--whole-fruit-radius".as_ref()]);
+    assert!(out.status.success());
+    let w: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&whole).unwrap()).unwrap();
+    let wf = w["fruits"].as_array().unwrap();
+    assert_eq!(wf.len(), fruits.len());
+    for f in wf {
+        let r = f["radius"].as_f64().unwrap();
+        let rw = f["whole_sphere_radius"].as_f64().unwrap();
+        assert!(
+            (rw - r).abs() <= 0.1 * r + 1e-12,
+            "whole {rw} vs sphere {r}"
+        );
+    }
+    let wcsv = dir.path().join("whole.csv");
+    let out = fruits_color(&scan, &wcsv, &["--whole-fruit-radius".as_ref()]);
+    assert!(out.status.success());
+    let text = std::fs::read_to_string(&wcsv).unwrap();
+    assert!(
+        text.lines()
+            .next()
+            .unwrap()
+            .ends_with(",blocked_by,whole_sphere_radius")
+    );
+    assert!(text.lines().skip(1).all(|l| l.split(',').count() == 12));
+
     let bad = dir.path().join("fruits.txt");
     let out = fruits_color(&scan, &bad, &[]);
     assert!(!out.status.success());

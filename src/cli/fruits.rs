@@ -1,7 +1,7 @@
 //! `pomona fruits SCAN [--model M] [--method model|color-threshold] -o FRUITS.json|FRUITS.csv
 //! [--mesh SPHERES.ply] [--units m|mm|auto] [--no-recall] [--size-prior fuji|MEAN,SD] [--no-scan-prior]
 //! [--no-support] [--no-recover] [--no-facing] [--no-verifier] [--verifier V.json] [--shape-fit]
-//! [--no-calibration] [--calibration FILE] [--up X,Y,Z]`: the
+//! [--no-calibration] [--calibration FILE] [--up X,Y,Z] [--whole-fruit-radius]`: the
 //! centre, radius, diameter, inlier count, RMS residual, estimated visible fraction and blocked
 //! flag of every apple (ALGORITHMS.md §10). The model method adds, by default, the apples the
 //! classifier missed (the recall pass of `pipeline::fruit_points`). `--size-prior` adds the
@@ -116,6 +116,13 @@ pub struct Args {
     /// give the camera's own for a pitched or rolled one (from the arm or an IMU).
     #[arg(long, value_parser = parse_up, allow_hyphen_values = true)]
     pub up: Option<[f64; 3]>,
+    /// Also report each fruit's whole best-fit sphere radius (`whole_sphere_radius`, metres;
+    /// `fruit::whole_fruit`): for a fruit seen within 20° of its horizon (about `--up`), the
+    /// least-squares sphere of its view revolved about a vertical axis, else the sphere fit's
+    /// radius. The radius of a sphere fitted to the whole fruit (what a mesh's best-fit sphere
+    /// gives), not the caliper radius `radius`.
+    #[arg(long)]
+    pub whole_fruit_radius: bool,
 }
 
 /// `X,Y,Z`: three finite numbers, not all zero; normalised.
@@ -179,12 +186,17 @@ struct Report<'a> {
     warnings: &'a [String],
 }
 
-fn csv(scene: &FruitScene) -> String {
+fn csv(scene: &FruitScene, whole: bool) -> String {
     let mut s = String::from(
-        "id,center_x,center_y,center_z,radius,diameter,inliers,rms,visible_fraction,blocked,blocked_by\n",
+        "id,center_x,center_y,center_z,radius,diameter,inliers,rms,visible_fraction,blocked,blocked_by",
     );
+    s.push_str(if whole {
+        ",whole_sphere_radius\n"
+    } else {
+        "\n"
+    });
     for f in &scene.fruits {
-        let _ = writeln!(
+        let _ = write!(
             s,
             "{},{},{},{},{},{},{},{},{},{},{}",
             f.id,
@@ -202,6 +214,13 @@ fn csv(scene: &FruitScene) -> String {
                 pomona::pipeline::fruits::BlockedSource::VisibleFraction => "visible-fraction",
             }
         );
+        match (whole, f.whole_sphere_radius) {
+            (true, Some(r)) => {
+                let _ = writeln!(s, ",{r}");
+            }
+            (true, None) => s.push_str(",\n"),
+            (false, _) => s.push('\n'),
+        }
     }
     s
 }
@@ -303,6 +322,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.shape_fit {
         opts.shape_fit = Some(pomona::fruit::ShapeFitParams::default());
     }
+    if args.whole_fruit_radius {
+        opts.whole_fruit = Some(pomona::fruit::whole_fruit::WholeFruitParams::default());
+    }
     if args.no_recover {
         opts.support.iter_mut().for_each(|sp| sp.recover = None);
     }
@@ -327,7 +349,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let scene = find_fruits(&cloud, model.as_ref(), &opts)?;
     let body = if ext.as_deref() == Some("csv") {
-        csv(&scene).into_bytes()
+        csv(&scene, args.whole_fruit_radius).into_bytes()
     } else {
         let r = Report {
             input: args.input.display().to_string(),

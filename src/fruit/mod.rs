@@ -19,7 +19,7 @@
 //!   (lower error with a size prior, but about 100 ms per fruit; off by default).
 //!   [`whole_fruit`] estimates the whole fruit's best-fit sphere radius from a side view by
 //!   revolving its horizontal bands about gravity's axis (the YCB check's radius, not the
-//!   orchard's caliper radius; not called by the pipeline).
+//!   orchard's caliper radius; the pipeline reports it only when asked).
 //!
 //! Units are metres; the inlier threshold is a distance, never squared.
 

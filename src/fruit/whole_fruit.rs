@@ -60,7 +60,10 @@
 //! half its caliper diameter, which is 1.84 mm larger than its whole surface's least-squares
 //! sphere on the generator (the mean over the 100 apples above): a different quantity, which
 //! `pipeline::fruit_calibration` corrects the orchard radius towards. This module serves the
-//! best-fit-sphere radius (YCB's); the pipeline does not call it by default.
+//! best-fit-sphere radius (YCB's). The pipeline reports it beside the radius only when asked
+//! (`FruitOptions::whole_fruit`, `pomona fruits --whole-fruit-radius`: the field
+//! `whole_sphere_radius`, from the fit before the calibration); the reported radius, and so
+//! the orchard table, is unchanged.
 
 use super::sphere::Sphere;
 use crate::error::{Error, Result};

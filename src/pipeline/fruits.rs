@@ -236,6 +236,7 @@ use super::predict::{PredictOptions, ScenePrediction, StageTiming, predict_scene
 use crate::class::Class;
 use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
+use crate::fruit::whole_fruit::{WholeFruitParams, whole_fruit_radius};
 use crate::fruit::{
     LocateParams, LocatedFruit, RayNoiseParams, ShapeFitParams, ShapeFitReport, SightIndex,
     SizePrior, cluster_points, color_fruit_points, find_candidates, refine_candidates_from,
@@ -314,6 +315,12 @@ pub struct FruitOptions {
     /// shipped calibration (models/fruit_calibration.json, fitted on the synthetic generator's
     /// scenes; real fruit needs its own).
     pub calibration: Option<Calibration>,
+    /// The whole fruit's best-fit sphere radius ([`crate::fruit::whole_fruit`]), reported
+    /// beside every fruit's radius as [`FruitSummary::whole_sphere_radius`]: from the fit
+    /// before the calibration, its inliers, the viewpoint and the spheroid's "up". A different
+    /// quantity from the reported radius (the caliper radius the orchard's truth and the
+    /// calibration use); the YCB check's. `None` (default) leaves it out.
+    pub whole_fruit: Option<WholeFruitParams>,
 }
 
 impl Default for FruitOptions {
@@ -330,6 +337,7 @@ impl Default for FruitOptions {
             shape_fit: None,
             // The embedded file is checked by the tests (fruit_calibration).
             calibration: default_calibration().ok(),
+            whole_fruit: None,
         }
     }
 }
@@ -383,6 +391,10 @@ pub struct FruitSummary {
     pub blocked_by: BlockedSource,
     /// Predicted segments holding its inliers (model method), ascending.
     pub segments: Vec<usize>,
+    /// The whole fruit's least-squares sphere radius estimated from the view
+    /// ([`FruitOptions::whole_fruit`]; absent when that is off). Not the caliper radius.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub whole_sphere_radius: Option<f64>,
 }
 
 /// Everything [`find_fruits`] found.
@@ -631,6 +643,14 @@ pub fn find_fruits(
         .enumerate()
         .map(|(id, f)| summarise(id, f, prediction.as_ref()))
         .collect();
+    if let Some(wp) = &opts.whole_fruit {
+        let up = locate_params.spheroid.map_or([0.0, -1.0, 0.0], |s| s.up);
+        for (f, s) in located.iter().zip(fruits.iter_mut()) {
+            let w =
+                whole_fruit_radius(&metric.positions, &f.inliers, &f.sphere, viewpoint, up, wp)?;
+            s.whole_sphere_radius = Some(w.radius);
+        }
+    }
     let calibrated = match (&opts.calibration, &prediction, &opts.shape_fit) {
         (Some(cal), Some(_), None) => {
             let t = Instant::now();
@@ -864,5 +884,6 @@ fn summarise(id: usize, f: &LocatedFruit, pred: Option<&ScenePrediction>) -> Fru
         blocked,
         blocked_by,
         segments,
+        whole_sphere_radius: None,
     }
 }
