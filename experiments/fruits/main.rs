@@ -290,12 +290,13 @@ fn parse_args() -> Result<Args> {
             "--train-verifier"
             | "--verifier"
             | "--train-scenes"
+            | "--train-extra"
             | "--val-scenes"
             | "--verifier-dump"
             | "--verifier-thresholds" => {
                 val()?; // main / model_method / verifier.rs read them
             }
-            "--size-refit-ratio" | "--scan-prior-sd" | "--recover" => {
+            "--size-refit-ratio" | "--scan-prior-sd" | "--recover" | "--fragments" => {
                 val()?; // model_method reads them
             }
             "--bias-records" => a.bias_records = Some(PathBuf::from(val()?)),
@@ -333,7 +334,7 @@ fn parse_args() -> Result<Args> {
                 })
             }
             _ => bail!(
-                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji --no-support --no-recover --recover MM,DEG,SHARE|off --no-facing --facing COS --bias-records FILE --bias-report A.tsv,B.tsv --bias-fit-on C.tsv,D.tsv --no-calibration --fit-calibration OUT.json --no-verifier --verifier FILE|embedded --verifier-thresholds R,F|off --train-verifier OUT [--train-scenes N --val-scenes M --verifier-dump CSV])"
+                "unknown argument {flag} (--scenes N --seed S --min-points K -o OUT --model M --no-model --breakdown-scenes B --diagnose --no-recall --no-shape --no-size --no-scan-prior --size-prior MEAN,SD|fuji --fragments JOIN_MM,MIN_INLIERS|off --bound --up pose|level --axis-prior SD|none --no-shape-fits --shape spheroid|fuji --no-support --no-recover --recover MM,DEG,SHARE|off --no-facing --facing COS --bias-records FILE --bias-report A.tsv,B.tsv --bias-fit-on C.tsv,D.tsv --no-calibration --fit-calibration OUT.json --no-verifier --verifier FILE|embedded --verifier-thresholds R,F|off --train-verifier OUT [--train-scenes N --train-extra K --val-scenes M --verifier-dump CSV])"
             ),
         }
     }
@@ -563,6 +564,26 @@ fn model_method(
                     .iter_mut()
                     .for_each(|sp| sp.min_facing = Some(m));
             }
+            // `--fragments JOIN_MM,MIN_INLIERS|off`: the small-apple step's fragment round
+            // (`SmallParams::fragments`, `pipeline::fruit_fragments`).
+            "--fragments" => {
+                let fp = if w[1] == "off" {
+                    None
+                } else {
+                    let (j, m) = w[1].split_once(',').with_context(|| {
+                        format!("--fragments {}: expected JOIN_MM,MIN_INLIERS|off", w[1])
+                    })?;
+                    Some(pomona::pipeline::fruit_fragments::FragmentParams {
+                        join: j.parse::<f64>()? * 1e-3,
+                        min_inliers: m.parse()?,
+                    })
+                };
+                for r in opts.recall.iter_mut() {
+                    if let Some(sp) = r.small.as_mut() {
+                        sp.fragments = fp;
+                    }
+                }
+            }
             // `--recover MM,DEG,SHARE`: the support refit's own-point recovery
             // (`RecoverParams`: shell in mm, largest angle from the pole in degrees, chroma
             // share); `--recover off` (or `--no-recover`) leaves it out.
@@ -625,7 +646,11 @@ fn model_method(
     };
     if std::env::args().any(|a| a == "--diagnose") {
         // The recall pass's own time (its verifier features and scores included).
-        eprintln!("STAGE recall {:.2} ms", secs("recall") * 1e3);
+        eprintln!(
+            "STAGE recall {:.2} ms (fragment round {:.2} ms)",
+            secs("recall") * 1e3,
+            fs.recall.as_ref().map_or(0.0, |r| r.fragment_seconds) * 1e3
+        );
         if let Some(r) = &fs.support {
             eprintln!(
                 "STAGE support {:.2} ms: {} refitted, {} inliers removed, {} recovered",
@@ -786,7 +811,7 @@ impl Diagnosis {
                     [0.0; 3],
                 );
                 eprintln!(
-                    "CAND se={:.2},{:.2} small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1} need={:.2},{:.2} why={} typ={:.4} chroma={:.3} cmed={:.3} apple={} matched={} scored={} score={:.3} ff={:.2}",
+                    "CAND se={:.2},{:.2} small={} curv={:.2},{:.2} gta={} gtb={} gtl={} gto={} tp={} z={:.2} acc={} inl={} app={:.2} br={:.2} leaf={:.2} oth={:.2} shell={} shellcol={:.2} round={:.2} csh={:.2} amed={:.1} lmed={:.1} rg={:.1} vis={:.2} rms={:.4} r={:.4} thr={:.1} need={:.2},{:.2} why={} typ={:.4} chroma={:.3} cmed={:.3} apple={} matched={} scored={} score={:.3} ff={:.2} frag={}",
                     shape.curvature_se[0],
                     shape.curvature_se[1],
                     u8::from(c.small),
@@ -837,7 +862,8 @@ impl Diagnosis {
                                 > 0.0
                         })
                         .count() as f64
-                        / c.fruit.inliers.len().max(1) as f64
+                        / c.fruit.inliers.len().max(1) as f64,
+                    u8::from(c.fragment)
                 );
             }
         }
@@ -1003,6 +1029,33 @@ impl Diagnosis {
                     nearest_sphere.map_or(f64::NAN, |f| f.sphere.radius),
                     spans,
                     a.instance
+                );
+                // The apple's candidate points as 12.5 mm fragments (every size), and the
+                // candidate-point clusters at 25 and 40 mm holding them (apple share / size).
+                let own: Vec<usize> = rows.iter().copied().filter(|&i| cand[i]).collect();
+                let frag = |rows: &[usize], tol: f64| {
+                    cluster_points(
+                        &cloud.positions,
+                        rows,
+                        &pomona::segment::EuclideanParams {
+                            tolerance: tol,
+                            min_size: 1,
+                            max_size: usize::MAX,
+                        },
+                    )
+                    .unwrap_or_default()
+                };
+                let mut sizes: Vec<usize> = frag(&own, 0.0125).iter().map(Vec::len).collect();
+                sizes.sort_unstable_by(|x, y| y.cmp(x));
+                let all_cand: Vec<usize> = fs
+                    .recall
+                    .as_ref()
+                    .map_or(Vec::new(), |r| r.candidate_points.clone());
+                eprintln!(
+                    "  MISSFRAG own-fragments {:?} at25 [{}] at40 [{}]",
+                    sizes,
+                    in_clusters(&frag(&all_cand, 0.025)),
+                    in_clusters(&frag(&all_cand, 0.04))
                 );
             }
             let b = if f < 0.1 {

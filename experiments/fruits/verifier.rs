@@ -5,7 +5,8 @@
 //! cargo run --release --example fruits -- --train-verifier models/verifier.json
 //! ```
 //!
-//! Training scenes from seed 20000 (`--train-scenes N`, default 24), validation scenes from
+//! Training scenes from seed 20000 (`--train-scenes N`, default 24; `--train-extra K` adds K
+//! scenes from seed 50000), validation scenes from
 //! seed 30000 (`--val-scenes M`, default 16), both outside the tuning (1000, 2000) and every
 //! held-out seed; a seed whose tree is in the classifier's training dataset is skipped. Every
 //! scene runs the model path with the rules (no verifier); each candidate of the recall pass's
@@ -253,7 +254,10 @@ pub fn train(
     let n_train: usize = value("--train-scenes").map_or(Ok(24), |v| v.parse())?;
     let n_val: usize = value("--val-scenes").map_or(Ok(16), |v| v.parse())?;
     let dump = value("--verifier-dump").map(PathBuf::from);
-    let train_seeds = seeds_from(20000, n_train, train_trees);
+    // `--train-extra K`: K more training scenes from seed 50000 (session 17).
+    let n_extra: usize = value("--train-extra").map_or(Ok(0), |v| v.parse())?;
+    let mut train_seeds = seeds_from(20000, n_train, train_trees);
+    train_seeds.extend(seeds_from(50000, n_extra, train_trees));
     let val_seeds = seeds_from(30000, n_val, train_trees);
     let mut train_s = Vec::new();
     for (i, &s) in train_seeds.iter().enumerate() {

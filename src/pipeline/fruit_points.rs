@@ -279,6 +279,58 @@
 //!     nearest candidate 0.57 r away. What would catch the fragments and the sparse ones was
 //!     not measured.
 //!
+//! 13. **Fragment groups** (session 17; [`SmallParams::fragments`],
+//!     [`super::fruit_fragments`], on by default): the same 22 misses, re-tallied on the
+//!     session-16 head (`fruits --scenes 8 --seed S --min-points 30 --breakdown-scenes 0
+//!     --model models/default.json --diagnose`, whose `MISSFRAG` lines give each missed
+//!     apple's candidate points as 12.5 mm fragments and the candidate-point clusters at 25
+//!     and 40 mm holding them): 5 scored 0.04–0.32 by the verifier, 5 with fewer than 20
+//!     fruit-coloured points, 5 with 22–28 in fragments, 4 in first-pass clusters without a
+//!     sphere, 3 others; but 11 of the 22 had their candidate points in fragments of 1–17
+//!     points that mostly formed one nearly pure cluster at 25 mm (20 of 21, 25 of 31, 26 of
+//!     46, 17 of 17, 16 of 16, 14 of 14 points). After the small step, its fragments no sphere
+//!     came from are joined at 25 mm, and the groups of two or more fragments are fitted and
+//!     judged as the step's clusters, with an inlier minimum of 12. The verifier was retrained
+//!     with the groups' candidates among its training candidates (`fruits --train-verifier
+//!     models/verifier.json --train-scenes 48 --train-extra 24 --val-scenes 24`: 48 scenes
+//!     from seed 20000 and 24 from seed 50000, validation 24 from seed 30000; thresholds kept
+//!     at 0.4 and 0.1). Validation: 1 546 recall candidates (371 true), the rules accept 315
+//!     true and 25 false, the verifier at 0.4 351 and 32; the first-pass stage drops 17 of the
+//!     46 false first-pass fruits the rules keep and no true one. Tuning seeds 1000 + 2000
+//!     (the command above; apples found at 0.8–2 m / false positives): session-16 verifier,
+//!     no groups 396 + 384 / 16 + 8; the groups at 25 mm with 15 inliers, old verifier
+//!     397 + 387 / 24 + 9 (the verifier had never seen such candidates: 9 of its 26 accepted
+//!     ones were on no apple); retrained verifier (groups at 15 inliers among its training
+//!     candidates) without the groups 396 + 383 / 13 + 8, with them at 15 inliers 397 + 387 /
+//!     17 + 8, at 12 inliers 398 + 390 / 17 + 11, joined at 40 mm (15 inliers) 396 + 386 /
+//!     15 + 8; **the shipped pair** (verifier retrained with the groups at 12 inliers, the
+//!     groups at 25 mm and 12 inliers) **398 + 389 / 17 + 11**: recognition front-lit 96.9 →
+//!     97.7 / 95.1 → 97.8 %, back-lit 97.9 → 97.9 / 99.0 → 99.0 %, over 50 % occluded 93.6 →
+//!     94.7 / 93.6 → 96.5 %; mean position front-lit 2.63 → 2.65 / 2.37 → 2.48 mm, over
+//!     50 % occluded 3.41 → 3.43 / 3.45 → 3.53 mm (harder apples found).
+//!     Held out once (seeds 14000 / 15000, 8 scenes each, the same binary, `--fragments off
+//!     --verifier` the session-16 file → the defaults): found 470 → 473 of 487 and 453 → 463
+//!     of 476, false positives 31 → 31 and 13 → 14; recognition front-lit 97.8 → 98.2 / 94.8
+//!     → 97.4 %, back-lit 94.8 → 95.8 / 95.4 → 97.2 %, occluded < 50 % 100 → 100 / 100 →
+//!     100 %, over 50 % 91.8 → 93.3 / 88.3 → 93.4 %; mean position front-lit 2.60 → 2.60 /
+//!     2.56 → 2.59 mm, back-lit 2.81 → 2.91 / 2.94 → 2.97 mm, occluded < 50 % 1.88 → 1.88 /
+//!     2.37 → 2.37 mm, over 50 % 3.86 → 3.95 / 3.46 → 3.49 mm (harder apples found); radius
+//!     within 0.01 mm in every column.
+//!     **Cost** (scenes 0–3 of seed 1000, `--diagnose`, whose `STAGE recall` line now gives
+//!     the fragment round's own wall time, [`RecallResult::fragment_seconds`]; two
+//!     alternating runs each, `--fragments off` → on, the same binary and verifier, under a
+//!     load of 5–7 on 2 cores): the recall stage 137.9 / 125.6 → 194.0 / 198.6 ms per scene,
+//!     of which the fragment round 35.0 / 44.0 ms (18–63 ms a scene): not small. Where it goes
+//!     (RANSAC and the refinement of every group's sphere, the fixed-radius fits, the
+//!     features) was not measured; `fit_scan_fruits`, what issue 7 item 6 times, is not
+//!     touched.
+//!     **Still missed on the tuning seeds** (9 + 6, `--diagnose`): 8 had a candidate within
+//!     r/2 that the verifier scored 0.04–0.38 (two of them fragment groups; one, scored 0.38,
+//!     an apple the session-16 verifier accepted); 2 had 10 and 14 fruit-coloured points; 2
+//!     lay in first-pass clusters of 341 and 269 points (32 and 20 of them its own) whose
+//!     other candidate points a neighbour's sphere explains; 1 in a 3 920-point cluster; 1
+//!     under a sphere 0.68 r away; 1 had its nearest candidate 0.57 r away.
+//!
 //! The classifier's labels of the candidates' points are reported ([`CandidateEvidence`]) but
 //! not used: on the fruits experiment almost every candidate, apple, post or twig, lies in
 //! segments it called leaf, and the one rescued apple it called branch was a true apple.
@@ -288,6 +340,7 @@
 
 use serde::Serialize;
 
+use super::fruit_fragments::{FragmentParams, fragment_groups};
 use super::fruit_shape::{ShapeEvidence, ShapeParams, shape_evidence};
 use super::fruit_verifier::{CandidateView, ScanArrays, ScanContext, Verifier, candidate_features};
 use super::predict::ScenePrediction;
@@ -479,6 +532,12 @@ pub struct SmallParams {
     /// ([`super::fruit_fixed`]); the sphere must keep `min_inliers` within `threshold` and
     /// pass the line-of-sight test. Default true.
     pub fixed_radius: bool,
+    /// **The fragment round** ([`super::fruit_fragments`], session 17): after the step, the
+    /// 12.5 mm fragments of its points that no sphere came from are joined at a wider
+    /// tolerance and the groups of two or more fragments fitted and judged as the step's
+    /// clusters (module docs, step 13). `None` leaves it out. Default
+    /// `Some(FragmentParams::default())` (joined at 25 mm, 12 inliers).
+    pub fragments: Option<FragmentParams>,
 }
 
 impl Default for SmallParams {
@@ -492,6 +551,7 @@ impl Default for SmallParams {
             min_shell_colour: 0.7,
             min_cluster_share: 0.6,
             fixed_radius: true,
+            fragments: Some(FragmentParams::default()),
         }
     }
 }
@@ -537,6 +597,9 @@ impl SmallParams {
                 "recall small band must lie in (0, 1), got {}",
                 self.band
             )));
+        }
+        if let Some(fp) = &self.fragments {
+            fp.validate()?;
         }
         if self.min_inliers < 5 || self.min_points > self.max_points {
             return Err(Error::InvalidParameter(format!(
@@ -633,6 +696,9 @@ pub struct RecallCandidate {
     pub accepted: bool,
     /// Found by the small-apple step ([`SmallParams`]).
     pub small: bool,
+    /// Found by the small-apple step's fragment round ([`SmallParams::fragments`]; `small` is
+    /// set too).
+    pub fragment: bool,
     /// The shell-colour minimum it was judged against (the step's own, as the shape rules
     /// adjust it; [`super::fruit_shape::ShapeParams::shell_colour_needed`]).
     pub shell_needed: f64,
@@ -703,6 +769,9 @@ pub struct RecallResult {
     /// The verifier features of every first-pass fruit given to [`recall_fruits`] (in its
     /// order; empty when neither the shape nor the chroma rules ran).
     pub first_features: Vec<Vec<f64>>,
+    /// Wall time of the small-apple step's fragment round ([`SmallParams::fragments`]; 0
+    /// when it did not run), seconds.
+    pub fragment_seconds: f64,
 }
 
 impl RecallResult {
@@ -854,6 +923,7 @@ pub fn recall_fruits(
                     evidence: e,
                     accepted: false,
                     small: false,
+                    fragment: false,
                     shell_needed: 0.0,
                     share_needed: 0.0,
                     colour_ok: !leaf_coloured,
@@ -891,6 +961,7 @@ pub fn recall_fruits(
                 evidence: e,
                 accepted: false,
                 small: false,
+                fragment: false,
                 shell_needed: 0.0,
                 share_needed: 0.0,
                 colour_ok: true,
@@ -1005,8 +1076,9 @@ pub fn recall_fruits(
         );
         candidates.push(verified(c, &arrays, &judge, first, &mut nbuf)?);
     }
+    let mut fragment_seconds = 0.0;
     if let (Some(t), Some(sp)) = (typical, &params.small) {
-        let small = small_candidates(
+        let (small, secs) = small_candidates(
             cloud,
             index,
             pred,
@@ -1026,6 +1098,7 @@ pub fn recall_fruits(
             &arrays,
         )?;
         candidates.extend(small);
+        fragment_seconds = secs;
     }
     // The split spheres are fruits the caller adds (accepted candidates of their own).
     for fruit in split_fruits {
@@ -1057,12 +1130,15 @@ pub fn recall_fruits(
         dropped,
         first_chroma_min,
         first_features,
+        fragment_seconds,
     })
 }
 
 /// The small-apple step ([`SmallParams`]): clusters of the candidate points that neither
 /// candidate sphere of the main step explains (its inliers and what lies inside it), each
-/// refitted with the small-apple settings and the radius held near `typical`.
+/// refitted with the small-apple settings and the radius held near `typical`, then the
+/// fragment round ([`SmallParams::fragments`]). Returns the candidates and the fragment
+/// round's wall time (seconds).
 #[allow(clippy::too_many_arguments)]
 fn small_candidates(
     cloud: &PointCloud,
@@ -1082,7 +1158,7 @@ fn small_candidates(
     sp: &SmallParams,
     judge: &Judge,
     arrays: &ScanArrays<'_>,
-) -> Result<Vec<RecallCandidate>> {
+) -> Result<(Vec<RecallCandidate>, f64)> {
     let n = cloud.len();
     let mut taken = vec![false; n];
     let mut buf = crate::search::NeighborBuf::new();
@@ -1129,14 +1205,110 @@ fn small_candidates(
     lp.spheres.ransac.radius_min = lo;
     lp.spheres.ransac.radius_max = hi;
     lp.spheres.max_spheres_per_cluster = 2;
-    let mut found = locate_fruits_with_sight(&cloud.positions, &clusters, viewpoint, &lp, sight)?;
+    let found = small_fits(cloud, &clusters, viewpoint, &lp, sight, typical, params, sp)?;
+    // The clusters a sphere came from (the fragment round leaves their points alone).
+    let mut used: Vec<&[usize]> = Vec::new();
+    for f in &found {
+        for &k in &f.clusters {
+            if let Some(c) = clusters.get(k) {
+                used.push(c);
+            }
+        }
+    }
+    let merge = locate.spheres.merge_factor;
+    let mut out: Vec<RecallCandidate> = Vec::new();
+    let mut push = |found: Vec<LocatedFruit>,
+                    clusters: &[Vec<usize>],
+                    fragment: bool,
+                    out: &mut Vec<RecallCandidate>|
+     -> Result<()> {
+        for fruit in found {
+            let s = fruit.sphere;
+            let dup = |o: &Sphere| Sphere::center_distance(o, &s) < merge * (o.radius + s.radius);
+            if first.iter().any(|f| dup(&f.sphere))
+                || main.iter().any(|c| c.accepted && dup(&c.fruit.sphere))
+                || out.iter().any(|c| c.accepted && dup(&c.fruit.sphere))
+            {
+                continue;
+            }
+            let pool: usize = fruit.clusters.iter().map(|&c| clusters[c].len()).sum();
+            let evidence = evidence_of(
+                cloud,
+                index,
+                &fruit,
+                viewpoint,
+                pred,
+                rg,
+                fruit_colour,
+                params,
+            );
+            let mut c = judged(
+                fruit,
+                evidence,
+                pool,
+                judge,
+                (sp.min_shell_colour, sp.min_cluster_share),
+                true,
+            );
+            c.fragment = fragment;
+            out.push(verified(c, arrays, judge, first, &mut buf)?);
+        }
+        Ok(())
+    };
+    push(found, &clusters, false, &mut out)?;
+    let t = std::time::Instant::now();
+    // The fragment round (module `fruit_fragments`): the 12.5 mm fragments no sphere came
+    // from, joined at a wider tolerance, fitted and judged as the step's clusters.
+    if let Some(fp) = &sp.fragments {
+        let groups = fragment_groups(
+            &cloud.positions,
+            &rest,
+            &used,
+            locate.clusters.tolerance,
+            (sp.min_points, sp.max_points),
+            fp,
+        )?;
+        if !groups.is_empty() {
+            let mut lf = lp;
+            lf.spheres.min_inliers = fp.min_inliers;
+            let sf = SmallParams {
+                min_inliers: fp.min_inliers,
+                ..*sp
+            };
+            let found = small_fits(cloud, &groups, viewpoint, &lf, sight, typical, params, &sf)?;
+            push(found, &groups, true, &mut out)?;
+        }
+    }
+    let secs = if sp.fragments.is_some() {
+        t.elapsed().as_secs_f64()
+    } else {
+        0.0
+    };
+    Ok((out, secs))
+}
+
+/// The small-apple step's spheres on `clusters`: [`locate_fruits_with_sight`] with the step's
+/// settings `lp`, the front-facing proposals ([`RecallParams::front_facing`]) and the
+/// fixed-radius proposals of the clusters no sphere came from ([`SmallParams::fixed_radius`]).
+#[allow(clippy::too_many_arguments)]
+fn small_fits(
+    cloud: &PointCloud,
+    clusters: &[Vec<usize>],
+    viewpoint: [f64; 3],
+    lp: &LocateParams,
+    sight: Option<&SightIndex>,
+    typical: f64,
+    params: &RecallParams,
+    sp: &SmallParams,
+) -> Result<Vec<LocatedFruit>> {
+    let mut found = locate_fruits_with_sight(&cloud.positions, clusters, viewpoint, lp, sight)?;
     if let Some(share) = params.front_facing {
         found = front_facing(
             &cloud.positions,
-            &clusters,
+            clusters,
             found,
             viewpoint,
-            &lp,
+            lp,
             sight,
             Some(typical),
             share,
@@ -1145,48 +1317,16 @@ fn small_candidates(
     if sp.fixed_radius {
         found.extend(fixed_radius_fruits(
             &cloud.positions,
-            &clusters,
+            clusters,
             &found,
             viewpoint,
-            &lp,
+            lp,
             sight,
             typical,
             sp,
         )?);
     }
-    let merge = locate.spheres.merge_factor;
-    let mut out: Vec<RecallCandidate> = Vec::new();
-    for fruit in found {
-        let s = fruit.sphere;
-        let dup = |o: &Sphere| Sphere::center_distance(o, &s) < merge * (o.radius + s.radius);
-        if first.iter().any(|f| dup(&f.sphere))
-            || main.iter().any(|c| c.accepted && dup(&c.fruit.sphere))
-            || out.iter().any(|c| c.accepted && dup(&c.fruit.sphere))
-        {
-            continue;
-        }
-        let pool: usize = fruit.clusters.iter().map(|&c| clusters[c].len()).sum();
-        let evidence = evidence_of(
-            cloud,
-            index,
-            &fruit,
-            viewpoint,
-            pred,
-            rg,
-            fruit_colour,
-            params,
-        );
-        let c = judged(
-            fruit,
-            evidence,
-            pool,
-            judge,
-            (sp.min_shell_colour, sp.min_cluster_share),
-            true,
-        );
-        out.push(verified(c, arrays, judge, first, &mut buf)?);
-    }
-    Ok(out)
+    Ok(found)
 }
 
 /// The small-apple step's fixed-radius proposals ([`super::fruit_fixed`]): for every cluster of
@@ -1533,6 +1673,7 @@ fn judged(
         evidence,
         accepted,
         small,
+        fragment: false,
         shell_needed: need,
         share_needed: min_share,
         colour_ok,
@@ -2007,6 +2148,80 @@ pub(super) mod tests {
         );
         // Apple A is still found by the main step, once.
         assert_eq!(with.accepted().count(), 2);
+    }
+
+    #[test]
+    fn the_fragment_round_joins_two_patches_of_one_hidden_apple() {
+        // Apple C seen through leaves as two 9-point patches 24 mm apart (a 19 mm gap): each
+        // below the small step's 12 points, together one group of the fragment round.
+        let (mut cloud, mut pred, first) = scene();
+        let c = [-0.2, 0.2, 1.0];
+        let r = 0.04;
+        for dx in [-0.012, 0.012] {
+            for i in 0..3 {
+                for j in 0..3 {
+                    let (x, y) = (dx + 0.0023 * (i as f64 - 1.0), 0.0023 * (j as f64 - 1.0));
+                    cloud.positions.push([
+                        c[0] + x,
+                        c[1] + y,
+                        c[2] - (r * r - x * x - y * y).sqrt(),
+                    ]);
+                    cloud.colors.as_mut().unwrap().push([0.55, 0.12, 0.08]);
+                    pred.labels.push(Class::Leaf.id());
+                    pred.point_segments.push(-1);
+                }
+            }
+        }
+        let index = NeighborIndex::from_cloud(&cloud).unwrap();
+        let truth = Sphere {
+            center: c,
+            radius: r,
+        };
+        let run = |fragments: Option<FragmentParams>| {
+            let mut params = rules();
+            if let Some(sp) = params.small.as_mut() {
+                sp.fragments = fragments;
+            }
+            recall_fruits(
+                &cloud,
+                &index,
+                &pred,
+                &first,
+                [0.0; 3],
+                &LocateParams::default(),
+                None,
+                None,
+                Some(0.04),
+                &params,
+            )
+            .unwrap()
+        };
+        let near = |res: &RecallResult| -> Vec<RecallCandidate> {
+            res.candidates
+                .iter()
+                .filter(|k| k.accepted && k.fruit.sphere.center_distance(&truth) < 0.5 * r)
+                .cloned()
+                .collect()
+        };
+        let without = run(None);
+        assert!(near(&without).is_empty(), "{:?}", without.candidates);
+        assert!(without.candidates.iter().all(|k| !k.fragment));
+        assert_eq!(without.fragment_seconds, 0.0);
+        let with = run(Some(FragmentParams {
+            join: 0.025,
+            min_inliers: 12,
+        }));
+        let found = near(&with);
+        assert_eq!(found.len(), 1, "{:?}", with.candidates);
+        assert!(found[0].small && found[0].fragment, "{:?}", found[0]);
+        assert_eq!(found[0].fruit.inliers.len(), 18);
+        assert!(found[0].fruit.sphere.center_distance(&truth) < 0.005);
+        // Joined at 15 mm the patches stay apart: nothing more than without the round.
+        let apart = run(Some(FragmentParams {
+            join: 0.015,
+            min_inliers: 12,
+        }));
+        assert!(near(&apart).is_empty(), "{:?}", apart.candidates);
     }
 
     /// The scene with apple A's points beyond `deg` from the ray turned green (a leaf hugs

@@ -113,6 +113,14 @@
 //! scenes each, `--no-verifier` → on): apples found 372 → 378 of 390 and 464 → 476 of 485,
 //! false positives 16 → 16 and 13 → 11 (`super::fruit_points`, step 12, has every figure).
 //!
+//! Session 17 added the small-apple step's **fragment groups** ([`super::fruit_fragments`],
+//! `SmallParams::fragments`, on by default; `--fragments off` in the fruits experiment) and
+//! retrained the verifier with their candidates: the 12.5 mm fragments of an apple seen
+//! through leaves that no sphere came from, joined at 25 mm and fitted as one cluster. Held
+//! out once on seeds 14000 / 15000 (8 scenes each, off with the session-16 verifier → on):
+//! apples found 470 → 473 of 487 and 453 → 463 of 476, false positives 31 → 31 and 13 → 14
+//! (`super::fruit_points`, step 13, has every figure).
+//!
 //! An optional last stage, the **shape fit** ([`FruitOptions::shape_fit`],
 //! [`crate::fruit::shape_fit`]), refits every fruit on its inliers with the synthetic
 //! generator's apple surface (stalk cavity, calyx, flattening, taper, ribs; all 13 parameters

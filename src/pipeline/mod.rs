@@ -11,6 +11,7 @@
 pub mod evaluate;
 pub mod fruit_calibration;
 pub mod fruit_fixed;
+pub mod fruit_fragments;
 pub mod fruit_points;
 pub mod fruit_shape;
 pub mod fruit_size;
