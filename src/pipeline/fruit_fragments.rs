@@ -20,8 +20,10 @@
 //! small-step settings, the front-facing and fixed-radius proposals, the verifier or the
 //! rules), with their own inlier minimum ([`FragmentParams::min_inliers`]).
 
+use crate::cloud::PointCloud;
 use crate::error::{Error, Result};
 use crate::fruit::cluster_points;
+use crate::search::{NeighborBuf, NeighborIndex, Search};
 use crate::segment::EuclideanParams;
 
 /// Settings of the fragment round ([`fragment_groups`], module docs).
@@ -101,14 +103,44 @@ pub fn fragment_groups(
             .ok()
             .map(|p| fragment_of[p].1)
     };
-    let joined = cluster_points(positions, &free, &every(params.join.max(tolerance)))?;
+    // The join, on the fragments of at most `max_points` points alone: a joined cluster
+    // holding a larger fragment is larger than `max_points` and dropped, and so is every
+    // cluster of the small fragments within the join tolerance of a large fragment's point
+    // (it belongs to the same joined cluster); any other cluster of the small fragments is a
+    // joined cluster of all the free points as it stands. The result is that of joining every
+    // free point, at a fraction of the cost (most free points lie in large fragments).
+    let join = params.join.max(tolerance);
+    let cap = max_points.max(min_points);
+    let (small, large): (Vec<&Vec<usize>>, Vec<&Vec<usize>>) =
+        fragments.iter().partition(|f| f.len() <= cap);
+    let small_pts: Vec<usize> = small.iter().flat_map(|f| f.iter().copied()).collect();
+    let large_index = if large.is_empty() {
+        None
+    } else {
+        let pts: Vec<[f64; 3]> = large
+            .iter()
+            .flat_map(|f| f.iter().map(|&i| positions[i]))
+            .collect();
+        Some(NeighborIndex::from_cloud(&PointCloud::from_positions(pts))?)
+    };
+    let mut buf = NeighborBuf::new();
+    let mut near_large = |g: &[usize]| {
+        large_index.as_ref().is_some_and(|ix| {
+            g.iter().any(|&i| {
+                ix.search_unsorted_into(&positions[i], Search::Radius(join), &mut buf);
+                !buf.indices.is_empty()
+            })
+        })
+    };
+    let joined = cluster_points(positions, &small_pts, &every(join))?;
     let mut groups: Vec<Vec<usize>> = joined
         .into_iter()
-        .filter(|g| (min_points..=max_points.max(min_points)).contains(&g.len()))
+        .filter(|g| (min_points..=cap).contains(&g.len()))
         .filter(|g| {
             let first = g.first().and_then(|&i| frag(i));
             g.iter().any(|&i| frag(i) != first)
         })
+        .filter(|g| !near_large(g))
         .map(|mut g| {
             g.sort_unstable();
             g
@@ -206,6 +238,26 @@ mod tests {
         )
         .unwrap();
         assert!(g.is_empty());
+    }
+
+    #[test]
+    fn fragments_joined_through_a_large_one_are_dropped() {
+        // Two 8-point fragments 20 mm either side of a 40-point fragment: all three join into
+        // one 56-point cluster, above a 50-point maximum, so nothing is a group, although the
+        // two small ones alone lie 60 mm apart.
+        let mut pts = line(0.0, 0.0, 8, 0.005);
+        pts.extend(line(0.055, 0.0, 40, 0.005));
+        pts.extend(line(0.27, 0.0, 8, 0.005));
+        let rest: Vec<usize> = (0..pts.len()).collect();
+        let params = FragmentParams::default();
+        let g = fragment_groups(&pts, &rest, &[], 0.0125, (5, 50), &params).unwrap();
+        assert!(g.is_empty(), "{g:?}");
+        // With the large fragment far away, the two small ones (20 mm apart) form a group.
+        let mut pts = line(0.0, 0.0, 8, 0.005);
+        pts.extend(line(0.055, 0.0, 8, 0.005));
+        pts.extend(line(1.0, 0.0, 40, 0.005));
+        let g = fragment_groups(&pts, &rest, &[], 0.0125, (5, 50), &params).unwrap();
+        assert_eq!(g, vec![(0..16).collect::<Vec<usize>>()]);
     }
 
     #[test]

@@ -320,10 +320,17 @@
 //!     the fragment round's own wall time, [`RecallResult::fragment_seconds`]; two
 //!     alternating runs each, `--fragments off` → on, the same binary and verifier, under a
 //!     load of 5–7 on 2 cores): the recall stage 137.9 / 125.6 → 194.0 / 198.6 ms per scene,
-//!     of which the fragment round 35.0 / 44.0 ms (18–63 ms a scene): not small. Where it goes
-//!     (RANSAC and the refinement of every group's sphere, the fixed-radius fits, the
-//!     features) was not measured; `fit_scan_fruits`, what issue 7 item 6 times, is not
-//!     touched.
+//!     of which the fragment round 35.0 / 44.0 ms (18–63 ms a scene): not small. Most of it
+//!     was the grouping itself (a temporary timer, one run: 14–32 ms of the round, the fits
+//!     4–7 ms, the judging about 1 ms), whose 25 mm join ran over every free candidate point;
+//!     it now joins the fragments of at most 120 points alone and drops the groups within the
+//!     join tolerance of a larger one (the same groups: the tables, `CAND`, `MISS`, `FP` and
+//!     `DROP` lines of the tuning seeds came out identical). After that, under a load of about
+//!     3 (two alternating runs each, the same scenes): the round 18.0 / 21.2 → 15.4 / 12.9 ms
+//!     per scene; the recall stage 80.9 / 78.5 ms per scene off and 86.3 / 94.3 ms on in one
+//!     set of alternating runs, 63.5–70.7 ms on in the next (load 2.5–3.3: the run-to-run
+//!     spread is as large as the difference). `fit_scan_fruits`, what issue 7 item 6 times,
+//!     is not touched.
 //!     **Still missed on the tuning seeds** (9 + 6, `--diagnose`): 8 had a candidate within
 //!     r/2 that the verifier scored 0.04–0.38 (two of them fragment groups; one, scored 0.38,
 //!     an apple the session-16 verifier accepted); 2 had 10 and 14 fruit-coloured points; 2
