@@ -76,3 +76,16 @@ pub fn lerp(a: V3, b: V3, t: f64) -> V3 {
 pub fn mul(a: V3, b: V3) -> V3 {
     [a[0] * b[0], a[1] * b[1], a[2] * b[2]]
 }
+
+/// Two unit vectors completing `n` (unit) to a right-handed orthonormal basis: a frame about
+/// an axis (a scene generator's surface, a fruit's gravity axis) where only the axis matters.
+pub fn basis(n: V3) -> (V3, V3) {
+    let helper = if n[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
+    let a = normalize(cross(n, helper));
+    let b = cross(n, a);
+    (a, b)
+}

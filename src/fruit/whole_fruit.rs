@@ -67,7 +67,7 @@
 
 use super::sphere::Sphere;
 use crate::error::{Error, Result};
-use crate::vec3::{V3, cross, dot, norm, normalize, scale, sub};
+use crate::vec3::{V3, basis, cross, dot, norm, normalize, scale, sub};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 /// How the points of one view depart from the sphere fitted to them, in the frame of the view:
@@ -311,13 +311,7 @@ pub fn revolved_radius(
         return None;
     }
     let up = scale(up, 1.0 / nu);
-    let helper = if up[0].abs() < 0.9 {
-        [1.0, 0.0, 0.0]
-    } else {
-        [0.0, 1.0, 0.0]
-    };
-    let e1 = normalize(cross(up, helper));
-    let e2 = cross(up, e1);
+    let (e1, e2) = basis(up);
     // Local coordinates about the patch's centroid (for conditioning).
     let n = idx.len() as f64;
     let mut m = [0.0; 3];

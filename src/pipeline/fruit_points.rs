@@ -899,6 +899,15 @@ pub fn recall_fruits(
         fruit_colour: &fruit_colour,
         index,
     };
+    let ev = EvidenceInputs {
+        cloud,
+        index,
+        viewpoint,
+        pred,
+        rg: &rg,
+        fruit_colour: &fruit_colour,
+        params,
+    };
     let mut nbuf = crate::search::NeighborBuf::new();
     let mut dropped_first = Vec::new();
     let mut dropped = Vec::new();
@@ -906,7 +915,7 @@ pub fn recall_fruits(
     if params.shape.is_some() || first_chroma_min.is_some() || params.verifier.is_some() {
         let all_first: Vec<&LocatedFruit> = first.iter().collect();
         for (k, f) in first.iter().enumerate() {
-            let e = evidence_of(cloud, index, f, viewpoint, pred, &rg, &fruit_colour, params);
+            let e = ev.of(f);
             let view = CandidateView {
                 fruit: f,
                 evidence: &e,
@@ -951,16 +960,7 @@ pub fn recall_fruits(
     if let (true, Some(t)) = (params.two_sphere, typical) {
         let splits = split_first_pass(cloud, first, &dropped_first, viewpoint, locate, sight, t)?;
         for (k, two) in splits {
-            let e = evidence_of(
-                cloud,
-                index,
-                &first[k],
-                viewpoint,
-                pred,
-                &rg,
-                &fruit_colour,
-                params,
-            );
+            let e = ev.of(&first[k]);
             dropped_first.push(k);
             split_ks.push(k);
             dropped.push(RecallCandidate {
@@ -1063,16 +1063,7 @@ pub fn recall_fruits(
             continue;
         }
         let pool: usize = fruit.clusters.iter().map(|&c| clusters[c].len()).sum();
-        let evidence = evidence_of(
-            cloud,
-            index,
-            &fruit,
-            viewpoint,
-            pred,
-            &rg,
-            &fruit_colour,
-            params,
-        );
+        let evidence = ev.of(&fruit);
         let c = judged(
             fruit,
             evidence,
@@ -1088,7 +1079,6 @@ pub fn recall_fruits(
         let (small, secs) = small_candidates(
             cloud,
             index,
-            pred,
             first,
             &candidates,
             &candidate_points,
@@ -1097,8 +1087,7 @@ pub fn recall_fruits(
             locate,
             sight,
             t,
-            &rg,
-            &fruit_colour,
+            &ev,
             params,
             sp,
             &judge,
@@ -1110,16 +1099,7 @@ pub fn recall_fruits(
     // The split spheres are fruits the caller adds (accepted candidates of their own).
     for fruit in split_fruits {
         let pool = fruit.inliers.len();
-        let evidence = evidence_of(
-            cloud,
-            index,
-            &fruit,
-            viewpoint,
-            pred,
-            &rg,
-            &fruit_colour,
-            params,
-        );
+        let evidence = ev.of(&fruit);
         let mut c = judged(fruit, evidence, pool, &judge, (0.0, 0.0), false);
         c.accepted = true;
         c.rules_accepted = true;
@@ -1150,7 +1130,6 @@ pub fn recall_fruits(
 fn small_candidates(
     cloud: &PointCloud,
     index: &NeighborIndex,
-    pred: &ScenePrediction,
     first: &[&LocatedFruit],
     main: &[RecallCandidate],
     candidate_points: &[usize],
@@ -1159,8 +1138,7 @@ fn small_candidates(
     locate: &LocateParams,
     sight: Option<&SightIndex>,
     typical: f64,
-    rg: &[f64],
-    fruit_colour: &[bool],
+    ev: &EvidenceInputs<'_>,
     params: &RecallParams,
     sp: &SmallParams,
     judge: &Judge,
@@ -1239,16 +1217,7 @@ fn small_candidates(
                 continue;
             }
             let pool: usize = fruit.clusters.iter().map(|&c| clusters[c].len()).sum();
-            let evidence = evidence_of(
-                cloud,
-                index,
-                &fruit,
-                viewpoint,
-                pred,
-                rg,
-                fruit_colour,
-                params,
-            );
+            let evidence = ev.of(&fruit);
             let mut c = judged(
                 fruit,
                 evidence,
@@ -1687,6 +1656,34 @@ fn judged(
         rules_accepted: accepted,
         features: Vec::new(),
         score: None,
+    }
+}
+
+/// What [`evidence_of`] reads besides the fruit, gathered once per recall pass so that every
+/// step judges its candidates on the same scan, prediction and colours.
+struct EvidenceInputs<'a> {
+    cloud: &'a PointCloud,
+    index: &'a NeighborIndex,
+    viewpoint: [f64; 3],
+    pred: &'a ScenePrediction,
+    rg: &'a [f64],
+    fruit_colour: &'a [bool],
+    params: &'a RecallParams,
+}
+
+impl EvidenceInputs<'_> {
+    /// [`evidence_of`] `fruit`.
+    fn of(&self, fruit: &LocatedFruit) -> CandidateEvidence {
+        evidence_of(
+            self.cloud,
+            self.index,
+            fruit,
+            self.viewpoint,
+            self.pred,
+            self.rg,
+            self.fruit_colour,
+            self.params,
+        )
     }
 }
 

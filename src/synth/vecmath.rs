@@ -5,18 +5,6 @@ use rand_chacha::ChaCha8Rng;
 
 pub use crate::vec3::*;
 
-/// Two unit vectors completing `n` (unit) to a right-handed orthonormal basis.
-pub fn basis(n: V3) -> (V3, V3) {
-    let helper = if n[0].abs() < 0.9 {
-        [1.0, 0.0, 0.0]
-    } else {
-        [0.0, 1.0, 0.0]
-    };
-    let a = normalize(cross(n, helper));
-    let b = cross(n, a);
-    (a, b)
-}
-
 /// Distance from `p` to the segment `a`–`b`.
 pub fn segment_distance(p: V3, a: V3, b: V3) -> f64 {
     let ab = sub(b, a);
