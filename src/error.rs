@@ -96,3 +96,52 @@ impl Error {
 
 /// Result alias used across the library.
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// The format tag and version of a versioned JSON file (a model, a verifier, a calibration),
+/// read before its body so that a wrong or old file gets an error naming what is wrong with
+/// it instead of a field-level parse error.
+#[derive(Debug, serde::Deserialize)]
+pub(crate) struct FileHeader {
+    /// The file's format tag, if it has one.
+    pub format: Option<String>,
+    /// The file's version, if it has one (any JSON value, so a wrong type is reported too).
+    pub version: Option<serde_json::Value>,
+}
+
+impl FileHeader {
+    /// [`Error::Unsupported`] unless the tag is `format` and the version `version`. `kind`
+    /// names the file kind in the error, `not_ours` is appended to a wrong tag's message and
+    /// `remedy` to a wrong version's (how to get a file this build reads).
+    pub(crate) fn check(
+        self,
+        path: &Path,
+        kind: &'static str,
+        format: &str,
+        version: u32,
+        not_ours: &str,
+        remedy: &str,
+    ) -> Result<()> {
+        if self.format.as_deref() != Some(format) {
+            return Err(Error::Unsupported {
+                path: path.to_path_buf(),
+                format: kind,
+                detail: format!(
+                    "format tag is {:?}, expected \"{format}\"{not_ours}",
+                    self.format.unwrap_or_default()
+                ),
+            });
+        }
+        match self.version.as_ref().and_then(serde_json::Value::as_u64) {
+            Some(v) if v == u64::from(version) => Ok(()),
+            v => Err(Error::Unsupported {
+                path: path.to_path_buf(),
+                format: kind,
+                detail: format!(
+                    "{kind} version {}, but this build of pomona reads version {version}; \
+                     {remedy}",
+                    v.map_or_else(|| "missing".to_string(), |v| v.to_string())
+                ),
+            }),
+        }
+    }
+}

@@ -110,6 +110,40 @@ pub const GENERATOR_RANGES: [(&str, f64, f64); 6] = [
 /// Steps of the march along a ray (metres along the ray).
 const MARCH_STEP: f64 = 2e-4;
 
+/// A point in a [`ShapedFruit`]'s frame, for the surface function's gradients: its offset
+/// `q` from the centre, its coordinates (x, y along e₁, e₂; z along the axis), ρ = √(x² + y²),
+/// d = ‖q‖ and their squares. Shared by [`ShapedFruit::offset_gradient`] and the shape fit's
+/// fused evaluation so that both differentiate θ and φ the same way.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LocalPoint {
+    pub q: V3,
+    pub e2: V3,
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub rho2: f64,
+    pub rho: f64,
+    pub d2: f64,
+    pub d: f64,
+}
+
+impl LocalPoint {
+    /// ∇θ and ∇φ at the point (θ from the axis, φ about it from e₁).
+    pub(crate) fn angle_gradients(&self, f: &ShapedFruit) -> (V3, V3) {
+        let radial = add(scale(f.e1, self.x), scale(self.e2, self.y));
+        let grad_theta = axpy(
+            scale(radial, self.z / (self.d2 * self.rho)),
+            -self.rho / self.d2,
+            f.axis,
+        );
+        let grad_phi = scale(
+            sub(scale(self.e2, self.x), scale(f.e1, self.y)),
+            1.0 / self.rho2,
+        );
+        (grad_theta, grad_phi)
+    }
+}
+
 /// The generator's fruit surface in some frame (the sensor's, for a bound), with the
 /// parameters of the module documentation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -322,13 +356,12 @@ impl ShapedFruit {
         self.front_intersection(origin, dir)
     }
 
-    /// ∇F at `p` (the surface's outward normal scaled by 1/cos of its angle to the radius):
-    /// q/‖q‖ − ∂R/∂θ ∇θ − ∂R/∂φ ∇φ, analytic. `None` on the axis itself (θ = 0 or π, where the
-    /// generator's taper makes a cone point) or at the centre.
-    pub fn offset_gradient(&self, p: V3) -> Option<V3> {
+    /// `p` in the fruit's frame ([`LocalPoint`]); `None` on the axis itself or at the centre,
+    /// where θ or φ has no gradient.
+    pub(crate) fn local(&self, p: V3) -> Option<LocalPoint> {
         let q = sub(p, self.centre);
-        let (e1, e2) = (self.e1, self.e2());
-        let (x, y, z) = (dot(q, e1), dot(q, e2), dot(q, self.axis));
+        let e2 = self.e2();
+        let (x, y, z) = (dot(q, self.e1), dot(q, e2), dot(q, self.axis));
         let rho2 = x * x + y * y;
         let rho = rho2.sqrt();
         let d2 = rho2 + z * z;
@@ -336,14 +369,30 @@ impl ShapedFruit {
         if !(rho > 1e-12 * d && d > 0.0) {
             return None;
         }
-        let theta = rho.atan2(z);
-        let phi = y.atan2(x);
+        Some(LocalPoint {
+            q,
+            e2,
+            x,
+            y,
+            z,
+            rho2,
+            rho,
+            d2,
+            d,
+        })
+    }
+
+    /// ∇F at `p` (the surface's outward normal scaled by 1/cos of its angle to the radius):
+    /// q/‖q‖ − ∂R/∂θ ∇θ − ∂R/∂φ ∇φ, analytic. `None` on the axis itself (θ = 0 or π, where the
+    /// generator's taper makes a cone point) or at the centre.
+    pub fn offset_gradient(&self, p: V3) -> Option<V3> {
+        let l = self.local(p)?;
+        let theta = l.rho.atan2(l.z);
+        let phi = l.y.atan2(l.x);
         let (r_theta, r_phi) = radius_derivatives(self.radius, &self.shape, theta, phi);
-        let radial = add(scale(e1, x), scale(e2, y));
-        let grad_theta = axpy(scale(radial, z / (d2 * rho)), -rho / d2, self.axis);
-        let grad_phi = scale(sub(scale(e2, x), scale(e1, y)), 1.0 / rho2);
+        let (grad_theta, grad_phi) = l.angle_gradients(self);
         let g = sub(
-            sub(scale(q, 1.0 / d), scale(grad_theta, r_theta)),
+            sub(scale(l.q, 1.0 / l.d), scale(grad_theta, r_theta)),
             scale(grad_phi, r_phi),
         );
         g.iter().all(|v| v.is_finite()).then_some(g)

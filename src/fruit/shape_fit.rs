@@ -756,16 +756,17 @@ struct RadialEval {
 /// point. `None` on the axis or at the centre (as [`ShapedFruit::offset_gradient`]).
 fn radial_at(f: &ShapedFruit, p: V3, jacobian: bool) -> Option<RadialEval> {
     use std::f64::consts::PI;
-    let q = sub(p, f.centre);
-    let e2 = f.e2();
-    let (x, y, z) = (dot(q, f.e1), dot(q, e2), dot(q, f.axis));
-    let rho2 = x * x + y * y;
-    let rho = rho2.sqrt();
-    let d2 = rho2 + z * z;
-    let d = d2.sqrt();
-    if !(rho > 1e-12 * d && d > 0.0) {
-        return None;
-    }
+    let local = f.local(p)?;
+    let super::shape_bound::LocalPoint {
+        q,
+        e2,
+        x,
+        y,
+        z,
+        rho,
+        d,
+        ..
+    } = local;
     let (sn, cs) = (rho / d, z / d);
     let theta = rho.atan2(z);
     let (c1, s1) = (x / rho, y / rho);
@@ -791,9 +792,7 @@ fn radial_at(f: &ShapedFruit, p: V3, jacobian: bool) -> Option<RadialEval> {
     let r_theta =
         d_ell - d_cav - d_calyx + r * 2.0 * sn * cs * ribs + sh[6] * r * (cs * cs - sn * sn);
     let r_phi = r * sn * sn * 5.0 * (sh[4] * c5 - sh[5] * s5);
-    let radial = add(scale(f.e1, x), scale(e2, y));
-    let grad_theta = axpy(scale(radial, z / (d2 * rho)), -rho / d2, f.axis);
-    let grad_phi = scale(sub(scale(e2, x), scale(f.e1, y)), 1.0 / rho2);
+    let (grad_theta, grad_phi) = local.angle_gradients(f);
     let n = sub(
         sub(scale(q, 1.0 / d), scale(grad_theta, r_theta)),
         scale(grad_phi, r_phi),

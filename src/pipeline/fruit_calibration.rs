@@ -51,7 +51,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 use super::fruits::FruitOrigin;
-use crate::error::{Error, Result};
+use crate::error::{Error, FileHeader, Result};
 use crate::fruit::LocatedFruit;
 use crate::vec3::{V3, cross, dot, norm, scale, sub};
 
@@ -308,36 +308,16 @@ impl CalibrationFile {
             format: "fruit calibration JSON",
             detail,
         };
-        #[derive(Deserialize)]
-        struct Header {
-            format: Option<String>,
-            version: Option<serde_json::Value>,
-        }
-        let header: Header = serde_json::from_str(text).map_err(|e| malformed(e.to_string()))?;
-        if header.format.as_deref() != Some(CALIBRATION_FORMAT) {
-            return Err(Error::Unsupported {
-                path: path.to_path_buf(),
-                format: "fruit calibration",
-                detail: format!(
-                    "format tag is {:?}, expected \"{CALIBRATION_FORMAT}\"",
-                    header.format.unwrap_or_default()
-                ),
-            });
-        }
-        match header.version.as_ref().and_then(serde_json::Value::as_u64) {
-            Some(v) if v == u64::from(CALIBRATION_VERSION) => {}
-            v => {
-                return Err(Error::Unsupported {
-                    path: path.to_path_buf(),
-                    format: "fruit calibration",
-                    detail: format!(
-                        "version {}, but this build reads version {CALIBRATION_VERSION}; \
-                         regenerate it with the command in models/README.md",
-                        v.map_or_else(|| "missing".to_string(), |v| v.to_string())
-                    ),
-                });
-            }
-        }
+        let header: FileHeader =
+            serde_json::from_str(text).map_err(|e| malformed(e.to_string()))?;
+        header.check(
+            path,
+            "fruit calibration",
+            CALIBRATION_FORMAT,
+            CALIBRATION_VERSION,
+            "",
+            "regenerate it with the command in models/README.md",
+        )?;
         let file: CalibrationFile =
             serde_json::from_str(text).map_err(|e| malformed(e.to_string()))?;
         if file.features.len() != N_FEATURES

@@ -32,7 +32,7 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use crate::classify::{ForestParams, RandomForest, ScaleMethod, Scaler};
-use crate::error::{Error, Result};
+use crate::error::{Error, FileHeader, Result};
 use crate::fruit::{LocatedFruit, Sphere};
 use crate::search::{NeighborBuf, NeighborIndex, Search};
 
@@ -473,12 +473,7 @@ impl Verifier {
             format: "fruit verifier JSON",
             detail,
         };
-        #[derive(Deserialize)]
-        struct Header {
-            format: Option<String>,
-            version: Option<serde_json::Value>,
-        }
-        let header: Header = serde_json::from_slice(bytes).map_err(|e| {
+        let header: FileHeader = serde_json::from_slice(bytes).map_err(|e| {
             if e.is_eof() {
                 Error::Truncated {
                     path: path.to_path_buf(),
@@ -489,30 +484,14 @@ impl Verifier {
                 malformed(e.to_string())
             }
         })?;
-        if header.format.as_deref() != Some(VERIFIER_FORMAT) {
-            return Err(Error::Unsupported {
-                path: path.to_path_buf(),
-                format: "fruit verifier",
-                detail: format!(
-                    "format tag is {:?}, expected \"{VERIFIER_FORMAT}\"",
-                    header.format.unwrap_or_default()
-                ),
-            });
-        }
-        match header.version.as_ref().and_then(serde_json::Value::as_u64) {
-            Some(v) if v == u64::from(VERIFIER_VERSION) => {}
-            v => {
-                return Err(Error::Unsupported {
-                    path: path.to_path_buf(),
-                    format: "fruit verifier",
-                    detail: format!(
-                        "version {}, but this build reads version {VERIFIER_VERSION}; \
-                         regenerate it with `fruits --train-verifier`",
-                        v.map_or_else(|| "missing".to_string(), |v| v.to_string())
-                    ),
-                });
-            }
-        }
+        header.check(
+            path,
+            "fruit verifier",
+            VERIFIER_FORMAT,
+            VERIFIER_VERSION,
+            "",
+            "regenerate it with `fruits --train-verifier`",
+        )?;
         let v: Verifier = serde_json::from_slice(bytes).map_err(|e| malformed(e.to_string()))?;
         if v.features.iter().map(String::as_str).ne(FEATURE_NAMES) {
             return Err(malformed(format!(

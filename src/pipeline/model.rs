@@ -17,7 +17,7 @@ use super::PipelineParams;
 use crate::atomic::write_bytes_atomic;
 use crate::class::Class;
 use crate::classify::{Knn, KnnParams, RandomForest, Scaler, SvmModel};
-use crate::error::{Error, Result};
+use crate::error::{Error, FileHeader, Result};
 use crate::features::describe::SegmentFeatures;
 
 /// Version of the model format this build reads and writes. Bump it whenever a field changes
@@ -643,36 +643,15 @@ impl Model {
             }
         };
         // Check the tag and version first, so that another version is reported as such.
-        #[derive(Deserialize)]
-        struct Header {
-            format: Option<String>,
-            version: Option<serde_json::Value>,
-        }
-        let header: Header = serde_json::from_slice(bytes).map_err(json_err)?;
-        if header.format.as_deref() != Some(MODEL_FORMAT) {
-            return Err(Error::Unsupported {
-                path: path.to_path_buf(),
-                format: "model",
-                detail: format!(
-                    "format tag is {:?}, expected \"{MODEL_FORMAT}\" (not a Pomona model file)",
-                    header.format.unwrap_or_default()
-                ),
-            });
-        }
-        match header.version.as_ref().and_then(serde_json::Value::as_u64) {
-            Some(v) if v == u64::from(MODEL_VERSION) => {}
-            v => {
-                return Err(Error::Unsupported {
-                    path: path.to_path_buf(),
-                    format: "model",
-                    detail: format!(
-                        "model version {}, but this build of pomona reads version \
-                         {MODEL_VERSION}; retrain it with `pomona train`",
-                        v.map_or_else(|| "missing".to_string(), |v| v.to_string())
-                    ),
-                });
-            }
-        }
+        let header: FileHeader = serde_json::from_slice(bytes).map_err(json_err)?;
+        header.check(
+            path,
+            "model",
+            MODEL_FORMAT,
+            MODEL_VERSION,
+            " (not a Pomona model file)",
+            "retrain it with `pomona train`",
+        )?;
         let model: Model = serde_json::from_slice(bytes).map_err(json_err)?;
         model.check().map_err(|detail| Error::Malformed {
             path: path.to_path_buf(),
